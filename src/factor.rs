@@ -1,0 +1,329 @@
+//! The shear-warp factorisation of an orthographic view (Lacroute & Levoy 1994, §3).
+//!
+//! Conventions (VolPack's, see `shear-warp.md`): voxel (x, y, z) sits at object position
+//! `(p − (n − 1)/2) · spacing / L`, where `L` is the largest physical extent `n · spacing`, so
+//! the volume fits the unit cube centred at the origin. The view rotates the object (each
+//! rotation applied after the ones before it), and the window maps object x ∈ [−0.5, 0.5]
+//! (times the zoom) across the image's smaller side; object y maps to increasing image row
+//! (as in VolPack's image buffer), and the viewer looks along −z. Image pixel centres are at integer coordinates.
+//!
+//! Everything here is computed in f64.
+
+use glam::{DMat3, DMat4, DVec3, DVec4};
+
+use crate::error::{Error, Result};
+
+/// A rotation axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Axis {
+    /// The x axis.
+    X,
+    /// The y axis.
+    Y,
+    /// The z axis.
+    Z,
+}
+
+impl Axis {
+    /// Parses `x`, `y` or `z`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "x" => Ok(Axis::X),
+            "y" => Ok(Axis::Y),
+            "z" => Ok(Axis::Z),
+            _ => Err(Error::invalid(format!(
+                "unknown rotation axis '{s}' (x, y, z)"
+            ))),
+        }
+    }
+}
+
+/// An orthographic view: rotation of the volume, image size and zoom.
+#[derive(Clone, Debug, PartialEq)]
+pub struct View {
+    rotation: DMat3,
+    width: usize,
+    height: usize,
+    zoom: f64,
+}
+
+/// Builds a [`View`]: `View::builder().rotate(Axis::Y, 130.0).size(256, 256).build()`.
+#[derive(Clone, Debug)]
+pub struct ViewBuilder {
+    rotation: DMat3,
+    width: usize,
+    height: usize,
+    zoom: f64,
+    bad_angle: Option<f64>,
+}
+
+/// The largest image side accepted.
+pub const MAX_IMAGE_SIDE: usize = 16_384;
+
+impl View {
+    /// A builder starting from the identity rotation, a 256 × 256 image and zoom 1.
+    pub fn builder() -> ViewBuilder {
+        ViewBuilder {
+            rotation: DMat3::IDENTITY,
+            width: 256,
+            height: 256,
+            zoom: 1.0,
+            bad_angle: None,
+        }
+    }
+    /// The object rotation (applied to object coordinates).
+    pub fn rotation(&self) -> DMat3 {
+        self.rotation
+    }
+    /// Image width in pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Image height in pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// Zoom factor.
+    pub fn zoom(&self) -> f64 {
+        self.zoom
+    }
+    /// This view rotated further by `deg` degrees about `axis` (applied after its rotations).
+    pub fn rotated(&self, axis: Axis, deg: f64) -> View {
+        View {
+            rotation: rotation(axis, deg) * self.rotation,
+            ..self.clone()
+        }
+    }
+}
+
+/// The rotation matrix of `deg` degrees about `axis` (right-handed).
+pub fn rotation(axis: Axis, deg: f64) -> DMat3 {
+    let r = deg.to_radians();
+    match axis {
+        Axis::X => DMat3::from_rotation_x(r),
+        Axis::Y => DMat3::from_rotation_y(r),
+        Axis::Z => DMat3::from_rotation_z(r),
+    }
+}
+
+impl ViewBuilder {
+    /// Rotates the volume by `deg` degrees about `axis`, after the rotations given so far.
+    pub fn rotate(mut self, axis: Axis, deg: f64) -> Self {
+        if !deg.is_finite() {
+            self.bad_angle = Some(deg);
+        } else {
+            self.rotation = rotation(axis, deg) * self.rotation;
+        }
+        self
+    }
+    /// Sets an arbitrary rotation matrix (must be orthonormal).
+    pub fn rotation(mut self, m: DMat3) -> Self {
+        self.rotation = m;
+        self
+    }
+    /// Image size in pixels.
+    pub fn size(mut self, width: usize, height: usize) -> Self {
+        self.width = width;
+        self.height = height;
+        self
+    }
+    /// Zoom factor (1 = the unit cube spans the image's smaller side).
+    pub fn zoom(mut self, zoom: f64) -> Self {
+        self.zoom = zoom;
+        self
+    }
+    /// Checks the parameters and builds the view.
+    pub fn build(self) -> Result<View> {
+        if let Some(a) = self.bad_angle {
+            return Err(Error::invalid(format!(
+                "rotation angle {a} is not a finite number"
+            )));
+        }
+        if self.width == 0 || self.height == 0 {
+            return Err(Error::invalid(format!(
+                "image size {}x{} must be at least 1x1",
+                self.width, self.height
+            )));
+        }
+        if self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
+            return Err(Error::invalid(format!(
+                "image size {}x{} exceeds the maximum side of {MAX_IMAGE_SIDE}",
+                self.width, self.height
+            )));
+        }
+        if !(self.zoom.is_finite() && self.zoom > 0.0) {
+            return Err(Error::invalid(format!(
+                "zoom {} must be a positive number",
+                self.zoom
+            )));
+        }
+        let r = self.rotation;
+        let err = (r.transpose() * r - DMat3::IDENTITY).to_cols_array();
+        if err.iter().any(|e| !e.is_finite() || e.abs() > 1e-9) {
+            return Err(Error::invalid("view rotation is not orthonormal"));
+        }
+        Ok(View {
+            rotation: r,
+            width: self.width,
+            height: self.height,
+            zoom: self.zoom,
+        })
+    }
+}
+
+/// The factorised view: principal axis, shear, translation, slice order and warp.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Factorization {
+    /// The principal axis (0 = x, 1 = y, 2 = z): the slice axis k.
+    pub axis: usize,
+    /// The volume axes that play i, j, k: `[(c+1)%3, (c+2)%3, c]`.
+    pub perm: [usize; 3],
+    /// Volume size in (i, j, k).
+    pub n: [usize; 3],
+    /// Shear per unit k: `(s_i, s_j)`, each in [−1, 1].
+    pub shear: [f64; 2],
+    /// Translation `(t_i, t_j)` keeping intermediate positions non-negative.
+    pub translation: [f64; 2],
+    /// True when slice k = 0 is nearest the viewer (rays travel toward +k).
+    pub k_increases: bool,
+    /// Intermediate image size (width along i, height along j).
+    pub inter_size: [usize; 2],
+    /// 2D affine map from intermediate (u, v, 1) to final image (x, y, 1).
+    pub warp: DMat3,
+    /// Physical distance between consecutive slice samples along a ray, in units of the
+    /// smallest voxel spacing (the opacity-correction exponent d / d0).
+    pub sample_ratio: f64,
+    /// The full view: voxel space to image space (x, y pixels; z depth in object units).
+    pub view_matrix: DMat4,
+    /// The viewing direction in voxel space (x, y, z), from the eye into the scene.
+    pub direction: DVec3,
+}
+
+impl Factorization {
+    /// Factorises `view` for a volume of `dims` voxels with `spacing`.
+    pub fn new(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> Result<Self> {
+        let m = view_matrix(view, dims, spacing);
+        // Direction from the eye into the scene, in voxel space.
+        let inv3 = DMat3::from_mat4(m).inverse();
+        let d = inv3 * DVec3::new(0.0, 0.0, -1.0);
+        if !d.is_finite() {
+            return Err(Error::invalid("view matrix is singular"));
+        }
+        let a = d.abs().to_array();
+        // Principal axis: largest |d_c|; exact and near ties (within 1e-12 relative) go to the
+        // lowest axis index, so 45° views factor the same way every time.
+        let max = a[0].max(a[1]).max(a[2]);
+        let c = (0..3).find(|&c| a[c] >= max * (1.0 - 1e-12)).unwrap_or(2);
+        let perm = [(c + 1) % 3, (c + 2) % 3, c];
+        let dp = [d[perm[0]], d[perm[1]], d[perm[2]]];
+        let n = [dims[perm[0]], dims[perm[1]], dims[perm[2]]];
+        let si = -dp[0] / dp[2];
+        let sj = -dp[1] / dp[2];
+        let nk1 = (n[2] - 1) as f64;
+        let ti = if si >= 0.0 { 0.0 } else { -si * nk1 };
+        let tj = if sj >= 0.0 { 0.0 } else { -sj * nk1 };
+        let inter_size = [
+            n[0] + (si.abs() * nk1).ceil() as usize + 1,
+            n[1] + (sj.abs() * nk1).ceil() as usize + 1,
+        ];
+        // Shear-and-permute: voxel (x, y, z) -> (u, v, k).
+        let mut p = DMat4::ZERO;
+        for (row, &col) in perm.iter().enumerate() {
+            let mut c4 = p.col(col);
+            c4[row] = 1.0;
+            *p.col_mut(col) = c4;
+        }
+        *p.col_mut(3) = DVec4::W;
+        let s = DMat4::from_cols(
+            DVec4::X,
+            DVec4::Y,
+            DVec4::new(si, sj, 1.0, 0.0),
+            DVec4::new(ti, tj, 0.0, 1.0),
+        );
+        let full = m * (s * p).inverse();
+        // Rows x and y of `full`, columns u, v, (k must vanish), 1.
+        let warp = DMat3::from_cols(
+            glam::DVec3::new(full.col(0).x, full.col(0).y, 0.0),
+            glam::DVec3::new(full.col(1).x, full.col(1).y, 0.0),
+            glam::DVec3::new(full.col(3).x, full.col(3).y, 1.0),
+        );
+        let sp = [spacing[perm[0]], spacing[perm[1]], spacing[perm[2]]];
+        let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
+        let dist = ((si * sp[0]).powi(2) + (sj * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
+        Ok(Factorization {
+            axis: c,
+            perm,
+            n,
+            shear: [si, sj],
+            translation: [ti, tj],
+            k_increases: dp[2] > 0.0,
+            inter_size,
+            warp,
+            sample_ratio: dist / d0,
+            view_matrix: m,
+            direction: d,
+        })
+    }
+
+    /// Intermediate-image position of voxel (i, j, k) (in permuted coordinates).
+    pub fn shear_point(&self, i: f64, j: f64, k: f64) -> [f64; 2] {
+        [
+            i + self.shear[0] * k + self.translation[0],
+            j + self.shear[1] * k + self.translation[1],
+        ]
+    }
+
+    /// Slice k's offset `(s_i·k + t_i, s_j·k + t_j)` in the intermediate image.
+    pub fn slice_offset(&self, k: usize) -> [f64; 2] {
+        self.shear_point(0.0, 0.0, k as f64)
+    }
+
+    /// Slice indices from front to back.
+    pub fn slice_order(&self) -> Box<dyn Iterator<Item = usize>> {
+        let n = self.n[2];
+        if self.k_increases {
+            Box::new(0..n)
+        } else {
+            Box::new((0..n).rev())
+        }
+    }
+
+    /// Applies the warp to an intermediate-image point.
+    pub fn warp_point(&self, u: f64, v: f64) -> [f64; 2] {
+        let p = self.warp * DVec3::new(u, v, 1.0);
+        [p.x, p.y]
+    }
+
+    /// True when the warp is the identity (to 1e-12): the intermediate image is the final one.
+    pub fn warp_is_identity(&self) -> bool {
+        let a = (self.warp - DMat3::IDENTITY).to_cols_array();
+        a.iter().all(|x| x.abs() < 1e-12)
+    }
+}
+
+/// The view matrix: voxel space (x, y, z) to image space (pixel x, pixel y, object depth z).
+pub fn view_matrix(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> DMat4 {
+    let ext = (0..3)
+        .map(|c| dims[c] as f64 * spacing[c])
+        .fold(0.0, f64::max);
+    let centre = DMat4::from_translation(-DVec3::new(
+        (dims[0] as f64 - 1.0) / 2.0,
+        (dims[1] as f64 - 1.0) / 2.0,
+        (dims[2] as f64 - 1.0) / 2.0,
+    ));
+    let scale = DMat4::from_scale(DVec3::from(spacing) / ext);
+    let rot = DMat4::from_mat3(view.rotation);
+    let s = view.width.min(view.height) as f64 * view.zoom;
+    let window = DMat4::from_cols(
+        DVec4::new(s, 0.0, 0.0, 0.0),
+        DVec4::new(0.0, s, 0.0, 0.0),
+        DVec4::new(0.0, 0.0, 1.0, 0.0),
+        DVec4::new(
+            view.width as f64 / 2.0 - 0.5,
+            view.height as f64 / 2.0 - 0.5,
+            0.0,
+            1.0,
+        ),
+    );
+    window * rot * scale * centre
+}

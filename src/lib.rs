@@ -1,0 +1,65 @@
+//! # shearwarp
+//!
+//! Fast orthographic volume rendering by the shear-warp factorisation of the viewing
+//! transformation (Lacroute & Levoy, SIGGRAPH '94).
+//!
+//! The pipeline, one module per stage, data flowing one way:
+//!
+//! | stage | module |
+//! |---|---|
+//! | volume and its loaders | [`volume`], [`loaders`], [`phantom`] |
+//! | transfer function and classification | [`transfer`], [`classify`] |
+//! | factorisation of the view | [`factor`] |
+//! | slice compositing into the intermediate image | [`composite`] |
+//! | warp into the final image | [`warp`] |
+//! | image output | [`output`] |
+//!
+//! [`Renderer`] ties them together:
+//!
+//! ```
+//! use shearwarp::{Axis, NanPolicy, Phantom, Preset, RenderSettings, Renderer, SampleType,
+//!                 TransferFunction, View};
+//! let vol = Phantom::Sphere.volume(32, SampleType::U8)?;
+//! let tf = TransferFunction::preset(Preset::Grey, 0.0, 255.0);
+//! let renderer = Renderer::new(&vol, &tf, NanPolicy::Error)?;
+//! let view = View::builder().rotate(Axis::Y, 30.0).size(64, 64).build()?;
+//! let image = renderer.render(&view, &RenderSettings::default())?;
+//! assert_eq!(image.width, 64);
+//! # Ok::<(), shearwarp::Error>(())
+//! ```
+
+pub mod classify;
+pub mod composite;
+pub mod error;
+pub mod factor;
+pub mod loaders;
+pub mod output;
+pub mod phantom;
+pub mod render;
+pub mod transfer;
+pub mod volume;
+pub mod warp;
+
+pub use classify::{ClassifiedVolume, Mode, NanPolicy};
+pub use composite::{IntermediateImage, Interp};
+pub use error::{Error, Result};
+pub use factor::{Axis, Factorization, View, ViewBuilder};
+pub use loaders::{load, save, Endian, Format, LoadOptions, RawSpec, SaveOptions};
+pub use output::{save_image, Bits};
+pub use phantom::Phantom;
+pub use render::{Progress, RenderSettings, Renderer};
+pub use transfer::{Preset, TransferFunction};
+pub use volume::{SampleType, Samples, Volume};
+pub use warp::Image;
+
+/// The built-in demo volume: VolPack's `brainsmall.den` (128 × 128 × 84 MRI head), embedded.
+pub const DEMO_DEN: &[u8] = include_bytes!("../data/brainsmall.den");
+
+/// Decodes the built-in demo volume.
+pub fn demo_volume() -> Result<Volume> {
+    loaders::decode(
+        DEMO_DEN,
+        Format::Den,
+        std::path::Path::new("brainsmall.den"),
+    )
+}

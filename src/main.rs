@@ -1,0 +1,7 @@
+//! The `shearwarp` command-line tool; see `shearwarp --help`.
+
+mod cli;
+
+fn main() {
+    std::process::exit(cli::main());
+}

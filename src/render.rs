@@ -1,0 +1,170 @@
+//! The renderer: owns a classified volume and renders views of it, tying the pipeline's
+//! stages together: classified volume → factorisation → intermediate image → final image.
+
+use crate::classify::{ClassifiedVolume, Mode, NanPolicy};
+use crate::composite::{composite, IntermediateImage, Interp};
+use crate::error::{Error, Result};
+use crate::factor::{Factorization, View};
+use crate::transfer::TransferFunction;
+use crate::volume::Volume;
+use crate::warp::{warp, Image};
+
+/// Settings that do not change the geometry of a view.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderSettings {
+    /// How samples combine along a ray.
+    pub mode: Mode,
+    /// Sampling within a slice.
+    pub interp: Interp,
+    /// Early ray termination threshold (composite mode); 1.0 = off.
+    pub max_opacity: f32,
+    /// Background, premultiplied RGBA.
+    pub background: [f32; 4],
+    /// Largest intermediate image, in bytes, a render may allocate.
+    pub max_memory: u64,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            mode: Mode::Composite,
+            interp: Interp::Bilinear,
+            max_opacity: 1.0,
+            background: [0.0, 0.0, 0.0, 1.0],
+            max_memory: DEFAULT_MAX_MEMORY,
+        }
+    }
+}
+
+/// The default memory limit for one render's buffers: 4 GiB.
+pub const DEFAULT_MAX_MEMORY: u64 = 4 << 30;
+
+impl RenderSettings {
+    /// Checks the settings for nonsense values.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.max_opacity > 0.0 && self.max_opacity <= 1.0) {
+            return Err(Error::invalid(format!(
+                "max opacity {} must be in (0, 1]",
+                self.max_opacity
+            )));
+        }
+        if self
+            .background
+            .iter()
+            .any(|c| !c.is_finite() || !(0.0..=1.0).contains(c))
+        {
+            return Err(Error::invalid("background components must be in [0, 1]"));
+        }
+        Ok(())
+    }
+}
+
+/// Progress of long work, reported through a callback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// What is being done.
+    pub stage: &'static str,
+    /// Units done.
+    pub done: u64,
+    /// Units in all.
+    pub total: u64,
+}
+
+/// Renders many views of one volume classified once.
+pub struct Renderer {
+    cv: ClassifiedVolume,
+}
+
+impl Renderer {
+    /// Classifies `volume` with `tf` (non-finite voxels handled by `nan`).
+    pub fn new(volume: &Volume, tf: &TransferFunction, nan: NanPolicy) -> Result<Self> {
+        Ok(Renderer {
+            cv: ClassifiedVolume::new(volume, tf, nan)?,
+        })
+    }
+
+    /// The classified volume.
+    pub fn classified(&self) -> &ClassifiedVolume {
+        &self.cv
+    }
+
+    /// Factorises `view` for this volume.
+    pub fn factorize(&self, view: &View) -> Result<Factorization> {
+        Factorization::new(view, self.cv.dims(), self.cv.spacing())
+    }
+
+    /// Composites the intermediate image of `view` (before the warp).
+    pub fn intermediate(
+        &self,
+        f: &Factorization,
+        settings: &RenderSettings,
+    ) -> Result<IntermediateImage> {
+        settings.validate()?;
+        let need = (f.inter_size[0] as u64)
+            .saturating_mul(f.inter_size[1] as u64)
+            .saturating_mul(16);
+        if need > settings.max_memory {
+            return Err(Error::TooLarge {
+                what: format!(
+                    "the {}x{} intermediate image",
+                    f.inter_size[0], f.inter_size[1]
+                ),
+                need,
+                limit: settings.max_memory,
+            });
+        }
+        let table = self.cv.view_table(settings.mode, f.sample_ratio);
+        Ok(composite(
+            &self.cv,
+            f,
+            &table,
+            settings.mode,
+            settings.interp,
+            settings.max_opacity,
+        ))
+    }
+
+    /// Renders `view` into a final image.
+    pub fn render(&self, view: &View, settings: &RenderSettings) -> Result<Image> {
+        let out = (view.width() as u64 * view.height() as u64).saturating_mul(16);
+        if out > settings.max_memory {
+            return Err(Error::TooLarge {
+                what: format!("the {}x{} image", view.width(), view.height()),
+                need: out,
+                limit: settings.max_memory,
+            });
+        }
+        let f = self.factorize(view)?;
+        let inter = self.intermediate(&f, settings)?;
+        Ok(warp(
+            &inter,
+            &f,
+            view.width(),
+            view.height(),
+            settings.background,
+        ))
+    }
+
+    /// Renders several views, reporting progress after each.
+    pub fn render_all(
+        &self,
+        views: &[View],
+        settings: &RenderSettings,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Vec<Image>> {
+        let total = views.len() as u64;
+        views
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let img = self.render(v, settings)?;
+                progress(Progress {
+                    stage: "render",
+                    done: i as u64 + 1,
+                    total,
+                });
+                Ok(img)
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,222 @@
+//! Transfer functions: piecewise-linear opacity and RGB colour over the scalar value.
+//!
+//! Control points are `(value, opacity)` and `(value, [r, g, b])`, sorted by value; outside
+//! the first and last point the end values hold. Presets are defined over the volume's value
+//! range (greyscale ramp, MR) or in Hounsfield units (CT bone).
+
+use crate::error::{Error, Result};
+
+/// A piecewise-linear opacity and colour transfer function.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TransferFunction {
+    opacity: Vec<(f64, f64)>,
+    color: Vec<(f64, [f64; 3])>,
+}
+
+/// Named transfer-function presets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    /// Opacity and grey level both ramp linearly from the minimum to the maximum value.
+    Grey,
+    /// CT bone in Hounsfield units: transparent below 150 HU, opaque ivory from 700 HU.
+    CtBone,
+    /// MR head: faint soft tissue, brighter and more opaque toward the top of the range.
+    Mr,
+}
+
+impl Preset {
+    /// Parses `grey` (or `gray`), `ct-bone` or `mr`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "grey" | "gray" => Ok(Preset::Grey),
+            "ct-bone" | "bone" => Ok(Preset::CtBone),
+            "mr" | "mri" => Ok(Preset::Mr),
+            _ => Err(Error::invalid(format!(
+                "unknown transfer-function preset '{s}' (grey, ct-bone, mr)"
+            ))),
+        }
+    }
+}
+
+impl TransferFunction {
+    /// Builds a transfer function from control points (each list sorted here by value).
+    /// Every value must be finite, opacities in [0, 1] and colours in [0, 1].
+    pub fn new(mut opacity: Vec<(f64, f64)>, mut color: Vec<(f64, [f64; 3])>) -> Result<Self> {
+        if opacity.is_empty() {
+            return Err(Error::invalid("opacity transfer function has no points"));
+        }
+        if color.is_empty() {
+            return Err(Error::invalid("colour transfer function has no points"));
+        }
+        for &(v, a) in &opacity {
+            if !v.is_finite() || !a.is_finite() || !(0.0..=1.0).contains(&a) {
+                return Err(Error::invalid(format!(
+                    "opacity point {v}:{a} must have a finite value and an opacity in [0, 1]"
+                )));
+            }
+        }
+        for &(v, c) in &color {
+            if !v.is_finite() || c.iter().any(|x| !x.is_finite() || !(0.0..=1.0).contains(x)) {
+                return Err(Error::invalid(format!(
+                    "colour point at {v} must have a finite value and components in [0, 1]"
+                )));
+            }
+        }
+        opacity.sort_by(|a, b| a.0.total_cmp(&b.0));
+        color.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Ok(TransferFunction { opacity, color })
+    }
+
+    /// A preset over the value range `[lo, hi]` of the volume.
+    pub fn preset(p: Preset, lo: f64, hi: f64) -> Self {
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        let at = |f: f64| lo + f * span;
+        let (opacity, color) = match p {
+            Preset::Grey => (
+                vec![(lo, 0.0), (at(1.0), 1.0)],
+                vec![(lo, [0.0; 3]), (at(1.0), [1.0; 3])],
+            ),
+            Preset::CtBone => (
+                vec![(150.0, 0.0), (400.0, 0.15), (700.0, 0.9), (3071.0, 1.0)],
+                vec![
+                    (150.0, [0.55, 0.25, 0.15]),
+                    (400.0, [0.9, 0.8, 0.65]),
+                    (3071.0, [1.0, 1.0, 0.95]),
+                ],
+            ),
+            Preset::Mr => (
+                vec![
+                    (lo, 0.0),
+                    (at(0.12), 0.0),
+                    (at(0.3), 0.04),
+                    (at(0.6), 0.25),
+                    (at(1.0), 0.6),
+                ],
+                vec![
+                    (lo, [0.0; 3]),
+                    (at(0.3), [0.75, 0.45, 0.35]),
+                    (at(0.6), [0.95, 0.85, 0.7]),
+                    (at(1.0), [1.0, 1.0, 1.0]),
+                ],
+            ),
+        };
+        TransferFunction { opacity, color }
+    }
+
+    /// Parses an opacity list `V:A,V:A,...`.
+    pub fn parse_opacity(s: &str) -> Result<Vec<(f64, f64)>> {
+        s.split(',')
+            .map(|p| {
+                let f: Vec<&str> = p.split(':').collect();
+                if f.len() != 2 {
+                    return Err(Error::invalid(format!(
+                        "opacity point '{p}' is not VALUE:OPACITY"
+                    )));
+                }
+                Ok((num(f[0], "opacity value")?, num(f[1], "opacity")?))
+            })
+            .collect()
+    }
+
+    /// Parses a colour list `V:R:G:B,...` (components in [0, 1]).
+    pub fn parse_color(s: &str) -> Result<Vec<(f64, [f64; 3])>> {
+        s.split(',')
+            .map(|p| {
+                let f: Vec<&str> = p.split(':').collect();
+                if f.len() != 4 {
+                    return Err(Error::invalid(format!(
+                        "colour point '{p}' is not VALUE:R:G:B"
+                    )));
+                }
+                Ok((
+                    num(f[0], "colour value")?,
+                    [num(f[1], "red")?, num(f[2], "green")?, num(f[3], "blue")?],
+                ))
+            })
+            .collect()
+    }
+
+    /// The opacity control points.
+    pub fn opacity_points(&self) -> &[(f64, f64)] {
+        &self.opacity
+    }
+    /// The colour control points.
+    pub fn color_points(&self) -> &[(f64, [f64; 3])] {
+        &self.color
+    }
+    /// Replaces the opacity points.
+    pub fn with_opacity(self, opacity: Vec<(f64, f64)>) -> Result<Self> {
+        TransferFunction::new(opacity, self.color)
+    }
+    /// Replaces the colour points.
+    pub fn with_color(self, color: Vec<(f64, [f64; 3])>) -> Result<Self> {
+        TransferFunction::new(self.opacity, color)
+    }
+
+    /// Opacity at value `v` (NaN gives 0).
+    pub fn opacity(&self, v: f64) -> f64 {
+        if v.is_nan() {
+            return 0.0;
+        }
+        lerp_points(&self.opacity, v, |a, b, t| a + (b - a) * t).clamp(0.0, 1.0)
+    }
+
+    /// Colour at value `v` (NaN gives black).
+    pub fn color(&self, v: f64) -> [f64; 3] {
+        if v.is_nan() {
+            return [0.0; 3];
+        }
+        lerp_points(&self.color, v, |a, b, t| {
+            [
+                a[0] + (b[0] - a[0]) * t,
+                a[1] + (b[1] - a[1]) * t,
+                a[2] + (b[2] - a[2]) * t,
+            ]
+        })
+    }
+}
+
+fn num(s: &str, what: &str) -> Result<f64> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| Error::invalid(format!("{what} '{s}' is not a number")))?;
+    if !v.is_finite() {
+        return Err(Error::invalid(format!("{what} '{s}' is not finite")));
+    }
+    Ok(v)
+}
+
+fn lerp_points<T: Copy>(pts: &[(f64, T)], v: f64, lerp: impl Fn(T, T, f64) -> T) -> T {
+    let first = pts[0];
+    if v <= first.0 {
+        return first.1;
+    }
+    for w in pts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if v <= b.0 {
+            let span = b.0 - a.0;
+            let t = if span > 0.0 { (v - a.0) / span } else { 1.0 };
+            return lerp(a.1, b.1, t);
+        }
+    }
+    pts[pts.len() - 1].1
+}
+
+/// Opacity corrected for a sample distance `ratio` times the unit distance:
+/// `1 − (1 − α)^ratio`, computed as `−expm1(ratio · ln_1p(−α))` so that it stays accurate for
+/// tiny opacities and exact at 0 and 1.
+pub fn correct_opacity(alpha: f64, ratio: f64) -> f64 {
+    let a = if alpha.is_nan() {
+        0.0
+    } else {
+        alpha.clamp(0.0, 1.0)
+    };
+    if a == 0.0 {
+        return 0.0;
+    }
+    if a == 1.0 {
+        return 1.0;
+    }
+    (-(ratio * (-a).ln_1p()).exp_m1()).clamp(0.0, 1.0)
+}

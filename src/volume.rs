@@ -1,0 +1,274 @@
+//! The scalar volume: dimensions, voxel spacing and samples (u8, u16, i16 or f32).
+//!
+//! Samples are stored x fastest, then y, then z. Loaders live in [`crate::loaders`].
+
+use crate::error::{Error, Result};
+
+/// The sample type of a volume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SampleType {
+    /// Unsigned 8-bit.
+    U8,
+    /// Unsigned 16-bit.
+    U16,
+    /// Signed 16-bit (CT in Hounsfield units, for example).
+    I16,
+    /// 32-bit IEEE float.
+    F32,
+}
+
+impl SampleType {
+    /// Bytes per sample.
+    pub fn size(self) -> usize {
+        match self {
+            SampleType::U8 => 1,
+            SampleType::U16 | SampleType::I16 => 2,
+            SampleType::F32 => 4,
+        }
+    }
+    /// Parses `u8`, `u16`, `i16` or `f32` (and a few common aliases).
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s.to_ascii_lowercase().as_str() {
+            "u8" | "uint8" | "uchar" => SampleType::U8,
+            "u16" | "uint16" | "ushort" => SampleType::U16,
+            "i16" | "int16" | "short" => SampleType::I16,
+            "f32" | "float" | "float32" => SampleType::F32,
+            _ => {
+                return Err(Error::invalid(format!(
+                    "unknown sample type '{s}' (expected u8, u16, i16 or f32)"
+                )))
+            }
+        })
+    }
+    /// The short name (`u8`, `u16`, `i16`, `f32`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SampleType::U8 => "u8",
+            SampleType::U16 => "u16",
+            SampleType::I16 => "i16",
+            SampleType::F32 => "f32",
+        }
+    }
+}
+
+/// The samples of a volume, in their stored type.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Samples {
+    /// Unsigned 8-bit samples.
+    U8(Vec<u8>),
+    /// Unsigned 16-bit samples.
+    U16(Vec<u16>),
+    /// Signed 16-bit samples.
+    I16(Vec<i16>),
+    /// Float samples.
+    F32(Vec<f32>),
+}
+
+impl Samples {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        match self {
+            Samples::U8(v) => v.len(),
+            Samples::U16(v) => v.len(),
+            Samples::I16(v) => v.len(),
+            Samples::F32(v) => v.len(),
+        }
+    }
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The sample type.
+    pub fn sample_type(&self) -> SampleType {
+        match self {
+            Samples::U8(_) => SampleType::U8,
+            Samples::U16(_) => SampleType::U16,
+            Samples::I16(_) => SampleType::I16,
+            Samples::F32(_) => SampleType::F32,
+        }
+    }
+    /// Sample `i` as f64.
+    #[inline]
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Samples::U8(v) => v[i] as f64,
+            Samples::U16(v) => v[i] as f64,
+            Samples::I16(v) => v[i] as f64,
+            Samples::F32(v) => v[i] as f64,
+        }
+    }
+}
+
+/// A 3D scalar volume.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Volume {
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    samples: Samples,
+}
+
+/// The range and a coarse histogram of a volume's finite values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stats {
+    /// Smallest finite value (0 if there is none).
+    pub min: f64,
+    /// Largest finite value (0 if there is none).
+    pub max: f64,
+    /// Count of NaN or infinite samples.
+    pub non_finite: usize,
+    /// Counts over `bins` equal bins of [min, max].
+    pub histogram: Vec<u64>,
+}
+
+impl Volume {
+    /// Builds a volume, checking that the sample count matches the dimensions and that the
+    /// dimensions and spacing make sense.
+    pub fn new(dims: [usize; 3], spacing: [f64; 3], samples: Samples) -> Result<Self> {
+        if dims.contains(&0) {
+            return Err(Error::invalid(format!(
+                "volume dimensions must be positive, got {}x{}x{}",
+                dims[0], dims[1], dims[2]
+            )));
+        }
+        let n = voxel_count(dims)?;
+        if n != samples.len() {
+            return Err(Error::invalid(format!(
+                "{}x{}x{} volume needs {n} samples, got {}",
+                dims[0],
+                dims[1],
+                dims[2],
+                samples.len()
+            )));
+        }
+        check_spacing(spacing)?;
+        Ok(Volume {
+            dims,
+            spacing,
+            samples,
+        })
+    }
+    /// Dimensions (x, y, z) in voxels.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    /// Voxel spacing (x, y, z) in physical units.
+    pub fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+    /// Replaces the voxel spacing (for `--spacing`).
+    pub fn set_spacing(&mut self, spacing: [f64; 3]) -> Result<()> {
+        check_spacing(spacing)?;
+        self.spacing = spacing;
+        Ok(())
+    }
+    /// The samples.
+    pub fn samples(&self) -> &Samples {
+        &self.samples
+    }
+    /// Mutable access to the samples (their count cannot change).
+    pub fn samples_mut(&mut self) -> &mut Samples {
+        &mut self.samples
+    }
+    /// The sample type.
+    pub fn sample_type(&self) -> SampleType {
+        self.samples.sample_type()
+    }
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+    /// Always false: a volume has at least one voxel.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+    /// Linear index of voxel (x, y, z).
+    #[inline]
+    pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        x + self.dims[0] * (y + self.dims[1] * z)
+    }
+    /// Value of voxel (x, y, z) as f64.
+    #[inline]
+    pub fn value(&self, x: usize, y: usize, z: usize) -> f64 {
+        self.samples.get(self.index(x, y, z))
+    }
+    /// Range and histogram of the finite values, over `bins` bins.
+    pub fn stats(&self, bins: usize) -> Stats {
+        let (mut min, mut max, mut nf) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
+        for i in 0..self.len() {
+            let v = self.samples.get(i);
+            if v.is_finite() {
+                min = min.min(v);
+                max = max.max(v);
+            } else {
+                nf += 1;
+            }
+        }
+        if min > max {
+            min = 0.0;
+            max = 0.0;
+        }
+        let bins = bins.max(1);
+        let mut histogram = vec![0u64; bins];
+        let width = max - min;
+        for i in 0..self.len() {
+            let v = self.samples.get(i);
+            if v.is_finite() {
+                let b = if width > 0.0 {
+                    (((v - min) / width) * bins as f64) as usize
+                } else {
+                    0
+                };
+                histogram[b.min(bins - 1)] += 1;
+            }
+        }
+        Stats {
+            min,
+            max,
+            non_finite: nf,
+            histogram,
+        }
+    }
+    /// Count of non-finite samples and the coordinates of the first one.
+    pub fn non_finite(&self) -> (usize, Option<[usize; 3]>) {
+        let Samples::F32(v) = &self.samples else {
+            return (0, None);
+        };
+        let mut count = 0;
+        let mut first = None;
+        for (i, s) in v.iter().enumerate() {
+            if !s.is_finite() {
+                count += 1;
+                if first.is_none() {
+                    let x = i % self.dims[0];
+                    let y = (i / self.dims[0]) % self.dims[1];
+                    let z = i / (self.dims[0] * self.dims[1]);
+                    first = Some([x, y, z]);
+                }
+            }
+        }
+        (count, first)
+    }
+}
+
+/// Product of the dimensions, or an error if it overflows.
+pub fn voxel_count(dims: [usize; 3]) -> Result<usize> {
+    dims[0]
+        .checked_mul(dims[1])
+        .and_then(|n| n.checked_mul(dims[2]))
+        .ok_or_else(|| {
+            Error::invalid(format!(
+                "volume dimensions {}x{}x{} overflow the voxel count",
+                dims[0], dims[1], dims[2]
+            ))
+        })
+}
+
+fn check_spacing(spacing: [f64; 3]) -> Result<()> {
+    if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+        return Err(Error::invalid(format!(
+            "voxel spacing must be positive and finite, got {},{},{}",
+            spacing[0], spacing[1], spacing[2]
+        )));
+    }
+    Ok(())
+}

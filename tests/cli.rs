@@ -1,0 +1,226 @@
+//! The command line: the demo, each input format, outputs, and exit codes for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_shearwarp"))
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shearwarp-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(dir: &Path, args: &[&str]) -> Output {
+    bin().current_dir(dir).args(args).output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn render_without_a_volume_writes_the_demo() {
+    let d = tmpdir("demo");
+    let o = run(&d, &["render"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::open(d.join("render.png")).unwrap().to_rgba8();
+    assert_eq!(img.dimensions(), (256, 256));
+    // The head covers a good part of the image and the corners are background.
+    let lit = img.pixels().filter(|p| p[0] > 40).count();
+    assert!(lit > 256 * 256 / 10, "only {lit} lit pixels");
+    assert_eq!(img.get_pixel(0, 0).0, [0, 0, 0, 255]);
+}
+
+#[test]
+fn renders_raw_nrrd_and_den_inputs_to_png_and_exr() {
+    let d = tmpdir("formats");
+    let o = run(
+        &d,
+        &[
+            "phantom",
+            "sphere",
+            "--size",
+            "24",
+            "-o",
+            "s.nrrd",
+            "--compress",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(
+        &d,
+        &["phantom", "marschner-lobb", "--size", "20", "-o", "ml.raw"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(
+        &d,
+        &["phantom", "shepp-logan", "--size", "20", "-o", "sl.den"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(
+        &d,
+        &[
+            "render", "s.nrrd", "--size", "40,30", "-o", "s.png", "--bits", "16",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::open(d.join("s.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (40, 30));
+    assert!(matches!(img, image::DynamicImage::ImageRgba16(_)));
+    let o = run(
+        &d,
+        &[
+            "render", "ml.raw", "--dims", "20,20,20", "--type", "u8", "--rotate", "x:-30", "-o",
+            "ml.exr", "--mode", "mip",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let exr = exr::prelude::read_first_rgba_layer_from_file(
+        d.join("ml.exr"),
+        |res, _| vec![[0f32; 4]; res.width() * res.height()],
+        |buf, p, (r, g, b, a): (f32, f32, f32, f32)| buf[p.y() * 256 + p.x()] = [r, g, b, a],
+    )
+    .unwrap();
+    assert!(exr
+        .layer_data
+        .channel_data
+        .pixels
+        .iter()
+        .any(|p| p[0] > 0.1));
+    let o = run(
+        &d,
+        &[
+            "render",
+            "sl.den",
+            "--frames",
+            "3",
+            "--step-deg",
+            "10",
+            "-o",
+            "t.png",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for i in 0..3 {
+        assert!(d.join(format!("t_{i:04}.png")).exists());
+    }
+    let o = run(&d, &["info", "s.nrrd"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("24 x 24 x 24") && out.contains("u8"), "{out}");
+}
+
+#[test]
+fn timing_prints_one_line_of_medians() {
+    let d = tmpdir("timing");
+    let o = run(&d, &["render", "--frames", "4", "--timing", "--size", "64"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = out.lines().find(|l| l.starts_with("ms_per_frame")).unwrap();
+    let f: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!((f[1], f[3], f[5]), ("median", "min", "max"));
+    let (med, min, max): (f64, f64, f64) = (
+        f[2].parse().unwrap(),
+        f[4].parse().unwrap(),
+        f[6].parse().unwrap(),
+    );
+    assert!(min <= med && med <= max);
+    assert!(out.contains("classify_ms"));
+}
+
+#[test]
+fn nonsense_options_exit_2_and_write_nothing() {
+    let d = tmpdir("usage");
+    let cases: &[&[&str]] = &[
+        &["render", "--size", "0"],
+        &["render", "--size", "10,x"],
+        &["render", "--zoom", "-1"],
+        &["render", "--zoom", "nan"],
+        &["render", "--rotate", "y:nan"],
+        &["render", "--rotate", "w:10"],
+        &["render", "--max-opacity", "1.5"],
+        &["render", "--mode", "sideways"],
+        &["render", "--bits", "12"],
+        &["render", "--frames", "0"],
+        &["render", "--background", "2,0,0"],
+        &["render", "--opacity", "0:0,10:3"],
+        &["render", "-o", "out.jpg"],
+        &["render", "--bogus"],
+        &["phantom", "teapot", "-o", "x.nrrd"],
+    ];
+    for args in cases {
+        let o = run(&d, args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(!stderr(&o).is_empty());
+        assert!(!stderr(&o).contains("panicked"), "{args:?}");
+    }
+    assert!(files(&d).is_empty(), "left behind: {:?}", files(&d));
+}
+
+#[test]
+fn bad_data_exits_1_and_writes_nothing() {
+    let d = tmpdir("data");
+    std::fs::write(d.join("short.raw"), vec![0u8; 999]).unwrap();
+    std::fs::write(
+        d.join("bad.nrrd"),
+        b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 9 9 9\nencoding: raw\n\nabc",
+    )
+    .unwrap();
+    let o = run(
+        &d,
+        &[
+            "render",
+            "short.raw",
+            "--dims",
+            "10,10,10",
+            "--type",
+            "u8",
+            "-o",
+            "a.png",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 bytes too short"), "{}", stderr(&o));
+    let o = run(&d, &["render", "bad.nrrd", "-o", "b.png"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("truncated"), "{}", stderr(&o));
+    let o = run(&d, &["render", "missing.nrrd", "-o", "c.png"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("missing.nrrd"));
+    assert_eq!(files(&d), vec!["bad.nrrd", "short.raw"]);
+}
+
+#[test]
+fn output_path_equal_to_input_is_refused() {
+    let d = tmpdir("same");
+    std::fs::write(d.join("v.png"), vec![0u8; 8]).unwrap();
+    let o = run(
+        &d,
+        &[
+            "render", "v.png", "--dims", "2,2,2", "--type", "u8", "-o", "v.png",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(std::fs::read(d.join("v.png")).unwrap(), vec![0u8; 8]);
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for sub in ["render", "info", "phantom"] {
+        let o = bin().args([sub, "--help"]).output().unwrap();
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
+    }
+}

@@ -1,0 +1,285 @@
+//! Rendering against analytic answers: constant slabs, MIP, averages, and rotations.
+
+mod common;
+use common::volume_u8;
+use shearwarp::composite::project_values;
+use shearwarp::transfer::correct_opacity;
+use shearwarp::{
+    Axis, Interp, Mode, NanPolicy, RenderSettings, Renderer, TransferFunction, View, Volume,
+};
+
+fn grey_tf() -> TransferFunction {
+    TransferFunction::new(
+        vec![(0.0, 0.0), (255.0, 1.0)],
+        vec![(0.0, [0.0; 3]), (255.0, [1.0; 3])],
+    )
+    .unwrap()
+}
+
+fn transparent_bg() -> RenderSettings {
+    RenderSettings {
+        background: [0.0; 4],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn constant_slab_opacity_is_one_minus_transmittance_to_the_n() {
+    for (spacing, interp) in [
+        ([1.0, 1.0, 1.0], Interp::Bilinear),
+        ([1.0, 1.0, 2.5], Interp::Bilinear),
+        ([1.0, 1.0, 1.0], Interp::Nearest),
+    ] {
+        let n = 12;
+        let mut vol = volume_u8([20, 20, n], |_, _, _| 40);
+        vol.set_spacing(spacing).unwrap();
+        let tf = grey_tf();
+        let alpha = tf.opacity(40.0);
+        let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        let view = View::builder().size(37, 37).zoom(0.5).build().unwrap();
+        let settings = RenderSettings {
+            interp,
+            ..transparent_bg()
+        };
+        let img = r.render(&view, &settings).unwrap();
+        let corrected = correct_opacity(alpha, spacing[2] / spacing[0]);
+        let want = 1.0 - (1.0 - corrected).powi(n as i32);
+        // Pixels whose centres project at least 1.5 voxels inside the slab's footprint.
+        let f = r.factorize(&view).unwrap();
+        let lo = f.view_matrix * glam::DVec4::new(1.5, 1.5, 0.0, 1.0);
+        let hi = f.view_matrix * glam::DVec4::new(17.5, 17.5, 0.0, 1.0);
+        let mut checked = 0;
+        for y in lo.y.ceil() as usize..=hi.y.floor() as usize {
+            for x in lo.x.ceil() as usize..=hi.x.floor() as usize {
+                let a = img.get(x, y)[3] as f64;
+                assert!(
+                    (a - want).abs() < 1e-5,
+                    "pixel ({x},{y}) opacity {a}, want {want}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 64, "only {checked} pixels checked");
+        // Outside the footprint: nothing.
+        assert_eq!(img.get(0, 0), [0.0; 4]);
+    }
+}
+
+#[test]
+fn early_termination_stops_at_the_threshold() {
+    let vol = volume_u8([16, 16, 40], |_, _, _| 128);
+    let tf = grey_tf();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let view = View::builder().size(16, 16).build().unwrap();
+    let full = r.render(&view, &transparent_bg()).unwrap();
+    let early = r
+        .render(
+            &view,
+            &RenderSettings {
+                max_opacity: 0.9,
+                ..transparent_bg()
+            },
+        )
+        .unwrap();
+    let (af, ae) = (full.get(8, 8)[3], early.get(8, 8)[3]);
+    let a1 = 128.0f32 / 255.0;
+    // The ray stops at the first sample that reaches 0.9: one sample past it at most.
+    assert!(
+        ae >= 0.9 && ae < 1.0 - (1.0 - 0.9) * (1.0 - a1) + 1e-6,
+        "{ae}"
+    );
+    assert!(af > ae);
+}
+
+#[test]
+fn mip_of_one_bright_voxel_lands_on_its_pixel() {
+    // 32³ volume, 32² image, zoom 1: voxel (i, j) projects exactly onto pixel (i, j).
+    let (bx, by, bz) = (9, 21, 13);
+    let vol = volume_u8(
+        [32; 3],
+        |x, y, z| if (x, y, z) == (bx, by, bz) { 200 } else { 0 },
+    );
+    let r = Renderer::new(&vol, &grey_tf(), NanPolicy::Error).unwrap();
+    let view = View::builder().size(32, 32).build().unwrap();
+    let f = r.factorize(&view).unwrap();
+    assert!(f.warp_is_identity());
+    let vals = project_values(r.classified(), &f, Mode::Mip, Interp::Bilinear);
+    for y in 0..32 {
+        for x in 0..32 {
+            let v = vals.data[y * vals.width + x][0];
+            let want = if (x, y) == (bx, by) { 200.0 } else { 0.0 };
+            assert_eq!(v, want, "pixel ({x},{y})");
+        }
+    }
+    let img = r
+        .render(
+            &view,
+            &RenderSettings {
+                mode: Mode::Mip,
+                ..transparent_bg()
+            },
+        )
+        .unwrap();
+    let p = img.get(bx, by);
+    assert!((p[0] - 200.0 / 255.0).abs() < 1e-6 && p[3] == 1.0, "{p:?}");
+    // Rotated: the brightest pixel is the one nearest the voxel's projection.
+    let view = View::builder()
+        .rotate(Axis::Y, 33.0)
+        .rotate(Axis::X, -20.0)
+        .size(64, 64)
+        .build()
+        .unwrap();
+    let img = r
+        .render(
+            &view,
+            &RenderSettings {
+                mode: Mode::Mip,
+                ..transparent_bg()
+            },
+        )
+        .unwrap();
+    let f = r.factorize(&view).unwrap();
+    let c = f.view_matrix * glam::DVec4::new(bx as f64, by as f64, bz as f64, 1.0);
+    let (mut best, mut at) = (-1.0, (0, 0));
+    for y in 0..64 {
+        for x in 0..64 {
+            if img.get(x, y)[0] > best {
+                best = img.get(x, y)[0];
+                at = (x, y);
+            }
+        }
+    }
+    assert!(
+        (at.0 as f64 - c.x).abs() <= 1.0 && (at.1 as f64 - c.y).abs() <= 1.0,
+        "brightest at {at:?}, voxel projects to ({}, {})",
+        c.x,
+        c.y
+    );
+}
+
+#[test]
+fn average_of_a_ramp_along_the_view_axis_is_its_mean() {
+    let vol = volume_u8([24, 24, 20], |_, _, z| (z * 10) as u8);
+    let r = Renderer::new(&vol, &grey_tf(), NanPolicy::Error).unwrap();
+    let view = View::builder().size(24, 24).build().unwrap();
+    let f = r.factorize(&view).unwrap();
+    for interp in [Interp::Bilinear, Interp::Nearest] {
+        let vals = project_values(r.classified(), &f, Mode::Average, interp);
+        let mean = 10.0 * 19.0 / 2.0;
+        for y in 0..24 {
+            for x in 0..24 {
+                let v = vals.data[y * vals.width + x][0];
+                assert!((v - mean).abs() < 1e-4, "({x},{y}) = {v}, want {mean}");
+            }
+        }
+        // MinIP and MIP give the ramp's ends.
+        let lo = project_values(r.classified(), &f, Mode::Minip, interp);
+        let hi = project_values(r.classified(), &f, Mode::Mip, interp);
+        assert_eq!(lo.data[5 * lo.width + 5][0], 0.0);
+        assert_eq!(hi.data[5 * hi.width + 5][0], 190.0);
+    }
+}
+
+fn blob(n: usize) -> Volume {
+    // An asymmetric object so that rotations and mirrors show.
+    volume_u8([n; 3], |x, y, z| {
+        let (fx, fy, fz) = (
+            x as f64 / n as f64,
+            y as f64 / n as f64,
+            z as f64 / n as f64,
+        );
+        let v = 60.0 + 120.0 * fx * fx + 70.0 * fy * (1.0 - fz) + 40.0 * (fx * fz * 12.0).sin();
+        if (fx - 0.3).powi(2) + (fy - 0.6).powi(2) + (fz - 0.5).powi(2) < 0.12 {
+            v.clamp(0.0, 255.0) as u8
+        } else {
+            0
+        }
+    })
+}
+
+#[test]
+fn rotating_the_view_90_degrees_about_its_axis_rotates_the_image() {
+    let n = 24;
+    let r = Renderer::new(&blob(n), &grey_tf(), NanPolicy::Error).unwrap();
+    let base = View::builder().size(n, n).build().unwrap();
+    let s = transparent_bg();
+    let a = r.render(&base, &s).unwrap();
+    let b = r.render(&base.rotated(Axis::Z, 90.0), &s).unwrap();
+    // Object (x, y) -> (−y, x): pixel (px, py) moves to (n−1−py, px).
+    let mut nonzero = 0;
+    for py in 0..n {
+        for px in 0..n {
+            let (p, q) = (a.get(px, py), b.get(n - 1 - py, px));
+            for c in 0..4 {
+                assert!((p[c] - q[c]).abs() < 1e-5, "({px},{py}) {p:?} vs {q:?}");
+            }
+            nonzero += (p[3] > 0.01) as usize;
+        }
+    }
+    assert!(nonzero > 50);
+}
+
+#[test]
+fn rotating_the_data_and_the_view_back_gives_the_same_image() {
+    // V'(x', y', z') = V(n−1−z', y', x') is V rotated −90° about y; viewing it through
+    // Ry(−90°) must match V through the identity, although it composites along x instead of z.
+    let n = 20;
+    let v = blob(n);
+    let w = volume_u8([n; 3], |x, y, z| match v.samples() {
+        shearwarp::Samples::U8(s) => s[v.index(n - 1 - z, y, x)],
+        _ => unreachable!(),
+    });
+    let tf = grey_tf();
+    let s = transparent_bg();
+    for interp in [Interp::Bilinear, Interp::Nearest] {
+        let s = RenderSettings { interp, ..s };
+        let a = Renderer::new(&v, &tf, NanPolicy::Error)
+            .unwrap()
+            .render(&View::builder().size(n, n).build().unwrap(), &s)
+            .unwrap();
+        let rw = Renderer::new(&w, &tf, NanPolicy::Error).unwrap();
+        let view = View::builder()
+            .rotate(Axis::Y, -90.0)
+            .size(n, n)
+            .build()
+            .unwrap();
+        assert_eq!(rw.factorize(&view).unwrap().axis, 0);
+        let b = rw.render(&view, &s).unwrap();
+        for (i, (p, q)) in a.data.iter().zip(&b.data).enumerate() {
+            for c in 0..4 {
+                assert!((p[c] - q[c]).abs() < 1e-5, "pixel {i}: {p:?} vs {q:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn every_pixel_is_finite_and_in_range_for_many_views() {
+    let r = Renderer::new(&blob(17), &grey_tf(), NanPolicy::Error).unwrap();
+    let mut rng = common::Rng(99);
+    for mode in [Mode::Composite, Mode::Mip, Mode::Minip, Mode::Average] {
+        for _ in 0..20 {
+            let view = View::builder()
+                .rotate(Axis::Y, rng.range(-180.0, 180.0))
+                .rotate(Axis::X, rng.range(-180.0, 180.0))
+                .size(rng.usize(1, 50), rng.usize(1, 50))
+                .zoom(rng.range(0.2, 4.0))
+                .build()
+                .unwrap();
+            let img = r
+                .render(
+                    &view,
+                    &RenderSettings {
+                        mode,
+                        ..Default::default()
+                    },
+                )
+                .unwrap();
+            for p in &img.data {
+                assert!(p
+                    .iter()
+                    .all(|c| c.is_finite() && (-1e-6..=1.0 + 1e-6).contains(c)));
+            }
+        }
+    }
+}

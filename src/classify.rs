@@ -1,19 +1,27 @@
-//! Classification: each voxel becomes an index into a table of classes, and each class has a
-//! colour and opacity from the transfer function.
+//! Classification: each voxel becomes a class index, and each class has a colour and an
+//! opacity from the transfer function; with shading, each voxel also gets a normal index.
 //!
-//! Integer volumes whose value range has at most 65 535 distinct values classify exactly
-//! (one class per value); wider integer ranges and float volumes are quantised into 65 535
-//! equal bins over their finite range. One more class, [`ClassifiedVolume::EMPTY`]'s index,
-//! is the transparent padding around every slice (and NaN voxels under
-//! [`NanPolicy::Transparent`]).
+//! Class 0 is always the empty (transparent) class: the padding around every slice, voxels at
+//! or under the minimum opacity, and NaN voxels under [`NanPolicy::Transparent`].
+//!
+//! - **Scalar classes** (used by MIP, MinIP and average, and by 1D transfer functions):
+//!   integer volumes whose value range has at most 65 535 distinct values get one class per
+//!   value (exact); wider ranges and float volumes are quantised into 65 535 equal bins over
+//!   their finite range.
+//! - **Composite classes** with a gradient-opacity ramp (2D classification): the opacity
+//!   `tf(v) · ramp(|∇f|)` is quantised to 8 bits, as VolPack does, and the colour to 256 levels
+//!   over the value range; a class is one (colour level, opacity) pair.
 //!
 //! Per view, [`ClassifiedVolume::view_table`] turns the classes into premultiplied RGBA with
-//! the opacity corrected for that view's sample distance; the compositor and the ray caster
+//! the opacity corrected for that view's sample distance. The compositor and the ray caster
 //! both sample that table, so they share classification exactly.
 
 use std::sync::OnceLock;
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
+use crate::shading::{gradient_at, gradient_scale, normal_index};
 use crate::transfer::{correct_opacity, TransferFunction};
 use crate::volume::{Samples, Volume};
 
@@ -39,6 +47,24 @@ impl NanPolicy {
             _ => Err(Error::invalid(format!(
                 "unknown NaN policy '{s}' (error, transparent, zero)"
             ))),
+        }
+    }
+}
+
+/// Options for classification.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ClassifyOptions {
+    /// Handling of non-finite float voxels.
+    pub nan: NanPolicy,
+    /// Compute a normal per voxel, so that views can be shaded.
+    pub shading: bool,
+}
+
+impl From<NanPolicy> for ClassifyOptions {
+    fn from(nan: NanPolicy) -> Self {
+        ClassifyOptions {
+            nan,
+            shading: false,
         }
     }
 }
@@ -70,24 +96,37 @@ impl Mode {
             ))),
         }
     }
+    /// True for the modes that project the scalar value (no opacity, no shading).
+    pub fn is_intensity(self) -> bool {
+        self != Mode::Composite
+    }
 }
 
 /// A volume classified against a transfer function.
 pub struct ClassifiedVolume {
     dims: [usize; 3],
     spacing: [f64; 3],
-    classes: Vec<u16>,
-    /// Scalar value of each class (the empty class last, with value `lo`).
+    scalar: Vec<u16>,
+    /// Scalar value of each scalar class (class 0, empty, has the value `lo`).
     values: Vec<f64>,
-    /// Straight (non-premultiplied) RGB and uncorrected opacity per class.
-    rgba: Vec<[f64; 4]>,
     lo: f64,
     hi: f64,
+    /// Composite classes when they differ from the scalar ones (2D classification).
+    composite: Option<Vec<u16>>,
+    /// Uncorrected opacity and straight colour per composite class.
+    alpha: Vec<f64>,
+    rgb: Vec<[f64; 3]>,
+    /// Composite classes present in the volume with non-zero opacity.
+    used: Vec<u16>,
+    /// The largest composite class index present.
+    max_class: u16,
+    normals: Option<Vec<u16>>,
     tf: TransferFunction,
     axes: [OnceLock<AxisVolume>; 3],
+    scalar_axes: [OnceLock<AxisVolume>; 3],
 }
 
-/// The class indices of a volume permuted so that axis `k` is the slice axis, with a one-voxel
+/// Class (and normal) indices permuted so that axis `k` is the slice axis, with a one-voxel
 /// empty border around each slice (so a bilinear footprint never leaves the array).
 pub struct AxisVolume {
     /// Slice dimensions (n_i, n_j) and slice count n_k.
@@ -96,22 +135,39 @@ pub struct AxisVolume {
     pub row: usize,
     /// Padded slice size, (n_i + 2)(n_j + 2).
     pub slice: usize,
-    /// Indices, i fastest; voxel (i, j, k) is at `k·slice + (j+1)·row + (i+1)`.
-    pub data: Vec<u16>,
+    /// Class indices; voxel (i, j, k) is at `k·slice + (j+1)·row + (i+1)`.
+    pub class: Vec<u16>,
+    /// Normal indices at the same places (empty without shading).
+    pub normal: Vec<u16>,
 }
 
-/// Per-view lookup tables: premultiplied, opacity-corrected RGBA for compositing, and
-/// `[value, 1, 0, 0]` for the intensity modes (`[0; 4]` for the empty class).
+/// Per-view lookup table over classes: premultiplied, opacity-corrected RGBA for compositing,
+/// or `[value, 1, 0, 0]` for the intensity modes; class 0 is `[0; 4]`.
 pub struct ViewTable {
     /// One entry per class.
     pub entries: Vec<[f32; 4]>,
 }
 
 const MAX_CLASSES: usize = 65_535;
+/// Colour levels of 2D composite classes.
+const COLOR_LEVELS: usize = 256;
+/// Opacity levels of 2D composite classes (8 bits, 0 = empty).
+const ALPHA_LEVELS: usize = 255;
 
 impl ClassifiedVolume {
-    /// Classifies `vol` with `tf`. Non-finite samples are handled by `nan`.
-    pub fn new(vol: &Volume, tf: &TransferFunction, nan: NanPolicy) -> Result<Self> {
+    /// Classifies `vol` with `tf`.
+    pub fn new(vol: &Volume, tf: &TransferFunction, opts: ClassifyOptions) -> Result<Self> {
+        Self::with_progress(vol, tf, opts, &|_| {})
+    }
+
+    /// Classifies `vol` with `tf`, reporting the fraction of slices done.
+    pub fn with_progress(
+        vol: &Volume,
+        tf: &TransferFunction,
+        opts: ClassifyOptions,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<Self> {
+        let nan = opts.nan;
         let (count, first) = vol.non_finite();
         if count > 0 && nan == NanPolicy::Error {
             return Err(Error::NonFinite {
@@ -136,17 +192,8 @@ impl ClassifiedVolume {
         } else {
             1.0
         };
-        let empty = k as u16;
-        let mut values: Vec<f64> = (0..k).map(|c| lo + c as f64 * step).collect();
-        values.push(lo);
-        let mut rgba: Vec<[f64; 4]> = values[..k]
-            .iter()
-            .map(|&v| {
-                let c = tf.color(v);
-                [c[0], c[1], c[2], tf.opacity(v)]
-            })
-            .collect();
-        rgba.push([0.0; 4]);
+        let mut values = vec![lo];
+        values.extend((0..k).map(|c| lo + c as f64 * step));
         let scale = if hi > lo {
             (k - 1) as f64 / (hi - lo)
         } else {
@@ -154,37 +201,192 @@ impl ClassifiedVolume {
         };
         let quant = |v: f64| -> u16 {
             if v.is_finite() {
-                (((v - lo) * scale).round() as usize).min(k - 1) as u16
+                1 + (((v - lo) * scale).round() as usize).min(k - 1) as u16
             } else if nan == NanPolicy::Zero {
-                (((0.0 - lo) * scale).round() as usize).min(k - 1) as u16
+                1 + (((0.0 - lo) * scale).round() as usize).min(k - 1) as u16
             } else {
-                empty
+                0
             }
         };
-        let classes: Vec<u16> = match vol.samples() {
-            Samples::U8(v) if k == 256 && lo == 0.0 => v.iter().map(|&x| x as u16).collect(),
-            Samples::U8(v) => v.iter().map(|&x| quant(x as f64)).collect(),
-            Samples::U16(v) => v.iter().map(|&x| quant(x as f64)).collect(),
-            Samples::I16(v) => v.iter().map(|&x| quant(x as f64)).collect(),
-            Samples::F32(v) => v.iter().map(|&x| quant(x as f64)).collect(),
+        let samples = vol.samples();
+        let dims = vol.dims();
+        let n = vol.len();
+        let slice = dims[0] * dims[1];
+        let scalar: Vec<u16> = match samples {
+            Samples::U8(v) if k == 256 && lo == 0.0 => {
+                v.par_iter().map(|&x| x as u16 + 1).collect()
+            }
+            Samples::U8(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+            Samples::U16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+            Samples::I16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+            Samples::F32(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
         };
+        let scalar_alpha = |c: u16| -> f64 {
+            if c == 0 {
+                0.0
+            } else {
+                tf.opacity(values[c as usize])
+            }
+        };
+        // Finite sample values for gradients (non-finite as 0, or as `lo` when transparent).
+        let sub = if nan == NanPolicy::Zero {
+            0.0
+        } else {
+            lo as f32
+        };
+        let value = |i: usize| -> f32 {
+            let v = samples.get(i) as f32;
+            if v.is_finite() {
+                v
+            } else {
+                sub
+            }
+        };
+        let gscale = gradient_scale(vol.spacing());
+        let two_d = tf.gradient_points().is_some();
+        let need_grad = two_d || opts.shading;
+        let min = tf.min_opacity();
+        // Per voxel: (composite class if 2D, normal index if shading).
+        let mut composite = if two_d { vec![0u16; n] } else { Vec::new() };
+        let mut normals = if opts.shading {
+            vec![0u16; n]
+        } else {
+            Vec::new()
+        };
+        let alpha_lut: Vec<f64> = (0..values.len() as u16).map(scalar_alpha).collect();
+        let color_level = |c: u16| -> usize {
+            if c == 0 {
+                0
+            } else if k <= COLOR_LEVELS {
+                c as usize - 1
+            } else {
+                (c as usize - 1) * COLOR_LEVELS / k
+            }
+        };
+        if need_grad {
+            let done = std::sync::atomic::AtomicUsize::new(0);
+            let work = |z: usize, comp: &mut [u16], norm: &mut [u16]| {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let i = x + dims[0] * y;
+                        let idx = z * slice + i;
+                        let sc = scalar[idx];
+                        let base = alpha_lut[sc as usize];
+                        if !two_d && (base <= min || sc == 0) {
+                            continue; // empty: no normal needed
+                        }
+                        let g = gradient_at(dims, gscale, &value, x, y, z);
+                        if two_d {
+                            let mag = ((g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64).sqrt();
+                            let a = base * tf.gradient_factor(mag);
+                            comp[i] = if a <= min || sc == 0 {
+                                0
+                            } else {
+                                let aq = ((a * ALPHA_LEVELS as f64).round() as usize)
+                                    .clamp(1, ALPHA_LEVELS);
+                                (1 + color_level(sc) * ALPHA_LEVELS + aq - 1) as u16
+                            };
+                            if comp[i] == 0 {
+                                continue;
+                            }
+                        }
+                        if !norm.is_empty() {
+                            norm[i] = normal_index(g);
+                        }
+                    }
+                }
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress(d as f64 / dims[2] as f64);
+            };
+            match (two_d, opts.shading) {
+                (true, true) => composite
+                    .par_chunks_mut(slice)
+                    .zip(normals.par_chunks_mut(slice))
+                    .enumerate()
+                    .for_each(|(z, (c, m))| work(z, c, m)),
+                (true, false) => composite
+                    .par_chunks_mut(slice)
+                    .enumerate()
+                    .for_each(|(z, c)| work(z, c, &mut [])),
+                (false, _) => normals
+                    .par_chunks_mut(slice)
+                    .enumerate()
+                    .for_each(|(z, m)| work(z, &mut [], m)),
+            }
+        }
+        // Per-class opacity and colour of the composite classes.
+        let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = if two_d {
+            let levels = COLOR_LEVELS.min(k);
+            let mut alpha = vec![0.0];
+            let mut rgb = vec![[0.0; 3]];
+            for cl in 0..levels {
+                let v = if k <= COLOR_LEVELS {
+                    values[cl + 1]
+                } else {
+                    lo + (cl as f64 + 0.5) / COLOR_LEVELS as f64 * (hi - lo)
+                };
+                let c = tf.color(v);
+                for aq in 1..=ALPHA_LEVELS {
+                    alpha.push(aq as f64 / ALPHA_LEVELS as f64);
+                    rgb.push(c);
+                }
+            }
+            (alpha, rgb)
+        } else {
+            let alpha = alpha_lut
+                .iter()
+                .map(|&a| if a <= min { 0.0 } else { a })
+                .collect();
+            let rgb = values
+                .iter()
+                .enumerate()
+                .map(|(c, &v)| if c == 0 { [0.0; 3] } else { tf.color(v) })
+                .collect();
+            (alpha, rgb)
+        };
+        let classes = if two_d { &composite } else { &scalar };
+        let present = classes
+            .par_chunks(1 << 16)
+            .fold(
+                || vec![false; alpha.len()],
+                |mut seen, chunk| {
+                    for &c in chunk {
+                        seen[c as usize] = true;
+                    }
+                    seen
+                },
+            )
+            .reduce(
+                || vec![false; alpha.len()],
+                |mut a, b| {
+                    a.iter_mut().zip(b).for_each(|(x, y)| *x |= y);
+                    a
+                },
+            );
+        let max_class = (0..alpha.len()).rev().find(|&c| present[c]).unwrap_or(0) as u16;
+        let used = (1..alpha.len())
+            .filter(|&c| present[c] && alpha[c] > 0.0)
+            .map(|c| c as u16)
+            .collect();
         Ok(ClassifiedVolume {
-            dims: vol.dims(),
+            dims,
             spacing: vol.spacing(),
-            classes,
+            scalar,
             values,
-            rgba,
             lo,
             hi,
+            composite: if two_d { Some(composite) } else { None },
+            alpha,
+            rgb,
+            used,
+            max_class,
+            normals: if opts.shading { Some(normals) } else { None },
             tf: tf.clone(),
             axes: Default::default(),
+            scalar_axes: Default::default(),
         })
     }
 
-    /// The index of the empty (transparent) class.
-    pub fn empty_class(&self) -> u16 {
-        (self.values.len() - 1) as u16
-    }
     /// Volume dimensions (x, y, z).
     pub fn dims(&self) -> [usize; 3] {
         self.dims
@@ -193,7 +395,7 @@ impl ClassifiedVolume {
     pub fn spacing(&self) -> [f64; 3] {
         self.spacing
     }
-    /// The finite value range the classes span.
+    /// The finite value range the scalar classes span.
     pub fn range(&self) -> (f64, f64) {
         (self.lo, self.hi)
     }
@@ -201,92 +403,131 @@ impl ClassifiedVolume {
     pub fn transfer_function(&self) -> &TransferFunction {
         &self.tf
     }
-    /// Class index of voxel (x, y, z).
-    #[inline]
-    pub fn class(&self, x: usize, y: usize, z: usize) -> u16 {
-        self.classes[x + self.dims[0] * (y + self.dims[1] * z)]
+    /// True when normals were computed (views can be shaded).
+    pub fn has_normals(&self) -> bool {
+        self.normals.is_some()
     }
-    /// The scalar value a class stands for.
+    /// Composite classes with non-zero opacity that occur in the volume.
+    pub fn used_classes(&self) -> &[u16] {
+        &self.used
+    }
+    /// The per-voxel class array used by `mode`, x fastest.
+    pub fn classes(&self, mode: Mode) -> &[u16] {
+        match (&self.composite, mode.is_intensity()) {
+            (Some(c), false) => c,
+            _ => &self.scalar,
+        }
+    }
+    /// The per-voxel normal indices, x fastest (None without shading).
+    pub fn normals(&self) -> Option<&[u16]> {
+        self.normals.as_deref()
+    }
+    /// The scalar value a scalar class stands for.
     pub fn class_value(&self, c: u16) -> f64 {
         self.values[c as usize]
+    }
+    /// Uncorrected opacity of a composite class.
+    pub fn class_alpha(&self, c: u16) -> f64 {
+        self.alpha[c as usize]
     }
 
     /// The per-view table for `mode` and a sample distance of `ratio` unit distances.
     pub fn view_table(&self, mode: Mode, ratio: f64) -> ViewTable {
-        let last = self.values.len() - 1;
-        let entries = match mode {
-            Mode::Composite => self
-                .rgba
-                .iter()
-                .map(|c| {
-                    let a = correct_opacity(c[3], ratio);
-                    [
-                        (c[0] * a) as f32,
-                        (c[1] * a) as f32,
-                        (c[2] * a) as f32,
-                        a as f32,
-                    ]
-                })
-                .collect(),
-            _ => self
+        if mode.is_intensity() {
+            let mut entries: Vec<[f32; 4]> = self
                 .values
                 .iter()
-                .enumerate()
-                .map(|(i, &v)| {
-                    if i == last {
-                        [0.0; 4]
-                    } else {
-                        [v as f32, 1.0, 0.0, 0.0]
-                    }
-                })
-                .collect(),
-        };
+                .map(|&v| [v as f32, 1.0, 0.0, 0.0])
+                .collect();
+            entries[0] = [0.0; 4];
+            return ViewTable { entries };
+        }
+        let len = self.max_class as usize + 1;
+        let mut entries = vec![[0.0f32; 4]; len];
+        if self.composite.is_some() {
+            // 2D classes: the corrected opacity depends on the opacity level only.
+            let corr: Vec<f64> = (0..=ALPHA_LEVELS)
+                .map(|aq| correct_opacity(aq as f64 / ALPHA_LEVELS as f64, ratio))
+                .collect();
+            for &c in &self.used {
+                let aq = (c as usize - 1) % ALPHA_LEVELS + 1;
+                entries[c as usize] = premultiply(self.rgb[c as usize], corr[aq]);
+            }
+        } else {
+            for &c in &self.used {
+                let a = correct_opacity(self.alpha[c as usize], ratio);
+                entries[c as usize] = premultiply(self.rgb[c as usize], a);
+            }
+        }
         ViewTable { entries }
     }
 
-    /// Premultiplied RGBA (uncorrected opacity 1) for a scalar value, used to colour the
-    /// intensity modes' results.
+    /// The colour the transfer function gives value `v` (for the intensity modes' results).
     pub fn intensity_color(&self, v: f64) -> [f32; 3] {
         let c = self.tf.color(v);
         [c[0] as f32, c[1] as f32, c[2] as f32]
     }
 
-    /// The slice-ordered, padded copy for principal axis `axis` (0 = x, 1 = y, 2 = z), built on
-    /// first use and cached.
-    pub fn axis(&self, axis: usize) -> &AxisVolume {
-        self.axes[axis].get_or_init(|| self.build_axis(axis))
+    /// The slice-ordered, padded copy of the classes `mode` uses, for principal axis `axis`
+    /// (0 = x, 1 = y, 2 = z), built on first use and cached.
+    pub fn axis(&self, axis: usize, mode: Mode) -> &AxisVolume {
+        if mode.is_intensity() && self.composite.is_some() {
+            self.scalar_axes[axis].get_or_init(|| self.build_axis(axis, &self.scalar, None))
+        } else {
+            self.axes[axis]
+                .get_or_init(|| self.build_axis(axis, self.classes(mode), self.normals.as_deref()))
+        }
     }
 
-    /// Bytes held by the cached axis copies so far.
-    pub fn axis_bytes(&self) -> usize {
-        self.axes
+    /// Bytes held by the classified volume, including the axis copies built so far.
+    pub fn memory_bytes(&self) -> usize {
+        let axes: usize = self
+            .axes
             .iter()
+            .chain(&self.scalar_axes)
             .filter_map(|a| a.get())
-            .map(|a| a.data.len() * 2)
-            .sum()
+            .map(|a| (a.class.len() + a.normal.len()) * 2)
+            .sum();
+        axes + 2
+            * (self.scalar.len()
+                + self.composite.as_ref().map_or(0, Vec::len)
+                + self.normals.as_ref().map_or(0, Vec::len))
     }
 
-    fn build_axis(&self, axis: usize) -> AxisVolume {
+    fn build_axis(&self, axis: usize, classes: &[u16], normals: Option<&[u16]>) -> AxisVolume {
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [self.dims[ci], self.dims[cj], self.dims[axis]];
         let row = n[0] + 2;
         let slice = row * (n[1] + 2);
-        let mut data = vec![self.empty_class(); slice * n[2]];
         let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
-        for k in 0..n[2] {
-            for j in 0..n[1] {
-                let base = k * stride[axis] + j * stride[cj];
-                let out = k * slice + (j + 1) * row + 1;
-                for i in 0..n[0] {
-                    data[out + i] = self.classes[base + i * stride[ci]];
+        let copy = |src: &[u16]| {
+            let mut data = vec![0u16; slice * n[2]];
+            data.par_chunks_mut(slice).enumerate().for_each(|(k, out)| {
+                for j in 0..n[1] {
+                    let base = k * stride[axis] + j * stride[cj];
+                    let o = (j + 1) * row + 1;
+                    for (i, d) in out[o..o + n[0]].iter_mut().enumerate() {
+                        *d = src[base + i * stride[ci]];
+                    }
                 }
-            }
-        }
+            });
+            data
+        };
         AxisVolume {
             n,
             row,
             slice,
-            data,
+            class: copy(classes),
+            normal: normals.map(copy).unwrap_or_default(),
         }
     }
+}
+
+fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
+    [
+        (c[0] * a) as f32,
+        (c[1] * a) as f32,
+        (c[2] * a) as f32,
+        a as f32,
+    ]
 }

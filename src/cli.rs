@@ -9,10 +9,10 @@ use std::time::Instant;
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use shearwarp::scene::{parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, VolumeSpec};
 use shearwarp::{
-    demo_volume, load, save, save_image, Axis, Bits, Endian, Error, Interp, LoadOptions, Mode,
-    NanPolicy, Phantom, Preset, RawSpec, RenderSettings, Renderer, Result, SampleType, SaveOptions,
-    TransferFunction, View, Volume,
+    load, save, save_image, Bits, Endian, Error, LoadOptions, NanPolicy, Phantom, Preset, RawSpec,
+    Renderer, Result, SampleType, SaveOptions, Scene, TransferFunction, Volume,
 };
 
 #[derive(Parser)]
@@ -57,8 +57,15 @@ struct VolumeArgs {
 
 #[derive(Args)]
 struct RenderArgs {
-    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, or raw with --dims/--type).
+    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, or raw with --dims/--type); without one
+    /// (and without --scene) the built-in demo renders.
     volume: Option<PathBuf>,
+    /// Volume file, overriding the scene's (same as the positional VOLUME).
+    #[arg(long = "volume", value_name = "PATH", conflicts_with = "volume")]
+    volume_flag: Option<PathBuf>,
+    /// TOML scene file holding every render parameter; the flags below override it.
+    #[arg(long)]
+    scene: Option<PathBuf>,
     #[command(flatten)]
     vol: VolumeArgs,
     /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name.
@@ -70,48 +77,80 @@ struct RenderArgs {
     /// Colour transfer function, VALUE:R:G:B,... (components in [0, 1]).
     #[arg(long, value_name = "V:R:G:B,...")]
     color: Option<String>,
-    /// Transfer-function preset: grey, ct-bone, mr (the demo default is mr).
+    /// Opacity factor over the gradient magnitude, MAG:FACTOR,... (2D classification).
+    #[arg(long, value_name = "G:A,...")]
+    gradient_opacity: Option<String>,
+    /// Voxels at or under this opacity are empty.
+    #[arg(long)]
+    min_opacity: Option<f64>,
+    /// Transfer-function preset: grey, ct-bone, mr.
     #[arg(long)]
     preset: Option<String>,
-    /// Rotate the volume, AXIS:DEGREES; repeat, each applied after the ones before.
+    /// A directional light DX,DY,DZ[,R,G,B] (eye space, toward the light); repeat for more
+    /// (up to 6). Replaces the scene's lights.
+    #[arg(long, value_name = "DX,DY,DZ[,R,G,B]", allow_hyphen_values = true)]
+    light: Vec<String>,
+    /// No shading (drop every light).
+    #[arg(long)]
+    no_shading: bool,
+    /// Material AMBIENT,DIFFUSE,SPECULAR,SHININESS (grey coefficients).
+    #[arg(long, value_name = "A,D,S,E")]
+    material: Option<String>,
+    /// Two-sided lighting (|n·l|).
+    #[arg(long)]
+    two_sided: bool,
+    /// Depth cueing FRONT,DENSITY: colour times FRONT·exp(−DENSITY·depth).
+    #[arg(long, value_name = "FRONT,DENSITY")]
+    depth_cue: Option<String>,
+    /// No depth cueing.
+    #[arg(long)]
+    no_depth_cue: bool,
+    /// Rotate the volume, AXIS:DEG; repeat, each applied after the ones before (replaces the
+    /// scene's rotations).
     #[arg(long, value_name = "AXIS:DEG", allow_hyphen_values = true)]
     rotate: Vec<String>,
     /// Image size, N or W,H.
-    #[arg(long, default_value = "256")]
-    size: String,
+    #[arg(long)]
+    size: Option<String>,
     /// Zoom factor (1 = the volume's largest extent spans the image).
-    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
-    zoom: f64,
+    #[arg(long, allow_hyphen_values = true)]
+    zoom: Option<f64>,
     /// composite, mip, minip or average.
-    #[arg(long, default_value = "composite")]
-    mode: String,
+    #[arg(long)]
+    mode: Option<String>,
     /// Sampling within a slice: bilinear or nearest.
-    #[arg(long, default_value = "bilinear")]
-    interp: String,
+    #[arg(long)]
+    interp: Option<String>,
     /// Early ray termination at this opacity (1.0 = off).
-    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
-    max_opacity: f32,
+    #[arg(long, allow_hyphen_values = true)]
+    max_opacity: Option<f32>,
     /// Background R,G,B[,A] in [0, 1], or "transparent".
-    #[arg(long, default_value = "0,0,0")]
-    background: String,
+    #[arg(long)]
+    background: Option<String>,
+    /// Write a grey (luminance) image.
+    #[arg(long)]
+    grey: bool,
     /// PNG bits per channel: 8 or 16.
     #[arg(long, default_value_t = 8)]
     bits: u8,
     /// Frames of a turntable about y.
-    #[arg(long, default_value_t = 1)]
-    frames: usize,
+    #[arg(long)]
+    frames: Option<usize>,
     /// Degrees about y between turntable frames.
-    #[arg(long, default_value_t = 5.0, allow_hyphen_values = true)]
-    step_deg: f64,
+    #[arg(long, allow_hyphen_values = true)]
+    step_deg: Option<f64>,
     /// Print timings: per-frame render time (median, min, max) and the preprocessing time.
     #[arg(long)]
     timing: bool,
     /// NaN/Inf voxels: error, transparent or zero.
-    #[arg(long, default_value = "error")]
-    nan: String,
+    #[arg(long)]
+    nan: Option<String>,
     /// Memory limit for one render's buffers, in MiB.
     #[arg(long, default_value_t = 4096)]
     max_memory: u64,
+    /// Write the resolved scene (after the flags) to this TOML file and render nothing.
+    #[arg(long, value_name = "FILE")]
+    write_scene: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -220,6 +259,7 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 }
 
 fn parse_background(s: &str) -> Result<[f32; 4]> {
+    // Straight RGBA (the scene premultiplies).
     if s == "transparent" {
         return Ok([0.0; 4]);
     }
@@ -247,7 +287,7 @@ fn parse_background(s: &str) -> Result<[f32; 4]> {
     {
         return Err(Error::invalid("--background components must be in [0, 1]"));
     }
-    Ok([rgb[0] * a, rgb[1] * a, rgb[2] * a, a])
+    Ok([rgb[0], rgb[1], rgb[2], a])
 }
 
 fn frame_path(out: &Path, i: usize, frames: usize) -> PathBuf {
@@ -266,51 +306,208 @@ fn same_file(a: &Path, b: &Path) -> bool {
     }
 }
 
+fn floats(s: &str, what: &str) -> Result<Vec<f64>> {
+    s.split(',')
+        .map(|t| {
+            let v: f64 = t
+                .trim()
+                .parse()
+                .map_err(|_| Error::invalid(format!("{what}: '{t}' is not a number")))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(Error::invalid(format!("{what}: '{t}' is not finite")))
+            }
+        })
+        .collect()
+}
+
+/// The scene to render: the --scene file, else the demo (no volume) or defaults for the
+/// given volume, with every flag applied on top.
+fn resolve_scene(a: &RenderArgs) -> Result<Scene> {
+    let volume = a.volume.clone().or_else(|| a.volume_flag.clone());
+    let mut sc = match (&a.scene, &volume) {
+        (Some(p), _) => Scene::load(p)?,
+        (None, None) => Scene::demo(),
+        (None, Some(_)) => Scene {
+            lights: vec![LightSpec {
+                direction: [0.3, 0.3, 1.0],
+                color: [1.0; 3],
+            }],
+            ..Scene::default()
+        },
+    };
+    if let Some(p) = volume {
+        sc.volume = VolumeSpec {
+            path: Some(p),
+            spacing: sc.volume.spacing,
+            nan: sc.volume.nan.clone(),
+            ..VolumeSpec::default()
+        };
+    }
+    let v = &a.vol;
+    match (&v.dims, &v.sample_type) {
+        (Some(d), Some(t)) => {
+            sc.volume.dims = Some(triple(d, "--dims")?);
+            SampleType::parse(t)?;
+            sc.volume.sample_type = Some(t.clone());
+            sc.volume.endian = Some(v.endian.clone());
+            sc.volume.header_bytes = Some(v.header_bytes);
+        }
+        (None, None) => {}
+        _ => return Err(Error::invalid("a raw file needs both --dims and --type")),
+    }
+    if let Some(s) = &v.spacing {
+        sc.volume.spacing = Some(triple(s, "--spacing")?);
+    }
+    if let Some(n) = &a.nan {
+        NanPolicy::parse(n)?;
+        sc.volume.nan = Some(n.clone());
+    }
+    let t = &mut sc.transfer;
+    if let Some(p) = &a.preset {
+        Preset::parse(p)?;
+        t.preset = Some(p.clone());
+        if a.scene.is_none() && a.volume.is_none() && a.volume_flag.is_none() {
+            // A preset asked for on the demo replaces its transfer function wholesale.
+            t.opacity = None;
+            t.color = None;
+            t.gradient_opacity = None;
+            t.min_opacity = None;
+        }
+    }
+    if let Some(o) = &a.opacity {
+        t.opacity = Some(
+            TransferFunction::parse_opacity(o)?
+                .into_iter()
+                .map(|(v, a)| [v, a])
+                .collect(),
+        );
+    }
+    if let Some(c) = &a.color {
+        t.color = Some(
+            TransferFunction::parse_color(c)?
+                .into_iter()
+                .map(|(v, c)| [v, c[0], c[1], c[2]])
+                .collect(),
+        );
+    }
+    if let Some(g) = &a.gradient_opacity {
+        t.gradient_opacity = Some(
+            TransferFunction::parse_opacity(g)?
+                .into_iter()
+                .map(|(v, a)| [v, a])
+                .collect(),
+        );
+    }
+    if let Some(m) = a.min_opacity {
+        t.min_opacity = Some(m);
+    }
+    if !a.light.is_empty() {
+        sc.lights = a
+            .light
+            .iter()
+            .map(|l| {
+                let f = floats(l, "--light")?;
+                match f.as_slice() {
+                    [x, y, z] => Ok(LightSpec {
+                        direction: [*x, *y, *z],
+                        color: [1.0; 3],
+                    }),
+                    [x, y, z, r, g, b] => Ok(LightSpec {
+                        direction: [*x, *y, *z],
+                        color: [*r, *g, *b],
+                    }),
+                    _ => Err(Error::invalid("--light takes DX,DY,DZ or DX,DY,DZ,R,G,B")),
+                }
+            })
+            .collect::<Result<_>>()?;
+    }
+    if a.no_shading {
+        sc.lights.clear();
+    }
+    if let Some(m) = &a.material {
+        let f = floats(m, "--material")?;
+        let [am, d, s, e] = <[f64; 4]>::try_from(f)
+            .map_err(|_| Error::invalid("--material takes AMBIENT,DIFFUSE,SPECULAR,SHININESS"))?;
+        sc.material = MaterialSpec {
+            ambient: [am; 3],
+            diffuse: [d; 3],
+            specular: [s; 3],
+            shininess: e,
+        };
+    }
+    if a.two_sided {
+        sc.two_sided = true;
+    }
+    if let Some(d) = &a.depth_cue {
+        let f = floats(d, "--depth-cue")?;
+        let [front, density] = <[f64; 2]>::try_from(f)
+            .map_err(|_| Error::invalid("--depth-cue takes FRONT,DENSITY"))?;
+        sc.depth_cue = Some(DepthCueSpec { front, density });
+    }
+    if a.no_depth_cue {
+        sc.depth_cue = None;
+    }
+    if !a.rotate.is_empty() {
+        for r in &a.rotate {
+            parse_rotation(r)?;
+        }
+        sc.view.rotate = a.rotate.clone();
+    }
+    if let Some(s) = &a.size {
+        let (w, h) = parse_size(s)?;
+        sc.view.size = [w, h];
+    }
+    if let Some(z) = a.zoom {
+        sc.view.zoom = z;
+    }
+    if let Some(f) = a.frames {
+        sc.view.frames = f;
+    }
+    if let Some(d) = a.step_deg {
+        sc.view.step_deg = d;
+    }
+    let r = &mut sc.render;
+    if let Some(m) = &a.mode {
+        r.mode = m.clone();
+    }
+    if let Some(i) = &a.interp {
+        r.interp = i.clone();
+    }
+    if let Some(m) = a.max_opacity {
+        r.max_opacity = m;
+    }
+    if let Some(b) = &a.background {
+        r.background = parse_background(b)?;
+    }
+    if a.grey {
+        r.grey = true;
+    }
+    Ok(sc)
+}
+
 fn render(a: RenderArgs) -> Result<()> {
     // Validate every option before any work.
-    let (w, h) = parse_size(&a.size)?;
     let bits = match a.bits {
         8 => Bits::Eight,
         16 => Bits::Sixteen,
         b => return Err(Error::invalid(format!("--bits {b} must be 8 or 16"))),
     };
+    let sc = resolve_scene(&a)?;
+    if let Some(p) = &a.write_scene {
+        return shearwarp::output::write_atomic(p, sc.to_toml().as_bytes());
+    }
     shearwarp::output::ImageFormat::from_path(&a.output)?;
-    if a.frames == 0 {
-        return Err(Error::invalid("--frames must be at least 1"));
-    }
-    if !a.step_deg.is_finite() {
-        return Err(Error::invalid("--step-deg must be a finite number"));
-    }
-    let settings = RenderSettings {
-        mode: Mode::parse(&a.mode)?,
-        interp: Interp::parse(&a.interp)?,
-        max_opacity: a.max_opacity,
-        background: parse_background(&a.background)?,
-        max_memory: a.max_memory.saturating_mul(1 << 20),
-    };
-    settings.validate()?;
-    let nan = NanPolicy::parse(&a.nan)?;
-    let mut builder = View::builder().size(w, h).zoom(a.zoom);
-    let demo = a.volume.is_none();
-    let rotations: Vec<String> = if a.rotate.is_empty() && demo {
-        vec!["y:130".into(), "x:-15".into()]
-    } else {
-        a.rotate.clone()
-    };
-    for r in &rotations {
-        let (ax, deg) = r
-            .split_once(':')
-            .ok_or_else(|| Error::invalid(format!("--rotate '{r}' is not AXIS:DEGREES")))?;
-        let deg: f64 = deg
-            .trim()
-            .parse()
-            .map_err(|_| Error::invalid(format!("--rotate '{r}': '{deg}' is not a number")))?;
-        builder = builder.rotate(Axis::parse(ax)?, deg);
-    }
-    let view0 = builder.build()?;
-    if let Some(p) = &a.volume {
-        for i in 0..a.frames {
-            if same_file(p, &frame_path(&a.output, i, a.frames)) {
+    let mut settings = sc.settings()?;
+    settings.max_memory = a.max_memory.saturating_mul(1 << 20);
+    let views = sc.views()?;
+    let frames = views.len();
+    let (w, h) = (sc.view.size[0], sc.view.size[1]);
+    let opts = sc.classify_options()?;
+    if let Some(p) = &sc.volume.path {
+        for i in 0..frames {
+            if same_file(p, &frame_path(&a.output, i, frames)) {
                 return Err(Error::invalid(format!(
                     "output {} is the input volume",
                     a.output.display()
@@ -320,39 +517,16 @@ fn render(a: RenderArgs) -> Result<()> {
     }
 
     let t_load = Instant::now();
-    let vol = match &a.volume {
-        Some(p) => load_volume(p, &a.vol)?,
-        None => {
-            let mut v = demo_volume()?;
-            if let Some(s) = &a.vol.spacing {
-                v.set_spacing(triple(s, "--spacing")?)?;
-            }
-            v
-        }
-    };
+    let vol = sc.load_volume()?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let stats = vol.stats(1);
-    let preset = match &a.preset {
-        Some(p) => Preset::parse(p)?,
-        None if a.opacity.is_none() && vol.sample_type() == SampleType::I16 => Preset::CtBone,
-        None => Preset::Mr,
-    };
-    let mut tf = TransferFunction::preset(preset, stats.min, stats.max);
-    if let Some(o) = &a.opacity {
-        tf = tf.with_opacity(TransferFunction::parse_opacity(o)?)?;
-    }
-    if let Some(c) = &a.color {
-        tf = tf.with_color(TransferFunction::parse_color(c)?)?;
-    }
+    let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
     let t_class = Instant::now();
-    let renderer = Renderer::new(&vol, &tf, nan)?;
+    let renderer = Renderer::new(&vol, &tf, opts)?;
     let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
 
-    let views: Vec<View> = (0..a.frames)
-        .map(|i| view0.rotated(Axis::Y, a.step_deg * i as f64))
-        .collect();
-    let bar = if a.frames > 1 && !a.timing {
-        let b = ProgressBar::new(a.frames as u64);
+    let bar = if frames > 1 && !a.timing {
+        let b = ProgressBar::new(frames as u64);
         b.set_style(
             ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}")
                 .expect("template"),
@@ -361,12 +535,17 @@ fn render(a: RenderArgs) -> Result<()> {
     } else {
         None
     };
-    let mut times = Vec::with_capacity(a.frames);
+    let mut times = Vec::with_capacity(frames);
     for (i, v) in views.iter().enumerate() {
         let t = Instant::now();
         let img = renderer.render(v, &settings)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
-        save_image(&img, &frame_path(&a.output, i, a.frames), bits)?;
+        let out = frame_path(&a.output, i, frames);
+        if sc.render.grey {
+            shearwarp::output::save_grey(&img, &out, bits)?;
+        } else {
+            save_image(&img, &out, bits)?;
+        }
         if let Some(b) = &bar {
             b.inc(1);
         }
@@ -377,8 +556,16 @@ fn render(a: RenderArgs) -> Result<()> {
     if a.timing {
         let d = vol.dims();
         println!(
-            "volume {}x{}x{} image {}x{} frames {} load_ms {:.3} classify_ms {:.3}",
-            d[0], d[1], d[2], w, h, a.frames, load_ms, class_ms
+            "volume {}x{}x{} image {}x{} frames {} load_ms {:.3} classify_ms {:.3} classified_bytes {}",
+            d[0],
+            d[1],
+            d[2],
+            w,
+            h,
+            frames,
+            load_ms,
+            class_ms,
+            renderer.classified().memory_bytes()
         );
         times.sort_by(f64::total_cmp);
         println!(
@@ -387,18 +574,15 @@ fn render(a: RenderArgs) -> Result<()> {
             times[0],
             times[times.len() - 1]
         );
+    } else if frames > 1 {
+        eprintln!(
+            "wrote {} frames, {} .. {}",
+            frames,
+            frame_path(&a.output, 0, frames).display(),
+            frame_path(&a.output, frames - 1, frames).display()
+        );
     } else {
-        let last = frame_path(&a.output, a.frames - 1, a.frames);
-        if a.frames > 1 {
-            eprintln!(
-                "wrote {} frames, {} .. {}",
-                a.frames,
-                frame_path(&a.output, 0, a.frames).display(),
-                last.display()
-            );
-        } else {
-            eprintln!("wrote {}", last.display());
-        }
+        eprintln!("wrote {}", a.output.display());
     }
     Ok(())
 }

@@ -1,11 +1,16 @@
 //! The shear-warp factorisation of an orthographic view (Lacroute & Levoy 1994, §3).
 //!
-//! Conventions (VolPack's, see `shear-warp.md`): voxel (x, y, z) sits at object position
-//! `(p − (n − 1)/2) · spacing / L`, where `L` is the largest physical extent `n · spacing`, so
-//! the volume fits the unit cube centred at the origin. The view rotates the object (each
+//! Conventions (VolPack's exactly, so that its scenes render the same image; see
+//! `shear-warp.md`): voxel (x, y, z) sits at object position `(p − n/2) · spacing / L`, where
+//! `L` is the largest physical extent `n · spacing` (VolPack's prematrix: the volume fills the
+//! unit cube centred at the origin, its voxel samples half a voxel off-centre), and the window
+//! maps object x ∈ [−0.5, 0.5] onto pixel coordinates [0, W] with pixel centres at integers,
+//! so that pixel (W/2, H/2) is the origin. The view rotates the object (each
 //! rotation applied after the ones before it), and the window maps object x ∈ [−0.5, 0.5]
-//! (times the zoom) across the image's smaller side; object y maps to increasing image row
-//! (as in VolPack's image buffer), and the viewer looks along −z. Image pixel centres are at integer coordinates.
+//! (times the zoom) across the image's smaller side. View coordinates are VolPack's as its
+//! image buffer is written (row 0 first): x to the right, y down the image, z into the screen,
+//! a right-handed frame in which the viewer looks along +z; the front of the view window is
+//! z = −0.5 and its back z = +0.5. Rotations are VolPack's (see [`rotation`]).
 //!
 //! Everything here is computed in f64.
 
@@ -96,9 +101,13 @@ impl View {
     }
 }
 
-/// The rotation matrix of `deg` degrees about `axis` (right-handed).
+/// The rotation matrix of `deg` degrees about `axis`, as VolPack's `vpRotate` builds it: the
+/// transpose of the usual right-handed rotation (so `rotation(Y, θ)` is the textbook
+/// `R_y(−θ)`). With view coordinates x right, y down, z into the screen, a positive angle
+/// turns the near side of the volume toward −x (about y), toward +y (about x), toward −y
+/// (about z).
 pub fn rotation(axis: Axis, deg: f64) -> DMat3 {
-    let r = deg.to_radians();
+    let r = -deg.to_radians();
     match axis {
         Axis::X => DMat3::from_rotation_x(r),
         Axis::Y => DMat3::from_rotation_y(r),
@@ -197,15 +206,21 @@ pub struct Factorization {
     pub view_matrix: DMat4,
     /// The viewing direction in voxel space (x, y, z), from the eye into the scene.
     pub direction: DVec3,
+    /// Depth as an affine function of intermediate-image position and slice:
+    /// `depth(u, v, k) = c[0]·u + c[1]·v + c[2]·k + c[3]`, where depth is 0 at the front of the
+    /// view window (view z = −0.5) and 1 at its back (view z = +0.5).
+    pub depth: [f64; 4],
+    /// The view's object rotation (object space to eye space), for lighting.
+    pub rotation: DMat3,
 }
 
 impl Factorization {
     /// Factorises `view` for a volume of `dims` voxels with `spacing`.
     pub fn new(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> Result<Self> {
         let m = view_matrix(view, dims, spacing);
-        // Direction from the eye into the scene, in voxel space.
+        // Direction from the eye into the scene (view +z), in voxel space.
         let inv3 = DMat3::from_mat4(m).inverse();
-        let d = inv3 * DVec3::new(0.0, 0.0, -1.0);
+        let d = inv3 * DVec3::new(0.0, 0.0, 1.0);
         if !d.is_finite() {
             return Err(Error::invalid("view matrix is singular"));
         }
@@ -247,6 +262,12 @@ impl Factorization {
             glam::DVec3::new(full.col(1).x, full.col(1).y, 0.0),
             glam::DVec3::new(full.col(3).x, full.col(3).y, 1.0),
         );
+        let depth = [
+            full.col(0).z,
+            full.col(1).z,
+            full.col(2).z,
+            full.col(3).z + 0.5,
+        ];
         let sp = [spacing[perm[0]], spacing[perm[1]], spacing[perm[2]]];
         let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
         let dist = ((si * sp[0]).powi(2) + (sj * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
@@ -262,6 +283,8 @@ impl Factorization {
             sample_ratio: dist / d0,
             view_matrix: m,
             direction: d,
+            depth,
+            rotation: view.rotation,
         })
     }
 
@@ -288,6 +311,16 @@ impl Factorization {
         }
     }
 
+    /// The depth coefficients `[du, dv, dk, d0]` (see [`Factorization::depth`]).
+    pub fn depth_coefficients(&self) -> [f64; 4] {
+        self.depth
+    }
+
+    /// Depth of voxel-space point `p` (x, y, z): 0 at the front of the view window, 1 at its back.
+    pub fn depth_of(&self, p: [f64; 3]) -> f64 {
+        (self.view_matrix * DVec4::new(p[0], p[1], p[2], 1.0)).z + 0.5
+    }
+
     /// Applies the warp to an intermediate-image point.
     pub fn warp_point(&self, u: f64, v: f64) -> [f64; 2] {
         let p = self.warp * DVec3::new(u, v, 1.0);
@@ -301,15 +334,16 @@ impl Factorization {
     }
 }
 
-/// The view matrix: voxel space (x, y, z) to image space (pixel x, pixel y, object depth z).
+/// The view matrix: voxel space (x, y, z) to image space (pixel x, pixel y, view z in object
+/// units, increasing away from the viewer).
 pub fn view_matrix(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> DMat4 {
     let ext = (0..3)
         .map(|c| dims[c] as f64 * spacing[c])
         .fold(0.0, f64::max);
     let centre = DMat4::from_translation(-DVec3::new(
-        (dims[0] as f64 - 1.0) / 2.0,
-        (dims[1] as f64 - 1.0) / 2.0,
-        (dims[2] as f64 - 1.0) / 2.0,
+        (dims[0] as f64) / 2.0,
+        (dims[1] as f64) / 2.0,
+        (dims[2] as f64) / 2.0,
     ));
     let scale = DMat4::from_scale(DVec3::from(spacing) / ext);
     let rot = DMat4::from_mat3(view.rotation);
@@ -318,12 +352,7 @@ pub fn view_matrix(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> DMat4 {
         DVec4::new(s, 0.0, 0.0, 0.0),
         DVec4::new(0.0, s, 0.0, 0.0),
         DVec4::new(0.0, 0.0, 1.0, 0.0),
-        DVec4::new(
-            view.width as f64 / 2.0 - 0.5,
-            view.height as f64 / 2.0 - 0.5,
-            0.0,
-            1.0,
-        ),
+        DVec4::new(view.width as f64 / 2.0, view.height as f64 / 2.0, 0.0, 1.0),
     );
     window * rot * scale * centre
 }

@@ -9,6 +9,7 @@
 //! |---|---|
 //! | volume and its loaders | [`volume`], [`loaders`], [`phantom`] |
 //! | transfer function and classification | [`transfer`], [`classify`] |
+//! | gradients, shading, depth cueing | [`shading`] |
 //! | factorisation of the view | [`factor`] |
 //! | slice compositing into the intermediate image | [`composite`] |
 //! | warp into the final image | [`warp`] |
@@ -36,11 +37,13 @@ pub mod loaders;
 pub mod output;
 pub mod phantom;
 pub mod render;
+pub mod scene;
+pub mod shading;
 pub mod transfer;
 pub mod volume;
 pub mod warp;
 
-pub use classify::{ClassifiedVolume, Mode, NanPolicy};
+pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
 pub use composite::{IntermediateImage, Interp};
 pub use error::{Error, Result};
 pub use factor::{Axis, Factorization, View, ViewBuilder};
@@ -48,6 +51,8 @@ pub use loaders::{load, save, Endian, Format, LoadOptions, RawSpec, SaveOptions}
 pub use output::{save_image, Bits};
 pub use phantom::Phantom;
 pub use render::{Progress, RenderSettings, Renderer};
+pub use scene::Scene;
+pub use shading::{DepthCue, Light, Lighting, Material};
 pub use transfer::{Preset, TransferFunction};
 pub use volume::{SampleType, Samples, Volume};
 pub use warp::Image;

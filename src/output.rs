@@ -133,3 +133,48 @@ pub fn save_image(img: &Image, path: &Path, bits: Bits) -> Result<()> {
         }),
     }
 }
+
+/// Luminance (Rec. 601 weights) of a premultiplied pixel, as composited (alpha ignored: use
+/// an opaque background).
+pub fn luminance(p: [f32; 4]) -> f32 {
+    (0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).clamp(0.0, 1.0)
+}
+
+/// Encodes an image's luminance as a grey PNG.
+pub fn grey_png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
+    let (w, h) = (img.width as u32, img.height as u32);
+    let mut out = std::io::Cursor::new(Vec::new());
+    let fmt = image::ImageFormat::Png;
+    let res = match bits {
+        Bits::Eight => image::GrayImage::from_raw(
+            w,
+            h,
+            img.data
+                .iter()
+                .map(|&p| (luminance(p) * 255.0).round() as u8)
+                .collect(),
+        )
+        .expect("buffer size")
+        .write_to(&mut out, fmt),
+        Bits::Sixteen => image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+            w,
+            h,
+            img.data
+                .iter()
+                .map(|&p| (luminance(p) * 65535.0).round() as u16)
+                .collect::<Vec<u16>>(),
+        )
+        .expect("buffer size")
+        .write_to(&mut out, fmt),
+    };
+    res.map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
+    Ok(out.into_inner())
+}
+
+/// Writes the luminance of `img` as a grey PNG, or (for `.exr`) the full float image.
+pub fn save_grey(img: &Image, path: &Path, bits: Bits) -> Result<()> {
+    match ImageFormat::from_path(path)? {
+        ImageFormat::Png => write_atomic(path, &grey_png_bytes(img, bits)?),
+        ImageFormat::Exr => save_image(img, path, bits),
+    }
+}

@@ -1,16 +1,17 @@
 //! The renderer: owns a classified volume and renders views of it, tying the pipeline's
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
-use crate::classify::{ClassifiedVolume, Mode, NanPolicy};
-use crate::composite::{composite, IntermediateImage, Interp};
+use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
+use crate::composite::{composite, CompositeParams, IntermediateImage, Interp};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
+use crate::shading::{DepthCue, Lighting, ShadeTable};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
 use crate::warp::{warp, Image};
 
 /// Settings that do not change the geometry of a view.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
     /// How samples combine along a ray.
     pub mode: Mode,
@@ -22,6 +23,10 @@ pub struct RenderSettings {
     pub background: [f32; 4],
     /// Largest intermediate image, in bytes, a render may allocate.
     pub max_memory: u64,
+    /// Phong shading (composite mode; the renderer must have been built with shading).
+    pub lighting: Option<Lighting>,
+    /// Depth cueing (composite mode).
+    pub depth_cue: Option<DepthCue>,
 }
 
 impl Default for RenderSettings {
@@ -32,6 +37,8 @@ impl Default for RenderSettings {
             max_opacity: 1.0,
             background: [0.0, 0.0, 0.0, 1.0],
             max_memory: DEFAULT_MAX_MEMORY,
+            lighting: None,
+            depth_cue: None,
         }
     }
 }
@@ -55,6 +62,12 @@ impl RenderSettings {
         {
             return Err(Error::invalid("background components must be in [0, 1]"));
         }
+        if let Some(l) = &self.lighting {
+            l.validate()?;
+        }
+        if let Some(d) = &self.depth_cue {
+            d.validate()?;
+        }
         Ok(())
     }
 }
@@ -76,10 +89,27 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// Classifies `volume` with `tf` (non-finite voxels handled by `nan`).
-    pub fn new(volume: &Volume, tf: &TransferFunction, nan: NanPolicy) -> Result<Self> {
+    /// Classifies `volume` with `tf`. Pass a [`crate::NanPolicy`] or [`ClassifyOptions`]; with
+    /// `shading: true` normals are computed so that views can be lit.
+    pub fn new(
+        volume: &Volume,
+        tf: &TransferFunction,
+        opts: impl Into<ClassifyOptions>,
+    ) -> Result<Self> {
         Ok(Renderer {
-            cv: ClassifiedVolume::new(volume, tf, nan)?,
+            cv: ClassifiedVolume::new(volume, tf, opts.into())?,
+        })
+    }
+
+    /// Like [`Renderer::new`], reporting classification progress (fraction of slices done).
+    pub fn with_progress(
+        volume: &Volume,
+        tf: &TransferFunction,
+        opts: impl Into<ClassifyOptions>,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<Self> {
+        Ok(Renderer {
+            cv: ClassifiedVolume::with_progress(volume, tf, opts.into(), progress)?,
         })
     }
 
@@ -114,14 +144,39 @@ impl Renderer {
             });
         }
         let table = self.cv.view_table(settings.mode, f.sample_ratio);
+        let shade = self.shade_table(f, settings)?;
         Ok(composite(
             &self.cv,
             f,
-            &table,
-            settings.mode,
-            settings.interp,
-            settings.max_opacity,
+            &CompositeParams {
+                mode: settings.mode,
+                interp: settings.interp,
+                table: &table,
+                shade: shade.as_ref(),
+                depth_cue: settings.depth_cue,
+                max_opacity: settings.max_opacity,
+            },
         ))
+    }
+
+    /// The shading table for this view, if the settings light it (none for the intensity
+    /// modes, which are never shaded).
+    pub fn shade_table(
+        &self,
+        f: &Factorization,
+        settings: &RenderSettings,
+    ) -> Result<Option<ShadeTable>> {
+        match &settings.lighting {
+            Some(l) if settings.mode == Mode::Composite => {
+                if !self.cv.has_normals() {
+                    return Err(Error::invalid(
+                        "lighting needs a renderer built with shading (ClassifyOptions::shading)",
+                    ));
+                }
+                Ok(Some(ShadeTable::new(l, f.rotation)))
+            }
+            _ => Ok(None),
+        }
     }
 
     /// Renders `view` into a final image.

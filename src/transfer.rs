@@ -3,6 +3,10 @@
 //! Control points are `(value, opacity)` and `(value, [r, g, b])`, sorted by value; outside
 //! the first and last point the end values hold. Presets are defined over the volume's value
 //! range (greyscale ramp, MR) or in Hounsfield units (CT bone).
+//!
+//! 2D classification (VolPack's two classifier tables): an optional piecewise-linear ramp over
+//! the gradient magnitude multiplies the scalar opacity, and voxels whose opacity is at or
+//! under a minimum count as empty.
 
 use crate::error::{Error, Result};
 
@@ -11,6 +15,8 @@ use crate::error::{Error, Result};
 pub struct TransferFunction {
     opacity: Vec<(f64, f64)>,
     color: Vec<(f64, [f64; 3])>,
+    gradient_opacity: Option<Vec<(f64, f64)>>,
+    min_opacity: f64,
 }
 
 /// Named transfer-function presets.
@@ -64,7 +70,59 @@ impl TransferFunction {
         }
         opacity.sort_by(|a, b| a.0.total_cmp(&b.0));
         color.sort_by(|a, b| a.0.total_cmp(&b.0));
-        Ok(TransferFunction { opacity, color })
+        Ok(TransferFunction {
+            opacity,
+            color,
+            gradient_opacity: None,
+            min_opacity: 0.0,
+        })
+    }
+
+    /// Multiplies the opacity by a ramp over the gradient magnitude (2D classification).
+    pub fn with_gradient_opacity(mut self, mut points: Vec<(f64, f64)>) -> Result<Self> {
+        if points.is_empty() {
+            return Err(Error::invalid("gradient opacity ramp has no points"));
+        }
+        for &(g, a) in &points {
+            if !g.is_finite() || !a.is_finite() || !(0.0..=1.0).contains(&a) {
+                return Err(Error::invalid(format!(
+                    "gradient opacity point {g}:{a} must have a finite magnitude and an opacity in [0, 1]"
+                )));
+            }
+        }
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.gradient_opacity = Some(points);
+        Ok(self)
+    }
+
+    /// Voxels whose opacity is at or under `min` are empty (VolPack's `VP_MIN_VOXEL_OPACITY`).
+    pub fn with_min_opacity(mut self, min: f64) -> Result<Self> {
+        if !(0.0..1.0).contains(&min) {
+            return Err(Error::invalid(format!(
+                "minimum voxel opacity {min} must be in [0, 1)"
+            )));
+        }
+        self.min_opacity = min;
+        Ok(self)
+    }
+
+    /// The gradient-magnitude opacity ramp, if any.
+    pub fn gradient_points(&self) -> Option<&[(f64, f64)]> {
+        self.gradient_opacity.as_deref()
+    }
+
+    /// The minimum voxel opacity.
+    pub fn min_opacity(&self) -> f64 {
+        self.min_opacity
+    }
+
+    /// The gradient-magnitude factor at magnitude `g` (1 without a gradient ramp).
+    pub fn gradient_factor(&self, g: f64) -> f64 {
+        match &self.gradient_opacity {
+            None => 1.0,
+            Some(_) if g.is_nan() => 0.0,
+            Some(p) => lerp_points(p, g, |a, b, t| a + (b - a) * t).clamp(0.0, 1.0),
+        }
     }
 
     /// A preset over the value range `[lo, hi]` of the volume.
@@ -100,7 +158,12 @@ impl TransferFunction {
                 ],
             ),
         };
-        TransferFunction { opacity, color }
+        TransferFunction {
+            opacity,
+            color,
+            gradient_opacity: None,
+            min_opacity: 0.0,
+        }
     }
 
     /// Parses an opacity list `V:A,V:A,...`.
@@ -146,11 +209,21 @@ impl TransferFunction {
     }
     /// Replaces the opacity points.
     pub fn with_opacity(self, opacity: Vec<(f64, f64)>) -> Result<Self> {
-        TransferFunction::new(opacity, self.color)
+        let t = TransferFunction::new(opacity, self.color)?;
+        Ok(TransferFunction {
+            gradient_opacity: self.gradient_opacity,
+            min_opacity: self.min_opacity,
+            ..t
+        })
     }
     /// Replaces the colour points.
     pub fn with_color(self, color: Vec<(f64, [f64; 3])>) -> Result<Self> {
-        TransferFunction::new(self.opacity, color)
+        let t = TransferFunction::new(self.opacity, color)?;
+        Ok(TransferFunction {
+            gradient_opacity: self.gradient_opacity,
+            min_opacity: self.min_opacity,
+            ..t
+        })
     }
 
     /// Opacity at value `v` (NaN gives 0).

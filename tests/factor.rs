@@ -95,8 +95,8 @@ fn slices_run_front_to_back() {
             p[f.axis] = k as f64;
             (f.view_matrix * DVec4::new(p[0], p[1], p[2], 1.0)).z
         };
-        // The viewer looks along −z: the front slice has the larger z.
-        assert!(depth(order[0]) > depth(order[order.len() - 1]));
+        // The viewer looks along +z: the front slice has the smaller view z.
+        assert!(depth(order[0]) < depth(order[order.len() - 1]));
     }
 }
 

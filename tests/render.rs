@@ -189,7 +189,7 @@ fn blob(n: usize) -> Volume {
             z as f64 / n as f64,
         );
         let v = 60.0 + 120.0 * fx * fx + 70.0 * fy * (1.0 - fz) + 40.0 * (fx * fz * 12.0).sin();
-        if (fx - 0.3).powi(2) + (fy - 0.6).powi(2) + (fz - 0.5).powi(2) < 0.12 {
+        if (fx - 0.4).powi(2) + (fy - 0.55).powi(2) + (fz - 0.5).powi(2) < 0.08 {
             v.clamp(0.0, 255.0) as u8
         } else {
             0
@@ -205,11 +205,12 @@ fn rotating_the_view_90_degrees_about_its_axis_rotates_the_image() {
     let s = transparent_bg();
     let a = r.render(&base, &s).unwrap();
     let b = r.render(&base.rotated(Axis::Z, 90.0), &s).unwrap();
-    // Object (x, y) -> (−y, x): pixel (px, py) moves to (n−1−py, px).
+    // Pixel p shows object (p − n/2)/n. VolPack's 90° about z maps object (x, y) to (y, −x),
+    // so pixel (px, py) moves to (py, n − px); the blob stays clear of row and column 0.
     let mut nonzero = 0;
     for py in 0..n {
-        for px in 0..n {
-            let (p, q) = (a.get(px, py), b.get(n - 1 - py, px));
+        for px in 1..n {
+            let (p, q) = (a.get(px, py), b.get(py, n - px));
             for c in 0..4 {
                 assert!((p[c] - q[c]).abs() < 1e-5, "({px},{py}) {p:?} vs {q:?}");
             }
@@ -221,25 +222,29 @@ fn rotating_the_view_90_degrees_about_its_axis_rotates_the_image() {
 
 #[test]
 fn rotating_the_data_and_the_view_back_gives_the_same_image() {
-    // V'(x', y', z') = V(n−1−z', y', x') is V rotated −90° about y; viewing it through
-    // Ry(−90°) must match V through the identity, although it composites along x instead of z.
+    // V'(x', y', z') = V(n−z', y', x') is V turned a quarter about the axis through voxel
+    // n/2 (the origin of object space); viewing it through VolPack's 90° about y must match V
+    // through the identity, although it composites along x instead of z.
     let n = 20;
     let v = blob(n);
     let w = volume_u8([n; 3], |x, y, z| match v.samples() {
-        shearwarp::Samples::U8(s) => s[v.index(n - 1 - z, y, x)],
-        _ => unreachable!(),
+        shearwarp::Samples::U8(s) if z > 0 => s[v.index(n - z, y, x)],
+        _ => 0,
     });
     let tf = grey_tf();
     let s = transparent_bg();
     for interp in [Interp::Bilinear, Interp::Nearest] {
-        let s = RenderSettings { interp, ..s };
+        let s = RenderSettings {
+            interp,
+            ..s.clone()
+        };
         let a = Renderer::new(&v, &tf, NanPolicy::Error)
             .unwrap()
             .render(&View::builder().size(n, n).build().unwrap(), &s)
             .unwrap();
         let rw = Renderer::new(&w, &tf, NanPolicy::Error).unwrap();
         let view = View::builder()
-            .rotate(Axis::Y, -90.0)
+            .rotate(Axis::Y, 90.0)
             .size(n, n)
             .build()
             .unwrap();

@@ -1,0 +1,438 @@
+//! Scene files: every render parameter in one TOML file.
+//!
+//! A scene names the volume (relative paths resolve against the scene file's folder), the
+//! transfer functions, lights and material, depth cueing, the view and the render settings.
+//! Absent fields take their defaults; `shearwarp render` flags override a scene's fields.
+//! [`Scene::to_toml`] and [`Scene::from_toml`] round-trip.
+//!
+//! ```toml
+//! [volume]
+//! path = "brainsmall.den"
+//! [transfer]
+//! opacity = [[0, 0], [24, 1], [255, 1]]
+//! gradient_opacity = [[0, 0], [5, 0], [20, 1], [221, 1]]
+//! min_opacity = 0.05
+//! [[lights]]
+//! direction = [0.3, 0.3, 1.0]
+//! [view]
+//! rotate = ["y:130", "x:-15"]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::classify::{ClassifyOptions, Mode, NanPolicy};
+use crate::composite::Interp;
+use crate::error::{Error, Result};
+use crate::factor::{Axis, View};
+use crate::loaders::{load, Endian, LoadOptions, RawSpec};
+use crate::render::RenderSettings;
+use crate::shading::{DepthCue, Light, Lighting, Material};
+use crate::transfer::{Preset, TransferFunction};
+use crate::volume::{SampleType, Volume};
+
+/// A complete render description.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scene {
+    /// The volume and how to read it.
+    pub volume: VolumeSpec,
+    /// Transfer functions.
+    pub transfer: TransferSpec,
+    /// Directional lights; none means no shading.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub lights: Vec<LightSpec>,
+    /// The material (used when there are lights).
+    pub material: MaterialSpec,
+    /// Two-sided lighting (`|n·l|`).
+    pub two_sided: bool,
+    /// Depth cueing, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_cue: Option<DepthCueSpec>,
+    /// The view.
+    pub view: ViewSpec,
+    /// Render settings.
+    pub render: RenderSpec,
+}
+
+/// The volume file and, for raw files, its layout.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VolumeSpec {
+    /// Path (relative to the scene file); none means the built-in demo volume.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path: Option<PathBuf>,
+    /// Raw dimensions (reads the file as raw).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dims: Option<[usize; 3]>,
+    /// Raw sample type: u8, u16, i16, f32.
+    #[serde(rename = "type", skip_serializing_if = "Option::is_none")]
+    pub sample_type: Option<String>,
+    /// Raw byte order: little or big.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub endian: Option<String>,
+    /// Raw header bytes to skip.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub header_bytes: Option<u64>,
+    /// Spacing override.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spacing: Option<[f64; 3]>,
+    /// NaN policy: error, transparent, zero.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nan: Option<String>,
+}
+
+/// Transfer functions.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TransferSpec {
+    /// Base preset: grey, ct-bone, mr (default: ct-bone for i16 volumes, else mr).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    /// Opacity points `[value, opacity]` (replace the preset's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub opacity: Option<Vec<[f64; 2]>>,
+    /// Colour points `[value, r, g, b]` (replace the preset's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub color: Option<Vec<[f64; 4]>>,
+    /// Gradient-magnitude opacity ramp `[magnitude, factor]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gradient_opacity: Option<Vec<[f64; 2]>>,
+    /// Voxels at or under this opacity are empty.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_opacity: Option<f64>,
+}
+
+/// One light.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightSpec {
+    /// Direction toward the light, eye space.
+    pub direction: [f64; 3],
+    /// Colour (default white).
+    #[serde(default = "white")]
+    pub color: [f64; 3],
+}
+
+fn white() -> [f64; 3] {
+    [1.0; 3]
+}
+
+/// Material coefficients (each a grey level or RGB).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MaterialSpec {
+    /// Ambient.
+    pub ambient: [f64; 3],
+    /// Diffuse.
+    pub diffuse: [f64; 3],
+    /// Specular.
+    pub specular: [f64; 3],
+    /// Shininess exponent.
+    pub shininess: f64,
+}
+
+impl Default for MaterialSpec {
+    fn default() -> Self {
+        let m = Material::default();
+        MaterialSpec {
+            ambient: m.ambient,
+            diffuse: m.diffuse,
+            specular: m.specular,
+            shininess: m.shininess,
+        }
+    }
+}
+
+/// Depth cueing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthCueSpec {
+    /// Fog transparency at the front.
+    pub front: f64,
+    /// Fog density.
+    pub density: f64,
+}
+
+/// The view.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewSpec {
+    /// Rotations `AXIS:DEGREES`, each applied after the ones before.
+    pub rotate: Vec<String>,
+    /// Image size `[width, height]`.
+    pub size: [usize; 2],
+    /// Zoom.
+    pub zoom: f64,
+    /// Turntable frames.
+    pub frames: usize,
+    /// Degrees about y between frames.
+    pub step_deg: f64,
+}
+
+impl Default for ViewSpec {
+    fn default() -> Self {
+        ViewSpec {
+            rotate: Vec::new(),
+            size: [256, 256],
+            zoom: 1.0,
+            frames: 1,
+            step_deg: 5.0,
+        }
+    }
+}
+
+/// Render settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderSpec {
+    /// composite, mip, minip, average.
+    pub mode: String,
+    /// bilinear or nearest.
+    pub interp: String,
+    /// Early termination opacity (1 = off).
+    pub max_opacity: f32,
+    /// Background RGBA (straight alpha).
+    pub background: [f32; 4],
+    /// Write a grey image (luminance) instead of RGBA.
+    pub grey: bool,
+}
+
+impl Default for RenderSpec {
+    fn default() -> Self {
+        RenderSpec {
+            mode: "composite".into(),
+            interp: "bilinear".into(),
+            max_opacity: 1.0,
+            background: [0.0, 0.0, 0.0, 1.0],
+            grey: false,
+        }
+    }
+}
+
+impl Scene {
+    /// The built-in demo: VolPack's example scene on the embedded `brainsmall.den`.
+    pub fn demo() -> Scene {
+        Scene::from_toml(DEMO_SCENE, Path::new(".")).expect("built-in scene parses")
+    }
+
+    /// Parses a scene; relative paths resolve against `base` (the scene file's folder).
+    pub fn from_toml(text: &str, base: &Path) -> Result<Scene> {
+        let mut s: Scene =
+            toml::from_str(text).map_err(|e| Error::format("scene", e.to_string()))?;
+        if let Some(p) = &s.volume.path {
+            if p.is_relative() {
+                s.volume.path = Some(base.join(p));
+            }
+        }
+        Ok(s)
+    }
+
+    /// Reads a scene file.
+    pub fn load(path: &Path) -> Result<Scene> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Scene::from_toml(&text, base).map_err(|e| match e {
+            Error::Format { msg, .. } => Error::format(path, msg),
+            e => e,
+        })
+    }
+
+    /// Writes the scene as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("scene serialises")
+    }
+
+    /// Loads the volume the scene names (the demo volume when it names none).
+    pub fn load_volume(&self) -> Result<Volume> {
+        let v = &self.volume;
+        let mut vol = match &v.path {
+            None => crate::demo_volume()?,
+            Some(p) => {
+                let raw = match (&v.dims, &v.sample_type) {
+                    (Some(dims), Some(t)) => Some(RawSpec {
+                        dims: *dims,
+                        sample_type: SampleType::parse(t)?,
+                        endian: Endian::parse(v.endian.as_deref().unwrap_or("little"))?,
+                        header_bytes: v.header_bytes.unwrap_or(0),
+                    }),
+                    (None, None) => None,
+                    _ => return Err(Error::invalid("a raw volume needs both dims and type")),
+                };
+                load(p, &LoadOptions { raw, spacing: None })?
+            }
+        };
+        if let Some(s) = v.spacing {
+            vol.set_spacing(s)?;
+        }
+        Ok(vol)
+    }
+
+    /// Classification options.
+    pub fn classify_options(&self) -> Result<ClassifyOptions> {
+        Ok(ClassifyOptions {
+            nan: NanPolicy::parse(self.volume.nan.as_deref().unwrap_or("error"))?,
+            shading: !self.lights.is_empty() && self.render_mode()? == Mode::Composite,
+        })
+    }
+
+    fn render_mode(&self) -> Result<Mode> {
+        Mode::parse(&self.render.mode)
+    }
+
+    /// The transfer function for a volume of the given type and value range.
+    pub fn transfer_function(&self, t: SampleType, lo: f64, hi: f64) -> Result<TransferFunction> {
+        let tr = &self.transfer;
+        let preset = match &tr.preset {
+            Some(p) => Preset::parse(p)?,
+            None if t == SampleType::I16 => Preset::CtBone,
+            None => Preset::Mr,
+        };
+        let mut tf = TransferFunction::preset(preset, lo, hi);
+        if let Some(o) = &tr.opacity {
+            tf = tf.with_opacity(o.iter().map(|p| (p[0], p[1])).collect())?;
+        }
+        if let Some(c) = &tr.color {
+            tf = tf.with_color(c.iter().map(|p| (p[0], [p[1], p[2], p[3]])).collect())?;
+        }
+        if let Some(g) = &tr.gradient_opacity {
+            tf = tf.with_gradient_opacity(g.iter().map(|p| (p[0], p[1])).collect())?;
+        }
+        if let Some(m) = tr.min_opacity {
+            tf = tf.with_min_opacity(m)?;
+        }
+        Ok(tf)
+    }
+
+    /// The lighting, if the scene has lights.
+    pub fn lighting(&self) -> Option<Lighting> {
+        if self.lights.is_empty() {
+            return None;
+        }
+        let m = &self.material;
+        Some(Lighting {
+            lights: self
+                .lights
+                .iter()
+                .map(|l| Light {
+                    direction: l.direction,
+                    color: l.color,
+                })
+                .collect(),
+            material: Material {
+                ambient: m.ambient,
+                diffuse: m.diffuse,
+                specular: m.specular,
+                shininess: m.shininess,
+            },
+            two_sided: self.two_sided,
+        })
+    }
+
+    /// The first view of the turntable.
+    pub fn view(&self) -> Result<View> {
+        let v = &self.view;
+        let mut b = View::builder().size(v.size[0], v.size[1]).zoom(v.zoom);
+        for r in &v.rotate {
+            let (ax, deg) = parse_rotation(r)?;
+            b = b.rotate(ax, deg);
+        }
+        b.build()
+    }
+
+    /// All views of the turntable: frame `i` is the first view rotated `i · step_deg` more
+    /// about y.
+    pub fn views(&self) -> Result<Vec<View>> {
+        if self.view.frames == 0 {
+            return Err(Error::invalid("frames must be at least 1"));
+        }
+        if !self.view.step_deg.is_finite() {
+            return Err(Error::invalid("step_deg must be a finite number"));
+        }
+        let v0 = self.view()?;
+        Ok((0..self.view.frames)
+            .map(|i| v0.rotated(Axis::Y, self.view.step_deg * i as f64))
+            .collect())
+    }
+
+    /// The render settings.
+    pub fn settings(&self) -> Result<RenderSettings> {
+        let r = &self.render;
+        let b = r.background;
+        if b.iter().any(|c| !c.is_finite() || !(0.0..=1.0).contains(c)) {
+            return Err(Error::invalid("background components must be in [0, 1]"));
+        }
+        let s = RenderSettings {
+            mode: self.render_mode()?,
+            interp: Interp::parse(&r.interp)?,
+            max_opacity: r.max_opacity,
+            background: [b[0] * b[3], b[1] * b[3], b[2] * b[3], b[3]],
+            max_memory: crate::render::DEFAULT_MAX_MEMORY,
+            lighting: self.lighting(),
+            depth_cue: self.depth_cue.as_ref().map(|d| DepthCue {
+                front: d.front,
+                density: d.density,
+            }),
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+/// Parses `AXIS:DEGREES`.
+pub fn parse_rotation(r: &str) -> Result<(Axis, f64)> {
+    let (ax, deg) = r
+        .split_once(':')
+        .ok_or_else(|| Error::invalid(format!("rotation '{r}' is not AXIS:DEGREES")))?;
+    let deg: f64 = deg
+        .trim()
+        .parse()
+        .map_err(|_| Error::invalid(format!("rotation '{r}': '{deg}' is not a number")))?;
+    if !deg.is_finite() {
+        return Err(Error::invalid(format!("rotation '{r}' is not finite")));
+    }
+    Ok((Axis::parse(ax)?, deg))
+}
+
+/// VolPack's example scene (its `vpbench.c` and example programs) without a volume path, so
+/// that it renders the embedded `brainsmall.den`. `data/volpack-example.toml` is the same scene
+/// naming the file.
+pub const DEMO_SCENE: &str = r#"
+two_sided = false
+
+[transfer]
+preset = "grey"
+opacity = [[0, 0], [24, 1], [255, 1]]
+color = [[0, 1, 1, 1], [255, 1, 1, 1]]
+gradient_opacity = [[0, 0], [5, 0], [20, 1], [221, 1]]
+min_opacity = 0.05
+
+[[lights]]
+direction = [0.3, 0.3, 1.0]
+color = [1, 1, 1]
+
+[material]
+ambient = [0.18, 0.18, 0.18]
+diffuse = [0.35, 0.35, 0.35]
+specular = [0.39, 0.39, 0.39]
+shininess = 10
+
+[depth_cue]
+front = 1.4
+density = 1.5
+
+[view]
+rotate = ["y:130", "x:-15"]
+size = [256, 256]
+zoom = 1.0
+frames = 1
+step_deg = 5
+
+[render]
+mode = "composite"
+interp = "bilinear"
+max_opacity = 0.95
+background = [0, 0, 0, 1]
+grey = true
+"#;

@@ -34,6 +34,19 @@ enum Cmd {
     Info(InfoArgs),
     /// Write a standard test volume: marschner-lobb, shepp-logan, sphere or slab.
     Phantom(PhantomArgs),
+    /// Compare two images (PNG or PGM) as grey levels 0..255: RMSE, mean and max difference.
+    Diff(DiffArgs),
+}
+
+#[derive(Args)]
+struct DiffArgs {
+    /// First image (for example VolPack's frame, volpack-x1.pgm).
+    a: PathBuf,
+    /// Second image (for example shearwarp's frame).
+    b: PathBuf,
+    /// Also write A and B side by side with their amplified difference to this PNG.
+    #[arg(long, value_name = "PNG")]
+    side_by_side: Option<PathBuf>,
 }
 
 #[derive(Args, Clone)]
@@ -192,6 +205,7 @@ pub fn main() -> i32 {
         Cmd::Render(a) => render(*a),
         Cmd::Info(a) => info(a),
         Cmd::Phantom(a) => phantom(a),
+        Cmd::Diff(a) => diff(a),
     };
     match res {
         Ok(()) => 0,
@@ -623,5 +637,54 @@ fn phantom(a: PhantomArgs) -> Result<()> {
         },
     )?;
     eprintln!("wrote {} ({}^3 {})", a.output.display(), a.size, t.name());
+    Ok(())
+}
+
+fn grey_image(p: &Path) -> Result<image::GrayImage> {
+    let img = image::open(p).map_err(|e| Error::format(p, format!("cannot read image: {e}")))?;
+    Ok(img.to_luma8())
+}
+
+fn diff(a: DiffArgs) -> Result<()> {
+    let (x, y) = (grey_image(&a.a)?, grey_image(&a.b)?);
+    if x.dimensions() != y.dimensions() {
+        return Err(Error::invalid(format!(
+            "images differ in size: {:?} and {:?}",
+            x.dimensions(),
+            y.dimensions()
+        )));
+    }
+    let n = x.len() as f64;
+    let (mut se, mut sum_a, mut sum_b, mut max) = (0.0f64, 0.0f64, 0.0f64, 0u8);
+    for (p, q) in x.pixels().zip(y.pixels()) {
+        let d = p[0] as f64 - q[0] as f64;
+        se += d * d;
+        sum_a += p[0] as f64;
+        sum_b += q[0] as f64;
+        max = max.max(p[0].abs_diff(q[0]));
+    }
+    println!(
+        "rmse {:.3} grey levels; mean {:.2} vs {:.2}; max abs diff {max}; {}x{} pixels",
+        (se / n).sqrt(),
+        sum_a / n,
+        sum_b / n,
+        x.width(),
+        x.height()
+    );
+    if let Some(out) = &a.side_by_side {
+        let (w, h) = x.dimensions();
+        let mut s = image::GrayImage::new(3 * w, h);
+        for (px, py, p) in x.enumerate_pixels() {
+            let q = y.get_pixel(px, py)[0];
+            s.put_pixel(px, py, *p);
+            s.put_pixel(px + w, py, image::Luma([q]));
+            let d = (128.0 + 4.0 * (q as f64 - p[0] as f64)).clamp(0.0, 255.0) as u8;
+            s.put_pixel(px + 2 * w, py, image::Luma([d]));
+        }
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        s.write_to(&mut bytes, image::ImageFormat::Png)
+            .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
+        shearwarp::output::write_atomic(out, bytes.get_ref())?;
+    }
     Ok(())
 }

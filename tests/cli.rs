@@ -218,9 +218,91 @@ fn output_path_equal_to_input_is_refused() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["render", "info", "phantom"] {
+    for sub in ["render", "info", "phantom", "diff"] {
         let o = bin().args([sub, "--help"]).output().unwrap();
         assert!(o.status.success());
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
+}
+
+#[test]
+fn scene_files_drive_render_and_flags_override_them() {
+    let d = tmpdir("scene");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("data");
+    let scene = data.join("volpack-example.toml");
+    let s = scene.to_str().unwrap();
+    // The shipped scene renders the shipped volume: the same image as the built-in demo.
+    let o = run(&d, &["render", "--scene", s, "-o", "a.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&d, &["render", "-o", "b.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(d.join("a.png")).unwrap(),
+        std::fs::read(d.join("b.png")).unwrap()
+    );
+    // --volume replaces the scene's volume (a raw copy of it, read with --dims/--type), and
+    // --size overrides the scene's size.
+    let raw = d.join("brain.raw");
+    std::fs::write(&raw, &shearwarp::DEMO_DEN[62..]).unwrap();
+    let o = run(
+        &d,
+        &[
+            "render",
+            "--scene",
+            s,
+            "--volume",
+            "brain.raw",
+            "--dims",
+            "128,128,84",
+            "--type",
+            "u8",
+            "-o",
+            "c.png",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(d.join("a.png")).unwrap(),
+        std::fs::read(d.join("c.png")).unwrap()
+    );
+    let o = run(
+        &d,
+        &["render", "--scene", s, "--size", "100,60", "-o", "e.png"],
+    );
+    assert!(o.status.success());
+    assert_eq!(image::open(d.join("e.png")).unwrap().width(), 100);
+    // The resolved scene can be written out and read back.
+    let o = run(
+        &d,
+        &[
+            "render",
+            "--scene",
+            s,
+            "--no-depth-cue",
+            "--write-scene",
+            "w.toml",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let w = shearwarp::Scene::load(&d.join("w.toml")).unwrap();
+    assert!(w.depth_cue.is_none() && !w.lights.is_empty());
+    // diff: identical images have RMSE 0, and the side-by-side image is three wide.
+    let o = run(&d, &["diff", "a.png", "c.png", "--side-by-side", "sbs.png"]);
+    assert!(
+        String::from_utf8_lossy(&o.stdout).starts_with("rmse 0.000"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert_eq!(image::open(d.join("sbs.png")).unwrap().width(), 3 * 256);
+    let o = run(&d, &["diff", "a.png", "e.png"]);
+    assert_eq!(o.status.code(), Some(2));
+    // A scene with an unknown field is a data error naming the file.
+    std::fs::write(d.join("bad.toml"), "[view]\nspin = 3\n").unwrap();
+    let o = run(&d, &["render", "--scene", "bad.toml"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("bad.toml") && stderr(&o).contains("spin"),
+        "{}",
+        stderr(&o)
+    );
 }

@@ -36,6 +36,9 @@ enum Cmd {
     Phantom(PhantomArgs),
     /// Compare two images (PNG or PGM) as grey levels 0..255: RMSE, mean and max difference.
     Diff(DiffArgs),
+    /// Error against run time: shear-warp and ray-caster settings against the reference ray
+    /// caster, on axis-aligned, 45° and oblique views; prints a table, writes CSV and SVG.
+    Compare(Box<CompareArgs>),
 }
 
 #[derive(Args)]
@@ -69,7 +72,7 @@ struct VolumeArgs {
 }
 
 #[derive(Args)]
-struct RenderArgs {
+struct SceneArgs {
     /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, or raw with --dims/--type); without one
     /// (and without --scene) the built-in demo renders.
     volume: Option<PathBuf>,
@@ -81,9 +84,6 @@ struct RenderArgs {
     scene: Option<PathBuf>,
     #[command(flatten)]
     vol: VolumeArgs,
-    /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name.
-    #[arg(short, long, default_value = "render.png")]
-    output: PathBuf,
     /// Opacity transfer function, VALUE:OPACITY,...
     #[arg(long, value_name = "V:A,...")]
     opacity: Option<String>,
@@ -143,27 +143,51 @@ struct RenderArgs {
     /// Write a grey (luminance) image.
     #[arg(long)]
     grey: bool,
-    /// PNG bits per channel: 8 or 16.
-    #[arg(long, default_value_t = 8)]
-    bits: u8,
     /// Frames of a turntable about y.
     #[arg(long)]
     frames: Option<usize>,
     /// Degrees about y between turntable frames.
     #[arg(long, allow_hyphen_values = true)]
     step_deg: Option<f64>,
-    /// Print timings: per-frame render time (median, min, max) and the preprocessing time.
-    #[arg(long)]
-    timing: bool,
     /// NaN/Inf voxels: error, transparent or zero.
     #[arg(long)]
     nan: Option<String>,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name.
+    #[arg(short, long, default_value = "render.png")]
+    output: PathBuf,
+    /// PNG bits per channel: 8 or 16.
+    #[arg(long, default_value_t = 8)]
+    bits: u8,
+    /// Print timings: per-frame render time (median, min, max) and the preprocessing time.
+    #[arg(long)]
+    timing: bool,
     /// Memory limit for one render's buffers, in MiB.
     #[arg(long, default_value_t = 4096)]
     max_memory: u64,
     /// Write the resolved scene (after the flags) to this TOML file and render nothing.
     #[arg(long, value_name = "FILE")]
     write_scene: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct CompareArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Write one row per method and view to this CSV file.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Write an SVG plot of error against time (one per view: NAME-VIEW.svg).
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    /// Timed repetitions per method and view (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
 }
 
 #[derive(Args)]
@@ -206,6 +230,7 @@ pub fn main() -> i32 {
         Cmd::Info(a) => info(a),
         Cmd::Phantom(a) => phantom(a),
         Cmd::Diff(a) => diff(a),
+        Cmd::Compare(a) => compare(*a),
     };
     match res {
         Ok(()) => 0,
@@ -338,7 +363,7 @@ fn floats(s: &str, what: &str) -> Result<Vec<f64>> {
 
 /// The scene to render: the --scene file, else the demo (no volume) or defaults for the
 /// given volume, with every flag applied on top.
-fn resolve_scene(a: &RenderArgs) -> Result<Scene> {
+fn resolve_scene(a: &SceneArgs) -> Result<Scene> {
     let volume = a.volume.clone().or_else(|| a.volume_flag.clone());
     let mut sc = match (&a.scene, &volume) {
         (Some(p), _) => Scene::load(p)?,
@@ -508,7 +533,7 @@ fn render(a: RenderArgs) -> Result<()> {
         16 => Bits::Sixteen,
         b => return Err(Error::invalid(format!("--bits {b} must be 8 or 16"))),
     };
-    let sc = resolve_scene(&a)?;
+    let sc = resolve_scene(&a.scene)?;
     if let Some(p) = &a.write_scene {
         return shearwarp::output::write_atomic(p, sc.to_toml().as_bytes());
     }
@@ -685,6 +710,48 @@ fn diff(a: DiffArgs) -> Result<()> {
         s.write_to(&mut bytes, image::ImageFormat::Png)
             .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
         shearwarp::output::write_atomic(out, bytes.get_ref())?;
+    }
+    Ok(())
+}
+
+fn compare(a: CompareArgs) -> Result<()> {
+    use shearwarp::report;
+    let sc = resolve_scene(&a.scene)?;
+    let settings = sc.settings()?;
+    let views = report::standard_views(&sc.view()?)?;
+    let vol = sc.load_volume()?;
+    let st = vol.stats(1);
+    let tf = sc.transfer_function(vol.sample_type(), st.min, st.max)?;
+    let renderer = Renderer::new(&vol, &tf, sc.classify_options()?)?;
+    let methods = report::Method::standard();
+    let bar = ProgressBar::new((views.len() * (1 + methods.len() * a.reps)) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} renders {elapsed}").expect("template"),
+    );
+    let rows = report::run(&renderer, &views, &settings, &methods, a.reps, &mut |p| {
+        bar.set_position(p.done)
+    })?;
+    bar.finish_and_clear();
+    let d = vol.dims();
+    println!(
+        "volume {}x{}x{} image {}x{}; error against the reference ray caster (trilinear, step 1/8, f64); median of {} runs",
+        d[0], d[1], d[2], sc.view.size[0], sc.view.size[1], a.reps
+    );
+    print!("{}", report::table(&rows));
+    if let Some(p) = &a.csv {
+        shearwarp::output::write_atomic(p, report::to_csv(&rows).as_bytes())?;
+    }
+    if let Some(p) = &a.plot {
+        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
+        for (name, _) in &views {
+            let rv: Vec<_> = rows.iter().filter(|r| &r.view == name).cloned().collect();
+            let out = p.with_file_name(format!("{stem}-{name}.svg"));
+            let title = format!(
+                "error against time, {} view, {}x{}x{}",
+                name, d[0], d[1], d[2]
+            );
+            shearwarp::output::write_atomic(&out, report::plot_svg(&rv, &title).as_bytes())?;
+        }
     }
     Ok(())
 }

@@ -16,6 +16,7 @@
 
 use crate::classify::{AxisVolume, ClassifiedVolume, Mode, ViewTable};
 use crate::factor::Factorization;
+use crate::sample::{self, Accumulate, Max, Mean, Min, Over};
 use crate::shading::{DepthCue, ShadeTable};
 
 /// Sampling within a slice.
@@ -68,65 +69,6 @@ pub struct CompositeParams<'a> {
     pub max_opacity: f32,
 }
 
-/// How one mode accumulates samples into a pixel.
-trait Accumulate {
-    const INIT: [f32; 4];
-    /// True for modes that stop at an opacity threshold.
-    const EARLY: bool;
-    fn add(px: &mut [f32; 4], s: [f32; 4]);
-}
-
-struct Over;
-impl Accumulate for Over {
-    const INIT: [f32; 4] = [0.0; 4];
-    const EARLY: bool = true;
-    #[inline(always)]
-    fn add(px: &mut [f32; 4], s: [f32; 4]) {
-        let t = 1.0 - px[3];
-        px[0] += t * s[0];
-        px[1] += t * s[1];
-        px[2] += t * s[2];
-        px[3] += t * s[3];
-    }
-}
-
-// Intensity modes: px = [value, coverage (max footprint weight), weight sum, value sum].
-struct Max;
-impl Accumulate for Max {
-    const INIT: [f32; 4] = [f32::NEG_INFINITY, 0.0, 0.0, 0.0];
-    const EARLY: bool = false;
-    #[inline(always)]
-    fn add(px: &mut [f32; 4], s: [f32; 4]) {
-        if s[1] > 0.0 {
-            px[0] = px[0].max(s[0] / s[1]);
-            px[1] = px[1].max(s[1]);
-        }
-    }
-}
-struct Min;
-impl Accumulate for Min {
-    const INIT: [f32; 4] = [f32::INFINITY, 0.0, 0.0, 0.0];
-    const EARLY: bool = false;
-    #[inline(always)]
-    fn add(px: &mut [f32; 4], s: [f32; 4]) {
-        if s[1] > 0.0 {
-            px[0] = px[0].min(s[0] / s[1]);
-            px[1] = px[1].max(s[1]);
-        }
-    }
-}
-struct Mean;
-impl Accumulate for Mean {
-    const INIT: [f32; 4] = [0.0; 4];
-    const EARLY: bool = false;
-    #[inline(always)]
-    fn add(px: &mut [f32; 4], s: [f32; 4]) {
-        px[1] = px[1].max(s[1]);
-        px[2] += s[1];
-        px[3] += s[0];
-    }
-}
-
 /// Where a voxel's premultiplied RGBA comes from.
 trait Fetch {
     fn fetch(av: &AxisVolume, t: &[[f32; 4]], shade: &[[[f32; 4]; 2]], p: usize) -> [f32; 4];
@@ -142,14 +84,7 @@ struct Shaded;
 impl Fetch for Shaded {
     #[inline(always)]
     fn fetch(av: &AxisVolume, t: &[[f32; 4]], shade: &[[[f32; 4]; 2]], p: usize) -> [f32; 4] {
-        let c = t[av.class[p] as usize];
-        let [d, s] = shade[av.normal[p] as usize];
-        [
-            c[0] * d[0] + c[3] * s[0],
-            c[1] * d[1] + c[3] * s[1],
-            c[2] * d[2] + c[3] * s[2],
-            c[3],
-        ]
+        sample::shade(t[av.class[p] as usize], &shade[av.normal[p] as usize])
     }
 }
 
@@ -188,21 +123,9 @@ pub fn composite(
     img
 }
 
-/// Turns intensity-mode accumulators into premultiplied RGBA: the colour transfer function at
-/// the projected value, with opacity = the pixel's footprint coverage.
 fn finish_intensity(cv: &ClassifiedVolume, mode: Mode, img: &mut IntermediateImage) {
     for px in img.data.iter_mut() {
-        let cov = px[1].min(1.0);
-        if cov <= 0.0 {
-            *px = [0.0; 4];
-            continue;
-        }
-        let v = match mode {
-            Mode::Average => px[3] / px[2],
-            _ => px[0],
-        };
-        let c = cv.intensity_color(v as f64);
-        *px = [c[0] * cov, c[1] * cov, c[2] * cov, cov];
+        *px = sample::finish_intensity(cv, mode, *px);
     }
 }
 
@@ -226,14 +149,7 @@ pub fn project_values(
         (_, Interp::Nearest) => run::<Mean, Unshaded, true>(av, f, t, &[], None, 2.0),
     };
     for px in img.data.iter_mut() {
-        let v = if px[1] <= 0.0 {
-            f32::NAN
-        } else if matches!(mode, Mode::Mip | Mode::Minip) {
-            px[0]
-        } else {
-            px[3] / px[2]
-        };
-        *px = [v, px[1], 0.0, 0.0];
+        *px = [sample::intensity_value(mode, *px), px[1], 0.0, 0.0];
     }
     img
 }
@@ -257,7 +173,7 @@ fn run<A: Accumulate, F: Fetch, const NEAREST: bool>(
     max_opacity: f32,
 ) -> IntermediateImage {
     let [w, h] = f.inter_size;
-    let mut data = vec![A::INIT; w * h];
+    let mut data = vec![A::init::<f32>(); w * h];
     let [ni, nj, _] = av.n;
     let early = A::EARLY && max_opacity < 1.0;
     let dcoef = f.depth_coefficients();

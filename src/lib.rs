@@ -13,6 +13,8 @@
 //! | factorisation of the view | [`factor`] |
 //! | slice compositing into the intermediate image | [`composite`] |
 //! | warp into the final image | [`warp`] |
+//! | reference ray caster (same classification and shading) | [`raycast`] |
+//! | error metrics and the error-against-time report | [`metrics`], [`report`] |
 //! | image output | [`output`] |
 //!
 //! [`Renderer`] ties them together:
@@ -34,9 +36,13 @@ pub mod composite;
 pub mod error;
 pub mod factor;
 pub mod loaders;
+pub mod metrics;
 pub mod output;
 pub mod phantom;
+pub mod raycast;
 pub mod render;
+pub mod report;
+pub mod sample;
 pub mod scene;
 pub mod shading;
 pub mod transfer;
@@ -50,6 +56,7 @@ pub use factor::{Axis, Factorization, View, ViewBuilder};
 pub use loaders::{load, save, Endian, Format, LoadOptions, RawSpec, SaveOptions};
 pub use output::{save_image, Bits};
 pub use phantom::Phantom;
+pub use raycast::{Precision, RayCastSettings};
 pub use render::{Progress, RenderSettings, Renderer};
 pub use scene::Scene;
 pub use shading::{DepthCue, Light, Lighting, Material};

@@ -200,6 +200,17 @@ impl Renderer {
         ))
     }
 
+    /// Ray-casts `view` with the same classification, shading and settings (the reference
+    /// renderer; see [`crate::raycast`]).
+    pub fn raycast(
+        &self,
+        view: &View,
+        settings: &RenderSettings,
+        rc: &crate::raycast::RayCastSettings,
+    ) -> Result<Image> {
+        crate::raycast::raycast(&self.cv, view, settings, rc)
+    }
+
     /// Renders several views, reporting progress after each.
     pub fn render_all(
         &self,

@@ -65,6 +65,18 @@ pub fn sample_bilinear(img: &IntermediateImage, u: f64, v: f64) -> [f32; 4] {
     out
 }
 
+/// Composites premultiplied pixel `p` over premultiplied `background`.
+#[inline]
+pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
+    let t = 1.0 - p[3];
+    [
+        p[0] + t * background[0],
+        p[1] + t * background[1],
+        p[2] + t * background[2],
+        p[3] + t * background[3],
+    ]
+}
+
 /// Warps `inter` into a `width × height` image and composites it over `background`
 /// (premultiplied RGBA). When the warp is the identity and the sizes match, this is a copy.
 pub fn warp(
@@ -74,15 +86,7 @@ pub fn warp(
     height: usize,
     background: [f32; 4],
 ) -> Image {
-    let over = |p: [f32; 4]| {
-        let t = 1.0 - p[3];
-        [
-            p[0] + t * background[0],
-            p[1] + t * background[1],
-            p[2] + t * background[2],
-            p[3] + t * background[3],
-        ]
-    };
+    let over = |p: [f32; 4]| over(p, background);
     let mut data = vec![[0.0f32; 4]; width * height];
     if f.warp_is_identity() && inter.width == width && inter.height == height {
         data.par_iter_mut()

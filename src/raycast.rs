@@ -1,0 +1,262 @@
+//! The reference ray caster: one orthographic ray per final pixel, on exactly the same
+//! classification, per-view tables, shading, opacity correction, depth cueing and
+//! accumulation as the shear-warp path ([`crate::sample`]), so that the difference between
+//! the two is the resampling alone.
+//!
+//! Rays run along view +z through each pixel centre, sampling every `step` unit distances (one
+//! unit = the smallest voxel spacing, in physical distance; the opacity correction exponent is
+//! `step`). Sample positions are the same integer multiples of the step from the view plane
+//! z = 0 on every ray. Samples blend the 8 (trilinear) or take the 1 (nearest, rounding half
+//! up) neighbouring voxels' classified colours; voxels outside the volume are empty. Rows are
+//! traced in parallel; each pixel is computed independently, so the result does not depend on
+//! the thread count.
+//!
+//! [`RayCastSettings::reference`] — trilinear, step 1/8, f64 accumulation, no early
+//! termination — is the reference every error figure is measured against.
+
+use glam::{DVec3, DVec4};
+use rayon::prelude::*;
+
+use crate::classify::{ClassifiedVolume, Mode};
+use crate::composite::Interp;
+use crate::error::{Error, Result};
+use crate::factor::{Factorization, View};
+use crate::render::RenderSettings;
+use crate::sample::{self, Accumulate, Max, Mean, Min, Over, Real};
+use crate::shading::{DepthCue, ShadeTable};
+use crate::warp::{over, Image};
+
+/// Accumulation precision.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Precision {
+    /// f32 (as the compositor).
+    F32,
+    /// f64.
+    F64,
+}
+
+/// Ray-caster settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RayCastSettings {
+    /// Nearest or trilinear (`Interp::Bilinear` means trilinear here).
+    pub interp: Interp,
+    /// Distance between samples, in units of the smallest voxel spacing.
+    pub step: f64,
+    /// Stop a ray when its opacity reaches the render settings' `max_opacity`.
+    pub early_termination: bool,
+    /// Accumulation precision.
+    pub precision: Precision,
+}
+
+impl RayCastSettings {
+    /// The reference: trilinear, step 1/8, f64, no early termination.
+    pub fn reference() -> Self {
+        RayCastSettings {
+            interp: Interp::Bilinear,
+            step: 0.125,
+            early_termination: false,
+            precision: Precision::F64,
+        }
+    }
+}
+
+/// Everything a ray needs, fixed for the view.
+struct Setup<'a> {
+    cv: &'a ClassifiedVolume,
+    classes: &'a [u16],
+    normals: &'a [u16],
+    table: Vec<[f32; 4]>,
+    shade: Option<ShadeTable>,
+    depth_cue: Option<DepthCue>,
+    inv: glam::DMat4,
+    step: DVec3,
+    depth0: [f64; 2],
+    dims: [usize; 3],
+    max_opacity: f32,
+}
+
+/// Casts `view` through `cv`.
+pub fn raycast(
+    cv: &ClassifiedVolume,
+    view: &View,
+    settings: &RenderSettings,
+    rc: &RayCastSettings,
+) -> Result<Image> {
+    settings.validate()?;
+    if !(rc.step.is_finite() && rc.step > 1e-4 && rc.step <= 1e3) {
+        return Err(Error::invalid(format!(
+            "ray step {} must be in [1e-4, 1000] voxels",
+            rc.step
+        )));
+    }
+    let f = Factorization::new(view, cv.dims(), cv.spacing())?;
+    let sp = DVec3::from(cv.spacing());
+    let d0 = sp.min_element();
+    let inv = f.view_matrix.inverse();
+    let dir = (inv * DVec4::new(0.0, 0.0, 1.0, 0.0)).truncate();
+    let step = dir * (rc.step * d0 / (dir * sp).length());
+    let shaded = settings.mode == Mode::Composite && settings.lighting.is_some();
+    if shaded && !cv.has_normals() {
+        return Err(Error::invalid(
+            "lighting needs a renderer built with shading (ClassifyOptions::shading)",
+        ));
+    }
+    let shade = if shaded {
+        settings
+            .lighting
+            .as_ref()
+            .map(|l| ShadeTable::new(l, f.rotation))
+    } else {
+        None
+    };
+    // depth(t) along a ray: view z + 0.5, linear in t.
+    let dz = (f.view_matrix * step.extend(0.0)).z;
+    let setup = Setup {
+        cv,
+        classes: cv.classes(settings.mode),
+        normals: if shaded {
+            cv.normals().unwrap_or(&[])
+        } else {
+            &[]
+        },
+        table: cv.view_table(settings.mode, rc.step).entries,
+        shade,
+        depth_cue: if settings.mode == Mode::Composite {
+            settings.depth_cue
+        } else {
+            None
+        },
+        inv,
+        step,
+        depth0: [0.5, dz],
+        dims: cv.dims(),
+        max_opacity: if rc.early_termination {
+            settings.max_opacity
+        } else {
+            2.0
+        },
+    };
+    let (w, h) = (view.width(), view.height());
+    let mut data = vec![[0.0f32; 4]; w * h];
+    let near = rc.interp == Interp::Nearest;
+    let f64p = rc.precision == Precision::F64;
+    data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            let p = match (settings.mode, near, f64p) {
+                (Mode::Composite, false, false) => trace::<Over, f32, false>(&setup, x, y),
+                (Mode::Composite, true, false) => trace::<Over, f32, true>(&setup, x, y),
+                (Mode::Composite, false, true) => trace::<Over, f64, false>(&setup, x, y),
+                (Mode::Composite, true, true) => trace::<Over, f64, true>(&setup, x, y),
+                (Mode::Mip, n, _) => intensity::<Max>(&setup, x, y, n, settings.mode),
+                (Mode::Minip, n, _) => intensity::<Min>(&setup, x, y, n, settings.mode),
+                (Mode::Average, n, _) => intensity::<Mean>(&setup, x, y, n, settings.mode),
+            };
+            *o = over(p, settings.background);
+        }
+    });
+    Ok(Image {
+        width: w,
+        height: h,
+        data,
+    })
+}
+
+fn intensity<A: Accumulate>(s: &Setup, x: usize, y: usize, near: bool, mode: Mode) -> [f32; 4] {
+    let px = if near {
+        march::<A, f64, true>(s, x, y)
+    } else {
+        march::<A, f64, false>(s, x, y)
+    };
+    sample::finish_intensity(s.cv, mode, px)
+}
+
+fn trace<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: usize) -> [f32; 4] {
+    march::<A, R, NEAREST>(s, x, y).map(|c| c.to_f32())
+}
+
+/// The t range (in steps) over which the ray o + t·d stays within [−1, n] on every axis.
+fn t_range(o: DVec3, d: DVec3, dims: [usize; 3]) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for c in 0..3 {
+        let (a, b) = (-1.0, dims[c] as f64);
+        if d[c].abs() < 1e-300 {
+            if o[c] < a || o[c] > b {
+                return None;
+            }
+            continue;
+        }
+        let (t0, t1) = ((a - o[c]) / d[c], (b - o[c]) / d[c]);
+        lo = lo.max(t0.min(t1));
+        hi = hi.min(t0.max(t1));
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
+fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: usize) -> [R; 4] {
+    let mut px = A::init::<R>();
+    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
+    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+        return px;
+    };
+    let shade = s.shade.as_ref().map_or(&[][..], |t| &t.entries[..]);
+    let early = A::EARLY && s.max_opacity < 1.0;
+    let mut t = lo.ceil();
+    while t <= hi {
+        let p = o + s.step * t;
+        let mut v = if NEAREST {
+            let q = (p + DVec3::splat(0.5)).floor();
+            voxel(s, shade, q.x as i64, q.y as i64, q.z as i64)
+        } else {
+            trilinear(s, shade, p)
+        };
+        if let Some(dc) = s.depth_cue {
+            // The ray starts on the view plane z = 0, so depth = 0.5 + t·dz.
+            let f = dc.factor(s.depth0[0] + t * s.depth0[1]) as f32;
+            v = [v[0] * f, v[1] * f, v[2] * f, v[3]];
+        }
+        A::add(&mut px, v.map(R::of));
+        if early && px[3].to_f32() >= s.max_opacity {
+            break;
+        }
+        t += 1.0;
+    }
+    px
+}
+
+#[inline(always)]
+fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], x: i64, y: i64, z: i64) -> [f32; 4] {
+    let d = s.dims;
+    if x < 0 || y < 0 || z < 0 || x >= d[0] as i64 || y >= d[1] as i64 || z >= d[2] as i64 {
+        return [0.0; 4];
+    }
+    let i = x as usize + d[0] * (y as usize + d[1] * z as usize);
+    let c = s.table[s.classes[i] as usize];
+    if shade.is_empty() {
+        c
+    } else {
+        sample::shade(c, &shade[s.normals[i] as usize])
+    }
+}
+
+#[inline(always)]
+fn trilinear(s: &Setup, shade: &[[[f32; 4]; 2]], p: DVec3) -> [f32; 4] {
+    let b = p.floor();
+    let f = p - b;
+    let (x, y, z) = (b.x as i64, b.y as i64, b.z as i64);
+    let mut out = [0.0f32; 4];
+    for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
+        for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {
+            for (dx, wx) in [(0, 1.0 - f.x), (1, f.x)] {
+                let w = (wx * wy * wz) as f32;
+                if w == 0.0 {
+                    continue;
+                }
+                let v = voxel(s, shade, x + dx, y + dy, z + dz);
+                for c in 0..4 {
+                    out[c] += w * v[c];
+                }
+            }
+        }
+    }
+    out
+}

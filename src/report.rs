@@ -1,0 +1,426 @@
+//! The error-against-run-time report: every method renders the same views, each image is
+//! measured against the reference ray caster, and each method is timed (median over
+//! repetitions). Rows go to a table, a CSV file and an SVG plot of error against time.
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use crate::composite::Interp;
+use crate::error::{Error, Result};
+use crate::factor::{Axis, View};
+use crate::metrics::{compare, ImageError};
+use crate::raycast::{Precision, RayCastSettings};
+use crate::render::{Progress, RenderSettings, Renderer};
+
+/// A rendering method and its settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// Shear-warp with this interpolation; `early` = early termination at the settings'
+    /// threshold (0.95 when the settings have none).
+    ShearWarp {
+        /// Sampling within a slice.
+        interp: Interp,
+        /// Early ray termination.
+        early: bool,
+    },
+    /// The ray caster (f32 accumulation).
+    RayCast {
+        /// Nearest or trilinear.
+        interp: Interp,
+        /// Step in units of the smallest spacing.
+        step: f64,
+        /// Early ray termination.
+        early: bool,
+    },
+}
+
+impl Method {
+    /// The methods of the standard report: shear-warp {nearest, bilinear} × {early off, on};
+    /// ray caster {nearest, trilinear} × step {2, 1, 0.5, 0.25} × {early off, on}.
+    pub fn standard() -> Vec<Method> {
+        let mut m = Vec::new();
+        for interp in [Interp::Nearest, Interp::Bilinear] {
+            for early in [false, true] {
+                m.push(Method::ShearWarp { interp, early });
+            }
+        }
+        for interp in [Interp::Nearest, Interp::Bilinear] {
+            for step in [2.0, 1.0, 0.5, 0.25] {
+                for early in [false, true] {
+                    m.push(Method::RayCast {
+                        interp,
+                        step,
+                        early,
+                    });
+                }
+            }
+        }
+        m
+    }
+    /// `shear-warp` or `raycast`.
+    pub fn family(&self) -> &'static str {
+        match self {
+            Method::ShearWarp { .. } => "shear-warp",
+            Method::RayCast { .. } => "raycast",
+        }
+    }
+    fn interp_name(&self) -> &'static str {
+        match self {
+            Method::ShearWarp { interp, .. } | Method::RayCast { interp, .. } => match interp {
+                Interp::Nearest => "nearest",
+                Interp::Bilinear if matches!(self, Method::ShearWarp { .. }) => "bilinear",
+                Interp::Bilinear => "trilinear",
+            },
+        }
+    }
+}
+
+/// One measured (method, view) pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// `shear-warp` or `raycast`.
+    pub method: String,
+    /// `nearest`, `bilinear` or `trilinear`.
+    pub interp: String,
+    /// Ray step (None for shear-warp).
+    pub step: Option<f64>,
+    /// Early termination threshold (None = off).
+    pub early: Option<f32>,
+    /// View name.
+    pub view: String,
+    /// Median milliseconds per frame.
+    pub ms: f64,
+    /// Error against the reference.
+    pub err: ImageError,
+}
+
+/// The report's standard views: axis-aligned, exactly 45° between two axes, the given view,
+/// and a second oblique view.
+pub fn standard_views(base: &View) -> Result<Vec<(String, View)>> {
+    let b = View::builder()
+        .size(base.width(), base.height())
+        .zoom(base.zoom());
+    Ok(vec![
+        ("axis".into(), b.clone().build()?),
+        ("45deg".into(), b.clone().rotate(Axis::Y, 45.0).build()?),
+        ("oblique".into(), base.clone()),
+        (
+            "oblique2".into(),
+            b.rotate(Axis::X, 28.0).rotate(Axis::Y, -61.0).build()?,
+        ),
+    ])
+}
+
+/// Runs every method on every view: the reference once per view, each method `reps` times
+/// (the median is reported). Progress counts renders.
+pub fn run(
+    r: &Renderer,
+    views: &[(String, View)],
+    settings: &RenderSettings,
+    methods: &[Method],
+    reps: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Vec<Row>> {
+    if reps == 0 {
+        return Err(Error::invalid("repetitions must be at least 1"));
+    }
+    let threshold = if settings.max_opacity < 1.0 {
+        settings.max_opacity
+    } else {
+        0.95
+    };
+    let total = (views.len() * (1 + methods.len() * reps)) as u64;
+    let mut done = 0u64;
+    let mut tick = |progress: &mut dyn FnMut(Progress)| {
+        done += 1;
+        progress(Progress {
+            stage: "compare",
+            done,
+            total,
+        });
+    };
+    let mut rows = Vec::new();
+    for (name, view) in views {
+        let reference = r.raycast(view, settings, &RayCastSettings::reference())?;
+        tick(progress);
+        for m in methods {
+            let early = match m {
+                Method::ShearWarp { early, .. } | Method::RayCast { early, .. } => *early,
+            };
+            let s = RenderSettings {
+                max_opacity: if early { threshold } else { 1.0 },
+                ..settings.clone()
+            };
+            let mut times = Vec::with_capacity(reps);
+            let mut img = None;
+            for _ in 0..reps {
+                let t = Instant::now();
+                let out = match m {
+                    Method::ShearWarp { interp, .. } => r.render(
+                        view,
+                        &RenderSettings {
+                            interp: *interp,
+                            ..s.clone()
+                        },
+                    )?,
+                    Method::RayCast { interp, step, .. } => r.raycast(
+                        view,
+                        &s,
+                        &RayCastSettings {
+                            interp: *interp,
+                            step: *step,
+                            early_termination: early,
+                            precision: Precision::F32,
+                        },
+                    )?,
+                };
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+                img = Some(out);
+                tick(progress);
+            }
+            times.sort_by(f64::total_cmp);
+            let err = compare(img.as_ref().expect("reps >= 1"), &reference)?;
+            rows.push(Row {
+                method: m.family().into(),
+                interp: m.interp_name().into(),
+                step: match m {
+                    Method::RayCast { step, .. } => Some(*step),
+                    _ => None,
+                },
+                early: early.then_some(threshold),
+                view: name.clone(),
+                ms: times[times.len() / 2],
+                err,
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The CSV header.
+pub const CSV_HEADER: &str = "method,interp,step,early,view,ms,rmse,psnr,maxerr,ssim";
+
+/// Rows as CSV (`step` and `early` empty when not applicable, `psnr` `inf` for identical
+/// images).
+pub fn to_csv(rows: &[Row]) -> String {
+    let mut s = String::from(CSV_HEADER);
+    s.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{:.4},{:.6e},{:.4},{:.6e},{:.6}",
+            r.method,
+            r.interp,
+            r.step.map(|x| x.to_string()).unwrap_or_default(),
+            r.early.map(|x| x.to_string()).unwrap_or_default(),
+            r.view,
+            r.ms,
+            r.err.rmse,
+            r.err.psnr,
+            r.err.max_abs,
+            r.err.ssim
+        );
+    }
+    s
+}
+
+/// Parses CSV written by [`to_csv`].
+pub fn parse_csv(text: &str) -> Result<Vec<Row>> {
+    let mut lines = text.lines();
+    if lines.next() != Some(CSV_HEADER) {
+        return Err(Error::format("csv", "missing or wrong header"));
+    }
+    let bad = |l: &str| Error::format("csv", format!("bad row '{l}'"));
+    lines
+        .filter(|l| !l.is_empty())
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            if f.len() != 10 {
+                return Err(bad(l));
+            }
+            let num = |s: &str| s.parse::<f64>().map_err(|_| bad(l));
+            let opt = |s: &str| -> Result<Option<f64>> {
+                if s.is_empty() {
+                    Ok(None)
+                } else {
+                    num(s).map(Some)
+                }
+            };
+            Ok(Row {
+                method: f[0].into(),
+                interp: f[1].into(),
+                step: opt(f[2])?,
+                early: opt(f[3])?.map(|x| x as f32),
+                view: f[4].into(),
+                ms: num(f[5])?,
+                err: ImageError {
+                    rmse: num(f[6])?,
+                    psnr: num(f[7])?,
+                    max_abs: num(f[8])?,
+                    ssim: num(f[9])?,
+                },
+            })
+        })
+        .collect()
+}
+
+/// A fixed-width text table of the rows.
+pub fn table(rows: &[Row]) -> String {
+    let mut s = format!(
+        "{:<10} {:<10} {:<9} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>7}\n",
+        "view", "method", "interp", "step", "early", "ms", "rmse", "psnr", "maxerr", "ssim"
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{:<10} {:<10} {:<9} {:>5} {:>6} {:>10.3} {:>10.5} {:>8.2} {:>8.4} {:>7.4}",
+            r.view,
+            r.method,
+            r.interp,
+            r.step.map(|x| x.to_string()).unwrap_or_else(|| "-".into()),
+            r.early
+                .map(|x| x.to_string())
+                .unwrap_or_else(|| "off".into()),
+            r.ms,
+            r.err.rmse,
+            r.err.psnr,
+            r.err.max_abs,
+            r.err.ssim
+        );
+    }
+    s
+}
+
+/// The rows on the Pareto front of (time, RMSE): none other is both faster and more accurate.
+pub fn pareto(rows: &[Row]) -> Vec<&Row> {
+    let mut front: Vec<&Row> = rows
+        .iter()
+        .filter(|a| {
+            !rows.iter().any(|b| {
+                (b.ms < a.ms && b.err.rmse <= a.err.rmse)
+                    || (b.ms <= a.ms && b.err.rmse < a.err.rmse)
+            })
+        })
+        .collect();
+    front.sort_by(|a, b| a.ms.total_cmp(&b.ms));
+    front
+}
+
+/// An SVG plot of RMSE against milliseconds (both log scales) for the rows of one view, one
+/// colour per method family and interpolation, the Pareto front joined.
+pub fn plot_svg(rows: &[Row], title: &str) -> String {
+    let (w, h, m) = (720.0, 480.0, 70.0);
+    let pos: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.ms > 0.0 && r.err.rmse > 0.0)
+        .collect();
+    let lg = |x: f64| x.log10();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for r in &pos {
+        x0 = x0.min(lg(r.ms));
+        x1 = x1.max(lg(r.ms));
+        y0 = y0.min(lg(r.err.rmse));
+        y1 = y1.max(lg(r.err.rmse));
+    }
+    if pos.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, -3.0, 0.0);
+    }
+    let (x0, x1) = (x0.floor(), x1.ceil().max(x0.floor() + 1.0));
+    let (y0, y1) = (y0.floor(), y1.ceil().max(y0.floor() + 1.0));
+    let px = |ms: f64| m + (lg(ms) - x0) / (x1 - x0) * (w - 2.0 * m);
+    let py = |e: f64| h - m - (lg(e) - y0) / (y1 - y0) * (h - 2.0 * m);
+    let colour = |r: &Row| match (r.method.as_str(), r.interp.as_str()) {
+        ("shear-warp", "bilinear") => "#d62728",
+        ("shear-warp", _) => "#ff9896",
+        (_, "trilinear") => "#1f77b4",
+        _ => "#9edae5",
+    };
+    let mut s = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">
+<rect width="100%" height="100%" fill="white"/>
+<text x="{}" y="20" text-anchor="middle" font-size="14">{title}</text>
+<line x1="{m}" y1="{}" x2="{}" y2="{}" stroke="black"/><line x1="{m}" y1="{m}" x2="{m}" y2="{}" stroke="black"/>
+<text x="{}" y="{}" text-anchor="middle">median ms per frame (log)</text>
+<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">RMSE vs reference (log)</text>
+"#,
+        w / 2.0,
+        h - m,
+        w - m,
+        h - m,
+        h - m,
+        w / 2.0,
+        h - 25.0,
+        h / 2.0,
+        h / 2.0
+    );
+    for d in x0 as i32..=x1 as i32 {
+        let x = px(10f64.powi(d));
+        let _ = writeln!(
+            s,
+            r#"<line x1="{x}" y1="{}" x2="{x}" y2="{}" stroke="black"/><text x="{x}" y="{}" text-anchor="middle">{}</text>"#,
+            h - m,
+            h - m + 5.0,
+            h - m + 18.0,
+            10f64.powi(d)
+        );
+    }
+    for d in y0 as i32..=y1 as i32 {
+        let y = py(10f64.powi(d));
+        let _ = writeln!(
+            s,
+            r#"<line x1="{}" y1="{y}" x2="{m}" y2="{y}" stroke="black"/><text x="{}" y="{}" text-anchor="end">1e{d}</text>"#,
+            m - 5.0,
+            m - 8.0,
+            y + 4.0
+        );
+    }
+    let front = pareto(&pos.iter().map(|r| (*r).clone()).collect::<Vec<_>>())
+        .iter()
+        .map(|r| format!("{:.1},{:.1}", px(r.ms), py(r.err.rmse)))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let _ = writeln!(
+        s,
+        r#"<polyline points="{front}" fill="none" stroke="grey" stroke-dasharray="4 3"/>"#
+    );
+    for r in &pos {
+        let label = match r.step {
+            Some(st) => format!("{} {} step {}", r.method, r.interp, st),
+            None => format!("{} {}", r.method, r.interp),
+        };
+        let shape = if r.early.is_some() { "2" } else { "0" };
+        let _ = writeln!(
+            s,
+            r#"<circle cx="{:.1}" cy="{:.1}" r="5" fill="{}" stroke="black" stroke-width="{shape}"><title>{label}, early {}</title></circle>"#,
+            px(r.ms),
+            py(r.err.rmse),
+            colour(r),
+            r.early
+                .map(|x| x.to_string())
+                .unwrap_or_else(|| "off".into())
+        );
+    }
+    let legend = [
+        ("#d62728", "shear-warp bilinear"),
+        ("#ff9896", "shear-warp nearest"),
+        ("#1f77b4", "ray caster trilinear"),
+        ("#9edae5", "ray caster nearest"),
+    ];
+    for (i, (c, l)) in legend.iter().enumerate() {
+        let y = m + 16.0 * i as f64;
+        let _ = writeln!(
+            s,
+            r#"<circle cx="{}" cy="{y}" r="5" fill="{c}"/><text x="{}" y="{}">{l}</text>"#,
+            w - m - 150.0,
+            w - m - 140.0,
+            y + 4.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        r#"<text x="{}" y="{}">thick outline: early termination; dashed: Pareto front</text></svg>"#,
+        w - m - 330.0,
+        m + 70.0
+    );
+    s
+}

@@ -1,0 +1,255 @@
+//! The reference ray caster against shear-warp, the metrics on hand-made images, and the
+//! report's CSV.
+
+mod common;
+use common::volume_u8;
+use shearwarp::composite::Interp;
+use shearwarp::metrics::{compare, ssim};
+use shearwarp::report::{self, Method};
+use shearwarp::{
+    Axis, ClassifyOptions, DepthCue, Image, Light, Lighting, Material, Mode, NanPolicy, Phantom,
+    Precision, RayCastSettings, RenderSettings, Renderer, SampleType, TransferFunction, View,
+};
+
+fn tf() -> TransferFunction {
+    TransferFunction::new(
+        vec![(0.0, 0.0), (60.0, 0.0), (200.0, 0.6), (255.0, 0.9)],
+        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
+    )
+    .unwrap()
+}
+
+fn lighting() -> Lighting {
+    Lighting {
+        lights: vec![Light {
+            direction: [0.3, 0.2, 1.0],
+            color: [1.0; 3],
+        }],
+        material: Material::default(),
+        two_sided: false,
+    }
+}
+
+#[test]
+fn axis_aligned_nearest_step_one_matches_shear_warp_to_1e5() {
+    // Identity view, image = volume size: voxel (i, j) projects onto pixel (i, j), and both
+    // renderers take voxel centres slice by slice.
+    let n = 24;
+    let vol = Phantom::MarschnerLobb.volume(n, SampleType::U8).unwrap();
+    let r = Renderer::new(
+        &vol,
+        &tf(),
+        ClassifyOptions {
+            nan: NanPolicy::Error,
+            shading: true,
+        },
+    )
+    .unwrap();
+    let rc = RayCastSettings {
+        interp: Interp::Nearest,
+        step: 1.0,
+        early_termination: false,
+        precision: Precision::F64,
+    };
+    for mode in [Mode::Composite, Mode::Mip, Mode::Minip, Mode::Average] {
+        for (lit, dc) in [
+            (false, None),
+            (
+                true,
+                Some(DepthCue {
+                    front: 1.2,
+                    density: 1.1,
+                }),
+            ),
+        ] {
+            let s = RenderSettings {
+                mode,
+                interp: Interp::Nearest,
+                lighting: lit.then(lighting),
+                depth_cue: dc,
+                background: [0.0; 4],
+                ..Default::default()
+            };
+            let view = View::builder().size(n, n).build().unwrap();
+            let a = r.render(&view, &s).unwrap();
+            let b = r.raycast(&view, &s, &rc).unwrap();
+            let mut worst = 0.0f32;
+            for (p, q) in a.data.iter().zip(&b.data) {
+                for c in 0..4 {
+                    worst = worst.max((p[c] - q[c]).abs());
+                }
+            }
+            assert!(worst < 1e-5, "{mode:?} lit {lit}: worst difference {worst}");
+            assert!(a.data.iter().any(|p| p[3] > 0.1));
+        }
+    }
+}
+
+#[test]
+fn halving_the_step_moves_toward_the_reference() {
+    let vol = Phantom::MarschnerLobb.volume(40, SampleType::U8).unwrap();
+    let r = Renderer::new(&vol, &tf(), NanPolicy::Error).unwrap();
+    let view = View::builder()
+        .rotate(Axis::Y, 31.0)
+        .rotate(Axis::X, -22.0)
+        .size(48, 48)
+        .build()
+        .unwrap();
+    let s = RenderSettings::default();
+    let reference = r.raycast(&view, &s, &RayCastSettings::reference()).unwrap();
+    let mut last = f64::INFINITY;
+    for step in [2.0, 1.0, 0.5, 0.25] {
+        let img = r
+            .raycast(
+                &view,
+                &s,
+                &RayCastSettings {
+                    step,
+                    precision: Precision::F32,
+                    ..RayCastSettings::reference()
+                },
+            )
+            .unwrap();
+        let e = compare(&img, &reference).unwrap().rmse;
+        assert!(e < last, "step {step}: rmse {e} did not shrink from {last}");
+        last = e;
+    }
+    assert!(last < 0.01);
+}
+
+#[test]
+fn the_reference_is_deterministic_and_early_termination_costs_little() {
+    let vol = Phantom::Sphere.volume(32, SampleType::U8).unwrap();
+    let r = Renderer::new(&vol, &tf(), NanPolicy::Error).unwrap();
+    let view = View::builder()
+        .rotate(Axis::Y, 20.0)
+        .size(40, 40)
+        .build()
+        .unwrap();
+    let s = RenderSettings {
+        max_opacity: 0.95,
+        ..Default::default()
+    };
+    let a = r.raycast(&view, &s, &RayCastSettings::reference()).unwrap();
+    let b = r.raycast(&view, &s, &RayCastSettings::reference()).unwrap();
+    assert_eq!(a, b);
+    let early = r
+        .raycast(
+            &view,
+            &s,
+            &RayCastSettings {
+                early_termination: true,
+                ..RayCastSettings::reference()
+            },
+        )
+        .unwrap();
+    // Stopping at 95 % opacity changes a pixel by at most the remaining 5 %.
+    let e = compare(&early, &a).unwrap();
+    assert!(e.max_abs <= 0.05 + 1e-6, "{e:?}");
+}
+
+fn image(w: usize, h: usize, f: impl Fn(usize, usize) -> [f32; 4]) -> Image {
+    let mut data = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            data.push(f(x, y));
+        }
+    }
+    Image {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+#[test]
+fn metrics_on_hand_made_images() {
+    let a = image(32, 24, |x, y| {
+        let v = ((x * 7 + y * 3) % 17) as f32 / 16.0;
+        [v, v * 0.5, 1.0 - v, 1.0]
+    });
+    let e = compare(&a, &a).unwrap();
+    assert_eq!(e.rmse, 0.0);
+    assert_eq!(e.max_abs, 0.0);
+    assert!(e.psnr.is_infinite());
+    assert!((e.ssim - 1.0).abs() < 1e-12);
+    // A constant offset of 0.1 on one channel of four: RMSE = sqrt(0.01 / 4) = 0.05.
+    let b = image(32, 24, |x, y| {
+        let mut p = a.get(x, y);
+        p[3] = 0.9;
+        p
+    });
+    let e = compare(&b, &a).unwrap();
+    let d = (1.0f32 - 0.9f32) as f64; // 0.1 as f32 makes it
+    assert!((e.rmse - d / 2.0).abs() < 1e-12, "{e:?}");
+    assert!((e.max_abs - d).abs() < 1e-12);
+    assert!((e.psnr - 10.0 * (4.0 / (d * d)).log10()).abs() < 1e-9);
+    // Alpha alone leaves the luminance, so SSIM stays 1.
+    assert!((e.ssim - 1.0).abs() < 1e-12);
+    // An inverted image is structurally anti-correlated.
+    let inv = image(32, 24, |x, y| {
+        let p = a.get(x, y);
+        [1.0 - p[0], 1.0 - p[1], 1.0 - p[2], 1.0]
+    });
+    assert!(ssim(&inv, &a).unwrap() < 0.0);
+    // Noise lowers SSIM but less than inversion.
+    let noisy = image(32, 24, |x, y| {
+        let p = a.get(x, y);
+        let n = (((x * 31 + y * 17) % 7) as f32 - 3.0) * 0.02;
+        [p[0] + n, p[1] + n, p[2] + n, 1.0]
+    });
+    let s = ssim(&noisy, &a).unwrap();
+    assert!(s < 0.999 && s > 0.5, "{s}");
+    assert!(compare(&a, &image(10, 10, |_, _| [0.0; 4])).is_err());
+}
+
+#[test]
+fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
+    let vol = volume_u8([12, 10, 8], |x, y, z| {
+        ((x * 20 + y * 5 + z * 9) % 256) as u8
+    });
+    let r = Renderer::new(&vol, &tf(), NanPolicy::Error).unwrap();
+    let base = View::builder()
+        .rotate(Axis::Y, 120.0)
+        .rotate(Axis::X, -20.0)
+        .size(16, 16)
+        .build()
+        .unwrap();
+    let views = report::standard_views(&base).unwrap();
+    assert_eq!(views.len(), 4);
+    let methods = Method::standard();
+    assert_eq!(methods.len(), 4 + 16);
+    let mut calls = 0;
+    let rows = report::run(
+        &r,
+        &views,
+        &RenderSettings::default(),
+        &methods,
+        1,
+        &mut |_| calls += 1,
+    )
+    .unwrap();
+    assert_eq!(calls, views.len() * (1 + methods.len()));
+    assert_eq!(rows.len(), views.len() * methods.len());
+    for (name, _) in &views {
+        assert_eq!(
+            rows.iter().filter(|r| &r.view == name).count(),
+            methods.len()
+        );
+    }
+    let csv = report::to_csv(&rows);
+    assert_eq!(csv.lines().count(), rows.len() + 1);
+    let back = report::parse_csv(&csv).unwrap();
+    assert_eq!(back.len(), rows.len());
+    for (a, b) in rows.iter().zip(&back) {
+        assert_eq!(
+            (&a.method, &a.interp, &a.view, a.step, a.early),
+            (&b.method, &b.interp, &b.view, b.step, b.early)
+        );
+        assert!((a.err.rmse - b.err.rmse).abs() <= 1e-6 * a.err.rmse.max(1e-12));
+    }
+    assert!(report::parse_csv("nonsense").is_err());
+    let svg = report::plot_svg(&rows[..methods.len()], "test");
+    assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+    assert!(!report::pareto(&rows).is_empty());
+}

@@ -21,6 +21,7 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::rle::RleVolume;
 use crate::shading::{gradient_at, gradient_scale, normal_index};
 use crate::transfer::{correct_opacity, TransferFunction};
 use crate::volume::{Samples, Volume};
@@ -124,6 +125,7 @@ pub struct ClassifiedVolume {
     tf: TransferFunction,
     axes: [OnceLock<AxisVolume>; 3],
     scalar_axes: [OnceLock<AxisVolume>; 3],
+    rle: [OnceLock<RleVolume>; 3],
 }
 
 /// Class (and normal) indices permuted so that axis `k` is the slice axis, with a one-voxel
@@ -254,13 +256,36 @@ impl ClassifiedVolume {
             Vec::new()
         };
         let alpha_lut: Vec<f64> = (0..values.len() as u16).map(scalar_alpha).collect();
+        // 2D classes quantise colour to COLOR_LEVELS bins of the scalar range; bins of the
+        // same colour share one level, so a constant colour needs only ALPHA_LEVELS classes.
+        let bins = COLOR_LEVELS.min(k);
+        let bin_color: Vec<[f64; 3]> = (0..bins)
+            .map(|b| {
+                tf.color(if k <= COLOR_LEVELS {
+                    values[b + 1]
+                } else {
+                    lo + (b as f64 + 0.5) / COLOR_LEVELS as f64 * (hi - lo)
+                })
+            })
+            .collect();
+        let mut level_colors: Vec<[f64; 3]> = Vec::new();
+        let bin_level: Vec<usize> = bin_color
+            .iter()
+            .map(|c| match level_colors.iter().position(|l| l == c) {
+                Some(i) => i,
+                None => {
+                    level_colors.push(*c);
+                    level_colors.len() - 1
+                }
+            })
+            .collect();
         let color_level = |c: u16| -> usize {
             if c == 0 {
                 0
             } else if k <= COLOR_LEVELS {
-                c as usize - 1
+                bin_level[c as usize - 1]
             } else {
-                (c as usize - 1) * COLOR_LEVELS / k
+                bin_level[(c as usize - 1) * COLOR_LEVELS / k]
             }
         };
         if need_grad {
@@ -316,16 +341,9 @@ impl ClassifiedVolume {
         }
         // Per-class opacity and colour of the composite classes.
         let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = if two_d {
-            let levels = COLOR_LEVELS.min(k);
             let mut alpha = vec![0.0];
             let mut rgb = vec![[0.0; 3]];
-            for cl in 0..levels {
-                let v = if k <= COLOR_LEVELS {
-                    values[cl + 1]
-                } else {
-                    lo + (cl as f64 + 0.5) / COLOR_LEVELS as f64 * (hi - lo)
-                };
-                let c = tf.color(v);
+            for &c in &level_colors {
                 for aq in 1..=ALPHA_LEVELS {
                     alpha.push(aq as f64 / ALPHA_LEVELS as f64);
                     rgb.push(c);
@@ -384,6 +402,7 @@ impl ClassifiedVolume {
             tf: tf.clone(),
             axes: Default::default(),
             scalar_axes: Default::default(),
+            rle: Default::default(),
         })
     }
 
@@ -479,7 +498,37 @@ impl ClassifiedVolume {
         }
     }
 
-    /// Bytes held by the classified volume, including the axis copies built so far.
+    /// The run-length-encoded composite classes (and normals) for principal axis `axis`,
+    /// built on first use and cached: only the axes views actually use are ever encoded.
+    pub fn rle(&self, axis: usize) -> &RleVolume {
+        self.rle[axis].get_or_init(|| {
+            let alpha = &self.alpha;
+            RleVolume::build(
+                self.dims,
+                axis,
+                self.classes(Mode::Composite),
+                self.normals.as_deref(),
+                &|c| alpha[c as usize] > 0.0,
+            )
+        })
+    }
+
+    /// The principal axes whose run-length encoding has been built.
+    pub fn rle_axes(&self) -> Vec<usize> {
+        (0..3).filter(|&a| self.rle[a].get().is_some()).collect()
+    }
+
+    /// True when every class present has a grey colour (r = g = b), so that a grey light and
+    /// material give a grey image and one colour channel suffices.
+    pub fn is_grey(&self) -> bool {
+        self.used.iter().all(|&c| {
+            let [r, g, b] = self.rgb[c as usize];
+            r == g && g == b
+        })
+    }
+
+    /// Bytes held by the classified volume, including the axis copies and run-length
+    /// encodings built so far.
     pub fn memory_bytes(&self) -> usize {
         let axes: usize = self
             .axes
@@ -488,8 +537,14 @@ impl ClassifiedVolume {
             .filter_map(|a| a.get())
             .map(|a| (a.class.len() + a.normal.len()) * 2)
             .sum();
-        axes + 2
-            * (self.scalar.len()
+        let rle: usize = self
+            .rle
+            .iter()
+            .filter_map(|r| r.get())
+            .map(RleVolume::bytes)
+            .sum();
+        axes + rle
+            + 2 * (self.scalar.len()
                 + self.composite.as_ref().map_or(0, Vec::len)
                 + self.normals.as_ref().map_or(0, Vec::len))
     }

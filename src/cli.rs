@@ -167,6 +167,9 @@ struct RenderArgs {
     /// Print timings: per-frame render time (median, min, max) and the preprocessing time.
     #[arg(long)]
     timing: bool,
+    /// Render without writing the frames (for timing).
+    #[arg(long)]
+    no_write: bool,
     /// Memory limit for one render's buffers, in MiB.
     #[arg(long, default_value_t = 4096)]
     max_memory: u64,
@@ -563,6 +566,15 @@ fn render(a: RenderArgs) -> Result<()> {
     let t_class = Instant::now();
     let renderer = Renderer::new(&vol, &tf, opts)?;
     let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
+    // Encode the principal axes the frames need up front, so that frame times are rendering
+    // only (otherwise the first frame on each axis pays for its encoding).
+    let t_rle = Instant::now();
+    let axes = if sc.render.mode == "composite" {
+        renderer.prepare(&views)?
+    } else {
+        Vec::new()
+    };
+    let rle_ms = t_rle.elapsed().as_secs_f64() * 1e3;
 
     let bar = if frames > 1 && !a.timing {
         let b = ProgressBar::new(frames as u64);
@@ -580,10 +592,12 @@ fn render(a: RenderArgs) -> Result<()> {
         let img = renderer.render(v, &settings)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
         let out = frame_path(&a.output, i, frames);
-        if sc.render.grey {
-            shearwarp::output::save_grey(&img, &out, bits)?;
-        } else {
-            save_image(&img, &out, bits)?;
+        if !a.no_write {
+            if sc.render.grey {
+                shearwarp::output::save_grey(&img, &out, bits)?;
+            } else {
+                save_image(&img, &out, bits)?;
+            }
         }
         if let Some(b) = &bar {
             b.inc(1);
@@ -594,24 +608,28 @@ fn render(a: RenderArgs) -> Result<()> {
     }
     if a.timing {
         let d = vol.dims();
-        println!(
-            "volume {}x{}x{} image {}x{} frames {} load_ms {:.3} classify_ms {:.3} classified_bytes {}",
-            d[0],
-            d[1],
-            d[2],
-            w,
-            h,
-            frames,
-            load_ms,
-            class_ms,
-            renderer.classified().memory_bytes()
-        );
         times.sort_by(f64::total_cmp);
         println!(
             "ms_per_frame median {:.3} min {:.3} max {:.3}",
             times[times.len() / 2],
             times[0],
             times[times.len() - 1]
+        );
+        println!(
+            "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
+            class_ms + rle_ms,
+            class_ms,
+            rle_ms,
+            axes,
+            renderer.classified().memory_bytes(),
+            peak_rss_bytes(),
+            d[0],
+            d[1],
+            d[2],
+            w,
+            h,
+            frames,
+            load_ms
         );
     } else if frames > 1 {
         eprintln!(
@@ -754,4 +772,17 @@ fn compare(a: CompareArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Peak resident set size of this process (VmHWM from /proc/self/status; 0 where unknown).
+fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
 }

@@ -9,6 +9,7 @@
 //! |---|---|
 //! | volume and its loaders | [`volume`], [`loaders`], [`phantom`] |
 //! | transfer function and classification | [`transfer`], [`classify`] |
+//! | run-length-encoded classified volume, per principal axis | [`rle`] |
 //! | gradients, shading, depth cueing | [`shading`] |
 //! | factorisation of the view | [`factor`] |
 //! | slice compositing into the intermediate image | [`composite`] |
@@ -42,6 +43,7 @@ pub mod phantom;
 pub mod raycast;
 pub mod render;
 pub mod report;
+pub mod rle;
 pub mod sample;
 pub mod scene;
 pub mod shading;

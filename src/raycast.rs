@@ -204,8 +204,9 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
     while t <= hi {
         let p = o + s.step * t;
         let mut v = if NEAREST {
-            let q = (p + DVec3::splat(0.5)).floor();
-            voxel(s, shade, q.x as i64, q.y as i64, q.z as i64)
+            // p ≥ −1 on every axis, so truncating p + 1.5 floors p + 0.5 (no libm floor).
+            let q = p + DVec3::splat(1.5);
+            voxel(s, shade, q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1)
         } else {
             trilinear(s, shade, p)
         };
@@ -240,9 +241,10 @@ fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], x: i64, y: i64, z: i64) -> [f32; 4]
 
 #[inline(always)]
 fn trilinear(s: &Setup, shade: &[[[f32; 4]; 2]], p: DVec3) -> [f32; 4] {
-    let b = p.floor();
-    let f = p - b;
-    let (x, y, z) = (b.x as i64, b.y as i64, b.z as i64);
+    // p ≥ −1 on every axis, so truncating p + 1 floors it (no libm floor).
+    let q = p + DVec3::ONE;
+    let (x, y, z) = (q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1);
+    let f = p - DVec3::new(x as f64, y as f64, z as f64);
     let mut out = [0.0f32; 4];
     for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
         for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {

@@ -211,6 +211,21 @@ impl Renderer {
         crate::raycast::raycast(&self.cv, view, settings, rc)
     }
 
+    /// Builds the run-length encodings the given views will use (normally built on first use),
+    /// so that rendering them is not charged for it. Returns the axes built.
+    pub fn prepare(&self, views: &[View]) -> Result<Vec<usize>> {
+        let mut axes = Vec::new();
+        for v in views {
+            let a = self.factorize(v)?.axis;
+            if !axes.contains(&a) {
+                self.cv.rle(a);
+                axes.push(a);
+            }
+        }
+        axes.sort_unstable();
+        Ok(axes)
+    }
+
     /// Renders several views, reporting progress after each.
     pub fn render_all(
         &self,

@@ -180,6 +180,13 @@ pub struct ShadeTable {
 }
 
 impl ShadeTable {
+    /// True when every entry is grey (r = g = b): grey lights on a grey material.
+    pub fn is_grey(&self) -> bool {
+        self.entries
+            .iter()
+            .all(|[d, s]| d[0] == d[1] && d[1] == d[2] && s[0] == s[1] && s[1] == s[2])
+    }
+
     /// Builds the table for object rotation `rotation` (object → eye).
     pub fn new(lighting: &Lighting, rotation: DMat3) -> ShadeTable {
         let inv = rotation.transpose();
@@ -196,8 +203,7 @@ impl ShadeTable {
             })
             .collect();
         let m = &lighting.material;
-        let mut entries = Vec::with_capacity(NORMAL_COUNT);
-        for idx in 0..NORMAL_COUNT {
+        let entry = |idx: usize| {
             let mut d = m.ambient;
             let mut s = [0.0f64; 3];
             if idx > 0 {
@@ -224,9 +230,12 @@ impl ShadeTable {
                 e[0][ch] = dc as f32;
                 e[1][ch] = s[ch].clamp(0.0, 1.0 - dc) as f32;
             }
-            entries.push(e);
+            e
+        };
+        use rayon::prelude::*;
+        ShadeTable {
+            entries: (0..NORMAL_COUNT).into_par_iter().map(entry).collect(),
         }
-        ShadeTable { entries }
     }
 }
 

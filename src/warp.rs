@@ -78,7 +78,8 @@ pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
 }
 
 /// Warps `inter` into a `width × height` image and composites it over `background`
-/// (premultiplied RGBA). When the warp is the identity and the sizes match, this is a copy.
+/// (premultiplied RGBA). When the warp is the identity (an axis-aligned view at one pixel per
+/// voxel) this is a copy.
 pub fn warp(
     inter: &IntermediateImage,
     f: &Factorization,
@@ -88,10 +89,19 @@ pub fn warp(
 ) -> Image {
     let over = |p: [f32; 4]| over(p, background);
     let mut data = vec![[0.0f32; 4]; width * height];
-    if f.warp_is_identity() && inter.width == width && inter.height == height {
-        data.par_iter_mut()
-            .zip(inter.data.par_iter())
-            .for_each(|(o, &p)| *o = over(p));
+    if f.warp_is_identity() {
+        // Intermediate pixel (x, y) is final pixel (x, y): copy the overlap, background
+        // elsewhere.
+        data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let p = if x < inter.width && y < inter.height {
+                    inter.data[y * inter.width + x]
+                } else {
+                    [0.0; 4]
+                };
+                *o = over(p);
+            }
+        });
         return Image {
             width,
             height,
@@ -99,10 +109,72 @@ pub fn warp(
         };
     }
     let inv = f.warp.inverse();
+    let (du, dv) = (inv.x_axis.x, inv.x_axis.y);
+    let (iw, ih) = (inter.width as f64, inter.height as f64);
     data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            let p = inv * DVec3::new(x as f64, y as f64, 1.0);
-            *o = over(sample_bilinear(inter, p.x, p.y));
+        let p = inv * DVec3::new(0.0, y as f64, 1.0);
+        let (u0, v0) = (p.x, p.y);
+        // Pixels whose sample (u, v) can touch the intermediate image: −1 < u < w, −1 < v < h
+        // (a pixel's margin either side; outside it the bilinear sample is exactly zero).
+        let (mut lo, mut hi) = (0.0f64, width as f64 - 1.0);
+        for (o, d, n) in [(u0, du, iw), (v0, dv, ih)] {
+            if d.abs() < 1e-300 {
+                if o <= -1.0 || o >= n {
+                    hi = -1.0;
+                }
+                continue;
+            }
+            let (t0, t1) = ((-1.0 - o) / d, (n - o) / d);
+            lo = lo.max(t0.min(t1) - 1.0);
+            hi = hi.min(t0.max(t1) + 1.0);
+        }
+        let bg = background;
+        if hi < lo {
+            row.fill(bg);
+            return;
+        }
+        let (xa, xb) = (
+            lo.ceil().max(0.0) as usize,
+            (hi.floor() as usize).min(width - 1),
+        );
+        row[..xa].fill(bg);
+        row[xb + 1..].fill(bg);
+        // 32.32 fixed-point coordinates: one integer add per pixel, and the integer and
+        // fractional parts without float-to-int conversions.
+        const ONE: f64 = 4_294_967_296.0;
+        let (w1, h1) = (inter.width as i64 - 1, inter.height as i64 - 1);
+        let fix = |x: f64| (x * ONE).round() as i64;
+        let (mut uf, mut vf) = (fix(u0 + xa as f64 * du), fix(v0 + xa as f64 * dv));
+        let (duf, dvf) = (fix(du), fix(dv));
+        let iw = inter.width;
+        let d = &inter.data;
+        for o in row[xa..=xb].iter_mut() {
+            let (ui, vi) = (uf >> 32, vf >> 32);
+            let s = if ui >= 0 && vi >= 0 && ui < w1 && vi < h1 {
+                // Interior: all four taps exist.
+                let fu = (uf as u32) as f32 * (1.0 / ONE as f32);
+                let fv = (vf as u32) as f32 * (1.0 / ONE as f32);
+                let i = vi as usize * iw + ui as usize;
+                let (a, b, c, e) = (d[i], d[i + 1], d[i + iw], d[i + iw + 1]);
+                let (w00, w01, w10, w11) = (
+                    (1.0 - fu) * (1.0 - fv),
+                    fu * (1.0 - fv),
+                    (1.0 - fu) * fv,
+                    fu * fv,
+                );
+                let l = |ch: usize| a[ch] * w00 + b[ch] * w01 + c[ch] * w10 + e[ch] * w11;
+                if inter.grey {
+                    let g = l(0);
+                    [g, g, g, l(3)]
+                } else {
+                    [l(0), l(1), l(2), l(3)]
+                }
+            } else {
+                sample_bilinear(inter, uf as f64 / ONE, vf as f64 / ONE)
+            };
+            *o = crate::warp::over(s, background);
+            uf += duf;
+            vf += dvf;
         }
     });
     Image {

@@ -137,7 +137,14 @@ fn timing_prints_one_line_of_medians() {
         f[6].parse().unwrap(),
     );
     assert!(min <= med && med <= max);
-    assert!(out.contains("classify_ms"));
+    let pre = out
+        .lines()
+        .find(|l| l.starts_with("preprocess_ms"))
+        .unwrap();
+    assert!(
+        pre.contains("classify") && pre.contains("rle") && pre.contains("peak_rss_bytes"),
+        "{pre}"
+    );
 }
 
 #[test]

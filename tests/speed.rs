@@ -1,0 +1,227 @@
+//! The fast paths: run-length encoding, opaque-pixel skipping, parallel bands and the
+//! identity warp must not change the image.
+
+mod common;
+use common::volume_u8;
+use shearwarp::composite::Interp;
+use shearwarp::{
+    Axis, ClassifyOptions, Mode, NanPolicy, Phantom, Precision, RayCastSettings, RenderSettings,
+    Renderer, SampleType, Scene, TransferFunction, View,
+};
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+#[test]
+fn output_is_bitwise_identical_for_one_and_two_threads() {
+    let sc = Scene::demo();
+    let vol = sc.load_volume().unwrap();
+    let st = vol.stats(1);
+    let tf = sc
+        .transfer_function(vol.sample_type(), st.min, st.max)
+        .unwrap();
+    let r = Renderer::new(&vol, &tf, sc.classify_options().unwrap()).unwrap();
+    let base = sc.settings().unwrap();
+    let rgb = TransferFunction::new(
+        vec![(0.0, 0.0), (40.0, 0.0), (120.0, 0.5)],
+        vec![(0.0, [1.0, 0.2, 0.1]), (200.0, [0.1, 0.5, 1.0])],
+    )
+    .unwrap();
+    let r2 = Renderer::new(&vol, &rgb, NanPolicy::Error).unwrap();
+    for (i, view) in sc
+        .views()
+        .unwrap()
+        .into_iter()
+        .chain([
+            View::builder()
+                .rotate(Axis::X, 45.0)
+                .size(300, 200)
+                .build()
+                .unwrap(),
+            View::builder()
+                .rotate(Axis::Z, 10.0)
+                .rotate(Axis::Y, -70.0)
+                .size(128, 128)
+                .build()
+                .unwrap(),
+        ])
+        .enumerate()
+    {
+        for (renderer, settings) in [
+            (&r, base.clone()),
+            (
+                &r2,
+                RenderSettings {
+                    max_opacity: 0.9,
+                    ..Default::default()
+                },
+            ),
+            (
+                &r2,
+                RenderSettings {
+                    mode: Mode::Mip,
+                    ..Default::default()
+                },
+            ),
+            (
+                &r,
+                RenderSettings {
+                    interp: Interp::Nearest,
+                    ..base.clone()
+                },
+            ),
+        ] {
+            let one = in_pool(1, || renderer.render(&view, &settings).unwrap());
+            let two = in_pool(2, || renderer.render(&view, &settings).unwrap());
+            assert!(one.data == two.data, "view {i}: 1 and 2 threads differ");
+            let rc = RayCastSettings {
+                step: 0.5,
+                ..RayCastSettings::reference()
+            };
+            let one = in_pool(1, || renderer.raycast(&view, &settings, &rc).unwrap());
+            let two = in_pool(2, || renderer.raycast(&view, &settings, &rc).unwrap());
+            assert!(
+                one.data == two.data,
+                "view {i}: ray caster, 1 and 2 threads differ"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
+    let vol = Phantom::MarschnerLobb.volume(23, SampleType::U8).unwrap();
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (100.0, 0.0), (101.0, 0.4)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap()
+    .with_min_opacity(0.1)
+    .unwrap();
+    let r = Renderer::new(
+        &vol,
+        &tf,
+        ClassifyOptions {
+            nan: NanPolicy::Error,
+            shading: true,
+        },
+    )
+    .unwrap();
+    let cv = r.classified();
+    let classes = cv.classes(Mode::Composite);
+    let normals = cv.normals().unwrap();
+    let d = cv.dims();
+    for axis in 0..3 {
+        let rle = cv.rle(axis);
+        let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
+        let mut count = 0;
+        for k in 0..d[axis] {
+            for j in 0..d[cj] {
+                let mut dense = vec![None; d[ci]];
+                for sp in rle.row(j, k) {
+                    for q in 0..sp.len as usize {
+                        let o = sp.offset as usize + q;
+                        dense[sp.start as usize + q] = Some((rle.class[o], rle.normal[o]));
+                    }
+                }
+                for (i, got) in dense.iter().enumerate() {
+                    let mut p = [0; 3];
+                    (p[ci], p[cj], p[axis]) = (i, j, k);
+                    let idx = p[0] + d[0] * (p[1] + d[1] * p[2]);
+                    let c = classes[idx];
+                    let want = (cv.class_alpha(c) > 0.0).then_some((c, normals[idx]));
+                    assert_eq!(*got, want, "axis {axis} voxel {p:?}");
+                    count += want.is_some() as usize;
+                }
+            }
+        }
+        assert_eq!(rle.voxels(), count);
+        assert!(count > 0 && count < classes.len());
+    }
+    assert_eq!(cv.rle_axes(), vec![0, 1, 2]);
+}
+
+#[test]
+fn opaque_pixel_skipping_matches_the_ray_caster_stopping_per_sample() {
+    // Axis-aligned, nearest, step 1: shear-warp with early termination (opaque-pixel links)
+    // and the ray caster stopping at the same threshold take the same samples.
+    let n = 32;
+    let vol = volume_u8([n; 3], |x, y, z| {
+        ((x * 13 + y * 7 + z * 29) % 97 + 100) as u8
+    });
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (100.0, 0.05), (197.0, 0.4)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let view = View::builder().size(n, n).build().unwrap();
+    for max_opacity in [0.3f32, 0.7, 0.95] {
+        let s = RenderSettings {
+            interp: Interp::Nearest,
+            max_opacity,
+            background: [0.0; 4],
+            ..Default::default()
+        };
+        let a = r.render(&view, &s).unwrap();
+        let rc = RayCastSettings {
+            interp: Interp::Nearest,
+            step: 1.0,
+            early_termination: true,
+            precision: Precision::F32,
+        };
+        let b = r.raycast(&view, &s, &rc).unwrap();
+        for (p, q) in a.data.iter().zip(&b.data) {
+            for c in 0..4 {
+                assert!(
+                    (p[c] - q[c]).abs() < 1e-5,
+                    "max opacity {max_opacity}: {p:?} vs {q:?}"
+                );
+            }
+        }
+        // Stopping early really stopped: the opacity is below what the full ray reaches.
+        let full = r
+            .render(
+                &view,
+                &RenderSettings {
+                    max_opacity: 1.0,
+                    ..s.clone()
+                },
+            )
+            .unwrap();
+        assert!(a
+            .data
+            .iter()
+            .zip(&full.data)
+            .any(|(p, q)| p[3] < q[3] - 1e-3));
+    }
+}
+
+#[test]
+fn an_identity_warp_is_a_copy() {
+    let n = 40;
+    let vol = volume_u8([n, n, 12], |x, y, z| ((x + 2 * y + 3 * z) % 200) as u8);
+    let tf = TransferFunction::new(vec![(0.0, 0.0), (200.0, 0.3)], vec![(0.0, [0.2, 0.6, 1.0])])
+        .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let view = View::builder().size(n, n).build().unwrap();
+    let s = RenderSettings {
+        background: [0.0; 4],
+        ..Default::default()
+    };
+    let f = r.factorize(&view).unwrap();
+    assert!(f.warp_is_identity());
+    let inter = r.intermediate(&f, &s).unwrap();
+    let img = r.render(&view, &s).unwrap();
+    assert_eq!((inter.width, inter.height), (n + 1, n + 1));
+    for y in 0..n {
+        for x in 0..n {
+            assert_eq!(img.get(x, y), inter.data[y * inter.width + x]);
+        }
+    }
+}

@@ -7,6 +7,10 @@
 
 use std::path::PathBuf;
 
+#[cfg(feature = "volpack")]
+#[path = "support/volpack_ffi.rs"]
+mod volpack_ffi;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use shearwarp::composite::Interp;
 use shearwarp::{Precision, RayCastSettings, Renderer, Scene};
@@ -62,9 +66,101 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// Reclassification for a new transfer function against classifying from scratch (VolPack's
+/// example scene on brainsmall.den, shading on; the new function makes most blocks empty).
+fn bench_reclassify(c: &mut Criterion) {
+    let scene = Scene::demo();
+    let vol = scene.load_volume().expect("volume");
+    let opts = scene.classify_options().expect("opts");
+    let tf = scene
+        .transfer_function(vol.sample_type(), 0.0, 255.0)
+        .expect("tf");
+    let mut narrow = scene.clone();
+    narrow.transfer.opacity = Some(vec![[0.0, 0.0], [90.0, 0.0], [120.0, 1.0]]);
+    let tf2 = narrow
+        .transfer_function(vol.sample_type(), 0.0, 255.0)
+        .expect("tf");
+    let mut g = c.benchmark_group("classification");
+    g.bench_function("from scratch", |b| {
+        b.iter(|| Renderer::new(&vol, &tf2, opts).expect("classify"))
+    });
+    let mut r = Renderer::new(&vol, &tf, opts).expect("classify");
+    g.bench_function("reclassify", |b| {
+        b.iter(|| r.set_transfer_function(&vol, &tf2).expect("reclassify"))
+    });
+    g.finish();
+}
+
+/// VolPack and shearwarp on the same volume and scene, in one group (feature `volpack`).
+/// Volumes: brainsmall.den, and the 2x / 4x copies from `../shared/bench/volpack/run.sh` in
+/// `$SHEARWARP_VOLPACK_DIR` (default /tmp/volpack-bench) when present.
+#[cfg(feature = "volpack")]
+fn bench_volpack(c: &mut Criterion) {
+    let dir = std::env::var_os("SHEARWARP_VOLPACK_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/tmp/volpack-bench"));
+    let brain = shearwarp::demo_volume().expect("demo");
+    let shearwarp::Samples::U8(x1) = brain.samples() else {
+        unreachable!()
+    };
+    let mut cases = vec![("x1 128x128x84 256", x1.clone(), [128, 128, 84], 256usize)];
+    for (name, file, dims, size) in [
+        (
+            "x2 256x256x168 512",
+            "brain-x2.raw",
+            [256, 256, 168],
+            512usize,
+        ),
+        (
+            "x4 512x512x336 1024",
+            "brain-x4.raw",
+            [512, 512, 336],
+            1024usize,
+        ),
+    ] {
+        if let Ok(d) = std::fs::read(dir.join(file)) {
+            cases.push((name, d, dims, size));
+        }
+    }
+    let mut g = c.benchmark_group("volpack vs shearwarp");
+    for (name, data, dims, size) in cases {
+        let mut vp = volpack_ffi::VolPack::new(&data, dims, size);
+        g.bench_function(format!("volpack {name}"), |b| {
+            b.iter(|| vp.frame(5.0).len())
+        });
+        let vol =
+            shearwarp::Volume::new(dims, [1.0; 3], shearwarp::Samples::U8(data)).expect("volume");
+        let mut scene = Scene::demo();
+        scene.view.size = [size, size];
+        let st = vol.stats(1);
+        let tf = scene
+            .transfer_function(vol.sample_type(), st.min, st.max)
+            .expect("tf");
+        let r =
+            Renderer::new(&vol, &tf, scene.classify_options().expect("opts")).expect("classify");
+        let s = scene.settings().expect("settings");
+        let v0 = scene.view().expect("view");
+        let views: Vec<_> = (0..72)
+            .map(|i| v0.rotated(shearwarp::Axis::Y, 5.0 * i as f64))
+            .collect();
+        r.prepare(&views).expect("prepare");
+        let mut i = 0;
+        g.bench_function(format!("shearwarp {name}"), |b| {
+            b.iter(|| {
+                i = (i + 1) % views.len();
+                r.render(&views[i], &s).expect("render")
+            })
+        });
+    }
+    g.finish();
+}
+
+#[cfg(not(feature = "volpack"))]
+fn bench_volpack(_: &mut Criterion) {}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = bench
+    targets = bench, bench_reclassify, bench_volpack
 }
 criterion_main!(benches);

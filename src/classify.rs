@@ -126,6 +126,8 @@ pub struct ClassifiedVolume {
     axes: [OnceLock<AxisVolume>; 3],
     scalar_axes: [OnceLock<AxisVolume>; 3],
     rle: [OnceLock<RleVolume>; 3],
+    opts: ClassifyOptions,
+    blocks: Blocks,
 }
 
 /// Class (and normal) indices permuted so that axis `k` is the slice axis, with a one-voxel
@@ -169,60 +171,51 @@ impl ClassifiedVolume {
         opts: ClassifyOptions,
         progress: &(dyn Fn(f64) + Sync),
     ) -> Result<Self> {
+        Self::build(vol, tf, opts, progress, None)
+    }
+
+    /// Classifies the same volume again for a new transfer function, reusing what does not
+    /// depend on it (the scalar classes, the value range, the per-block value ranges) and
+    /// visiting only the 8³ blocks that can be non-transparent under `tf`. The run-length
+    /// encodings are rebuilt on next use. `vol` must be the volume this was classified from.
+    pub fn reclassify(&mut self, vol: &Volume, tf: &TransferFunction) -> Result<()> {
+        if vol.dims() != self.dims || vol.len() != self.scalar.len() {
+            return Err(Error::invalid(
+                "reclassify needs the volume the renderer was built from",
+            ));
+        }
+        let reuse = Reuse {
+            scalar: std::mem::take(&mut self.scalar),
+            values: std::mem::take(&mut self.values),
+            lo: self.lo,
+            hi: self.hi,
+            blocks: std::mem::take(&mut self.blocks),
+        };
+        *self = Self::build(vol, tf, self.opts, &|_| {}, Some(reuse))?;
+        Ok(())
+    }
+
+    fn build(
+        vol: &Volume,
+        tf: &TransferFunction,
+        opts: ClassifyOptions,
+        progress: &(dyn Fn(f64) + Sync),
+        reuse: Option<Reuse>,
+    ) -> Result<Self> {
         let nan = opts.nan;
-        let (count, first) = vol.non_finite();
-        if count > 0 && nan == NanPolicy::Error {
-            return Err(Error::NonFinite {
-                count,
-                first: first.unwrap_or([0; 3]),
-            });
-        }
-        let stats = vol.stats(1);
-        let (mut lo, mut hi) = (stats.min, stats.max);
-        if count > 0 && nan == NanPolicy::Zero {
-            lo = lo.min(0.0);
-            hi = hi.max(0.0);
-        }
-        let integer = !matches!(vol.samples(), Samples::F32(_));
-        let k = if integer && hi - lo < MAX_CLASSES as f64 {
-            (hi - lo) as usize + 1
-        } else {
-            MAX_CLASSES
-        };
-        let step = if k > 1 {
-            (hi - lo) / (k - 1) as f64
-        } else {
-            1.0
-        };
-        let mut values = vec![lo];
-        values.extend((0..k).map(|c| lo + c as f64 * step));
-        let scale = if hi > lo {
-            (k - 1) as f64 / (hi - lo)
-        } else {
-            0.0
-        };
-        let quant = |v: f64| -> u16 {
-            if v.is_finite() {
-                1 + (((v - lo) * scale).round() as usize).min(k - 1) as u16
-            } else if nan == NanPolicy::Zero {
-                1 + (((0.0 - lo) * scale).round() as usize).min(k - 1) as u16
-            } else {
-                0
-            }
-        };
         let samples = vol.samples();
         let dims = vol.dims();
         let n = vol.len();
         let slice = dims[0] * dims[1];
-        let scalar: Vec<u16> = match samples {
-            Samples::U8(v) if k == 256 && lo == 0.0 => {
-                v.par_iter().map(|&x| x as u16 + 1).collect()
+        let (scalar, values, lo, hi, blocks) = match reuse {
+            Some(r) => (r.scalar, r.values, r.lo, r.hi, r.blocks),
+            None => {
+                let (scalar, values, lo, hi) = scalar_classes(vol, nan)?;
+                let blocks = Blocks::new(&scalar, dims);
+                (scalar, values, lo, hi, blocks)
             }
-            Samples::U8(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
-            Samples::U16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
-            Samples::I16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
-            Samples::F32(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
         };
+        let k = values.len() - 1;
         let scalar_alpha = |c: u16| -> f64 {
             if c == 0 {
                 0.0
@@ -289,10 +282,15 @@ impl ClassifiedVolume {
             }
         };
         if need_grad {
+            // Only blocks whose value range can be visible need gradients.
+            let active = blocks.active(&alpha_lut, min);
             let done = std::sync::atomic::AtomicUsize::new(0);
             let work = |z: usize, comp: &mut [u16], norm: &mut [u16]| {
                 for y in 0..dims[1] {
                     for x in 0..dims[0] {
+                        if !active[blocks.index(x, y, z)] {
+                            continue;
+                        }
                         let i = x + dims[0] * y;
                         let idx = z * slice + i;
                         let sc = scalar[idx];
@@ -403,6 +401,8 @@ impl ClassifiedVolume {
             axes: Default::default(),
             scalar_axes: Default::default(),
             rle: Default::default(),
+            opts,
+            blocks,
         })
     }
 
@@ -575,6 +575,138 @@ impl ClassifiedVolume {
             class: copy(classes),
             normal: normals.map(copy).unwrap_or_default(),
         }
+    }
+}
+
+/// What reclassification keeps from a previous classification.
+struct Reuse {
+    scalar: Vec<u16>,
+    values: Vec<f64>,
+    lo: f64,
+    hi: f64,
+    blocks: Blocks,
+}
+
+/// Scalar classes per voxel, the value of each class (class 0, empty, first), and the finite
+/// value range.
+#[allow(clippy::type_complexity)]
+fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f64, f64)> {
+    let (count, first) = vol.non_finite();
+    if count > 0 && nan == NanPolicy::Error {
+        return Err(Error::NonFinite {
+            count,
+            first: first.unwrap_or([0; 3]),
+        });
+    }
+    let stats = vol.stats(1);
+    let (mut lo, mut hi) = (stats.min, stats.max);
+    if count > 0 && nan == NanPolicy::Zero {
+        lo = lo.min(0.0);
+        hi = hi.max(0.0);
+    }
+    let integer = !matches!(vol.samples(), Samples::F32(_));
+    let k = if integer && hi - lo < MAX_CLASSES as f64 {
+        (hi - lo) as usize + 1
+    } else {
+        MAX_CLASSES
+    };
+    let step = if k > 1 {
+        (hi - lo) / (k - 1) as f64
+    } else {
+        1.0
+    };
+    let mut values = vec![lo];
+    values.extend((0..k).map(|c| lo + c as f64 * step));
+    let scale = if hi > lo {
+        (k - 1) as f64 / (hi - lo)
+    } else {
+        0.0
+    };
+    let quant = |v: f64| -> u16 {
+        if v.is_finite() {
+            1 + (((v - lo) * scale).round() as usize).min(k - 1) as u16
+        } else if nan == NanPolicy::Zero {
+            1 + (((0.0 - lo) * scale).round() as usize).min(k - 1) as u16
+        } else {
+            0
+        }
+    };
+    let scalar: Vec<u16> = match vol.samples() {
+        Samples::U8(v) if k == 256 && lo == 0.0 => v.par_iter().map(|&x| x as u16 + 1).collect(),
+        Samples::U8(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+        Samples::U16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+        Samples::I16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+        Samples::F32(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+    };
+    Ok((scalar, values, lo, hi))
+}
+
+/// Side of the blocks whose scalar-class range is summarised (VolPack's min-max octree
+/// leaves play this part).
+const BLOCK: usize = 8;
+
+/// Per-block minimum and maximum scalar class. A voxel in a block whose classes all have
+/// opacity at or under the minimum is transparent whatever its gradient (the gradient factor
+/// only lowers opacity), so such blocks need no gradients, normals or 2D classes.
+#[derive(Default)]
+struct Blocks {
+    nb: [usize; 3],
+    min: Vec<u16>,
+    max: Vec<u16>,
+}
+
+impl Blocks {
+    fn new(scalar: &[u16], dims: [usize; 3]) -> Blocks {
+        let nb = dims.map(|d| d.div_ceil(BLOCK));
+        let ranges: Vec<(u16, u16)> = (0..nb[0] * nb[1] * nb[2])
+            .into_par_iter()
+            .map(|b| {
+                let (bx, by, bz) = (b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1]));
+                let span = |c: usize, d: usize| c * BLOCK..((c + 1) * BLOCK).min(d);
+                let (mut lo, mut hi) = (u16::MAX, 0u16);
+                for z in span(bz, dims[2]) {
+                    for y in span(by, dims[1]) {
+                        let row = (z * dims[1] + y) * dims[0];
+                        for &c in &scalar[row + bx * BLOCK..row + ((bx + 1) * BLOCK).min(dims[0])] {
+                            lo = lo.min(c);
+                            hi = hi.max(c);
+                        }
+                    }
+                }
+                (lo, hi)
+            })
+            .collect();
+        let (min, max) = ranges.into_iter().unzip();
+        Blocks { nb, min, max }
+    }
+
+    /// Blocks whose class range reaches an opacity above `min`, by a sparse-table range
+    /// maximum over the class opacities.
+    fn active(&self, alpha: &[f64], min: f64) -> Vec<bool> {
+        let mut table = vec![alpha.to_vec()];
+        let mut w = 1;
+        while 2 * w <= alpha.len() {
+            let prev = table.last().expect("level");
+            let next: Vec<f64> = (0..=alpha.len() - 2 * w)
+                .map(|i| prev[i].max(prev[i + w]))
+                .collect();
+            table.push(next);
+            w *= 2;
+        }
+        let range_max = |a: usize, b: usize| {
+            let l = (usize::BITS - 1 - (b - a + 1).leading_zeros()) as usize;
+            table[l][a].max(table[l][b + 1 - (1 << l)])
+        };
+        self.min
+            .iter()
+            .zip(&self.max)
+            .map(|(&a, &b)| a <= b && range_max(a as usize, b as usize) > min)
+            .collect()
+    }
+
+    #[inline]
+    fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        x / BLOCK + self.nb[0] * (y / BLOCK + self.nb[1] * (z / BLOCK))
     }
 }
 

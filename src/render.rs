@@ -113,6 +113,12 @@ impl Renderer {
         })
     }
 
+    /// Classifies the same volume again for a new transfer function (fast: only blocks that
+    /// can be non-transparent are revisited; see [`ClassifiedVolume::reclassify`]).
+    pub fn set_transfer_function(&mut self, volume: &Volume, tf: &TransferFunction) -> Result<()> {
+        self.cv.reclassify(volume, tf)
+    }
+
     /// The classified volume.
     pub fn classified(&self) -> &ClassifiedVolume {
         &self.cv

@@ -225,3 +225,43 @@ fn an_identity_warp_is_a_copy() {
         }
     }
 }
+
+#[test]
+fn reclassifying_for_a_new_transfer_function_equals_classifying_from_scratch() {
+    let vol = shearwarp::demo_volume().unwrap();
+    let sc = Scene::demo();
+    let opts = sc.classify_options().unwrap();
+    let s = sc.settings().unwrap();
+    let view = sc.view().unwrap();
+    let first = sc.transfer_function(vol.sample_type(), 0.0, 255.0).unwrap();
+    let second = TransferFunction::new(
+        vec![(0.0, 0.0), (60.0, 0.0), (90.0, 0.8)],
+        vec![(0.0, [1.0, 0.8, 0.6]), (255.0, [1.0; 3])],
+    )
+    .unwrap()
+    .with_gradient_opacity(vec![(0.0, 0.2), (30.0, 1.0)])
+    .unwrap()
+    .with_min_opacity(0.02)
+    .unwrap();
+    let third = TransferFunction::new(
+        vec![(0.0, 0.0), (150.0, 0.0), (151.0, 0.5)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    let mut r = Renderer::new(&vol, &first, opts).unwrap();
+    r.render(&view, &s).unwrap(); // builds an RLE that reclassification must drop
+    for tf in [&second, &third, &first] {
+        r.set_transfer_function(&vol, tf).unwrap();
+        let fresh = Renderer::new(&vol, tf, opts).unwrap();
+        assert_eq!(
+            r.render(&view, &s).unwrap(),
+            fresh.render(&view, &s).unwrap()
+        );
+        assert_eq!(
+            r.classified().used_classes(),
+            fresh.classified().used_classes()
+        );
+    }
+    let other = Phantom::Sphere.volume(16, SampleType::U8).unwrap();
+    assert!(r.set_transfer_function(&other, &first).is_err());
+}

@@ -1,25 +1,39 @@
 #!/usr/bin/env bash
-# Renders VolPack's example scene with VolPack (through ../shared/bench/volpack/run.sh) and
-# with shearwarp, at 1x, 2x and 4x, and reports the RMSE in grey levels between the first
-# frames, plus both renderers' frame times from the same run.
+# VolPack's example scene, rendered by VolPack (through ../shared/bench/volpack/run.sh) and by
+# shearwarp in the same run, at 1x, 2x and 4x: frame times (median over the same turntables:
+# 72, 36 and 12 frames, 5 degrees apart), preprocessing, and the RMSE in grey levels between
+# the first frames.
 #
 # usage: scripts/volpack-compare.sh [OUTDIR]     (default /tmp/volpack-bench)
-# Needs libvolpack1-dev (run.sh installs it) and a release build of shearwarp.
+# Needs libvolpack1-dev (run.sh installs it) and builds shearwarp in release mode.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-/tmp/volpack-bench}
 shared=${SHEARWARP_SHARED:-$here/../shared}
 cargo build --release --quiet --manifest-path "$here/Cargo.toml"
 sw=$here/target/release/shearwarp
+scene=$here/data/volpack-example.toml
 echo "== VolPack (one core)"
 bash "$shared/bench/volpack/run.sh" "$out"
-scene=$here/data/volpack-example.toml
-echo "== shearwarp"
-"$sw" render --scene "$scene" -o "$out/shearwarp-x1.png" --frames 1
-"$sw" render --scene "$scene" --volume "$out/brain-x2.raw" --dims 256,256,168 --type u8 --size 512 -o "$out/shearwarp-x2.png"
-"$sw" render --scene "$scene" --volume "$out/brain-x4.raw" --dims 512,512,336 --type u8 --size 1024 -o "$out/shearwarp-x4.png"
+vol() {
+  case $1 in
+    1) echo "" ;;
+    2) echo "--volume $out/brain-x2.raw --dims 256,256,168 --type u8 --size 512" ;;
+    4) echo "--volume $out/brain-x4.raw --dims 512,512,336 --type u8 --size 1024" ;;
+  esac
+}
+frames() { case $1 in 1) echo 72 ;; 2) echo 36 ;; 4) echo 12 ;; esac; }
 for s in 1 2 4; do
-  printf 'x%s: ' "$s"
+  echo "== shearwarp x$s"
+  # shellcheck disable=SC2046
+  "$sw" render --scene "$scene" $(vol $s) -o "$out/shearwarp-x$s.png" 2>/dev/null
+  for t in 2 1; do
+    printf 'threads %s: ' "$t"
+    # shellcheck disable=SC2046
+    RAYON_NUM_THREADS=$t "$sw" render --scene "$scene" $(vol $s) --frames "$(frames $s)" --step-deg 5 --timing --no-write | tr '\n' ' '
+    echo
+  done
+  printf 'image: '
   "$sw" diff "$out/volpack-x$s.pgm" "$out/shearwarp-x$s.png" --side-by-side "$out/compare-x$s.png"
 done
 echo "side-by-side images (VolPack | shearwarp | 4x difference): $out/compare-x{1,2,4}.png"

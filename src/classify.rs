@@ -248,7 +248,7 @@ impl ClassifiedVolume {
         } else {
             Vec::new()
         };
-        let alpha_lut: Vec<f64> = (0..values.len() as u16).map(scalar_alpha).collect();
+        let alpha_lut: Vec<f64> = (0..values.len()).map(|c| scalar_alpha(c as u16)).collect();
         // 2D classes quantise colour to COLOR_LEVELS bins of the scalar range; bins of the
         // same colour share one level, so a constant colour needs only ALPHA_LEVELS classes.
         let bins = COLOR_LEVELS.min(k);

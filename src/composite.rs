@@ -9,6 +9,11 @@
 //!
 //! Compositing is front to back in f32: `C += (1 − A)·c`, `A += (1 − A)·a`, which allows early
 //! ray termination and never lets A leave [0, 1] (each step adds a convex share of what is left).
+//! It is also the accurate order for thin media: on 4096 samples of α = 1e-4 it is within
+//! 8.1e-8 of the f64 result, where back-to-front (`A = a + (1 − a)·A`, which rescales the whole
+//! sum by a rounded `1 − a` at every step) is 2.3e-5 off; on a mixed ray (thin with an opaque
+//! sample every 512) both stay within 1e-5 (7.1e-6 and 1.9e-6). Measured by
+//! `tests/stability.rs`.
 //!
 //! Depth cueing costs nothing per voxel: depth is linear in (u, v, k), so the fog factor
 //! `front·exp(−ρ·depth)` splits into a per-slice factor, folded into the slice's colour weights,

@@ -149,6 +149,23 @@ impl Renderer {
                 limit: settings.max_memory,
             });
         }
+        if settings.mode == Mode::Composite && !self.cv.rle_axes().contains(&f.axis) {
+            // The encoding of a new axis holds at most every voxel (class and normal) plus a
+            // span and a row start per scanline.
+            let n = self.cv.dims().iter().product::<usize>() as u64;
+            let per = if self.cv.has_normals() { 4 } else { 2 };
+            let rows = n / self.cv.dims()[(f.axis + 1) % 3].max(1) as u64;
+            let need = n
+                .saturating_mul(per)
+                .saturating_add(rows.saturating_mul(16));
+            if need > settings.max_memory {
+                return Err(Error::TooLarge {
+                    what: format!("the run-length encoding for principal axis {}", f.axis),
+                    need,
+                    limit: settings.max_memory,
+                });
+            }
+        }
         let table = self.cv.view_table(settings.mode, f.sample_ratio);
         let shade = self.shade_table(f, settings)?;
         Ok(composite(

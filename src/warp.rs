@@ -65,15 +65,17 @@ pub fn sample_bilinear(img: &IntermediateImage, u: f64, v: f64) -> [f32; 4] {
     out
 }
 
-/// Composites premultiplied pixel `p` over premultiplied `background`.
+/// Composites premultiplied pixel `p` over premultiplied `background`, clamping to [0, 1]
+/// (depth cueing with a front factor above 1 can brighten colours past 1; VolPack clamps its
+/// image the same way).
 #[inline]
 pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
     let t = 1.0 - p[3];
     [
-        p[0] + t * background[0],
-        p[1] + t * background[1],
-        p[2] + t * background[2],
-        p[3] + t * background[3],
+        (p[0] + t * background[0]).clamp(0.0, 1.0),
+        (p[1] + t * background[1]).clamp(0.0, 1.0),
+        (p[2] + t * background[2]).clamp(0.0, 1.0),
+        (p[3] + t * background[3]).clamp(0.0, 1.0),
     ]
 }
 

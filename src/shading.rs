@@ -203,6 +203,8 @@ impl ShadeTable {
             })
             .collect();
         let m = &lighting.material;
+        // Integer exponents (VolPack's scenes use 10) by repeated multiplication, not libm pow.
+        let int_shininess = m.shininess.fract() == 0.0 && m.shininess <= 1024.0;
         let entry = |idx: usize| {
             let mut d = m.ambient;
             let mut s = [0.0f64; 3];
@@ -217,7 +219,13 @@ impl ShadeTable {
                     } else {
                         (n.dot(*l).max(0.0), n.dot(*h).max(0.0))
                     };
-                    let spec = if nh > 0.0 { nh.powf(m.shininess) } else { 0.0 };
+                    let spec = if nh <= 0.0 {
+                        0.0
+                    } else if int_shininess {
+                        nh.powi(m.shininess as i32)
+                    } else {
+                        nh.powf(m.shininess)
+                    };
                     for ch in 0..3 {
                         d[ch] += c[ch] * m.diffuse[ch] * nl;
                         s[ch] += c[ch] * m.specular[ch] * spec;

@@ -292,6 +292,22 @@ mod fuzz {
         }
 
         #[test]
+        fn mutated_scene_files_never_panic(cut in 0usize..2000, flips in proptest::collection::vec((0usize..2000, 0u8..8), 0..6)) {
+            let mut bytes = shearwarp::Scene::demo().to_toml().into_bytes();
+            for (pos, bit) in flips {
+                let i = pos % bytes.len();
+                bytes[i] ^= 1 << bit;
+            }
+            bytes.truncate(cut.min(bytes.len()));
+            let text = String::from_utf8_lossy(&bytes);
+            if let Ok(s) = shearwarp::Scene::from_toml(&text, Path::new(".")) {
+                // Whatever parses must build or refuse cleanly.
+                let _ = s.settings();
+                let _ = s.views();
+            }
+        }
+
+        #[test]
         fn mutated_valid_files_never_panic(which in 0usize..5, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
             let (format, mut bytes) = valid_headers().swap_remove(which);
             for (pos, bit) in flips {

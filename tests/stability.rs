@@ -3,7 +3,7 @@
 //! and sizes, non-finite float data.
 
 mod common;
-use common::{volume_u8, Rng};
+use common::volume_u8;
 use shearwarp::metrics::compare;
 use shearwarp::transfer::correct_opacity;
 use shearwarp::{
@@ -193,6 +193,33 @@ fn views_at_and_near_45_degrees_are_finite_and_continuous() {
             fa.axis,
             fb.axis
         );
+    }
+    // Both sides of the switch stay within the stated error of the reference.
+    let d = 1e-3f64.to_degrees();
+    for v in [view(45.0 - d), view(45.0 + d)] {
+        let e = compare(
+            &r.render(&v, &s).unwrap(),
+            &r.raycast(&v, &s, &RayCastSettings::reference()).unwrap(),
+        )
+        .unwrap();
+        assert!(e.rmse < 0.05, "{e:?}");
+    }
+    // Near the (1, 1, 1) diagonal, where three axes tie.
+    let diag_at = |e: f64| {
+        View::builder()
+            .rotate(Axis::Y, 45.0 + e.to_degrees())
+            .rotate(Axis::X, 35.264389682754654 - e.to_degrees())
+            .size(96, 96)
+            .build()
+            .unwrap()
+    };
+    for eps in [0.0, 1e-12, 1e-9, 1e-6, 1e-3, -1e-3] {
+        let img = r.render(&diag_at(eps), &s).unwrap();
+        assert!(finite_in_range(&img), "diagonal ε {eps}");
+        let across = compare(&img, &r.render(&diag_at(-eps), &s).unwrap())
+            .unwrap()
+            .rmse;
+        assert!(across <= one_degree, "diagonal ε {eps}: {across}");
     }
     // The switch really happens between 45° − 1e-3 rad and 45° + 1e-3 rad.
     let d = 1e-3f64.to_degrees();
@@ -522,34 +549,35 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
     ));
 }
 
-#[test]
-fn random_scenes_are_finite_bounded_and_near_the_reference() {
-    let mut rng = Rng(0xfeed);
-    let mut worst: f64 = 0.0;
-    for case in 0..40 {
-        let dims = [rng.usize(1, 20), rng.usize(1, 20), rng.usize(1, 20)];
-        let vol = volume_u8(dims, |x, y, z| {
-            ((x * 37 + y * 11 + z * 23 + case) % 256) as u8
+mod random_scenes {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Renders one random scene with both renderers; returns shear-warp's RMSE against the
+    /// reference after checking that every pixel of both is finite and in [0, 1].
+    #[allow(clippy::too_many_arguments)]
+    fn check(
+        dims: [usize; 3],
+        sp: [f64; 3],
+        rot: [f64; 3],
+        size: [usize; 2],
+        zoom: f64,
+        tf: [f64; 4],
+        mode: usize,
+        seed: usize,
+    ) -> f64 {
+        let mut vol = volume_u8(dims, |x, y, z| {
+            ((x * 37 + y * 11 + z * 23 + seed) % 256) as u8
         });
-        let mut vol = vol;
-        vol.set_spacing([
-            rng.range(0.2, 3.0),
-            rng.range(0.2, 3.0),
-            rng.range(0.2, 3.0),
-        ])
-        .unwrap();
-        let a = rng.range(0.0, 1.0);
-        let tf = grey(vec![
-            (0.0, 0.0),
-            (rng.range(1.0, 254.0), a),
-            (255.0, rng.range(0.0, 1.0)),
-        ]);
+        vol.set_spacing(sp).unwrap();
+        let tf = grey(vec![(0.0, 0.0), (tf[0], tf[1]), (tf[2], tf[3])]);
         let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
         let v = View::builder()
-            .rotate(Axis::Y, rng.range(-180.0, 180.0))
-            .rotate(Axis::X, rng.range(-180.0, 180.0))
-            .size(rng.usize(1, 40), rng.usize(1, 40))
-            .zoom(rng.range(0.3, 3.0))
+            .rotate(Axis::Y, rot[0])
+            .rotate(Axis::X, rot[1])
+            .rotate(Axis::Z, rot[2])
+            .size(size[0], size[1])
+            .zoom(zoom)
             .build()
             .unwrap();
         let modes = [
@@ -559,15 +587,61 @@ fn random_scenes_are_finite_bounded_and_near_the_reference() {
             shearwarp::Mode::Average,
         ];
         let s = RenderSettings {
-            mode: modes[case % 4],
+            mode: modes[mode],
             ..Default::default()
         };
         let img = r.render(&v, &s).unwrap();
-        assert!(finite_in_range(&img), "case {case}");
+        assert!(finite_in_range(&img));
         let reference = r.raycast(&v, &s, &RayCastSettings::reference()).unwrap();
-        assert!(finite_in_range(&reference), "case {case}");
-        worst = worst.max(compare(&img, &reference).unwrap().rmse);
+        assert!(finite_in_range(&reference));
+        compare(&img, &reference).unwrap().rmse
     }
-    eprintln!("worst RMSE against the reference: {worst}");
-    assert!(worst < 0.25, "worst RMSE {worst}");
+
+    fn scenes(cases: u32) -> ProptestConfig {
+        ProptestConfig {
+            cases,
+            ..ProptestConfig::default()
+        }
+    }
+
+    /// The stated bound: shear-warp within RMSE 0.25 of the reference on any scene (measured
+    /// worst over these cases: about 0.07).
+    const BOUND: f64 = 0.25;
+
+    proptest! {
+        #![proptest_config(scenes(48))]
+        #[test]
+        fn random_scenes_are_finite_bounded_and_near_the_reference(
+            dims in proptest::array::uniform3(1usize..20),
+            sp in proptest::array::uniform3(0.2f64..3.0),
+            rot in proptest::array::uniform3(-180.0f64..180.0),
+            size in proptest::array::uniform2(1usize..40),
+            zoom in 0.3f64..3.0,
+            (t0, a0, t1, a1) in (1.0f64..128.0, 0.0f64..1.0, 128.0f64..255.0, 0.0f64..1.0),
+            mode in 0usize..4,
+            seed in 0usize..256,
+        ) {
+            let e = check(dims, sp, rot, size, zoom, [t0, a0, t1, a1], mode, seed);
+            prop_assert!(e < BOUND, "RMSE {}", e);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(scenes(2000))]
+        #[test]
+        #[ignore = "long run: cargo test --release --test stability -- --ignored long_random"]
+        fn long_random_scenes(
+            dims in proptest::array::uniform3(1usize..48),
+            sp in proptest::array::uniform3(0.05f64..20.0),
+            rot in proptest::array::uniform3(-360.0f64..360.0),
+            size in proptest::array::uniform2(1usize..96),
+            zoom in 0.05f64..8.0,
+            (t0, a0, t1, a1) in (1.0f64..128.0, 0.0f64..1.0, 128.0f64..255.0, 0.0f64..1.0),
+            mode in 0usize..4,
+            seed in 0usize..256,
+        ) {
+            let e = check(dims, sp, rot, size, zoom, [t0, a0, t1, a1], mode, seed);
+            prop_assert!(e < BOUND, "RMSE {}", e);
+        }
+    }
 }

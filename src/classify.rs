@@ -123,15 +123,16 @@ pub struct ClassifiedVolume {
     max_class: u16,
     normals: Option<Vec<u16>>,
     tf: TransferFunction,
-    axes: [OnceLock<AxisVolume>; 3],
     scalar_axes: [OnceLock<AxisVolume>; 3],
     rle: [OnceLock<RleVolume>; 3],
     opts: ClassifyOptions,
     blocks: Blocks,
 }
 
-/// Class (and normal) indices permuted so that axis `k` is the slice axis, with a one-voxel
-/// empty border around each slice (so a bilinear footprint never leaves the array).
+/// Scalar class indices permuted so that axis `k` is the slice axis, with a one-voxel empty
+/// border around each slice (so a bilinear footprint never leaves the array): the dense
+/// slices the intensity modes composite (they have no transparency to skip and are never
+/// shaded).
 pub struct AxisVolume {
     /// Slice dimensions (n_i, n_j) and slice count n_k.
     pub n: [usize; 3],
@@ -141,8 +142,6 @@ pub struct AxisVolume {
     pub slice: usize,
     /// Class indices; voxel (i, j, k) is at `k·slice + (j+1)·row + (i+1)`.
     pub class: Vec<u16>,
-    /// Normal indices at the same places (empty without shading).
-    pub normal: Vec<u16>,
 }
 
 /// Per-view lookup table over classes: premultiplied, opacity-corrected RGBA for compositing,
@@ -398,7 +397,6 @@ impl ClassifiedVolume {
             max_class,
             normals: if opts.shading { Some(normals) } else { None },
             tf: tf.clone(),
-            axes: Default::default(),
             scalar_axes: Default::default(),
             rle: Default::default(),
             opts,
@@ -487,15 +485,10 @@ impl ClassifiedVolume {
         [c[0] as f32, c[1] as f32, c[2] as f32]
     }
 
-    /// The slice-ordered, padded copy of the classes `mode` uses, for principal axis `axis`
-    /// (0 = x, 1 = y, 2 = z), built on first use and cached.
-    pub fn axis(&self, axis: usize, mode: Mode) -> &AxisVolume {
-        if mode.is_intensity() && self.composite.is_some() {
-            self.scalar_axes[axis].get_or_init(|| self.build_axis(axis, &self.scalar, None))
-        } else {
-            self.axes[axis]
-                .get_or_init(|| self.build_axis(axis, self.classes(mode), self.normals.as_deref()))
-        }
+    /// The slice-ordered, padded copy of the scalar classes for principal axis `axis`
+    /// (0 = x, 1 = y, 2 = z), for the intensity modes; built on first use and cached.
+    pub fn axis(&self, axis: usize) -> &AxisVolume {
+        self.scalar_axes[axis].get_or_init(|| self.build_axis(axis))
     }
 
     /// The run-length-encoded composite classes (and normals) for principal axis `axis`,
@@ -531,11 +524,10 @@ impl ClassifiedVolume {
     /// encodings built so far.
     pub fn memory_bytes(&self) -> usize {
         let axes: usize = self
-            .axes
+            .scalar_axes
             .iter()
-            .chain(&self.scalar_axes)
             .filter_map(|a| a.get())
-            .map(|a| (a.class.len() + a.normal.len()) * 2)
+            .map(|a| a.class.len() * 2)
             .sum();
         let rle: usize = self
             .rle
@@ -549,7 +541,7 @@ impl ClassifiedVolume {
                 + self.normals.as_ref().map_or(0, Vec::len))
     }
 
-    fn build_axis(&self, axis: usize, classes: &[u16], normals: Option<&[u16]>) -> AxisVolume {
+    fn build_axis(&self, axis: usize) -> AxisVolume {
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [self.dims[ci], self.dims[cj], self.dims[axis]];
         let row = n[0] + 2;
@@ -572,8 +564,7 @@ impl ClassifiedVolume {
             n,
             row,
             slice,
-            class: copy(classes),
-            normal: normals.map(copy).unwrap_or_default(),
+            class: copy(&self.scalar),
         }
     }
 }

@@ -108,7 +108,7 @@ pub fn composite(
             (true, true, true) => run_rle::<true, true, true>(rle, f, t, shade, dc, mo),
         };
     }
-    let av = cv.axis(f.axis, p.mode);
+    let av = cv.axis(f.axis);
     let mut img = match (p.mode, near) {
         (Mode::Mip, false) => run::<Max, false>(av, f, t),
         (Mode::Mip, true) => run::<Max, true>(av, f, t),
@@ -136,7 +136,7 @@ pub fn project_values(
     interp: Interp,
 ) -> IntermediateImage {
     let table = cv.view_table(mode, f.sample_ratio);
-    let av = cv.axis(f.axis, mode);
+    let av = cv.axis(f.axis);
     let t = &table.entries[..];
     let mut img = match (mode, interp) {
         (Mode::Mip, Interp::Bilinear) => run::<Max, false>(av, f, t),

@@ -14,9 +14,10 @@
 //! | factorisation of the view | [`factor`] |
 //! | slice compositing into the intermediate image | [`composite`] |
 //! | warp into the final image | [`warp`] |
-//! | reference ray caster (same classification and shading) | [`raycast`] |
+//! | reference ray caster (same classification and shading) | [`raycast`], [`sample`] |
 //! | error metrics and the error-against-time report | [`metrics`], [`report`] |
 //! | image output | [`output`] |
+//! | scene files (every render parameter in TOML) | [`scene`] |
 //!
 //! [`Renderer`] ties them together:
 //!
@@ -31,6 +32,8 @@
 //! assert_eq!(image.width, 64);
 //! # Ok::<(), shearwarp::Error>(())
 //! ```
+
+#![warn(missing_docs)]
 
 pub mod classify;
 pub mod composite;

@@ -608,20 +608,46 @@ mod random_scenes {
     /// worst over these cases: about 0.07).
     const BOUND: f64 = 0.25;
 
+    /// Random scenes: volume size below `dim`, spacing in `sp`, any view, image side below
+    /// `side`, zoom in `zoom`, a two-point transfer function, a mode and a data seed.
+    #[allow(clippy::type_complexity)]
+    fn scene(
+        dim: usize,
+        sp: std::ops::Range<f64>,
+        side: usize,
+        zoom: std::ops::Range<f64>,
+    ) -> impl Strategy<
+        Value = (
+            [usize; 3],
+            [f64; 3],
+            [f64; 3],
+            [usize; 2],
+            f64,
+            [f64; 4],
+            usize,
+            usize,
+        ),
+    > {
+        (
+            proptest::array::uniform3(1usize..dim),
+            proptest::array::uniform3(sp),
+            proptest::array::uniform3(-360.0f64..360.0),
+            proptest::array::uniform2(1usize..side),
+            zoom,
+            (1.0f64..128.0, 0.0f64..1.0, 128.0f64..255.0, 0.0f64..1.0)
+                .prop_map(|(a, b, c, d)| [a, b, c, d]),
+            0usize..4,
+            0usize..256,
+        )
+    }
+
     proptest! {
         #![proptest_config(scenes(48))]
         #[test]
         fn random_scenes_are_finite_bounded_and_near_the_reference(
-            dims in proptest::array::uniform3(1usize..20),
-            sp in proptest::array::uniform3(0.2f64..3.0),
-            rot in proptest::array::uniform3(-180.0f64..180.0),
-            size in proptest::array::uniform2(1usize..40),
-            zoom in 0.3f64..3.0,
-            (t0, a0, t1, a1) in (1.0f64..128.0, 0.0f64..1.0, 128.0f64..255.0, 0.0f64..1.0),
-            mode in 0usize..4,
-            seed in 0usize..256,
+            (dims, sp, rot, size, zoom, tf, mode, seed) in scene(20, 0.2..3.0, 40, 0.3..3.0)
         ) {
-            let e = check(dims, sp, rot, size, zoom, [t0, a0, t1, a1], mode, seed);
+            let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
             prop_assert!(e < BOUND, "RMSE {}", e);
         }
     }
@@ -631,16 +657,9 @@ mod random_scenes {
         #[test]
         #[ignore = "long run: cargo test --release --test stability -- --ignored long_random"]
         fn long_random_scenes(
-            dims in proptest::array::uniform3(1usize..48),
-            sp in proptest::array::uniform3(0.05f64..20.0),
-            rot in proptest::array::uniform3(-360.0f64..360.0),
-            size in proptest::array::uniform2(1usize..96),
-            zoom in 0.05f64..8.0,
-            (t0, a0, t1, a1) in (1.0f64..128.0, 0.0f64..1.0, 128.0f64..255.0, 0.0f64..1.0),
-            mode in 0usize..4,
-            seed in 0usize..256,
+            (dims, sp, rot, size, zoom, tf, mode, seed) in scene(48, 0.05..20.0, 96, 0.05..8.0)
         ) {
-            let e = check(dims, sp, rot, size, zoom, [t0, a0, t1, a1], mode, seed);
+            let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
             prop_assert!(e < BOUND, "RMSE {}", e);
         }
     }

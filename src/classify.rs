@@ -229,7 +229,13 @@ impl ClassifiedVolume {
             lo as f32
         };
         let value = |i: usize| -> f32 {
-            let v = samples.get(i) as f32;
+            // One match per call on the sample type; the u8 case (the common one) first.
+            let v = match samples {
+                Samples::U8(s) => return s[i] as f32,
+                Samples::U16(s) => return s[i] as f32,
+                Samples::I16(s) => return s[i] as f32,
+                Samples::F32(s) => s[i],
+            };
             if v.is_finite() {
                 v
             } else {
@@ -304,8 +310,10 @@ impl ClassifiedVolume {
                             comp[i] = if a <= min || sc == 0 {
                                 0
                             } else {
-                                let aq = ((a * ALPHA_LEVELS as f64).round() as usize)
-                                    .clamp(1, ALPHA_LEVELS);
+                                // a ∈ (min, 1]: round half up by truncation.
+                                let aq = ((a * ALPHA_LEVELS as f64 + 0.5) as i32)
+                                    .clamp(1, ALPHA_LEVELS as i32)
+                                    as usize;
                                 (1 + color_level(sc) * ALPHA_LEVELS + aq - 1) as u16
                             };
                             if comp[i] == 0 {
@@ -495,13 +503,13 @@ impl ClassifiedVolume {
     /// built on first use and cached: only the axes views actually use are ever encoded.
     pub fn rle(&self, axis: usize) -> &RleVolume {
         self.rle[axis].get_or_init(|| {
-            let alpha = &self.alpha;
+            let opaque: Vec<bool> = self.alpha.iter().map(|&a| a > 0.0).collect();
             RleVolume::build(
                 self.dims,
                 axis,
                 self.classes(Mode::Composite),
                 self.normals.as_deref(),
-                &|c| alpha[c as usize] > 0.0,
+                &opaque,
             )
         })
     }

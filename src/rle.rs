@@ -37,15 +37,16 @@ pub struct RleVolume {
 
 impl RleVolume {
     /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z). `dims` are the
-    /// volume's (x, y, z) sizes; `classes` and `normals` are x fastest; `opaque(c)` tells
-    /// whether class `c` has non-zero opacity.
+    /// volume's (x, y, z) sizes; `classes` and `normals` are x fastest; `opaque[c]` tells
+    /// whether class `c` has non-zero opacity (every class index must be in range).
     pub fn build(
         dims: [usize; 3],
         axis: usize,
         classes: &[u16],
         normals: Option<&[u16]>,
-        opaque: &(dyn Fn(u16) -> bool + Sync),
+        opaque: &[bool],
     ) -> RleVolume {
+        let opaque = |c: u16| opaque[c as usize];
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [dims[ci], dims[cj], dims[axis]];
         let stride = [1, dims[0], dims[0] * dims[1]];

@@ -148,7 +148,10 @@ pub fn normal_index(g: [f32; 3]) -> u16 {
         px = (1.0 - ay).copysign(if px >= 0.0 { 1.0 } else { -1.0 });
         py = (1.0 - ax).copysign(if py >= 0.0 { 1.0 } else { -1.0 });
     }
-    let q = |p: f32| (((p * 0.5 + 0.5) * (GRID - 1) as f32).round() as usize).min(GRID - 1);
+    // Round half up of a value in [0, GRID − 1] by truncation (no libm round, no u64 cast).
+    let q = |p: f32| {
+        ((((p * 0.5 + 0.5) * (GRID - 1) as f32) + 0.5) as i32).clamp(0, GRID as i32 - 1) as usize
+    };
     (1 + q(py) * GRID + q(px)) as u16
 }
 

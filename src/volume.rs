@@ -193,16 +193,32 @@ impl Volume {
     }
     /// Range and histogram of the finite values, over `bins` bins.
     pub fn stats(&self, bins: usize) -> Stats {
-        let (mut min, mut max, mut nf) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
-        for i in 0..self.len() {
-            let v = self.samples.get(i);
-            if v.is_finite() {
-                min = min.min(v);
-                max = max.max(v);
-            } else {
-                nf += 1;
+        fn range<T: Copy + Into<f64>>(v: &[T]) -> (f64, f64, usize) {
+            let (mut lo, mut hi, mut nf) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
+            for &x in v {
+                let x: f64 = x.into();
+                if x.is_finite() {
+                    lo = lo.min(x);
+                    hi = hi.max(x);
+                } else {
+                    nf += 1;
+                }
             }
+            (lo, hi, nf)
         }
+        let (mut min, mut max, nf) = match &self.samples {
+            Samples::U8(v) => {
+                let (lo, hi) = (v.iter().min(), v.iter().max());
+                (
+                    lo.map_or(0.0, |&x| x as f64),
+                    hi.map_or(0.0, |&x| x as f64),
+                    0,
+                )
+            }
+            Samples::U16(v) => range(v),
+            Samples::I16(v) => range(v),
+            Samples::F32(v) => range(v),
+        };
         if min > max {
             min = 0.0;
             max = 0.0;
@@ -210,6 +226,15 @@ impl Volume {
         let bins = bins.max(1);
         let mut histogram = vec![0u64; bins];
         let width = max - min;
+        if bins == 1 {
+            histogram[0] = (self.len() - nf) as u64;
+            return Stats {
+                min,
+                max,
+                non_finite: nf,
+                histogram,
+            };
+        }
         for i in 0..self.len() {
             let v = self.samples.get(i);
             if v.is_finite() {

@@ -108,22 +108,30 @@ pub fn composite(
             (true, true, true) => run_rle::<true, true, true>(rle, f, t, shade, dc, mo),
         };
     }
+    let mut img = accumulate_intensity(cv, f, t, p.mode, near);
+    for px in img.data.iter_mut() {
+        *px = sample::finish_intensity(cv, p.mode, *px);
+    }
+    img
+}
+
+/// The intensity modes' accumulators over the dense slices, one monomorphised loop per mode
+/// and interpolation.
+fn accumulate_intensity(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    t: &[[f32; 4]],
+    mode: Mode,
+    near: bool,
+) -> IntermediateImage {
     let av = cv.axis(f.axis);
-    let mut img = match (p.mode, near) {
+    match (mode, near) {
         (Mode::Mip, false) => run::<Max, false>(av, f, t),
         (Mode::Mip, true) => run::<Max, true>(av, f, t),
         (Mode::Minip, false) => run::<Min, false>(av, f, t),
         (Mode::Minip, true) => run::<Min, true>(av, f, t),
         (_, false) => run::<Mean, false>(av, f, t),
         (_, true) => run::<Mean, true>(av, f, t),
-    };
-    finish_intensity(cv, p.mode, &mut img);
-    img
-}
-
-fn finish_intensity(cv: &ClassifiedVolume, mode: Mode, img: &mut IntermediateImage) {
-    for px in img.data.iter_mut() {
-        *px = sample::finish_intensity(cv, mode, *px);
     }
 }
 
@@ -136,16 +144,7 @@ pub fn project_values(
     interp: Interp,
 ) -> IntermediateImage {
     let table = cv.view_table(mode, f.sample_ratio);
-    let av = cv.axis(f.axis);
-    let t = &table.entries[..];
-    let mut img = match (mode, interp) {
-        (Mode::Mip, Interp::Bilinear) => run::<Max, false>(av, f, t),
-        (Mode::Mip, Interp::Nearest) => run::<Max, true>(av, f, t),
-        (Mode::Minip, Interp::Bilinear) => run::<Min, false>(av, f, t),
-        (Mode::Minip, Interp::Nearest) => run::<Min, true>(av, f, t),
-        (_, Interp::Bilinear) => run::<Mean, false>(av, f, t),
-        (_, Interp::Nearest) => run::<Mean, true>(av, f, t),
-    };
+    let mut img = accumulate_intensity(cv, f, &table.entries, mode, interp == Interp::Nearest);
     for px in img.data.iter_mut() {
         *px = [sample::intensity_value(mode, *px), px[1], 0.0, 0.0];
     }

@@ -70,7 +70,8 @@ struct Setup<'a> {
     depth_cue: Option<DepthCue>,
     inv: glam::DMat4,
     step: DVec3,
-    depth0: [f64; 2],
+    /// Depth gained per step (depth = 0.5 + t·dz).
+    dz: f64,
     dims: [usize; 3],
     max_opacity: f32,
 }
@@ -95,21 +96,9 @@ pub fn raycast(
     let inv = f.view_matrix.inverse();
     let dir = (inv * DVec4::new(0.0, 0.0, 1.0, 0.0)).truncate();
     let step = dir * (rc.step * d0 / (dir * sp).length());
-    let shaded = settings.mode == Mode::Composite && settings.lighting.is_some();
-    if shaded && !cv.has_normals() {
-        return Err(Error::invalid(
-            "lighting needs a renderer built with shading (ClassifyOptions::shading)",
-        ));
-    }
-    let shade = if shaded {
-        settings
-            .lighting
-            .as_ref()
-            .map(|l| ShadeTable::new(l, f.rotation))
-    } else {
-        None
-    };
-    // depth(t) along a ray: view z + 0.5, linear in t.
+    let shade = crate::render::shade_table_for(cv, &f, settings)?;
+    let shaded = shade.is_some();
+    // Rays start on the view plane z = 0, so depth(t) = 0.5 + t·dz.
     let dz = (f.view_matrix * step.extend(0.0)).z;
     let setup = Setup {
         cv,
@@ -128,7 +117,7 @@ pub fn raycast(
         },
         inv,
         step,
-        depth0: [0.5, dz],
+        dz,
         dims: cv.dims(),
         max_opacity: if rc.early_termination {
             settings.max_opacity
@@ -211,8 +200,7 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
             trilinear(s, shade, p)
         };
         if let Some(dc) = s.depth_cue {
-            // The ray starts on the view plane z = 0, so depth = 0.5 + t·dz.
-            let f = dc.factor(s.depth0[0] + t * s.depth0[1]) as f32;
+            let f = dc.factor(0.5 + t * s.dz) as f32;
             v = [v[0] * f, v[1] * f, v[2] * f, v[3]];
         }
         A::add(&mut px, v.map(R::of));

@@ -83,6 +83,27 @@ pub struct Progress {
     pub total: u64,
 }
 
+/// The shading table a view needs under `settings`, shared by the compositor and the ray
+/// caster: none for the intensity modes or without lights; an error when the volume was
+/// classified without normals.
+pub(crate) fn shade_table_for(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    settings: &RenderSettings,
+) -> Result<Option<ShadeTable>> {
+    match &settings.lighting {
+        Some(l) if settings.mode == Mode::Composite => {
+            if !cv.has_normals() {
+                return Err(Error::invalid(
+                    "lighting needs a renderer built with shading (ClassifyOptions::shading)",
+                ));
+            }
+            Ok(Some(ShadeTable::new(l, f.rotation)))
+        }
+        _ => Ok(None),
+    }
+}
+
 /// Renders many views of one volume classified once.
 pub struct Renderer {
     cv: ClassifiedVolume,
@@ -189,17 +210,7 @@ impl Renderer {
         f: &Factorization,
         settings: &RenderSettings,
     ) -> Result<Option<ShadeTable>> {
-        match &settings.lighting {
-            Some(l) if settings.mode == Mode::Composite => {
-                if !self.cv.has_normals() {
-                    return Err(Error::invalid(
-                        "lighting needs a renderer built with shading (ClassifyOptions::shading)",
-                    ));
-                }
-                Ok(Some(ShadeTable::new(l, f.rotation)))
-            }
-            _ => Ok(None),
-        }
+        shade_table_for(&self.cv, f, settings)
     }
 
     /// Renders `view` into a final image.

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::classify::{AxisVolume, ClassifiedVolume, Mode, ViewTable};
 use crate::factor::Factorization;
-use crate::rle::RleVolume;
+use crate::rle::{RleVolume, Span};
 use crate::sample::{self, Accumulate, Max, Mean, Min};
 use crate::shading::{DepthCue, ShadeTable};
 
@@ -59,7 +59,8 @@ pub struct IntermediateImage {
     pub height: usize,
     /// Pixels, row-major.
     pub data: Vec<[f32; 4]>,
-    /// True when every pixel is grey (r = g = b), so that the warp may blend one channel.
+    /// True when every pixel is grey (r = g = b): the compositor blended one channel and
+    /// copied it to the other two.
     pub grey: bool,
 }
 
@@ -96,16 +97,17 @@ pub fn composite(
         let shade: &[[[f32; 4]; 2]] = p.shade.map_or(&[], |s| &s.entries[..]);
         let shaded = !shade.is_empty() && !rle.normal.is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
-        let (dc, mo) = (p.depth_cue, p.max_opacity);
-        return match (shaded, near, grey) {
-            (false, false, false) => run_rle::<false, false, false>(rle, f, t, shade, dc, mo),
-            (false, false, true) => run_rle::<false, false, true>(rle, f, t, shade, dc, mo),
-            (false, true, false) => run_rle::<false, true, false>(rle, f, t, shade, dc, mo),
-            (false, true, true) => run_rle::<false, true, true>(rle, f, t, shade, dc, mo),
-            (true, false, false) => run_rle::<true, false, false>(rle, f, t, shade, dc, mo),
-            (true, false, true) => run_rle::<true, false, true>(rle, f, t, shade, dc, mo),
-            (true, true, false) => run_rle::<true, true, false>(rle, f, t, shade, dc, mo),
-            (true, true, true) => run_rle::<true, true, true>(rle, f, t, shade, dc, mo),
+        let tb = Tables {
+            rle,
+            t,
+            shade,
+            max_opacity: p.max_opacity,
+        };
+        let dc = p.depth_cue;
+        return if p.max_opacity < 1.0 {
+            rle_dispatch::<true>(&tb, f, dc, shaded, near, grey)
+        } else {
+            rle_dispatch::<false>(&tb, f, dc, shaded, near, grey)
         };
     }
     let mut img = accumulate_intensity(cv, f, t, p.mode, near);
@@ -113,6 +115,27 @@ pub fn composite(
         *px = sample::finish_intensity(cv, p.mode, *px);
     }
     img
+}
+
+/// Picks the monomorphised compositing loop for the scene's configuration, once per frame.
+fn rle_dispatch<const EARLY: bool>(
+    tb: &Tables,
+    f: &Factorization,
+    dc: Option<DepthCue>,
+    shaded: bool,
+    near: bool,
+    grey: bool,
+) -> IntermediateImage {
+    match (shaded, near, grey) {
+        (false, false, false) => run_rle::<false, false, false, EARLY>(tb, f, dc),
+        (false, false, true) => run_rle::<false, false, true, EARLY>(tb, f, dc),
+        (false, true, false) => run_rle::<false, true, false, EARLY>(tb, f, dc),
+        (false, true, true) => run_rle::<false, true, true, EARLY>(tb, f, dc),
+        (true, false, false) => run_rle::<true, false, false, EARLY>(tb, f, dc),
+        (true, false, true) => run_rle::<true, false, true, EARLY>(tb, f, dc),
+        (true, true, false) => run_rle::<true, true, false, EARLY>(tb, f, dc),
+        (true, true, true) => run_rle::<true, true, true, EARLY>(tb, f, dc),
+    }
 }
 
 /// The intensity modes' accumulators over the dense slices, one monomorphised loop per mode
@@ -230,98 +253,35 @@ struct SliceParams {
     cw: [f32; 4],
     /// The slice's fog factor.
     cf: f32,
-    /// Nearest: column and row offsets into the two decoded rows.
+    /// Nearest: 1 when pixel (i, j) takes voxel column i (else i − 1) and row j (else j − 1).
     ni_off: usize,
     nj_off: usize,
 }
 
-/// One decoded voxel scanline: premultiplied, shaded colours at `i + 1` for voxel `i`, zero
-/// elsewhere. With early termination only the voxels that still feed an open pixel are
-/// decoded; `written` records the ranges written so that exactly those are cleared again.
-struct Scratch {
-    buf: Vec<[f32; 4]>,
-    row: Option<(usize, usize)>,
-    written: Vec<(usize, usize)>,
+/// What every scanline of a frame reads: the encoding and the per-view tables.
+struct Tables<'a> {
+    rle: &'a RleVolume,
+    t: &'a [[f32; 4]],
+    shade: &'a [[[f32; 4]; 2]],
+    max_opacity: f32,
 }
 
-impl Scratch {
-    fn new(len: usize) -> Self {
-        Scratch {
-            buf: vec![[0.0; 4]; len],
-            row: None,
-            written: Vec::new(),
-        }
-    }
-
-    fn clear(&mut self) {
-        for &(s, e) in &self.written {
-            self.buf[s..e].fill([0.0; 4]);
-        }
-        self.written.clear();
-        self.row = None;
-    }
-
-    /// Decodes scanline (j, k). `open` gives, for the two intermediate scanlines this voxel
-    /// row feeds, their opaque-pixel links (None: that scanline is not composited here, so it
-    /// needs nothing); `None` altogether means every voxel is needed (no early termination).
-    #[allow(clippy::too_many_arguments)]
+impl Tables<'_> {
+    /// Premultiplied (and shaded) colour of the packed voxel `q`; grey scenes fill only
+    /// channels 0 and 3.
     #[inline(always)]
-    fn decode<const SHADED: bool, const GREY: bool>(
-        &mut self,
-        rle: &RleVolume,
-        j: usize,
-        k: usize,
-        t: &[[f32; 4]],
-        shade: &[[[f32; 4]; 2]],
-        ui0: usize,
-        mut open: Option<[Option<&mut [u32]>; 2]>,
-    ) {
-        self.clear();
-        let colour = |c: u16, m: u16| -> [f32; 4] {
-            let e = t[c as usize];
-            if SHADED {
-                let s = &shade[m as usize];
-                if GREY {
-                    [e[0] * s[0][0] + e[3] * s[1][0], 0.0, 0.0, e[3]]
-                } else {
-                    sample::shade(e, s)
-                }
+    fn voxel<const SHADED: bool, const GREY: bool>(&self, q: usize) -> [f32; 4] {
+        let e = self.t[self.rle.class[q] as usize];
+        if SHADED {
+            let s = &self.shade[self.rle.normal[q] as usize];
+            if GREY {
+                [e[0] * s[0][0] + e[3] * s[1][0], 0.0, 0.0, e[3]]
             } else {
-                e
+                sample::shade(e, s)
             }
-        };
-        let normal = |q: usize| if SHADED { rle.normal[q] } else { 0 };
-        for sp in rle.row(j, k) {
-            let (s, o, n) = (sp.start as usize, sp.offset as usize, sp.len as usize);
-            let e = s + n;
-            let Some(links) = open.as_mut() else {
-                for i in s..e {
-                    self.buf[i + 1] = colour(rle.class[o + i - s], normal(o + i - s));
-                }
-                self.written.push((s + 1, e + 1));
-                continue;
-            };
-            // Voxel i feeds pixels ui0 + i and ui0 + i + 1 of both scanlines: it is needed when
-            // one of them is still open. Jump over voxels whose pixels are all opaque.
-            let mut i = s;
-            while i < e {
-                let mut u = usize::MAX;
-                for l in links.iter_mut().flatten() {
-                    u = u.min(next_open(l, ui0 + i));
-                }
-                let first = i.max((u - ui0).saturating_sub(1));
-                if first >= e {
-                    break;
-                }
-                self.buf[first + 1] = colour(rle.class[o + first - s], normal(o + first - s));
-                match self.written.last_mut() {
-                    Some(last) if last.1 == first + 1 => last.1 += 1,
-                    _ => self.written.push((first + 1, first + 2)),
-                }
-                i = first + 1;
-            }
+        } else {
+            e
         }
-        self.row = Some((j, k));
     }
 }
 
@@ -337,20 +297,194 @@ fn next_open(links: &mut [u32], mut u: usize) -> usize {
     u
 }
 
+/// One "over" step front to back, and the opaque link when the pixel passes the threshold.
+#[inline(always)]
+fn over_step<const GREY: bool, const EARLY: bool>(
+    px: &mut [f32; 4],
+    smp: [f32; 4],
+    lk: &mut [u32],
+    u: usize,
+    max_opacity: f32,
+) {
+    let tr = 1.0 - px[3];
+    px[0] += tr * smp[0];
+    if !GREY {
+        px[1] += tr * smp[1];
+        px[2] += tr * smp[2];
+    }
+    px[3] += tr * smp[3];
+    if EARLY && px[3] >= max_opacity {
+        lk[u] = u as u32 + 1;
+    }
+}
+
+/// Past any voxel or pixel index.
+const FAR: usize = usize::MAX / 4;
+
+/// The span cursor of one voxel row: the current span's first voxel, end (one past its last
+/// voxel) and packed offset minus its start, so that voxel i is at `off + i` when
+/// `start <= i < end`. Past the last span, start and end are [`FAR`].
+#[derive(Clone, Copy)]
+struct Cursor {
+    start: usize,
+    end: usize,
+    off: usize,
+}
+
+impl Cursor {
+    #[inline(always)]
+    fn at(spans: &[Span], x: usize) -> Cursor {
+        match spans.get(x) {
+            Some(s) => Cursor {
+                start: s.start as usize,
+                end: (s.start + s.len) as usize,
+                off: (s.offset as usize).wrapping_sub(s.start as usize),
+            },
+            None => Cursor {
+                start: FAR,
+                end: FAR,
+                off: 0,
+            },
+        }
+    }
+
+    /// Whether voxel `i` lies in the current span.
+    #[inline(always)]
+    fn has(&self, i: usize) -> bool {
+        self.start <= i && i < self.end
+    }
+}
+
+/// Composites one slice into intermediate scanline `row`, bilinearly: pixel `a` (relative to
+/// the slice's offset) blends voxels a − 1 and a of voxel rows `ra` (above) and `rb` (below).
+/// The spans of both rows are walked together; a voxel is decoded only for a pixel that is
+/// still open, and a pixel's right-hand voxels are carried over as the next pixel's left-hand
+/// ones.
+#[inline(always)]
+fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
+    tb: &Tables,
+    p: &SliceParams,
+    row: &mut [[f32; 4]],
+    lk: &mut [u32],
+    ra: &[Span],
+    rb: &[Span],
+) {
+    const ZERO: [f32; 4] = [0.0; 4];
+    let (mut x, mut y) = (0usize, 0usize);
+    let (mut ca, mut cb) = (Cursor::at(ra, 0), Cursor::at(rb, 0));
+    let mut a = 0usize;
+    // The right-hand taps (voxel `last` of both rows) of the last pixel composited.
+    let mut last = FAR;
+    let mut carry = (ZERO, ZERO);
+    let tap = |c: &Cursor, i: usize| {
+        if c.has(i) {
+            tb.voxel::<SHADED, GREY>(c.off.wrapping_add(i))
+        } else {
+            ZERO
+        }
+    };
+    loop {
+        // A span of voxels [s, e) feeds pixels [s, e].
+        while ca.end < a {
+            x += 1;
+            ca = Cursor::at(ra, x);
+        }
+        while cb.end < a {
+            y += 1;
+            cb = Cursor::at(rb, y);
+        }
+        let next = ca.start.min(cb.start);
+        if next >= FAR {
+            break;
+        }
+        a = a.max(next);
+        let u = p.ui0 + a;
+        if EARLY {
+            let o = next_open(lk, u);
+            if o != u {
+                a = o - p.ui0;
+                continue;
+            }
+        }
+        let (la, lb) = if last + 1 == a {
+            carry
+        } else {
+            // a − 1 wraps for a = 0, which no span holds.
+            let l = a.wrapping_sub(1);
+            (tap(&ca, l), tap(&cb, l))
+        };
+        let (rra, rrb) = (tap(&ca, a), tap(&cb, a));
+        carry = (rra, rrb);
+        last = a;
+        let smp = if GREY {
+            [
+                la[0] * p.cw[0] + rra[0] * p.cw[1] + lb[0] * p.cw[2] + rrb[0] * p.cw[3],
+                0.0,
+                0.0,
+                la[3] * p.wgt[0] + rra[3] * p.wgt[1] + lb[3] * p.wgt[2] + rrb[3] * p.wgt[3],
+            ]
+        } else {
+            let mut s = [0.0f32; 4];
+            for c in 0..4 {
+                let w = if c == 3 { &p.wgt } else { &p.cw };
+                s[c] = la[c] * w[0] + rra[c] * w[1] + lb[c] * w[2] + rrb[c] * w[3];
+            }
+            s
+        };
+        over_step::<GREY, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
+        a += 1;
+    }
+}
+
+/// Composites one slice into intermediate scanline `row` with the nearest voxel: pixel `a`
+/// takes voxel `a + ni_off − 1` of row `r`.
+#[inline(always)]
+fn scan_nearest<const SHADED: bool, const GREY: bool, const EARLY: bool>(
+    tb: &Tables,
+    p: &SliceParams,
+    row: &mut [[f32; 4]],
+    lk: &mut [u32],
+    r: &[Span],
+) {
+    // Voxel i feeds pixel i + d.
+    let d = 1 - p.ni_off;
+    let (mut x, mut a) = (0usize, 0usize);
+    let mut c = Cursor::at(r, 0);
+    loop {
+        while c.end + d <= a {
+            x += 1;
+            c = Cursor::at(r, x);
+        }
+        if c.start >= FAR {
+            break;
+        }
+        a = a.max(c.start + d);
+        let u = p.ui0 + a;
+        if EARLY {
+            let o = next_open(lk, u);
+            if o != u {
+                a = o - p.ui0;
+                continue;
+            }
+        }
+        let v = tb.voxel::<SHADED, GREY>(c.off.wrapping_add(a - d));
+        let smp = [v[0] * p.cf, v[1] * p.cf, v[2] * p.cf, v[3]];
+        over_step::<GREY, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
+        a += 1;
+    }
+}
+
 /// Composite mode over the run-length encoding, in parallel bands of intermediate scanlines;
 /// each band composites all slices front to back. Every pixel's value depends only on its own
 /// samples, so the result is the same for any thread count.
-fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool>(
-    rle: &RleVolume,
+fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool, const EARLY: bool>(
+    tb: &Tables,
     f: &Factorization,
-    t: &[[f32; 4]],
-    shade: &[[[f32; 4]; 2]],
     depth_cue: Option<DepthCue>,
-    max_opacity: f32,
 ) -> IntermediateImage {
+    let rle = tb.rle;
     let [w, h] = f.inter_size;
-    let [ni, nj, _] = rle.n;
-    let early = max_opacity < 1.0;
+    let [_, nj, _] = rle.n;
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
     let params: Vec<SliceParams> = f
@@ -381,144 +515,45 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool>(
         })
         .collect();
     let mut data = vec![[0.0f32; 4]; w * h];
-    // Bands: enough for load balancing across threads, tall enough to reuse decoded rows.
+    // Bands: enough for load balancing across threads.
     let band = (h / (rayon::current_num_threads() * 8)).clamp(4, 64);
     data.par_chunks_mut(band * w)
         .enumerate()
         .for_each(|(bi, chunk)| {
             let v0 = bi * band;
             let rows = chunk.len() / w;
-            let mut links: Vec<u32> = Vec::with_capacity(rows * (w + 1));
-            for _ in 0..rows {
-                links.extend(0..=w as u32);
+            let stride = w + 1;
+            let mut links: Vec<u32> = Vec::new();
+            if EARLY {
+                links.reserve(rows * stride);
+                for _ in 0..rows {
+                    links.extend(0..=w as u32);
+                }
             }
-            let zero = vec![[0.0f32; 4]; ni + 2];
-            let mut scratch = [Scratch::new(ni + 2), Scratch::new(ni + 2)];
-            let mut merged: Vec<(usize, usize)> = Vec::new();
             for p in &params {
                 let vlo = v0.max(p.vj0);
                 let vhi = (v0 + rows).min(p.vj0 + nj + 1);
                 for v in vlo..vhi {
+                    // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
                     let b = v - p.vj0;
-                    // Scanline v blends voxel rows b−1 (weight fj) and b (weight 1−fj).
-                    let (ja, jb) = (b.checked_sub(1), (b < nj).then_some(b));
-                    // Keep a decoded row that is still needed; decode the other. A voxel row j
-                    // feeds scanlines p.vj0 + j (as row b) and p.vj0 + j + 1 (as row b − 1).
-                    let cached = |s: &[Scratch; 2], j: Option<usize>| {
-                        j.and_then(|j| s.iter().position(|x| x.row == Some((j, p.k))))
+                    let ra = if b > 0 { rle.row(b - 1, p.k) } else { &[] };
+                    let rb = if b < nj { rle.row(b, p.k) } else { &[] };
+                    let r = v - v0;
+                    let row = &mut chunk[r * w..(r + 1) * w];
+                    let lk = if EARLY {
+                        &mut links[r * stride..(r + 1) * stride]
+                    } else {
+                        &mut []
                     };
-                    let (mut ia, mut ib) = (cached(&scratch, ja), cached(&scratch, jb));
-                    let decode = |slot: usize,
-                                  j: usize,
-                                  scratch: &mut [Scratch; 2],
-                                  links: &mut [u32]| {
-                        let open = if early {
-                            // The link rows of the two scanlines, when this band still composites
-                            // them in this slice (scanlines before v are done).
-                            let (va, vb) = (p.vj0 + j, p.vj0 + j + 1);
-                            let inside = |x: usize| x >= v && x < vhi;
-                            let stride = w + 1;
-                            let (lo_rows, hi_rows) =
-                                links.split_at_mut((vb - v0).min(rows) * stride);
-                            let la = inside(va)
-                                .then(|| &mut lo_rows[(va - v0) * stride..(va - v0 + 1) * stride]);
-                            let lb = inside(vb).then(|| &mut hi_rows[..stride]);
-                            Some([la, lb])
-                        } else {
-                            None
-                        };
-                        scratch[slot].decode::<SHADED, GREY>(rle, j, p.k, t, shade, p.ui0, open);
-                    };
-                    if let (None, Some(j)) = (ia, ja) {
-                        let slot = ib.map_or(0, |o| 1 - o);
-                        decode(slot, j, &mut scratch, &mut links);
-                        ia = Some(slot);
-                    }
-                    if let (None, Some(j)) = (ib, jb) {
-                        let slot = ia.map_or(1, |o| 1 - o);
-                        decode(slot, j, &mut scratch, &mut links);
-                        ib = Some(slot);
-                    }
-                    // Pixel intervals: a span of voxels [s, s+len) feeds pixels a in [s, s+len].
-                    merged.clear();
-                    let ra = ja.map_or(&[][..], |j| rle.row(j, p.k));
-                    let rb = jb.map_or(&[][..], |j| rle.row(j, p.k));
-                    let (mut x, mut y) = (0, 0);
-                    while x < ra.len() || y < rb.len() {
-                        let take_a = y >= rb.len() || (x < ra.len() && ra[x].start <= rb[y].start);
-                        let sp = if take_a {
-                            x += 1;
-                            ra[x - 1]
-                        } else {
-                            y += 1;
-                            rb[y - 1]
-                        };
-                        let (s, e) = (sp.start as usize, (sp.start + sp.len) as usize);
-                        match merged.last_mut() {
-                            Some(last) if s <= last.1 + 1 => last.1 = last.1.max(e),
-                            _ => merged.push((s, e)),
+                    if NEAREST {
+                        let src = if p.nj_off == 1 { rb } else { ra };
+                        if !src.is_empty() {
+                            scan_nearest::<SHADED, GREY, EARLY>(tb, p, row, lk, src);
                         }
-                    }
-                    if merged.is_empty() {
-                        continue;
-                    }
-                    let bufa = ia.map_or(&zero[..], |i| &scratch[i].buf[..]);
-                    let bufb = ib.map_or(&zero[..], |i| &scratch[i].buf[..]);
-                    let row = &mut chunk[(v - v0) * w..(v - v0 + 1) * w];
-                    let lk = &mut links[(v - v0) * (w + 1)..(v - v0 + 1) * (w + 1)];
-                    for &(s, e) in &merged {
-                        let (u0, u1) = (p.ui0 + s, p.ui0 + e);
-                        let mut u = if early { next_open(lk, u0) } else { u0 };
-                        while u <= u1 {
-                            let a = u - p.ui0;
-                            let smp = if NEAREST {
-                                let src = if p.nj_off == 1 { bufb } else { bufa };
-                                let v = src[a + p.ni_off];
-                                [v[0] * p.cf, v[1] * p.cf, v[2] * p.cf, v[3]]
-                            } else if GREY {
-                                [
-                                    bufa[a][0] * p.cw[0]
-                                        + bufa[a + 1][0] * p.cw[1]
-                                        + bufb[a][0] * p.cw[2]
-                                        + bufb[a + 1][0] * p.cw[3],
-                                    0.0,
-                                    0.0,
-                                    bufa[a][3] * p.wgt[0]
-                                        + bufa[a + 1][3] * p.wgt[1]
-                                        + bufb[a][3] * p.wgt[2]
-                                        + bufb[a + 1][3] * p.wgt[3],
-                                ]
-                            } else {
-                                let top = blend4(bufa[a], bufa[a + 1], p, 0);
-                                let bot = blend4(bufb[a], bufb[a + 1], p, 2);
-                                [
-                                    top[0] + bot[0],
-                                    top[1] + bot[1],
-                                    top[2] + bot[2],
-                                    top[3] + bot[3],
-                                ]
-                            };
-                            let px = &mut row[u];
-                            let tr = 1.0 - px[3];
-                            px[0] += tr * smp[0];
-                            if !GREY {
-                                px[1] += tr * smp[1];
-                                px[2] += tr * smp[2];
-                            }
-                            px[3] += tr * smp[3];
-                            if early {
-                                if px[3] >= max_opacity {
-                                    lk[u] = u as u32 + 1;
-                                }
-                                u = next_open(lk, u + 1);
-                            } else {
-                                u += 1;
-                            }
-                        }
+                    } else if !(ra.is_empty() && rb.is_empty()) {
+                        scan_bilinear::<SHADED, GREY, EARLY>(tb, p, row, lk, ra, rb);
                     }
                 }
-                scratch[0].clear();
-                scratch[1].clear();
             }
             if GREY {
                 for px in chunk.iter_mut() {
@@ -536,16 +571,6 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool>(
         data,
         grey: GREY,
     }
-}
-
-#[inline(always)]
-fn blend4(a: [f32; 4], b: [f32; 4], p: &SliceParams, o: usize) -> [f32; 4] {
-    [
-        a[0] * p.cw[o] + b[0] * p.cw[o + 1],
-        a[1] * p.cw[o] + b[1] * p.cw[o + 1],
-        a[2] * p.cw[o] + b[2] * p.cw[o + 1],
-        a[3] * p.wgt[o] + b[3] * p.wgt[o + 1],
-    ]
 }
 
 /// The per-pixel part of the fog factor, `front·exp(−ρ(du·u + dv·v + d0 + dk·k0))`, for the

@@ -174,6 +174,26 @@ pub fn normal_of(index: u16) -> [f64; 3] {
     n.to_array()
 }
 
+/// `x^n` by binary exponentiation, inlined (the `powi` intrinsic is a library call).
+#[inline]
+fn ipow(mut x: f64, mut n: u32) -> f64 {
+    let mut r = 1.0;
+    while n > 0 {
+        if n & 1 == 1 {
+            r *= x;
+        }
+        x *= x;
+        n >>= 1;
+    }
+    r
+}
+
+/// The unit normal of every index ([`normal_of`]), computed once per process.
+fn unit_normals() -> &'static [[f64; 3]] {
+    static TABLE: std::sync::OnceLock<Vec<[f64; 3]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| (0..NORMAL_COUNT).map(|i| normal_of(i as u16)).collect())
+}
+
 /// Per-view shading table: for each normal index, the diffuse-plus-ambient factor `D` and the
 /// specular term `S` per channel, as `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]`.
 #[derive(Clone, Debug)]
@@ -206,17 +226,31 @@ impl ShadeTable {
             })
             .collect();
         let m = &lighting.material;
+        // Per light: direction toward it, half vector, and colour times the material.
+        let lights: Vec<(DVec3, DVec3, [f64; 3], [f64; 3])> = lights
+            .iter()
+            .map(|&(l, h, c)| {
+                let kd = [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]);
+                let ks = [0, 1, 2].map(|ch| c[ch] * m.specular[ch]);
+                (l, h, kd, ks)
+            })
+            .collect();
         // Integer exponents (VolPack's scenes use 10) by repeated multiplication, not libm pow.
         let int_shininess = m.shininess.fract() == 0.0 && m.shininess <= 1024.0;
+        let normals = unit_normals();
+        // Grey lights on a grey material: one channel computed, copied to the other two.
+        let same = |c: &[f64; 3]| c[0] == c[1] && c[1] == c[2];
+        let grey = same(&m.ambient) && lights.iter().all(|(_, _, kd, ks)| same(kd) && same(ks));
+        let channels = if grey { 1 } else { 3 };
         let entry = |idx: usize| {
             let mut d = m.ambient;
             let mut s = [0.0f64; 3];
             if idx > 0 {
-                let mut n = DVec3::from(normal_of(idx as u16));
+                let mut n = DVec3::from(normals[idx]);
                 if n.dot(v) < 0.0 {
                     n = -n;
                 }
-                for (l, h, c) in &lights {
+                for (l, h, kd, ks) in &lights {
                     let (nl, nh) = if lighting.two_sided {
                         (n.dot(*l).abs(), n.dot(*h).abs())
                     } else {
@@ -225,27 +259,35 @@ impl ShadeTable {
                     let spec = if nh <= 0.0 {
                         0.0
                     } else if int_shininess {
-                        nh.powi(m.shininess as i32)
+                        ipow(nh, m.shininess as u32)
                     } else {
                         nh.powf(m.shininess)
                     };
-                    for ch in 0..3 {
-                        d[ch] += c[ch] * m.diffuse[ch] * nl;
-                        s[ch] += c[ch] * m.specular[ch] * spec;
+                    for ch in 0..channels {
+                        d[ch] += kd[ch] * nl;
+                        s[ch] += ks[ch] * spec;
                     }
                 }
             }
             let mut e = [[0.0f32; 4]; 2];
-            for ch in 0..3 {
+            for ch in 0..channels {
                 let dc = d[ch].clamp(0.0, 1.0);
                 e[0][ch] = dc as f32;
                 e[1][ch] = s[ch].clamp(0.0, 1.0 - dc) as f32;
+            }
+            if grey {
+                e[0] = [e[0][0], e[0][0], e[0][0], 0.0];
+                e[1] = [e[1][0], e[1][0], e[1][0], 0.0];
             }
             e
         };
         use rayon::prelude::*;
         ShadeTable {
-            entries: (0..NORMAL_COUNT).into_par_iter().map(entry).collect(),
+            entries: (0..NORMAL_COUNT)
+                .into_par_iter()
+                .with_min_len(1024)
+                .map(entry)
+                .collect(),
         }
     }
 }

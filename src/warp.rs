@@ -5,6 +5,8 @@
 //! is sampled bilinearly there (zero outside it). Rows are warped in parallel; every pixel is
 //! computed independently, so the result does not depend on the thread count.
 
+use std::mem::MaybeUninit;
+
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -79,6 +81,63 @@ pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
     ]
 }
 
+#[inline(always)]
+fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+        a[3] + (b[3] - a[3]) * t,
+    ]
+}
+
+/// One in 32.32 fixed point.
+const FIX_ONE: f64 = 4_294_967_296.0;
+
+/// Warps the pixels of `out`, the first at fixed-point intermediate position `(uf, vf)`, each
+/// next one `step` further. Interior samples (all four taps inside the image) take the fast
+/// path, blending all four channels at once.
+#[inline(always)]
+fn warp_row(
+    inter: &IntermediateImage,
+    out: &mut [MaybeUninit<[f32; 4]>],
+    (mut uf, mut vf): (i64, i64),
+    (duf, dvf): (i64, i64),
+    bg: [f32; 4],
+) {
+    let (w1, h1) = (inter.width as i64 - 1, inter.height as i64 - 1);
+    let iw = inter.width;
+    let d = &inter.data[..];
+    const SCALE: f32 = 1.0 / 4_294_967_296.0;
+    let clamp = |x: f32| x.clamp(0.0, 1.0);
+    for o in out.iter_mut() {
+        let (ui, vi) = (uf >> 32, vf >> 32);
+        if ui >= 0 && vi >= 0 && ui < w1 && vi < h1 {
+            let fu = (uf as u32) as f32 * SCALE;
+            let fv = (vf as u32) as f32 * SCALE;
+            let i = vi as usize * iw + ui as usize;
+            let (a, b) = (d[i], d[i + 1]);
+            let (c, e) = (d[i + iw], d[i + iw + 1]);
+            // Four lanes at a time (a grey image holds its grey in all three colour channels).
+            let p = lerp4(lerp4(a, b, fu), lerp4(c, e, fu), fv);
+            let t = 1.0 - p[3];
+            o.write([
+                clamp(p[0] + t * bg[0]),
+                clamp(p[1] + t * bg[1]),
+                clamp(p[2] + t * bg[2]),
+                clamp(p[3] + t * bg[3]),
+            ]);
+        } else {
+            o.write(over(
+                sample_bilinear(inter, uf as f64 / FIX_ONE, vf as f64 / FIX_ONE),
+                bg,
+            ));
+        }
+        uf += duf;
+        vf += dvf;
+    }
+}
+
 /// Warps `inter` into a `width × height` image and composites it over `background`
 /// (premultiplied RGBA). When the warp is the identity (an axis-aligned view at one pixel per
 /// voxel) this is a copy.
@@ -90,20 +149,26 @@ pub fn warp(
     background: [f32; 4],
 ) -> Image {
     let over = |p: [f32; 4]| over(p, background);
-    let mut data = vec![[0.0f32; 4]; width * height];
+    let n = width * height;
+    // The image is written once, pixel by pixel: left uninitialised rather than zeroed first
+    // (zeroing a 1024² RGBA image costs a sixth of the warp).
+    let mut data: Vec<[f32; 4]> = Vec::with_capacity(n);
+    let out = &mut data.spare_capacity_mut()[..n];
     if f.warp_is_identity() {
         // Intermediate pixel (x, y) is final pixel (x, y): copy the overlap, background
         // elsewhere.
-        data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
             for (x, o) in row.iter_mut().enumerate() {
                 let p = if x < inter.width && y < inter.height {
                     inter.data[y * inter.width + x]
                 } else {
                     [0.0; 4]
                 };
-                *o = over(p);
+                o.write(over(p));
             }
         });
+        // SAFETY: the loop above wrote every one of the first n elements.
+        unsafe { data.set_len(n) };
         return Image {
             width,
             height,
@@ -113,7 +178,7 @@ pub fn warp(
     let inv = f.warp.inverse();
     let (du, dv) = (inv.x_axis.x, inv.x_axis.y);
     let (iw, ih) = (inter.width as f64, inter.height as f64);
-    data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let p = inv * DVec3::new(0.0, y as f64, 1.0);
         let (u0, v0) = (p.x, p.y);
         // Pixels whose sample (u, v) can touch the intermediate image: −1 < u < w, −1 < v < h
@@ -132,56 +197,35 @@ pub fn warp(
         }
         let bg = background;
         if hi < lo {
-            row.fill(bg);
+            fill(row, bg);
             return;
         }
         let (xa, xb) = (
             lo.ceil().max(0.0) as usize,
             (hi.floor() as usize).min(width - 1),
         );
-        row[..xa].fill(bg);
-        row[xb + 1..].fill(bg);
+        fill(&mut row[..xa], bg);
+        fill(&mut row[xb + 1..], bg);
         // 32.32 fixed-point coordinates: one integer add per pixel, and the integer and
         // fractional parts without float-to-int conversions.
-        const ONE: f64 = 4_294_967_296.0;
-        let (w1, h1) = (inter.width as i64 - 1, inter.height as i64 - 1);
-        let fix = |x: f64| (x * ONE).round() as i64;
-        let (mut uf, mut vf) = (fix(u0 + xa as f64 * du), fix(v0 + xa as f64 * dv));
-        let (duf, dvf) = (fix(du), fix(dv));
-        let iw = inter.width;
-        let d = &inter.data;
-        for o in row[xa..=xb].iter_mut() {
-            let (ui, vi) = (uf >> 32, vf >> 32);
-            let s = if ui >= 0 && vi >= 0 && ui < w1 && vi < h1 {
-                // Interior: all four taps exist.
-                let fu = (uf as u32) as f32 * (1.0 / ONE as f32);
-                let fv = (vf as u32) as f32 * (1.0 / ONE as f32);
-                let i = vi as usize * iw + ui as usize;
-                let (a, b, c, e) = (d[i], d[i + 1], d[i + iw], d[i + iw + 1]);
-                let (w00, w01, w10, w11) = (
-                    (1.0 - fu) * (1.0 - fv),
-                    fu * (1.0 - fv),
-                    (1.0 - fu) * fv,
-                    fu * fv,
-                );
-                let l = |ch: usize| a[ch] * w00 + b[ch] * w01 + c[ch] * w10 + e[ch] * w11;
-                if inter.grey {
-                    let g = l(0);
-                    [g, g, g, l(3)]
-                } else {
-                    [l(0), l(1), l(2), l(3)]
-                }
-            } else {
-                sample_bilinear(inter, uf as f64 / ONE, vf as f64 / ONE)
-            };
-            *o = crate::warp::over(s, background);
-            uf += duf;
-            vf += dvf;
-        }
+        let fix = |x: f64| (x * FIX_ONE).round() as i64;
+        let uf = fix(u0 + xa as f64 * du);
+        let vf = fix(v0 + xa as f64 * dv);
+        let step = (fix(du), fix(dv));
+        warp_row(inter, &mut row[xa..=xb], (uf, vf), step, background);
     });
+    // SAFETY: every row above wrote all its pixels: the background before `xa` and after `xb`
+    // (or the whole row) and `warp_row` every pixel from `xa` to `xb`.
+    unsafe { data.set_len(n) };
     Image {
         width,
         height,
         data,
+    }
+}
+
+fn fill(row: &mut [MaybeUninit<[f32; 4]>], v: [f32; 4]) {
+    for o in row {
+        o.write(v);
     }
 }

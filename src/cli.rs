@@ -220,6 +220,15 @@ struct PhantomArgs {
 }
 
 /// Runs the CLI and returns the process exit code.
+/// `println!` that returns an error rather than panicking when stdout is closed (a reader
+/// such as `head` that stops early).
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($t)*).map_err(|e| Error::io("<stdout>", e))?
+    }};
+}
+
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -237,6 +246,8 @@ pub fn main() -> i32 {
     };
     match res {
         Ok(()) => 0,
+        // The reader of our output went away: stop quietly, as a pipeline expects.
+        Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => 0,
         Err(e) => {
             eprintln!("shearwarp: error: {e}");
             if e.is_usage() {
@@ -609,13 +620,13 @@ fn render(a: RenderArgs) -> Result<()> {
     if a.timing {
         let d = vol.dims();
         times.sort_by(f64::total_cmp);
-        println!(
+        out!(
             "ms_per_frame median {:.3} min {:.3} max {:.3}",
             times[times.len() / 2],
             times[0],
             times[times.len() - 1]
         );
-        println!(
+        out!(
             "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
             class_ms + rle_ms,
             class_ms,
@@ -649,20 +660,20 @@ fn info(a: InfoArgs) -> Result<()> {
     let d = vol.dims();
     let s = vol.spacing();
     let st = vol.stats(16);
-    println!("file      {}", a.volume.display());
-    println!("dims      {} x {} x {}", d[0], d[1], d[2]);
-    println!("type      {}", vol.sample_type().name());
-    println!("spacing   {} x {} x {}", s[0], s[1], s[2]);
-    println!("range     {} .. {}", st.min, st.max);
+    out!("file      {}", a.volume.display());
+    out!("dims      {} x {} x {}", d[0], d[1], d[2]);
+    out!("type      {}", vol.sample_type().name());
+    out!("spacing   {} x {} x {}", s[0], s[1], s[2]);
+    out!("range     {} .. {}", st.min, st.max);
     if st.non_finite > 0 {
-        println!("non-finite {}", st.non_finite);
+        out!("non-finite {}", st.non_finite);
     }
-    println!("histogram ({} bins over the range):", st.histogram.len());
+    out!("histogram ({} bins over the range):", st.histogram.len());
     let peak = st.histogram.iter().copied().max().unwrap_or(1).max(1);
     let bw = (st.max - st.min) / st.histogram.len() as f64;
     for (i, c) in st.histogram.iter().enumerate() {
         let bar = "#".repeat(((*c as f64 / peak as f64) * 40.0).ceil() as usize);
-        println!("  {:>12.4} {:>10} {bar}", st.min + bw * i as f64, c);
+        out!("  {:>12.4} {:>10} {bar}", st.min + bw * i as f64, c);
     }
     Ok(())
 }
@@ -706,7 +717,7 @@ fn diff(a: DiffArgs) -> Result<()> {
         sum_b += q[0] as f64;
         max = max.max(p[0].abs_diff(q[0]));
     }
-    println!(
+    out!(
         "rmse {:.3} grey levels; mean {:.2} vs {:.2}; max abs diff {max}; {}x{} pixels",
         (se / n).sqrt(),
         sum_a / n,
@@ -751,11 +762,11 @@ fn compare(a: CompareArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let d = vol.dims();
-    println!(
+    out!(
         "volume {}x{}x{} image {}x{}; error against the reference ray caster (trilinear, step 1/8, f64); median of {} runs",
         d[0], d[1], d[2], sc.view.size[0], sc.view.size[1], a.reps
     );
-    print!("{}", report::table(&rows));
+    out!("{}", report::table(&rows).trim_end());
     if let Some(p) = &a.csv {
         shearwarp::output::write_atomic(p, report::to_csv(&rows).as_bytes())?;
     }

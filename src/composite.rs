@@ -50,7 +50,7 @@ impl Interp {
     }
 }
 
-/// The intermediate image: premultiplied RGBA, aligned with the slices.
+/// The intermediate image: premultiplied colour and opacity, aligned with the slices.
 #[derive(Clone, Debug)]
 pub struct IntermediateImage {
     /// Width (along i).
@@ -58,10 +58,48 @@ pub struct IntermediateImage {
     /// Height (along j).
     pub height: usize,
     /// Pixels, row-major.
-    pub data: Vec<[f32; 4]>,
-    /// True when every pixel is grey (r = g = b): the compositor blended one channel and
-    /// copied it to the other two.
-    pub grey: bool,
+    pub pixels: Pixels,
+}
+
+/// The intermediate image's pixels: RGBA, or grey and opacity when every colour is grey
+/// (half the memory for the compositor and the warp to move).
+#[derive(Clone, Debug)]
+pub enum Pixels {
+    /// Premultiplied RGBA.
+    Rgba(Vec<[f32; 4]>),
+    /// Premultiplied grey and opacity.
+    Grey(Vec<[f32; 2]>),
+}
+
+impl IntermediateImage {
+    /// Pixel (u, v) as premultiplied RGBA.
+    pub fn get(&self, u: usize, v: usize) -> [f32; 4] {
+        let i = v * self.width + u;
+        match &self.pixels {
+            Pixels::Rgba(d) => d[i],
+            Pixels::Grey(d) => [d[i][0], d[i][0], d[i][0], d[i][1]],
+        }
+    }
+
+    /// True when the pixels are stored as grey and opacity.
+    pub fn is_grey(&self) -> bool {
+        matches!(self.pixels, Pixels::Grey(_))
+    }
+
+    fn rgba(width: usize, height: usize, data: Vec<[f32; 4]>) -> Self {
+        IntermediateImage {
+            width,
+            height,
+            pixels: Pixels::Rgba(data),
+        }
+    }
+
+    fn rgba_mut(&mut self) -> &mut [[f32; 4]] {
+        match &mut self.pixels {
+            Pixels::Rgba(d) => d,
+            Pixels::Grey(_) => unreachable!("the intensity modes composite RGBA"),
+        }
+    }
 }
 
 /// Everything the compositor needs for one view besides the volume and the factorisation.
@@ -111,7 +149,7 @@ pub fn composite(
         };
     }
     let mut img = accumulate_intensity(cv, f, t, p.mode, near);
-    for px in img.data.iter_mut() {
+    for px in img.rgba_mut() {
         *px = sample::finish_intensity(cv, p.mode, *px);
     }
     img
@@ -126,15 +164,29 @@ fn rle_dispatch<const EARLY: bool>(
     near: bool,
     grey: bool,
 ) -> IntermediateImage {
+    let grey_px = |w, h, d| IntermediateImage {
+        width: w,
+        height: h,
+        pixels: Pixels::Grey(d),
+    };
+    let (w, h) = (f.inter_size[0], f.inter_size[1]);
     match (shaded, near, grey) {
-        (false, false, false) => run_rle::<false, false, false, EARLY>(tb, f, dc),
-        (false, false, true) => run_rle::<false, false, true, EARLY>(tb, f, dc),
-        (false, true, false) => run_rle::<false, true, false, EARLY>(tb, f, dc),
-        (false, true, true) => run_rle::<false, true, true, EARLY>(tb, f, dc),
-        (true, false, false) => run_rle::<true, false, false, EARLY>(tb, f, dc),
-        (true, false, true) => run_rle::<true, false, true, EARLY>(tb, f, dc),
-        (true, true, false) => run_rle::<true, true, false, EARLY>(tb, f, dc),
-        (true, true, true) => run_rle::<true, true, true, EARLY>(tb, f, dc),
+        (false, false, false) => {
+            IntermediateImage::rgba(w, h, run_rle::<false, false, Rgba, EARLY>(tb, f, dc))
+        }
+        (false, false, true) => grey_px(w, h, run_rle::<false, false, Grey, EARLY>(tb, f, dc)),
+        (false, true, false) => {
+            IntermediateImage::rgba(w, h, run_rle::<false, true, Rgba, EARLY>(tb, f, dc))
+        }
+        (false, true, true) => grey_px(w, h, run_rle::<false, true, Grey, EARLY>(tb, f, dc)),
+        (true, false, false) => {
+            IntermediateImage::rgba(w, h, run_rle::<true, false, Rgba, EARLY>(tb, f, dc))
+        }
+        (true, false, true) => grey_px(w, h, run_rle::<true, false, Grey, EARLY>(tb, f, dc)),
+        (true, true, false) => {
+            IntermediateImage::rgba(w, h, run_rle::<true, true, Rgba, EARLY>(tb, f, dc))
+        }
+        (true, true, true) => grey_px(w, h, run_rle::<true, true, Grey, EARLY>(tb, f, dc)),
     }
 }
 
@@ -168,7 +220,7 @@ pub fn project_values(
 ) -> IntermediateImage {
     let table = cv.view_table(mode, f.sample_ratio);
     let mut img = accumulate_intensity(cv, f, &table.entries, mode, interp == Interp::Nearest);
-    for px in img.data.iter_mut() {
+    for px in img.rgba_mut() {
         *px = [sample::intensity_value(mode, *px), px[1], 0.0, 0.0];
     }
     img
@@ -234,12 +286,7 @@ fn run<A: Accumulate, const NEAREST: bool>(
             }
         }
     }
-    IntermediateImage {
-        width: w,
-        height: h,
-        data,
-        grey: false,
-    }
+    IntermediateImage::rgba(w, h, data)
 }
 
 /// Per-slice compositing parameters.
@@ -270,11 +317,11 @@ impl Tables<'_> {
     /// Premultiplied (and shaded) colour of the packed voxel `q`; grey scenes fill only
     /// channels 0 and 3.
     #[inline(always)]
-    fn voxel<const SHADED: bool, const GREY: bool>(&self, q: usize) -> [f32; 4] {
+    fn voxel<const SHADED: bool, P: Px>(&self, q: usize) -> [f32; 4] {
         let e = self.t[self.rle.class[q] as usize];
         if SHADED {
             let s = &self.shade[self.rle.normal[q] as usize];
-            if GREY {
+            if P::GREY {
                 [e[0] * s[0][0] + e[3] * s[1][0], 0.0, 0.0, e[3]]
             } else {
                 sample::shade(e, s)
@@ -299,22 +346,64 @@ fn next_open(links: &mut [u32], mut u: usize) -> usize {
 
 /// One "over" step front to back, and the opaque link when the pixel passes the threshold.
 #[inline(always)]
-fn over_step<const GREY: bool, const EARLY: bool>(
-    px: &mut [f32; 4],
+fn over_step<P: Px, const EARLY: bool>(
+    px: &mut P,
     smp: [f32; 4],
     lk: &mut [u32],
     u: usize,
     max_opacity: f32,
 ) {
-    let tr = 1.0 - px[3];
-    px[0] += tr * smp[0];
-    if !GREY {
-        px[1] += tr * smp[1];
-        px[2] += tr * smp[2];
-    }
-    px[3] += tr * smp[3];
-    if EARLY && px[3] >= max_opacity {
+    if px.over(smp) >= max_opacity && EARLY {
         lk[u] = u as u32 + 1;
+    }
+}
+
+/// An intermediate pixel while compositing: RGBA, or grey and opacity.
+trait Px: Copy + Send + Sync {
+    /// Whether only channels 0 and 3 of a sample count.
+    const GREY: bool;
+    const ZERO: Self;
+    /// Front-to-back "over" of premultiplied sample `smp`; returns the new opacity.
+    fn over(&mut self, smp: [f32; 4]) -> f32;
+    /// Multiplies the colour (not the opacity) by `c`.
+    fn scale_colour(&mut self, c: f32);
+}
+
+type Rgba = [f32; 4];
+type Grey = [f32; 2];
+
+impl Px for Rgba {
+    const GREY: bool = false;
+    const ZERO: Self = [0.0; 4];
+    #[inline(always)]
+    fn over(&mut self, smp: [f32; 4]) -> f32 {
+        let tr = 1.0 - self[3];
+        for c in 0..4 {
+            self[c] += tr * smp[c];
+        }
+        self[3]
+    }
+    #[inline(always)]
+    fn scale_colour(&mut self, c: f32) {
+        self[0] *= c;
+        self[1] *= c;
+        self[2] *= c;
+    }
+}
+
+impl Px for Grey {
+    const GREY: bool = true;
+    const ZERO: Self = [0.0; 2];
+    #[inline(always)]
+    fn over(&mut self, smp: [f32; 4]) -> f32 {
+        let tr = 1.0 - self[1];
+        self[0] += tr * smp[0];
+        self[1] += tr * smp[3];
+        self[1]
+    }
+    #[inline(always)]
+    fn scale_colour(&mut self, c: f32) {
+        self[0] *= c;
     }
 }
 
@@ -361,10 +450,10 @@ impl Cursor {
 /// still open, and a pixel's right-hand voxels are carried over as the next pixel's left-hand
 /// ones.
 #[inline(always)]
-fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
+fn scan_bilinear<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     p: &SliceParams,
-    row: &mut [[f32; 4]],
+    row: &mut [P],
     lk: &mut [u32],
     ra: &[Span],
     rb: &[Span],
@@ -378,7 +467,7 @@ fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
     let mut carry = (ZERO, ZERO);
     let tap = |c: &Cursor, i: usize| {
         if c.has(i) {
-            tb.voxel::<SHADED, GREY>(c.off.wrapping_add(i))
+            tb.voxel::<SHADED, P>(c.off.wrapping_add(i))
         } else {
             ZERO
         }
@@ -416,7 +505,7 @@ fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
         let (rra, rrb) = (tap(&ca, a), tap(&cb, a));
         carry = (rra, rrb);
         last = a;
-        let smp = if GREY {
+        let smp = if P::GREY {
             [
                 la[0] * p.cw[0] + rra[0] * p.cw[1] + lb[0] * p.cw[2] + rrb[0] * p.cw[3],
                 0.0,
@@ -431,7 +520,7 @@ fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
             }
             s
         };
-        over_step::<GREY, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
+        over_step::<P, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
         a += 1;
     }
 }
@@ -439,10 +528,10 @@ fn scan_bilinear<const SHADED: bool, const GREY: bool, const EARLY: bool>(
 /// Composites one slice into intermediate scanline `row` with the nearest voxel: pixel `a`
 /// takes voxel `a + ni_off − 1` of row `r`.
 #[inline(always)]
-fn scan_nearest<const SHADED: bool, const GREY: bool, const EARLY: bool>(
+fn scan_nearest<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     p: &SliceParams,
-    row: &mut [[f32; 4]],
+    row: &mut [P],
     lk: &mut [u32],
     r: &[Span],
 ) {
@@ -467,9 +556,9 @@ fn scan_nearest<const SHADED: bool, const GREY: bool, const EARLY: bool>(
                 continue;
             }
         }
-        let v = tb.voxel::<SHADED, GREY>(c.off.wrapping_add(a - d));
+        let v = tb.voxel::<SHADED, P>(c.off.wrapping_add(a - d));
         let smp = [v[0] * p.cf, v[1] * p.cf, v[2] * p.cf, v[3]];
-        over_step::<GREY, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
+        over_step::<P, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
         a += 1;
     }
 }
@@ -477,11 +566,11 @@ fn scan_nearest<const SHADED: bool, const GREY: bool, const EARLY: bool>(
 /// Composite mode over the run-length encoding, in parallel bands of intermediate scanlines;
 /// each band composites all slices front to back. Every pixel's value depends only on its own
 /// samples, so the result is the same for any thread count.
-fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool, const EARLY: bool>(
+fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     f: &Factorization,
     depth_cue: Option<DepthCue>,
-) -> IntermediateImage {
+) -> Vec<P> {
     let rle = tb.rle;
     let [w, h] = f.inter_size;
     let [_, nj, _] = rle.n;
@@ -514,7 +603,7 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool, const EARL
             }
         })
         .collect();
-    let mut data = vec![[0.0f32; 4]; w * h];
+    let mut data = vec![P::ZERO; w * h];
     // Bands: enough for load balancing across threads.
     let band = (h / (rayon::current_num_threads() * 8)).clamp(4, 64);
     data.par_chunks_mut(band * w)
@@ -548,44 +637,30 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, const GREY: bool, const EARL
                     if NEAREST {
                         let src = if p.nj_off == 1 { rb } else { ra };
                         if !src.is_empty() {
-                            scan_nearest::<SHADED, GREY, EARLY>(tb, p, row, lk, src);
+                            scan_nearest::<SHADED, P, EARLY>(tb, p, row, lk, src);
                         }
                     } else if !(ra.is_empty() && rb.is_empty()) {
-                        scan_bilinear::<SHADED, GREY, EARLY>(tb, p, row, lk, ra, rb);
+                        scan_bilinear::<SHADED, P, EARLY>(tb, p, row, lk, ra, rb);
                     }
-                }
-            }
-            if GREY {
-                for px in chunk.iter_mut() {
-                    px[1] = px[0];
-                    px[2] = px[0];
                 }
             }
             if let Some(d) = depth_cue {
                 fog_fixup(chunk, w, v0, d, dcoef, k0);
             }
         });
-    IntermediateImage {
-        width: w,
-        height: h,
-        data,
-        grey: GREY,
-    }
+    data
 }
 
 /// The per-pixel part of the fog factor, `front·exp(−ρ(du·u + dv·v + d0 + dk·k0))`, for the
 /// rows starting at intermediate row `v0`.
-fn fog_fixup(rows: &mut [[f32; 4]], w: usize, v0: usize, d: DepthCue, dcoef: [f64; 4], k0: f64) {
+fn fog_fixup<P: Px>(rows: &mut [P], w: usize, v0: usize, d: DepthCue, dcoef: [f64; 4], k0: f64) {
     let [du, dv, dk, d0] = dcoef;
     let step_u = (-d.density * du).exp();
     for (r, row) in rows.chunks_mut(w).enumerate() {
         let v = (v0 + r) as f64;
         let mut fac = d.front * (-d.density * (d0 + dk * k0 + dv * v)).exp();
         for px in row {
-            let c = fac as f32;
-            px[0] *= c;
-            px[1] *= c;
-            px[2] *= c;
+            px.scale_colour(fac as f32);
             fac *= step_u;
         }
     }

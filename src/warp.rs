@@ -10,7 +10,7 @@ use std::mem::MaybeUninit;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::composite::IntermediateImage;
+use crate::composite::{IntermediateImage, Pixels};
 use crate::factor::Factorization;
 
 /// A final image: premultiplied RGBA in [0, 1], row-major, row 0 at the top.
@@ -57,7 +57,7 @@ pub fn sample_bilinear(img: &IntermediateImage, u: f64, v: f64) -> [f32; 4] {
             if wu == 0.0 || x < 0 || x >= w {
                 continue;
             }
-            let p = img.data[(y * w + x) as usize];
+            let p = img.get(x as usize, y as usize);
             let wt = wu * wv;
             for c in 0..4 {
                 out[c] += p[c] * wt;
@@ -81,14 +81,33 @@ pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
     ]
 }
 
-#[inline(always)]
-fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
-    [
-        a[0] + (b[0] - a[0]) * t,
-        a[1] + (b[1] - a[1]) * t,
-        a[2] + (b[2] - a[2]) * t,
-        a[3] + (b[3] - a[3]) * t,
-    ]
+/// An intermediate pixel as the warp reads it: all lanes blended at once.
+trait Tap: Copy {
+    fn lerp(a: Self, b: Self, t: f32) -> Self;
+    fn rgba(self) -> [f32; 4];
+}
+
+impl Tap for [f32; 4] {
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        std::array::from_fn(|c| a[c] + (b[c] - a[c]) * t)
+    }
+    #[inline(always)]
+    fn rgba(self) -> [f32; 4] {
+        self
+    }
+}
+
+/// Grey and opacity.
+impl Tap for [f32; 2] {
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
+    }
+    #[inline(always)]
+    fn rgba(self) -> [f32; 4] {
+        [self[0], self[0], self[0], self[1]]
+    }
 }
 
 /// One in 32.32 fixed point.
@@ -98,8 +117,9 @@ const FIX_ONE: f64 = 4_294_967_296.0;
 /// next one `step` further. Interior samples (all four taps inside the image) take the fast
 /// path, blending all four channels at once.
 #[inline(always)]
-fn warp_row(
+fn warp_row<T: Tap>(
     inter: &IntermediateImage,
+    d: &[T],
     out: &mut [MaybeUninit<[f32; 4]>],
     (mut uf, mut vf): (i64, i64),
     (duf, dvf): (i64, i64),
@@ -107,7 +127,6 @@ fn warp_row(
 ) {
     let (w1, h1) = (inter.width as i64 - 1, inter.height as i64 - 1);
     let iw = inter.width;
-    let d = &inter.data[..];
     const SCALE: f32 = 1.0 / 4_294_967_296.0;
     let clamp = |x: f32| x.clamp(0.0, 1.0);
     for o in out.iter_mut() {
@@ -118,8 +137,7 @@ fn warp_row(
             let i = vi as usize * iw + ui as usize;
             let (a, b) = (d[i], d[i + 1]);
             let (c, e) = (d[i + iw], d[i + iw + 1]);
-            // Four lanes at a time (a grey image holds its grey in all three colour channels).
-            let p = lerp4(lerp4(a, b, fu), lerp4(c, e, fu), fv);
+            let p = T::lerp(T::lerp(a, b, fu), T::lerp(c, e, fu), fv).rgba();
             let t = 1.0 - p[3];
             o.write([
                 clamp(p[0] + t * bg[0]),
@@ -160,7 +178,7 @@ pub fn warp(
         out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
             for (x, o) in row.iter_mut().enumerate() {
                 let p = if x < inter.width && y < inter.height {
-                    inter.data[y * inter.width + x]
+                    inter.get(x, y)
                 } else {
                     [0.0; 4]
                 };
@@ -212,7 +230,11 @@ pub fn warp(
         let uf = fix(u0 + xa as f64 * du);
         let vf = fix(v0 + xa as f64 * dv);
         let step = (fix(du), fix(dv));
-        warp_row(inter, &mut row[xa..=xb], (uf, vf), step, background);
+        let out = &mut row[xa..=xb];
+        match &inter.pixels {
+            Pixels::Rgba(d) => warp_row(inter, d, out, (uf, vf), step, background),
+            Pixels::Grey(d) => warp_row(inter, d, out, (uf, vf), step, background),
+        }
     });
     // SAFETY: every row above wrote all its pixels: the background before `xa` and after `xb`
     // (or the whole row) and `warp_row` every pixel from `xa` to `xb`.

@@ -313,3 +313,23 @@ fn scene_files_drive_render_and_flags_override_them() {
         stderr(&o)
     );
 }
+
+#[test]
+fn a_closed_stdout_stops_the_program_quietly_without_a_panic() {
+    use std::process::Stdio;
+    let d = tmpdir("pipe");
+    // The timings are printed after the frames are rendered, by which time the reading end of
+    // the pipe is gone.
+    let mut child = bin()
+        .current_dir(&d)
+        .args(["render", "--frames", "8", "--timing", "--no-write"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(o.status.success(), "{err}");
+}

@@ -106,7 +106,7 @@ fn mip_of_one_bright_voxel_lands_on_its_pixel() {
     let vals = project_values(r.classified(), &f, Mode::Mip, Interp::Bilinear);
     for y in 0..32 {
         for x in 0..32 {
-            let v = vals.data[y * vals.width + x][0];
+            let v = vals.get(x, y)[0];
             let want = if (x, y) == (bx, by) { 200.0 } else { 0.0 };
             assert_eq!(v, want, "pixel ({x},{y})");
         }
@@ -168,15 +168,15 @@ fn average_of_a_ramp_along_the_view_axis_is_its_mean() {
         let mean = 10.0 * 19.0 / 2.0;
         for y in 0..24 {
             for x in 0..24 {
-                let v = vals.data[y * vals.width + x][0];
+                let v = vals.get(x, y)[0];
                 assert!((v - mean).abs() < 1e-4, "({x},{y}) = {v}, want {mean}");
             }
         }
         // MinIP and MIP give the ramp's ends.
         let lo = project_values(r.classified(), &f, Mode::Minip, interp);
         let hi = project_values(r.classified(), &f, Mode::Mip, interp);
-        assert_eq!(lo.data[5 * lo.width + 5][0], 0.0);
-        assert_eq!(hi.data[5 * hi.width + 5][0], 190.0);
+        assert_eq!(lo.get(5, 5)[0], 0.0);
+        assert_eq!(hi.get(5, 5)[0], 190.0);
     }
 }
 

@@ -256,10 +256,7 @@ fn depth_cue_matches_per_sample_fog_on_an_oblique_view() {
     let mut checked = 0;
     for v in 0..inter.height {
         for u in 0..inter.width {
-            let (a, b) = (
-                inter.data[v * inter.width + u],
-                plain.data[v * inter.width + u],
-            );
+            let (a, b) = (inter.get(u, v), plain.get(u, v));
             if b[3] < 0.5 {
                 continue;
             }

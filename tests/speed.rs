@@ -221,7 +221,7 @@ fn an_identity_warp_is_a_copy() {
     assert_eq!((inter.width, inter.height), (n + 1, n + 1));
     for y in 0..n {
         for x in 0..n {
-            assert_eq!(img.get(x, y), inter.data[y * inter.width + x]);
+            assert_eq!(img.get(x, y), inter.get(x, y));
         }
     }
 }

@@ -91,7 +91,7 @@ fn thin_media_accumulate_to_1e5_in_f32() {
     let f = r.factorize(&View::builder().build().unwrap()).unwrap();
     assert_eq!(f.axis, 2);
     let inter = r.intermediate(&f, &RenderSettings::default()).unwrap();
-    let got = inter.data[inter.width + 1][3] as f64;
+    let got = inter.get(1, 1)[3] as f64;
     assert!((got - want).abs() < 1e-5, "renderer {got}, want {want}");
     // The two accumulation orders against f64, on the thin case and a mixed thin/opaque ray.
     let thin = vec![alpha as f32; n];

@@ -59,6 +59,8 @@ pub struct IntermediateImage {
     pub height: usize,
     /// Pixels, row-major.
     pub pixels: Pixels,
+    /// `[u_lo, u_hi, v_lo, v_hi]` (half-open): every pixel outside this box is exactly zero.
+    pub bounds: [usize; 4],
 }
 
 /// The intermediate image's pixels: RGBA, or grey and opacity when every colour is grey
@@ -91,6 +93,7 @@ impl IntermediateImage {
             width,
             height,
             pixels: Pixels::Rgba(data),
+            bounds: [0, width, 0, height],
         }
     }
 
@@ -168,9 +171,10 @@ fn rle_dispatch<const EARLY: bool>(
         width: w,
         height: h,
         pixels: Pixels::Grey(d),
+        bounds: [0, w, 0, h],
     };
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
-    match (shaded, near, grey) {
+    let mut img = match (shaded, near, grey) {
         (false, false, false) => {
             IntermediateImage::rgba(w, h, run_rle::<false, false, Rgba, EARLY>(tb, f, dc))
         }
@@ -187,7 +191,35 @@ fn rle_dispatch<const EARLY: bool>(
             IntermediateImage::rgba(w, h, run_rle::<true, true, Rgba, EARLY>(tb, f, dc))
         }
         (true, true, true) => grey_px(w, h, run_rle::<true, true, Grey, EARLY>(tb, f, dc)),
+    };
+    img.bounds = content_bounds(tb.rle, f);
+    img
+}
+
+/// The box of intermediate pixels any non-transparent voxel can reach: each slice's box of
+/// non-transparent voxels, shifted by the slice's offset and widened by the one pixel a voxel
+/// reaches to its right and below.
+fn content_bounds(rle: &RleVolume, f: &Factorization) -> [usize; 4] {
+    let [w, h] = f.inter_size;
+    let mut b = [usize::MAX, 0, usize::MAX, 0];
+    for k in f.slice_order() {
+        let [i0, i1, j0, j1] = rle.slice_box[k].map(|x| x as usize);
+        if i0 >= i1 {
+            continue;
+        }
+        let o = f.slice_offset(k);
+        let (u0, v0) = (o[0].floor() as usize, o[1].floor() as usize);
+        b = [
+            b[0].min(u0 + i0),
+            b[1].max(u0 + i1 + 1),
+            b[2].min(v0 + j0),
+            b[3].max(v0 + j1 + 1),
+        ];
     }
+    if b[0] >= b[1] {
+        return [0, 0, 0, 0];
+    }
+    [b[0], b[1].min(w), b[2], b[3].min(h)]
 }
 
 /// The intensity modes' accumulators over the dense slices, one monomorphised loop per mode

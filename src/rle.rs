@@ -33,6 +33,9 @@ pub struct RleVolume {
     pub class: Vec<u16>,
     /// Normal index of each non-transparent voxel, packed (empty without shading).
     pub normal: Vec<u16>,
+    /// Per slice k, the box `[i_lo, i_hi, j_lo, j_hi]` (half-open) holding its
+    /// non-transparent voxels; empty (`i_lo >= i_hi`) for an empty slice.
+    pub slice_box: Vec<[u32; 4]>,
 }
 
 impl RleVolume {
@@ -56,6 +59,7 @@ impl RleVolume {
             spans: Vec<Span>,
             class: Vec<u16>,
             normal: Vec<u16>,
+            bbox: [u32; 4],
         }
         let slices: Vec<Slice> = (0..n[2])
             .into_par_iter()
@@ -65,6 +69,7 @@ impl RleVolume {
                     spans: Vec::new(),
                     class: Vec::new(),
                     normal: Vec::new(),
+                    bbox: [u32::MAX, 0, u32::MAX, 0],
                 };
                 for j in 0..n[1] {
                     s.rows.push(s.spans.len() as u32);
@@ -94,6 +99,13 @@ impl RleVolume {
                             len: (i - start) as u32,
                             offset,
                         });
+                        let b = &mut s.bbox;
+                        *b = [
+                            b[0].min(start as u32),
+                            b[1].max(i as u32),
+                            b[2].min(j as u32),
+                            b[3].max(j as u32 + 1),
+                        ];
                     }
                 }
                 s
@@ -105,6 +117,7 @@ impl RleVolume {
             spans: Vec::with_capacity(slices.iter().map(|s| s.spans.len()).sum()),
             class: Vec::with_capacity(slices.iter().map(|s| s.class.len()).sum()),
             normal: Vec::with_capacity(slices.iter().map(|s| s.normal.len()).sum()),
+            slice_box: slices.iter().map(|s| s.bbox).collect(),
         };
         for s in slices {
             let (span0, vox0) = (out.spans.len() as u32, out.class.len() as u32);

@@ -195,21 +195,22 @@ pub fn warp(
     }
     let inv = f.warp.inverse();
     let (du, dv) = (inv.x_axis.x, inv.x_axis.y);
-    let (iw, ih) = (inter.width as f64, inter.height as f64);
+    // Outside the content box every intermediate pixel is zero.
+    let [ulo, uhi, vlo, vhi] = inter.bounds.map(|x| x as f64);
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let p = inv * DVec3::new(0.0, y as f64, 1.0);
         let (u0, v0) = (p.x, p.y);
-        // Pixels whose sample (u, v) can touch the intermediate image: −1 < u < w, −1 < v < h
-        // (a pixel's margin either side; outside it the bilinear sample is exactly zero).
+        // Pixels whose sample (u, v) can touch the content: lo − 1 < u < hi, and the same for
+        // v (a pixel's margin either side; outside it the bilinear sample is exactly zero).
         let (mut lo, mut hi) = (0.0f64, width as f64 - 1.0);
-        for (o, d, n) in [(u0, du, iw), (v0, dv, ih)] {
+        for (o, d, a, b) in [(u0, du, ulo, uhi), (v0, dv, vlo, vhi)] {
             if d.abs() < 1e-300 {
-                if o <= -1.0 || o >= n {
+                if o <= a - 1.0 || o >= b {
                     hi = -1.0;
                 }
                 continue;
             }
-            let (t0, t1) = ((-1.0 - o) / d, (n - o) / d);
+            let (t0, t1) = ((a - 1.0 - o) / d, (b - o) / d);
             lo = lo.max(t0.min(t1) - 1.0);
             hi = hi.min(t0.max(t1) + 1.0);
         }

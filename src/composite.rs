@@ -142,6 +142,11 @@ pub fn composite(
             rle,
             t,
             shade,
+            shade_grey: if grey && shaded {
+                shade.iter().map(|[d, s]| [d[0], s[0]]).collect()
+            } else {
+                Vec::new()
+            },
             max_opacity: p.max_opacity,
         };
         let dc = p.depth_cue;
@@ -342,6 +347,9 @@ struct Tables<'a> {
     rle: &'a RleVolume,
     t: &'a [[f32; 4]],
     shade: &'a [[[f32; 4]; 2]],
+    /// The shading table's first channel, `[D, S]`, for grey scenes: a quarter of the bytes,
+    /// so that it stays in the first-level cache.
+    shade_grey: Vec<[f32; 2]>,
     max_opacity: f32,
 }
 
@@ -352,10 +360,12 @@ impl Tables<'_> {
     fn voxel<const SHADED: bool, P: Px>(&self, q: usize) -> [f32; 4] {
         let e = self.t[self.rle.class[q] as usize];
         if SHADED {
-            let s = &self.shade[self.rle.normal[q] as usize];
+            let n = self.rle.normal[q] as usize;
             if P::GREY {
-                [e[0] * s[0][0] + e[3] * s[1][0], 0.0, 0.0, e[3]]
+                let s = self.shade_grey[n];
+                [e[0] * s[0] + e[3] * s[1], 0.0, 0.0, e[3]]
             } else {
+                let s = &self.shade[n];
                 sample::shade(e, s)
             }
         } else {

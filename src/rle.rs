@@ -61,56 +61,107 @@ impl RleVolume {
             normal: Vec<u16>,
             bbox: [u32; 4],
         }
-        let slices: Vec<Slice> = (0..n[2])
+        // Slices are encoded in groups: each group's planes are first copied out of the volume
+        // with the loop order that reads memory contiguously (x fastest), then encoded row by
+        // row. Reading voxel scanlines straight from the volume would stride through memory
+        // for principal axes x and y.
+        const GROUP: usize = 32;
+        let plane = n[0] * n[1];
+        let groups: Vec<Vec<Slice>> = (0..n[2].div_ceil(GROUP))
             .into_par_iter()
-            .map(|k| {
-                let mut s = Slice {
-                    rows: Vec::with_capacity(n[1]),
-                    spans: Vec::new(),
-                    class: Vec::new(),
-                    normal: Vec::new(),
-                    bbox: [u32::MAX, 0, u32::MAX, 0],
-                };
-                for j in 0..n[1] {
-                    s.rows.push(s.spans.len() as u32);
-                    let base = k * sk + j * sj;
-                    let mut i = 0;
-                    while i < n[0] {
-                        if !opaque(classes[base + i * si]) {
-                            i += 1;
-                            continue;
-                        }
-                        let start = i;
-                        let offset = s.class.len() as u32;
-                        while i < n[0] {
-                            let idx = base + i * si;
-                            let c = classes[idx];
-                            if !opaque(c) {
-                                break;
-                            }
-                            s.class.push(c);
-                            if let Some(nm) = normals {
-                                s.normal.push(nm[idx]);
-                            }
-                            i += 1;
-                        }
-                        s.spans.push(Span {
-                            start: start as u32,
-                            len: (i - start) as u32,
-                            offset,
-                        });
-                        let b = &mut s.bbox;
-                        *b = [
-                            b[0].min(start as u32),
-                            b[1].max(i as u32),
-                            b[2].min(j as u32),
-                            b[3].max(j as u32 + 1),
-                        ];
+            .map(|g| {
+                let (k0, k1) = (g * GROUP, ((g + 1) * GROUP).min(n[2]));
+                let m = k1 - k0;
+                // Principal axis z reads scanlines in place (x fastest); the others copy.
+                let copy = axis != 2;
+                let mut pc = vec![0u16; if copy { m * plane } else { 0 }];
+                let mut pn = vec![
+                    0u16;
+                    if copy && normals.is_some() {
+                        m * plane
+                    } else {
+                        0
                     }
+                ];
+                let mut put = |k: usize, j: usize, i: usize| {
+                    let src = k * sk + j * sj + i * si;
+                    let dst = (k - k0) * plane + j * n[0] + i;
+                    pc[dst] = classes[src];
+                    if let Some(nm) = normals {
+                        pn[dst] = nm[src];
+                    }
+                };
+                match axis {
+                    // k = x: per row j, a block of k0..k1 by all i (a small block of the
+                    // volume, read once into the cache), written row after row.
+                    0 => (0..n[1])
+                        .for_each(|j| (k0..k1).for_each(|k| (0..n[0]).for_each(|i| put(k, j, i)))),
+                    // j = x: innermost j.
+                    1 => (0..n[0])
+                        .for_each(|i| (k0..k1).for_each(|k| (0..n[1]).for_each(|j| put(k, j, i)))),
+                    _ => {}
                 }
-                s
+                let (cls, nrm, base_of): (
+                    &[u16],
+                    &[u16],
+                    Box<dyn Fn(usize, usize) -> usize + Sync>,
+                ) = if copy {
+                    (&pc, &pn, Box::new(move |q, j| q * plane + j * n[0]))
+                } else {
+                    (
+                        classes,
+                        normals.unwrap_or(&[]),
+                        Box::new(move |q, j| (k0 + q) * sk + j * sj),
+                    )
+                };
+                (0..m)
+                    .map(|q| {
+                        let mut s = Slice {
+                            rows: Vec::with_capacity(n[1]),
+                            spans: Vec::new(),
+                            class: Vec::new(),
+                            normal: Vec::new(),
+                            bbox: [u32::MAX, 0, u32::MAX, 0],
+                        };
+                        for j in 0..n[1] {
+                            s.rows.push(s.spans.len() as u32);
+                            let base = base_of(q, j);
+                            let row = &cls[base..base + n[0]];
+                            let mut i = 0;
+                            while i < n[0] {
+                                if !opaque(row[i]) {
+                                    i += 1;
+                                    continue;
+                                }
+                                let start = i;
+                                while i < n[0] && opaque(row[i]) {
+                                    i += 1;
+                                }
+                                let offset = s.class.len() as u32;
+                                s.class.extend_from_slice(&row[start..i]);
+                                if normals.is_some() {
+                                    s.normal.extend_from_slice(&nrm[base + start..base + i]);
+                                }
+                                s.spans.push(Span {
+                                    start: start as u32,
+                                    len: (i - start) as u32,
+                                    offset,
+                                });
+                                let b = &mut s.bbox;
+                                *b = [
+                                    b[0].min(start as u32),
+                                    b[1].max(i as u32),
+                                    b[2].min(j as u32),
+                                    b[3].max(j as u32 + 1),
+                                ];
+                            }
+                        }
+                        s
+                    })
+                    .collect()
             })
             .collect();
+        let slices: Vec<Slice> = groups.into_iter().flatten().collect();
         let mut out = RleVolume {
             n,
             row_start: Vec::with_capacity(n[1] * n[2] + 1),

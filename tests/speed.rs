@@ -95,7 +95,18 @@ fn output_is_bitwise_identical_for_one_and_two_threads() {
 
 #[test]
 fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
-    let vol = Phantom::MarschnerLobb.volume(23, SampleType::U8).unwrap();
+    // A box of unequal sides (cut from a phantom), so that mixing up axes shows.
+    let ml = Phantom::MarschnerLobb.volume(41, SampleType::U8).unwrap();
+    let dims = [37, 23, 11];
+    let mut cut = Vec::with_capacity(dims.iter().product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                cut.push(ml.value(x + 2, y + 9, z + 15) as u8);
+            }
+        }
+    }
+    let vol = shearwarp::Volume::new(dims, [1.0; 3], shearwarp::Samples::U8(cut)).unwrap();
     let tf = TransferFunction::new(
         vec![(0.0, 0.0), (100.0, 0.0), (101.0, 0.4)],
         vec![(0.0, [1.0; 3])],
@@ -121,6 +132,8 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let mut count = 0;
         for k in 0..d[axis] {
+            // The slice's box of non-transparent voxels.
+            let mut bbox = [usize::MAX, 0, usize::MAX, 0];
             for j in 0..d[cj] {
                 let mut dense = vec![None; d[ci]];
                 for sp in rle.row(j, k) {
@@ -137,7 +150,21 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                     let want = (cv.class_alpha(c) > 0.0).then_some((c, normals[idx]));
                     assert_eq!(*got, want, "axis {axis} voxel {p:?}");
                     count += want.is_some() as usize;
+                    if want.is_some() {
+                        bbox = [
+                            bbox[0].min(i),
+                            bbox[1].max(i + 1),
+                            bbox[2].min(j),
+                            bbox[3].max(j + 1),
+                        ];
+                    }
                 }
+            }
+            let b = rle.slice_box[k].map(|x| x as usize);
+            if bbox[0] == usize::MAX {
+                assert!(b[0] >= b[1], "axis {axis} slice {k}: empty, box {b:?}");
+            } else {
+                assert_eq!(b, bbox, "axis {axis} slice {k}");
             }
         }
         assert_eq!(rle.voxels(), count);

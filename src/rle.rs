@@ -101,18 +101,11 @@ impl RleVolume {
                         .for_each(|i| (k0..k1).for_each(|k| (0..n[1]).for_each(|j| put(k, j, i)))),
                     _ => {}
                 }
-                let (cls, nrm, base_of): (
-                    &[u16],
-                    &[u16],
-                    Box<dyn Fn(usize, usize) -> usize + Sync>,
-                ) = if copy {
-                    (&pc, &pn, Box::new(move |q, j| q * plane + j * n[0]))
+                // Where scanline (j, k0 + q) starts: base + q·sq + j·sr.
+                let (cls, nrm, base, sq, sr): (&[u16], &[u16], usize, usize, usize) = if copy {
+                    (&pc, &pn, 0, plane, n[0])
                 } else {
-                    (
-                        classes,
-                        normals.unwrap_or(&[]),
-                        Box::new(move |q, j| (k0 + q) * sk + j * sj),
-                    )
+                    (classes, normals.unwrap_or(&[]), k0 * sk, sk, sj)
                 };
                 (0..m)
                     .map(|q| {
@@ -125,7 +118,7 @@ impl RleVolume {
                         };
                         for j in 0..n[1] {
                             s.rows.push(s.spans.len() as u32);
-                            let base = base_of(q, j);
+                            let base = base + q * sq + j * sr;
                             let row = &cls[base..base + n[0]];
                             let mut i = 0;
                             while i < n[0] {

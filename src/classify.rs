@@ -286,6 +286,19 @@ impl ClassifiedVolume {
                 bin_level[(c as usize - 1) * COLOR_LEVELS / k]
             }
         };
+        // The gradient ramp's end points as (squared magnitude, factor); NaN never compares.
+        let (ramp_lo, ramp_hi) = match tf.gradient_points() {
+            Some(p) if !p.is_empty() => {
+                // Exactly what the ramp gives at or before its first point and past its last.
+                let (first, last) = (p[0], p[p.len() - 1]);
+                let sq = |x: f64| if x >= 0.0 { x * x } else { -1.0 };
+                (
+                    (sq(first.0), first.1.clamp(0.0, 1.0)),
+                    (sq(last.0), last.1.clamp(0.0, 1.0)),
+                )
+            }
+            _ => ((f64::NAN, 1.0), (f64::NAN, 1.0)),
+        };
         if need_grad {
             // Only blocks whose value range can be visible need gradients.
             let active = blocks.active(&alpha_lut, min);
@@ -300,13 +313,24 @@ impl ClassifiedVolume {
                         let idx = z * slice + i;
                         let sc = scalar[idx];
                         let base = alpha_lut[sc as usize];
-                        if !two_d && (base <= min || sc == 0) {
+                        // The gradient factor is at most 1, so a voxel whose value alone is
+                        // at or under the minimum opacity stays empty in 2D as well.
+                        if base <= min || sc == 0 {
                             continue; // empty: no normal needed
                         }
                         let g = gradient_at(dims, gscale, &value, x, y, z);
                         if two_d {
-                            let mag = ((g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64).sqrt();
-                            let a = base * tf.gradient_factor(mag);
+                            let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
+                            // Below the ramp's first point or past its last, the factor is
+                            // that point's, without the square root and the segment search.
+                            let factor = if g2 <= ramp_lo.0 {
+                                ramp_lo.1
+                            } else if g2 > ramp_hi.0 {
+                                ramp_hi.1
+                            } else {
+                                tf.gradient_factor(g2.sqrt())
+                            };
+                            let a = base * factor;
                             comp[i] = if a <= min || sc == 0 {
                                 0
                             } else {

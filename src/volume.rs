@@ -207,13 +207,13 @@ impl Volume {
             (lo, hi, nf)
         }
         let (mut min, mut max, nf) = match &self.samples {
+            Samples::U8(v) if v.is_empty() => (0.0, 0.0, 0),
             Samples::U8(v) => {
-                let (lo, hi) = (v.iter().min(), v.iter().max());
-                (
-                    lo.map_or(0.0, |&x| x as f64),
-                    hi.map_or(0.0, |&x| x as f64),
-                    0,
-                )
+                // One pass over both, in a form the compiler vectorises.
+                let (lo, hi) = v
+                    .iter()
+                    .fold((u8::MAX, u8::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+                (lo as f64, hi as f64, 0)
             }
             Samples::U16(v) => range(v),
             Samples::I16(v) => range(v),

@@ -288,3 +288,73 @@ fn every_pixel_is_finite_and_in_range_for_many_views() {
         }
     }
 }
+
+#[test]
+fn two_d_classification_follows_its_definition_voxel_by_voxel() {
+    // Opacity = tf(value) · ramp(|∇f|), quantised to 1/255 (round half up), empty at or under
+    // the minimum opacity. Random values, so gradients fall before, on and past the ramp.
+    let mut rng = common::Rng(0x9e37_79b9_7f4a_7c15);
+    let dims = [19, 14, 9];
+    let vals: Vec<u8> = (0..dims.iter().product::<usize>())
+        .map(|_| rng.usize(0, 60) as u8)
+        .collect();
+    let vol = volume_u8(dims, |x, y, z| vals[x + dims[0] * (y + dims[1] * z)]);
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (24.0, 1.0), (255.0, 1.0)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap()
+    .with_gradient_opacity(vec![(4.0, 0.0), (12.0, 0.5), (20.0, 1.0)])
+    .unwrap()
+    .with_min_opacity(0.05)
+    .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let cv = r.classified();
+    let classes = cv.classes(Mode::Composite);
+    let (mut before, mut inside, mut past) = (0, 0, 0);
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let idx = x + dims[0] * (y + dims[1] * z);
+                let f = |dx: isize, dy: isize, dz: isize| {
+                    let (a, b, c) = (x as isize + dx, y as isize + dy, z as isize + dz);
+                    vals[a as usize + dims[0] * (b as usize + dims[1] * c as usize)] as f32
+                };
+                let edge = [x, y, z]
+                    .iter()
+                    .zip(dims)
+                    .any(|(&p, n)| p == 0 || p + 1 >= n);
+                let g = if edge {
+                    [0.0f32; 3]
+                } else {
+                    [
+                        (f(1, 0, 0) - f(-1, 0, 0)) * 0.5,
+                        (f(0, 1, 0) - f(0, -1, 0)) * 0.5,
+                        (f(0, 0, 1) - f(0, 0, -1)) * 0.5,
+                    ]
+                };
+                let mag = ((g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64).sqrt();
+                match mag {
+                    m if m <= 4.0 => before += 1,
+                    m if m <= 20.0 => inside += 1,
+                    _ => past += 1,
+                }
+                let a = tf.opacity(vals[idx] as f64) * tf.gradient_factor(mag);
+                let want = if a <= 0.05 {
+                    0.0
+                } else {
+                    ((a * 255.0 + 0.5) as i32).clamp(1, 255) as f64 / 255.0
+                };
+                let got = cv.class_alpha(classes[idx]);
+                assert!(
+                    (got - want).abs() < 1e-12,
+                    "voxel {x},{y},{z}: {got} vs {want}"
+                );
+            }
+        }
+    }
+    assert!(
+        before > 0 && inside > 0 && past > 0,
+        "{before} {inside} {past}"
+    );
+}

@@ -137,6 +137,10 @@ struct SceneArgs {
     /// Early ray termination at this opacity (1.0 = off).
     #[arg(long, allow_hyphen_values = true)]
     max_opacity: Option<f32>,
+    /// Intermediate-image samples per voxel along each slice axis, 1 to 8 (1 = classic
+    /// shear-warp; s costs about s² times the compositing and keeps magnified views sharp).
+    #[arg(long)]
+    supersample: Option<usize>,
     /// Background R,G,B[,A] in [0, 1], or "transparent".
     #[arg(long)]
     background: Option<String>,
@@ -530,6 +534,9 @@ fn resolve_scene(a: &SceneArgs) -> Result<Scene> {
     }
     if let Some(m) = a.max_opacity {
         r.max_opacity = m;
+    }
+    if let Some(s) = a.supersample {
+        r.supersample = s;
     }
     if let Some(b) = &a.background {
         r.background = parse_background(b)?;

@@ -163,6 +163,95 @@ pub fn composite(
     img
 }
 
+/// Composites an `s`-times supersampled intermediate image: `s` samples per voxel along
+/// each slice axis, so that a magnified view is not a blurred enlargement of one sample per
+/// voxel. Each of the `s²` sub-pixel phases is an ordinary composite (one set of bilinear
+/// weights per slice, run-length encoding and early termination as usual) of a shifted
+/// factorisation ([`Factorization::phase`]); pixel (U, V) of phase (a, b) becomes pixel
+/// (s·U + a, s·V + b). Warp the result with [`Factorization::supersampled_warp`]. `s = 1` is
+/// [`composite`].
+pub fn composite_supersampled(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    p: &CompositeParams,
+    s: usize,
+) -> IntermediateImage {
+    if s <= 1 {
+        return composite(cv, f, p);
+    }
+    let [w, h] = [(f.inter_size[0] + 1) * s, (f.inter_size[1] + 1) * s];
+    let mut phases = Vec::with_capacity(s * s);
+    for b in 0..s {
+        for a in 0..s {
+            phases.push((a, b, composite(cv, &f.phase(s, a, b), p)));
+        }
+    }
+    let mut bounds = [usize::MAX, 0, usize::MAX, 0];
+    for (a, b, img) in &phases {
+        let [u0, u1, v0, v1] = img.bounds;
+        if u0 < u1 && v0 < v1 {
+            bounds = [
+                bounds[0].min(u0 * s + a),
+                bounds[1].max((u1 - 1) * s + a + 1),
+                bounds[2].min(v0 * s + b),
+                bounds[3].max((v1 - 1) * s + b + 1),
+            ];
+        }
+    }
+    if bounds[0] >= bounds[1] {
+        bounds = [0, 0, 0, 0];
+    }
+    fn interleave<T: Copy + Default>(
+        w: usize,
+        h: usize,
+        s: usize,
+        parts: Vec<(usize, usize, usize, &[T])>,
+    ) -> Vec<T> {
+        let mut out = vec![T::default(); w * h];
+        for (a, b, pw, d) in parts {
+            for (v, row) in d.chunks(pw).enumerate() {
+                let y = v * s + b;
+                for (u, px) in row.iter().enumerate() {
+                    out[y * w + u * s + a] = *px;
+                }
+            }
+        }
+        out
+    }
+    let pixels = match &phases[0].2.pixels {
+        Pixels::Grey(_) => Pixels::Grey(interleave(
+            w,
+            h,
+            s,
+            phases
+                .iter()
+                .map(|(a, b, img)| match &img.pixels {
+                    Pixels::Grey(d) => (*a, *b, img.width, &d[..]),
+                    Pixels::Rgba(_) => unreachable!("every phase has the same pixel type"),
+                })
+                .collect(),
+        )),
+        Pixels::Rgba(_) => Pixels::Rgba(interleave(
+            w,
+            h,
+            s,
+            phases
+                .iter()
+                .map(|(a, b, img)| match &img.pixels {
+                    Pixels::Rgba(d) => (*a, *b, img.width, &d[..]),
+                    Pixels::Grey(_) => unreachable!("every phase has the same pixel type"),
+                })
+                .collect(),
+        )),
+    };
+    IntermediateImage {
+        width: w,
+        height: h,
+        pixels,
+        bounds,
+    }
+}
+
 /// Picks the monomorphised compositing loop for the scene's configuration, once per frame.
 fn rle_dispatch<const EARLY: bool>(
     tb: &Tables,

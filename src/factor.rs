@@ -327,6 +327,38 @@ impl Factorization {
         [p.x, p.y]
     }
 
+    /// The factorisation of sub-pixel phase `(a, b)` of an `s`-times supersampled intermediate
+    /// image: the same view with the intermediate image shifted so that its pixel (U, V) lies
+    /// at (U − 1 + a/s, V − 1 + b/s) of this one. Its slices keep one set of bilinear weights
+    /// each; the `s²` phases interleave into the supersampled image (see
+    /// [`Factorization::supersampled_warp`]).
+    pub fn phase(&self, s: usize, a: usize, b: usize) -> Factorization {
+        let (da, db) = (1.0 - a as f64 / s as f64, 1.0 - b as f64 / s as f64);
+        let mut f = self.clone();
+        f.translation = [self.translation[0] + da, self.translation[1] + db];
+        f.inter_size = [self.inter_size[0] + 1, self.inter_size[1] + 1];
+        // depth(u, v) with u = U − da, v = V − db.
+        f.depth[3] = self.depth[3] - self.depth[0] * da - self.depth[1] * db;
+        f.warp = self.warp * DMat3::from_cols(DVec3::X, DVec3::Y, DVec3::new(-da, -db, 1.0));
+        f
+    }
+
+    /// The warp of the `s`-times supersampled intermediate image, whose pixel (X, Y) lies at
+    /// (X/s − 1, Y/s − 1) of this factorisation's intermediate image.
+    /// For `s = 1` it is the warp itself.
+    pub fn supersampled_warp(&self, s: usize) -> DMat3 {
+        if s <= 1 {
+            return self.warp;
+        }
+        let r = 1.0 / s as f64;
+        self.warp
+            * DMat3::from_cols(
+                DVec3::new(r, 0.0, 0.0),
+                DVec3::new(0.0, r, 0.0),
+                DVec3::new(-1.0, -1.0, 1.0),
+            )
+    }
+
     /// True when the warp is the identity (to 1e-12): the intermediate image is the final one.
     pub fn warp_is_identity(&self) -> bool {
         let a = (self.warp - DMat3::IDENTITY).to_cols_array();

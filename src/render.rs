@@ -2,13 +2,13 @@
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
-use crate::composite::{composite, CompositeParams, IntermediateImage, Interp};
+use crate::composite::{composite_supersampled, CompositeParams, IntermediateImage, Interp};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::shading::{DepthCue, Lighting, ShadeTable};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
-use crate::warp::{warp, Image};
+use crate::warp::{warp_with, Image};
 
 /// Settings that do not change the geometry of a view.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,7 +27,15 @@ pub struct RenderSettings {
     pub lighting: Option<Lighting>,
     /// Depth cueing (composite mode).
     pub depth_cue: Option<DepthCue>,
+    /// Intermediate-image samples per voxel along each slice axis: 1 is classic shear-warp;
+    /// `s` composites `s²` sub-pixel phases (each with one set of bilinear weights per slice)
+    /// for about `s²` times the work, so that magnified views keep detail the 2D warp would
+    /// blur. 1 to [`MAX_SUPERSAMPLE`].
+    pub supersample: usize,
 }
+
+/// The largest supersampling factor.
+pub const MAX_SUPERSAMPLE: usize = 8;
 
 impl Default for RenderSettings {
     fn default() -> Self {
@@ -39,6 +47,7 @@ impl Default for RenderSettings {
             max_memory: DEFAULT_MAX_MEMORY,
             lighting: None,
             depth_cue: None,
+            supersample: 1,
         }
     }
 }
@@ -61,6 +70,12 @@ impl RenderSettings {
             .any(|c| !c.is_finite() || !(0.0..=1.0).contains(c))
         {
             return Err(Error::invalid("background components must be in [0, 1]"));
+        }
+        if !(1..=MAX_SUPERSAMPLE).contains(&self.supersample) {
+            return Err(Error::invalid(format!(
+                "supersampling factor {} must be 1 to {MAX_SUPERSAMPLE}",
+                self.supersample
+            )));
         }
         if let Some(l) = &self.lighting {
             l.validate()?;
@@ -150,16 +165,19 @@ impl Renderer {
         Factorization::new(view, self.cv.dims(), self.cv.spacing())
     }
 
-    /// Composites the intermediate image of `view` (before the warp).
+    /// Composites the intermediate image of `view` (before the warp); supersampled when the
+    /// settings ask for it (warp it with [`Factorization::supersampled_warp`]).
     pub fn intermediate(
         &self,
         f: &Factorization,
         settings: &RenderSettings,
     ) -> Result<IntermediateImage> {
         settings.validate()?;
-        let need = (f.inter_size[0] as u64)
-            .saturating_mul(f.inter_size[1] as u64)
-            .saturating_mul(16);
+        let ss = settings.supersample as u64;
+        let need = (f.inter_size[0] as u64 + 1)
+            .saturating_mul(f.inter_size[1] as u64 + 1)
+            .saturating_mul(16)
+            .saturating_mul(ss * ss);
         if need > settings.max_memory {
             return Err(Error::TooLarge {
                 what: format!(
@@ -189,7 +207,7 @@ impl Renderer {
         }
         let table = self.cv.view_table(settings.mode, f.sample_ratio);
         let shade = self.shade_table(f, settings)?;
-        Ok(composite(
+        Ok(composite_supersampled(
             &self.cv,
             f,
             &CompositeParams {
@@ -200,6 +218,7 @@ impl Renderer {
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
             },
+            settings.supersample,
         ))
     }
 
@@ -225,9 +244,9 @@ impl Renderer {
         }
         let f = self.factorize(view)?;
         let inter = self.intermediate(&f, settings)?;
-        Ok(warp(
+        Ok(warp_with(
             &inter,
-            &f,
+            &f.supersampled_warp(settings.supersample),
             view.width(),
             view.height(),
             settings.background,

@@ -22,6 +22,8 @@ pub enum Method {
         interp: Interp,
         /// Early ray termination.
         early: bool,
+        /// Intermediate-image samples per voxel along each slice axis (1 = classic).
+        supersample: usize,
     },
     /// The ray caster (f32 accumulation).
     RayCast {
@@ -35,13 +37,23 @@ pub enum Method {
 }
 
 impl Method {
-    /// The methods of the standard report: shear-warp {nearest, bilinear} × {early off, on};
-    /// ray caster {nearest, trilinear} × step {2, 1, 0.5, 0.25} × {early off, on}.
+    /// The methods of the standard report: shear-warp {nearest, bilinear} × {early off, on},
+    /// and bilinear supersampled 2× and 4× × {early off, on}; ray caster {nearest, trilinear}
+    /// × step {2, 1, 0.5, 0.25} × {early off, on}.
     pub fn standard() -> Vec<Method> {
         let mut m = Vec::new();
-        for interp in [Interp::Nearest, Interp::Bilinear] {
+        for (interp, supersample) in [
+            (Interp::Nearest, 1),
+            (Interp::Bilinear, 1),
+            (Interp::Bilinear, 2),
+            (Interp::Bilinear, 4),
+        ] {
             for early in [false, true] {
-                m.push(Method::ShearWarp { interp, early });
+                m.push(Method::ShearWarp {
+                    interp,
+                    early,
+                    supersample,
+                });
             }
         }
         for interp in [Interp::Nearest, Interp::Bilinear] {
@@ -62,6 +74,15 @@ impl Method {
         match self {
             Method::ShearWarp { .. } => "shear-warp",
             Method::RayCast { .. } => "raycast",
+        }
+    }
+    /// The method column: the family, with `-ss2`, `-ss4`, … for supersampled shear-warp.
+    pub fn name(&self) -> String {
+        match self {
+            Method::ShearWarp { supersample, .. } if *supersample > 1 => {
+                format!("shear-warp-ss{supersample}")
+            }
+            _ => self.family().into(),
         }
     }
     fn interp_name(&self) -> &'static str {
@@ -156,10 +177,15 @@ pub fn run(
             for _ in 0..reps {
                 let t = Instant::now();
                 let out = match m {
-                    Method::ShearWarp { interp, .. } => r.render(
+                    Method::ShearWarp {
+                        interp,
+                        supersample,
+                        ..
+                    } => r.render(
                         view,
                         &RenderSettings {
                             interp: *interp,
+                            supersample: *supersample,
                             ..s.clone()
                         },
                     )?,
@@ -181,7 +207,7 @@ pub fn run(
             times.sort_by(f64::total_cmp);
             let err = compare(img.as_ref().expect("reps >= 1"), &reference)?;
             rows.push(Row {
-                method: m.family().into(),
+                method: m.name(),
                 interp: m.interp_name().into(),
                 step: match m {
                     Method::RayCast { step, .. } => Some(*step),
@@ -267,13 +293,13 @@ pub fn parse_csv(text: &str) -> Result<Vec<Row>> {
 /// A fixed-width text table of the rows.
 pub fn table(rows: &[Row]) -> String {
     let mut s = format!(
-        "{:<10} {:<10} {:<9} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>7}\n",
+        "{:<10} {:<14} {:<9} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>7}\n",
         "view", "method", "interp", "step", "early", "ms", "rmse", "psnr", "maxerr", "ssim"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<10} {:<10} {:<9} {:>5} {:>6} {:>10.3} {:>10.5} {:>8.2} {:>8.4} {:>7.4}",
+            "{:<10} {:<14} {:<9} {:>5} {:>6} {:>10.3} {:>10.5} {:>8.2} {:>8.4} {:>7.4}",
             r.view,
             r.method,
             r.interp,
@@ -332,6 +358,7 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
     let colour = |r: &Row| match (r.method.as_str(), r.interp.as_str()) {
         ("shear-warp", "bilinear") => "#d62728",
         ("shear-warp", _) => "#ff9896",
+        (m, _) if m.starts_with("shear-warp-ss") => "#ff7f0e",
         (_, "trilinear") => "#1f77b4",
         _ => "#9edae5",
     };
@@ -403,6 +430,7 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
     let legend = [
         ("#d62728", "shear-warp bilinear"),
         ("#ff9896", "shear-warp nearest"),
+        ("#ff7f0e", "shear-warp bilinear, supersampled"),
         ("#1f77b4", "ray caster trilinear"),
         ("#9edae5", "ray caster nearest"),
     ];
@@ -420,7 +448,7 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
         s,
         r#"<text x="{}" y="{}">thick outline: early termination; dashed: Pareto front</text></svg>"#,
         w - m - 330.0,
-        m + 70.0
+        m + 88.0
     );
     s
 }

@@ -197,6 +197,8 @@ pub struct RenderSpec {
     pub background: [f32; 4],
     /// Write a grey image (luminance) instead of RGBA.
     pub grey: bool,
+    /// Intermediate-image samples per voxel along each slice axis (1 = classic shear-warp).
+    pub supersample: usize,
 }
 
 impl Default for RenderSpec {
@@ -207,6 +209,7 @@ impl Default for RenderSpec {
             max_opacity: 1.0,
             background: [0.0, 0.0, 0.0, 1.0],
             grey: false,
+            supersample: 1,
         }
     }
 }
@@ -374,6 +377,7 @@ impl Scene {
                 front: d.front,
                 density: d.density,
             }),
+            supersample: r.supersample,
         };
         s.validate()?;
         Ok(s)

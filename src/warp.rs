@@ -7,7 +7,7 @@
 
 use std::mem::MaybeUninit;
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::composite::{IntermediateImage, Pixels};
@@ -166,13 +166,29 @@ pub fn warp(
     height: usize,
     background: [f32; 4],
 ) -> Image {
+    warp_with(inter, &f.warp, width, height, background)
+}
+
+/// [`warp`] with the warp given as a matrix from intermediate (u, v, 1) to final (x, y, 1),
+/// e.g. [`Factorization::supersampled_warp`].
+pub fn warp_with(
+    inter: &IntermediateImage,
+    m: &DMat3,
+    width: usize,
+    height: usize,
+    background: [f32; 4],
+) -> Image {
     let over = |p: [f32; 4]| over(p, background);
     let n = width * height;
     // The image is written once, pixel by pixel: left uninitialised rather than zeroed first
     // (zeroing a 1024² RGBA image costs a sixth of the warp).
     let mut data: Vec<[f32; 4]> = Vec::with_capacity(n);
     let out = &mut data.spare_capacity_mut()[..n];
-    if f.warp_is_identity() {
+    let identity = (*m - DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .all(|x| x.abs() < 1e-12);
+    if identity {
         // Intermediate pixel (x, y) is final pixel (x, y): copy the overlap, background
         // elsewhere.
         out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
@@ -193,7 +209,7 @@ pub fn warp(
             data,
         };
     }
-    let inv = f.warp.inverse();
+    let inv = m.inverse();
     let (du, dv) = (inv.x_axis.x, inv.x_axis.y);
     // Outside the content box every intermediate pixel is zero.
     let [ulo, uhi, vlo, vhi] = inter.bounds.map(|x| x as f64);

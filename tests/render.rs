@@ -5,7 +5,8 @@ use common::volume_u8;
 use shearwarp::composite::project_values;
 use shearwarp::transfer::correct_opacity;
 use shearwarp::{
-    Axis, Interp, Mode, NanPolicy, RenderSettings, Renderer, TransferFunction, View, Volume,
+    Axis, Interp, Mode, NanPolicy, Phantom, RenderSettings, Renderer, TransferFunction, View,
+    Volume,
 };
 
 fn grey_tf() -> TransferFunction {
@@ -357,4 +358,125 @@ fn two_d_classification_follows_its_definition_voxel_by_voxel() {
         before > 0 && inside > 0 && past > 0,
         "{before} {inside} {past}"
     );
+}
+
+/// A smooth blob with a soft opacity ramp, lit, for the supersampling tests.
+fn supersample_scene() -> (Renderer, RenderSettings) {
+    let vol = Phantom::MarschnerLobb
+        .volume(24, shearwarp::SampleType::U8)
+        .unwrap();
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (110.0, 0.0), (160.0, 0.5), (255.0, 0.5)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    let r = Renderer::new(
+        &vol,
+        &tf,
+        shearwarp::ClassifyOptions {
+            nan: NanPolicy::Error,
+            shading: true,
+        },
+    )
+    .unwrap();
+    let s = RenderSettings {
+        lighting: Some(shearwarp::Lighting {
+            lights: vec![shearwarp::Light {
+                direction: [0.3, 0.3, 1.0],
+                color: [1.0; 3],
+            }],
+            material: Default::default(),
+            two_sided: false,
+        }),
+        ..RenderSettings::default()
+    };
+    (r, s)
+}
+
+#[test]
+fn supersampled_phase_zero_is_the_plain_intermediate_image_shifted_by_one_pixel() {
+    let (r, s) = supersample_scene();
+    let view = View::builder()
+        .rotate(Axis::Y, 27.0)
+        .rotate(Axis::X, -14.0)
+        .size(96, 96)
+        .build()
+        .unwrap();
+    let f = r.factorize(&view).unwrap();
+    let plain = r.intermediate(&f, &s).unwrap();
+    for ss in [2, 3] {
+        let fine = r
+            .intermediate(
+                &f,
+                &RenderSettings {
+                    supersample: ss,
+                    ..s.clone()
+                },
+            )
+            .unwrap();
+        assert_eq!(
+            (fine.width, fine.height),
+            ((plain.width + 1) * ss, (plain.height + 1) * ss)
+        );
+        let mut nonzero = 0;
+        for v in 0..=plain.height {
+            for u in 0..=plain.width {
+                let got = fine.get(u * ss, v * ss);
+                let want = if u == 0 || v == 0 || u > plain.width || v > plain.height {
+                    [0.0; 4]
+                } else {
+                    plain.get(u - 1, v - 1)
+                };
+                assert_eq!(got, want, "s {ss} pixel ({u}, {v})");
+                nonzero += (want[3] > 0.0) as usize;
+            }
+        }
+        assert!(nonzero > 100);
+        // The warp of the fine image lands where the plain one does: same silhouette.
+        let a = r.render(&view, &s).unwrap();
+        let b = r
+            .render(
+                &view,
+                &RenderSettings {
+                    supersample: ss,
+                    ..s.clone()
+                },
+            )
+            .unwrap();
+        let e = shearwarp::metrics::compare(&a, &b).unwrap();
+        assert!(e.rmse < 0.05, "s {ss}: {e:?}");
+    }
+}
+
+#[test]
+fn supersampling_a_magnified_view_moves_shear_warp_toward_the_reference() {
+    let (r, s) = supersample_scene();
+    // 24 voxels onto 192 pixels: 8 pixels per voxel.
+    for view in [
+        View::builder().size(192, 192).build().unwrap(),
+        View::builder()
+            .rotate(Axis::Y, 33.0)
+            .rotate(Axis::X, 21.0)
+            .size(192, 192)
+            .build()
+            .unwrap(),
+    ] {
+        let reference = r
+            .raycast(&view, &s, &shearwarp::RayCastSettings::reference())
+            .unwrap();
+        let err = |ss: usize| {
+            let img = r
+                .render(
+                    &view,
+                    &RenderSettings {
+                        supersample: ss,
+                        ..s.clone()
+                    },
+                )
+                .unwrap();
+            shearwarp::metrics::compare(&img, &reference).unwrap().rmse
+        };
+        let (e1, e2, e4) = (err(1), err(2), err(4));
+        assert!(e2 < e1 && e4 < e2, "rmse s=1 {e1}, s=2 {e2}, s=4 {e4}");
+    }
 }

@@ -141,6 +141,10 @@ struct SceneArgs {
     /// shear-warp; s costs about s² times the compositing and keeps magnified views sharp).
     #[arg(long)]
     supersample: Option<usize>,
+    /// Samples per slice spacing along the ray, 1 to 8 (composite mode; 1 = one per slice,
+    /// m adds m − 1 trilinearly blended planes between neighbouring slices).
+    #[arg(long)]
+    slice_samples: Option<usize>,
     /// Background R,G,B[,A] in [0, 1], or "transparent".
     #[arg(long)]
     background: Option<String>,
@@ -537,6 +541,9 @@ fn resolve_scene(a: &SceneArgs) -> Result<Scene> {
     }
     if let Some(s) = a.supersample {
         r.supersample = s;
+    }
+    if let Some(m) = a.slice_samples {
+        r.slice_samples = m;
     }
     if let Some(b) = &a.background {
         r.background = parse_background(b)?;

@@ -119,6 +119,11 @@ pub struct CompositeParams<'a> {
     pub depth_cue: Option<DepthCue>,
     /// Early termination threshold (composite mode); ≥ 1 never stops early.
     pub max_opacity: f32,
+    /// Composite mode: sample planes per slice spacing along the ray; values above 1 add
+    /// planes between neighbouring slices, each blended from both with one set of eight
+    /// trilinear weights. The view table's opacity must be corrected for the shorter
+    /// spacing (`sample_ratio / slice_samples`).
+    pub slice_samples: usize,
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image.
@@ -148,6 +153,7 @@ pub fn composite(
                 Vec::new()
             },
             max_opacity: p.max_opacity,
+            slice_samples: p.slice_samples,
         };
         let dc = p.depth_cue;
         return if p.max_opacity < 1.0 {
@@ -415,20 +421,26 @@ fn run<A: Accumulate, const NEAREST: bool>(
     IntermediateImage::rgba(w, h, data)
 }
 
-/// Per-slice compositing parameters.
+/// Per-plane compositing parameters. A plane is a slice, or (with slice interpolation) a
+/// plane between slice `k` and the next one `k2`, blended from both with fraction `t`.
 struct SliceParams {
     k: usize,
+    /// The second slice of an interpolated plane.
+    k2: Option<usize>,
     ui0: usize,
     vj0: usize,
-    /// Bilinear weights of voxels (i−1, j−1), (i, j−1), (i−1, j), (i, j) for pixel (i, j).
-    wgt: [f32; 4],
-    /// The same times the slice's fog factor (colour channels).
-    cw: [f32; 4],
-    /// The slice's fog factor.
+    /// Opacity weights of the left and right voxel of rows (j − 1, j) of slice k, then of
+    /// slice k2: the bilinear weights times (1 − t) and t.
+    aw: [[f32; 2]; 4],
+    /// The same times the plane's fog factor (colour channels).
+    cw: [[f32; 2]; 4],
+    /// The plane's fog factor.
     cf: f32,
-    /// Nearest: 1 when pixel (i, j) takes voxel column i (else i − 1) and row j (else j − 1).
+    /// Nearest: 1 when pixel (i, j) takes voxel column i (else i − 1) and row j (else j − 1);
+    /// an interpolated plane takes the nearer slice (`k2` when t > 1/2).
     ni_off: usize,
     nj_off: usize,
+    near_k2: bool,
 }
 
 /// What every scanline of a frame reads: the encoding and the per-view tables.
@@ -440,6 +452,8 @@ struct Tables<'a> {
     /// so that it stays in the first-level cache.
     shade_grey: Vec<[f32; 2]>,
     max_opacity: f32,
+    /// Sample planes per slice spacing (1: the slices only).
+    slice_samples: usize,
 }
 
 impl Tables<'_> {
@@ -575,27 +589,26 @@ impl Cursor {
     }
 }
 
-/// Composites one slice into intermediate scanline `row`, bilinearly: pixel `a` (relative to
-/// the slice's offset) blends voxels a − 1 and a of voxel rows `ra` (above) and `rb` (below).
-/// The spans of both rows are walked together; a voxel is decoded only for a pixel that is
-/// still open, and a pixel's right-hand voxels are carried over as the next pixel's left-hand
-/// ones.
+/// Composites one plane into intermediate scanline `row`, bilinearly: pixel `a` (relative to
+/// the plane's offset) blends voxels a − 1 and a of each of the `R` voxel rows (rows j − 1
+/// and j of slice k, and of slice k2 for an interpolated plane). The spans of all rows are
+/// walked together; a voxel is decoded only for a pixel that is still open, and a pixel's
+/// right-hand voxels are carried over as the next pixel's left-hand ones.
 #[inline(always)]
-fn scan_bilinear<const SHADED: bool, P: Px, const EARLY: bool>(
+fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
     lk: &mut [u32],
-    ra: &[Span],
-    rb: &[Span],
+    rows: [&[Span]; R],
 ) {
     const ZERO: [f32; 4] = [0.0; 4];
-    let (mut x, mut y) = (0usize, 0usize);
-    let (mut ca, mut cb) = (Cursor::at(ra, 0), Cursor::at(rb, 0));
+    let mut idx = [0usize; R];
+    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0));
     let mut a = 0usize;
-    // The right-hand taps (voxel `last` of both rows) of the last pixel composited.
+    // The right-hand taps (voxel `last` of every row) of the last pixel composited.
     let mut last = FAR;
-    let mut carry = (ZERO, ZERO);
+    let mut carry = [ZERO; R];
     let tap = |c: &Cursor, i: usize| {
         if c.has(i) {
             tb.voxel::<SHADED, P>(c.off.wrapping_add(i))
@@ -605,15 +618,14 @@ fn scan_bilinear<const SHADED: bool, P: Px, const EARLY: bool>(
     };
     loop {
         // A span of voxels [s, e) feeds pixels [s, e].
-        while ca.end < a {
-            x += 1;
-            ca = Cursor::at(ra, x);
+        let mut next = FAR;
+        for r in 0..R {
+            while cur[r].end < a {
+                idx[r] += 1;
+                cur[r] = Cursor::at(rows[r], idx[r]);
+            }
+            next = next.min(cur[r].start);
         }
-        while cb.end < a {
-            y += 1;
-            cb = Cursor::at(rb, y);
-        }
-        let next = ca.start.min(cb.start);
         if next >= FAR {
             break;
         }
@@ -626,30 +638,34 @@ fn scan_bilinear<const SHADED: bool, P: Px, const EARLY: bool>(
                 continue;
             }
         }
-        let (la, lb) = if last + 1 == a {
+        let left = if last + 1 == a {
             carry
         } else {
             // a − 1 wraps for a = 0, which no span holds.
             let l = a.wrapping_sub(1);
-            (tap(&ca, l), tap(&cb, l))
+            std::array::from_fn(|r| tap(&cur[r], l))
         };
-        let (rra, rrb) = (tap(&ca, a), tap(&cb, a));
-        carry = (rra, rrb);
+        let right: [[f32; 4]; R] = std::array::from_fn(|r| tap(&cur[r], a));
+        carry = right;
         last = a;
-        let smp = if P::GREY {
-            [
-                la[0] * p.cw[0] + rra[0] * p.cw[1] + lb[0] * p.cw[2] + rrb[0] * p.cw[3],
-                0.0,
-                0.0,
-                la[3] * p.wgt[0] + rra[3] * p.wgt[1] + lb[3] * p.wgt[2] + rrb[3] * p.wgt[3],
-            ]
-        } else {
-            let mut s = [0.0f32; 4];
-            for c in 0..4 {
-                let w = if c == 3 { &p.wgt } else { &p.cw };
-                s[c] = la[c] * w[0] + rra[c] * w[1] + lb[c] * w[2] + rrb[c] * w[3];
+        // Summed in the same order for every R: left then right voxel, row after row.
+        let blend = |c: usize, w: &[[f32; 2]; 4]| {
+            let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
+            for r in 1..R {
+                acc += left[r][c] * w[r][0];
+                acc += right[r][c] * w[r][1];
             }
-            s
+            acc
+        };
+        let smp = if P::GREY {
+            [blend(0, &p.cw), 0.0, 0.0, blend(3, &p.aw)]
+        } else {
+            [
+                blend(0, &p.cw),
+                blend(1, &p.cw),
+                blend(2, &p.cw),
+                blend(3, &p.aw),
+            ]
         };
         over_step::<P, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
         a += 1;
@@ -702,35 +718,55 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
     f: &Factorization,
     depth_cue: Option<DepthCue>,
 ) -> Vec<P> {
+    let zs = tb.slice_samples.max(1);
     let rle = tb.rle;
     let [w, h] = f.inter_size;
     let [_, nj, _] = rle.n;
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
-    let params: Vec<SliceParams> = f
-        .slice_order()
-        .map(|k| {
-            let o = f.slice_offset(k);
+    // Sample planes front to back: every slice, and with slice interpolation `zs − 1` planes
+    // between each slice and the next one along the ray.
+    let order: Vec<usize> = f.slice_order().collect();
+    let mut planes: Vec<(usize, Option<usize>, f64)> = Vec::new();
+    for (q, &k) in order.iter().enumerate() {
+        planes.push((k, None, 0.0));
+        if let Some(&k2) = order.get(q + 1) {
+            for m in 1..zs {
+                planes.push((k, Some(k2), m as f64 / zs as f64));
+            }
+        }
+    }
+    let params: Vec<SliceParams> = planes
+        .into_iter()
+        .map(|(k, k2, t)| {
+            // The plane's position along k, and its offset in the intermediate image.
+            let pos = match k2 {
+                Some(k2) => k as f64 + (k2 as f64 - k as f64) * t,
+                None => k as f64,
+            };
+            let o = f.shear_point(0.0, 0.0, pos);
             let (fi0, fj0) = (o[0].floor(), o[1].floor());
             let (fi, fj) = ((o[0] - fi0) as f32, (o[1] - fj0) as f32);
-            let cf = depth_cue.map_or(1.0, |d| {
-                (-d.density * dcoef[2] * (k as f64 - k0)).exp() as f32
-            });
-            let wgt = [
-                fj * fi,
-                fj * (1.0 - fi),
-                (1.0 - fj) * fi,
-                (1.0 - fj) * (1.0 - fi),
+            let cf = depth_cue.map_or(1.0, |d| (-d.density * dcoef[2] * (pos - k0)).exp() as f32);
+            let tf = t as f32;
+            let (w1, w2) = (1.0 - tf, tf);
+            let aw = [
+                [fj * fi * w1, fj * (1.0 - fi) * w1],
+                [(1.0 - fj) * fi * w1, (1.0 - fj) * (1.0 - fi) * w1],
+                [fj * fi * w2, fj * (1.0 - fi) * w2],
+                [(1.0 - fj) * fi * w2, (1.0 - fj) * (1.0 - fi) * w2],
             ];
             SliceParams {
                 k,
+                k2,
                 ui0: fi0 as usize,
                 vj0: fj0 as usize,
-                wgt,
-                cw: wgt.map(|x| x * cf),
+                aw,
+                cw: aw.map(|r| r.map(|x| x * cf)),
                 cf,
                 ni_off: usize::from(fi <= 0.5),
                 nj_off: usize::from(fj <= 0.5),
+                near_k2: t > 0.5,
             }
         })
         .collect();
@@ -756,8 +792,17 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                 for v in vlo..vhi {
                     // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
                     let b = v - p.vj0;
-                    let ra = if b > 0 { rle.row(b - 1, p.k) } else { &[] };
-                    let rb = if b < nj { rle.row(b, p.k) } else { &[] };
+                    let rows_of = |k: usize| -> [&[Span]; 2] {
+                        [
+                            if b > 0 { rle.row(b - 1, k) } else { &[] },
+                            if b < nj { rle.row(b, k) } else { &[] },
+                        ]
+                    };
+                    let [ra, rb] = rows_of(if NEAREST && p.near_k2 {
+                        p.k2.unwrap_or(p.k)
+                    } else {
+                        p.k
+                    });
                     let r = v - v0;
                     let row = &mut chunk[r * w..(r + 1) * w];
                     let lk = if EARLY {
@@ -770,8 +815,13 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                         if !src.is_empty() {
                             scan_nearest::<SHADED, P, EARLY>(tb, p, row, lk, src);
                         }
+                    } else if let Some(k2) = p.k2 {
+                        let [rc, rd] = rows_of(k2);
+                        if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
+                            scan_rows::<SHADED, P, EARLY, 4>(tb, p, row, lk, [ra, rb, rc, rd]);
+                        }
                     } else if !(ra.is_empty() && rb.is_empty()) {
-                        scan_bilinear::<SHADED, P, EARLY>(tb, p, row, lk, ra, rb);
+                        scan_rows::<SHADED, P, EARLY, 2>(tb, p, row, lk, [ra, rb]);
                     }
                 }
             }

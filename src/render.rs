@@ -32,9 +32,14 @@ pub struct RenderSettings {
     /// for about `s²` times the work, so that magnified views keep detail the 2D warp would
     /// blur. 1 to [`MAX_SUPERSAMPLE`].
     pub supersample: usize,
+    /// Composite mode: samples per slice spacing along the ray. 1 is classic shear-warp (one
+    /// sample per slice); `m` adds `m − 1` planes between neighbouring slices, each blended
+    /// from both slices with one set of eight (trilinear) weights, for about `m` times the
+    /// work and `m` times denser sampling along the ray. 1 to [`MAX_SUPERSAMPLE`].
+    pub slice_samples: usize,
 }
 
-/// The largest supersampling factor.
+/// The largest supersampling factor (within slices and along the ray).
 pub const MAX_SUPERSAMPLE: usize = 8;
 
 impl Default for RenderSettings {
@@ -48,6 +53,7 @@ impl Default for RenderSettings {
             lighting: None,
             depth_cue: None,
             supersample: 1,
+            slice_samples: 1,
         }
     }
 }
@@ -75,6 +81,12 @@ impl RenderSettings {
             return Err(Error::invalid(format!(
                 "supersampling factor {} must be 1 to {MAX_SUPERSAMPLE}",
                 self.supersample
+            )));
+        }
+        if !(1..=MAX_SUPERSAMPLE).contains(&self.slice_samples) {
+            return Err(Error::invalid(format!(
+                "samples per slice {} must be 1 to {MAX_SUPERSAMPLE}",
+                self.slice_samples
             )));
         }
         if let Some(l) = &self.lighting {
@@ -205,7 +217,11 @@ impl Renderer {
                 });
             }
         }
-        let table = self.cv.view_table(settings.mode, f.sample_ratio);
+        // Planes between the slices shorten the distance between samples along a ray.
+        let zs = settings.slice_samples.max(1);
+        let table = self
+            .cv
+            .view_table(settings.mode, f.sample_ratio / zs as f64);
         let shade = self.shade_table(f, settings)?;
         Ok(composite_supersampled(
             &self.cv,
@@ -217,6 +233,7 @@ impl Renderer {
                 shade: shade.as_ref(),
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
+                slice_samples: zs,
             },
             settings.supersample,
         ))

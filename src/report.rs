@@ -24,6 +24,8 @@ pub enum Method {
         early: bool,
         /// Intermediate-image samples per voxel along each slice axis (1 = classic).
         supersample: usize,
+        /// Samples per slice spacing along the ray (1 = classic).
+        slice_samples: usize,
     },
     /// The ray caster (f32 accumulation).
     RayCast {
@@ -37,22 +39,25 @@ pub enum Method {
 }
 
 impl Method {
-    /// The methods of the standard report: shear-warp {nearest, bilinear} × {early off, on},
-    /// and bilinear supersampled 2× and 4× × {early off, on}; ray caster {nearest, trilinear}
-    /// × step {2, 1, 0.5, 0.25} × {early off, on}.
+    /// The methods of the standard report: shear-warp {nearest, bilinear} and bilinear
+    /// supersampled (2× within slices; 2× within and 2× along the ray; 4× within and 2×
+    /// along), each × {early off, on}; ray caster {nearest, trilinear} × step
+    /// {2, 1, 0.5, 0.25} × {early off, on}.
     pub fn standard() -> Vec<Method> {
         let mut m = Vec::new();
-        for (interp, supersample) in [
-            (Interp::Nearest, 1),
-            (Interp::Bilinear, 1),
-            (Interp::Bilinear, 2),
-            (Interp::Bilinear, 4),
+        for (interp, supersample, slice_samples) in [
+            (Interp::Nearest, 1, 1),
+            (Interp::Bilinear, 1, 1),
+            (Interp::Bilinear, 2, 1),
+            (Interp::Bilinear, 2, 2),
+            (Interp::Bilinear, 4, 2),
         ] {
             for early in [false, true] {
                 m.push(Method::ShearWarp {
                     interp,
                     early,
                     supersample,
+                    slice_samples,
                 });
             }
         }
@@ -76,14 +81,24 @@ impl Method {
             Method::RayCast { .. } => "raycast",
         }
     }
-    /// The method column: the family, with `-ss2`, `-ss4`, … for supersampled shear-warp.
+    /// The method column: the family, with `-ss2`, `-ss4`, … for shear-warp supersampled
+    /// within slices and `-z2`, … along the ray.
     pub fn name(&self) -> String {
-        match self {
-            Method::ShearWarp { supersample, .. } if *supersample > 1 => {
-                format!("shear-warp-ss{supersample}")
+        let mut n = String::from(self.family());
+        if let Method::ShearWarp {
+            supersample,
+            slice_samples,
+            ..
+        } = self
+        {
+            if *supersample > 1 {
+                let _ = write!(n, "-ss{supersample}");
             }
-            _ => self.family().into(),
+            if *slice_samples > 1 {
+                let _ = write!(n, "-z{slice_samples}");
+            }
         }
+        n
     }
     fn interp_name(&self) -> &'static str {
         match self {
@@ -180,12 +195,14 @@ pub fn run(
                     Method::ShearWarp {
                         interp,
                         supersample,
+                        slice_samples,
                         ..
                     } => r.render(
                         view,
                         &RenderSettings {
                             interp: *interp,
                             supersample: *supersample,
+                            slice_samples: *slice_samples,
                             ..s.clone()
                         },
                     )?,
@@ -358,7 +375,7 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
     let colour = |r: &Row| match (r.method.as_str(), r.interp.as_str()) {
         ("shear-warp", "bilinear") => "#d62728",
         ("shear-warp", _) => "#ff9896",
-        (m, _) if m.starts_with("shear-warp-ss") => "#ff7f0e",
+        (m, _) if m.starts_with("shear-warp-") => "#ff7f0e",
         (_, "trilinear") => "#1f77b4",
         _ => "#9edae5",
     };

@@ -199,6 +199,8 @@ pub struct RenderSpec {
     pub grey: bool,
     /// Intermediate-image samples per voxel along each slice axis (1 = classic shear-warp).
     pub supersample: usize,
+    /// Samples per slice spacing along the ray (1 = one per slice).
+    pub slice_samples: usize,
 }
 
 impl Default for RenderSpec {
@@ -210,6 +212,7 @@ impl Default for RenderSpec {
             background: [0.0, 0.0, 0.0, 1.0],
             grey: false,
             supersample: 1,
+            slice_samples: 1,
         }
     }
 }
@@ -378,6 +381,7 @@ impl Scene {
                 density: d.density,
             }),
             supersample: r.supersample,
+            slice_samples: r.slice_samples,
         };
         s.validate()?;
         Ok(s)

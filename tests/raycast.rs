@@ -218,9 +218,9 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
     let views = report::standard_views(&base).unwrap();
     assert_eq!(views.len(), 4);
     let methods = Method::standard();
-    // Shear-warp nearest, bilinear, bilinear ×2 and ×4, each with early termination off and on;
-    // the ray caster's 2 × 4 × 2.
-    assert_eq!(methods.len(), 8 + 16);
+    // Shear-warp nearest, bilinear, and bilinear supersampled three ways, each with early
+    // termination off and on; the ray caster's 2 × 4 × 2.
+    assert_eq!(methods.len(), 10 + 16);
     let mut calls = 0;
     let rows = report::run(
         &r,
@@ -253,7 +253,13 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
     let names: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.method.as_str()).collect();
     assert_eq!(
         names.into_iter().collect::<Vec<_>>(),
-        ["raycast", "shear-warp", "shear-warp-ss2", "shear-warp-ss4"]
+        [
+            "raycast",
+            "shear-warp",
+            "shear-warp-ss2",
+            "shear-warp-ss2-z2",
+            "shear-warp-ss4-z2"
+        ]
     );
     assert!(report::parse_csv("nonsense").is_err());
     let svg = report::plot_svg(&rows[..methods.len()], "test");

@@ -360,11 +360,20 @@ fn two_d_classification_follows_its_definition_voxel_by_voxel() {
     );
 }
 
-/// A smooth blob with a soft opacity ramp, lit, for the supersampling tests.
+/// A smooth blob with a soft opacity ramp, lit, for the supersampling tests; empty on its two
+/// outer voxel layers, so that no sample between the outer slice and the volume's face sees
+/// anything.
 fn supersample_scene() -> (Renderer, RenderSettings) {
-    let vol = Phantom::MarschnerLobb
+    let ml = Phantom::MarschnerLobb
         .volume(24, shearwarp::SampleType::U8)
         .unwrap();
+    let vol = volume_u8([24; 3], |x, y, z| {
+        if [x, y, z].iter().all(|c| (2..22).contains(c)) {
+            ml.value(x, y, z) as u8
+        } else {
+            0
+        }
+    });
     let tf = TransferFunction::new(
         vec![(0.0, 0.0), (110.0, 0.0), (160.0, 0.5), (255.0, 0.5)],
         vec![(0.0, [1.0; 3])],
@@ -464,12 +473,14 @@ fn supersampling_a_magnified_view_moves_shear_warp_toward_the_reference() {
         let reference = r
             .raycast(&view, &s, &shearwarp::RayCastSettings::reference())
             .unwrap();
+        // Finer within slices and along the ray together.
         let err = |ss: usize| {
             let img = r
                 .render(
                     &view,
                     &RenderSettings {
                         supersample: ss,
+                        slice_samples: ss,
                         ..s.clone()
                     },
                 )
@@ -478,5 +489,43 @@ fn supersampling_a_magnified_view_moves_shear_warp_toward_the_reference() {
         };
         let (e1, e2, e4) = (err(1), err(2), err(4));
         assert!(e2 < e1 && e4 < e2, "rmse s=1 {e1}, s=2 {e2}, s=4 {e4}");
+    }
+}
+
+#[test]
+fn supersampled_shear_warp_at_an_axis_view_samples_where_the_ray_caster_does() {
+    // Axis-aligned, 4 pixels per voxel: supersampled 4× within slices, every final pixel has
+    // its own intermediate sample; with m samples per slice spacing the planes fall where the
+    // ray caster's samples at step 1/m do. The two then composite the same trilinear samples.
+    let (r, s) = supersample_scene();
+    let view = View::builder().size(96, 96).build().unwrap();
+    for m in [1, 2] {
+        let sw = r
+            .render(
+                &view,
+                &RenderSettings {
+                    supersample: 4,
+                    slice_samples: m,
+                    ..s.clone()
+                },
+            )
+            .unwrap();
+        let rc = r
+            .raycast(
+                &view,
+                &s,
+                &shearwarp::RayCastSettings {
+                    interp: Interp::Bilinear,
+                    step: 1.0 / m as f64,
+                    early_termination: false,
+                    precision: shearwarp::Precision::F64,
+                },
+            )
+            .unwrap();
+        let e = shearwarp::metrics::compare(&sw, &rc).unwrap();
+        assert!(e.max_abs < 2e-3, "m {m}: {e:?}");
+        let plain = r.render(&view, &s).unwrap();
+        let e0 = shearwarp::metrics::compare(&plain, &rc).unwrap();
+        assert!(e0.rmse > 20.0 * e.rmse.max(1e-6), "m {m}: {e0:?} vs {e:?}");
     }
 }

@@ -34,6 +34,16 @@ fn bench_scene(c: &mut Criterion, name: &str, mut scene: Scene) {
         g.bench_function(format!("shear-warp bilinear {size}"), |b| {
             b.iter(|| r.render(&view, &s).expect("render"))
         });
+        // Supersampled 2× within slices and 2× along the ray: the report's setting that beats
+        // the step-1 ray caster's error.
+        let ss = shearwarp::RenderSettings {
+            supersample: 2,
+            slice_samples: 2,
+            ..s.clone()
+        };
+        g.bench_function(format!("shear-warp bilinear ss2 z2 {size}"), |b| {
+            b.iter(|| r.render(&view, &ss).expect("render"))
+        });
         let rc = RayCastSettings {
             interp: Interp::Bilinear,
             step: 1.0,

@@ -18,6 +18,14 @@
 //! Depth cueing costs nothing per voxel: depth is linear in (u, v, k), so the fog factor
 //! `front·exp(−ρ·depth)` splits into a per-slice factor, folded into the slice's colour weights,
 //! and a per-pixel factor applied once after the last slice.
+//!
+//! Two optional refinements keep the constant-weights-per-plane structure and trade time for
+//! accuracy (see `shearwarp compare`): **supersampling** within slices
+//! ([`composite_supersampled`]: `s²` sub-pixel phases, each an ordinary composite, interleaved
+//! into an `s`-times finer intermediate image), and **slice interpolation**
+//! ([`CompositeParams::slice_samples`]: planes between neighbouring slices, each blended from
+//! both slices with one set of eight weights, so that rays are sampled more densely than one
+//! sample per slice).
 
 use rayon::prelude::*;
 
@@ -585,7 +593,8 @@ impl Cursor {
     /// Whether voxel `i` lies in the current span.
     #[inline(always)]
     fn has(&self, i: usize) -> bool {
-        self.start <= i && i < self.end
+        // One compare: below `start` the difference wraps past any span length.
+        i.wrapping_sub(self.start) < self.end - self.start
     }
 }
 
@@ -618,13 +627,18 @@ fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
     };
     loop {
         // A span of voxels [s, e) feeds pixels [s, e].
-        let mut next = FAR;
-        for r in 0..R {
+        // Unrolled by hand (R is 2 or 4): a loop around the inner loops would keep the
+        // cursors in memory.
+        let mut advance = |r: usize| {
             while cur[r].end < a {
                 idx[r] += 1;
                 cur[r] = Cursor::at(rows[r], idx[r]);
             }
-            next = next.min(cur[r].start);
+            cur[r].start
+        };
+        let mut next = advance(0).min(advance(1));
+        if R == 4 {
+            next = next.min(advance(2)).min(advance(3));
         }
         if next >= FAR {
             break;
@@ -651,9 +665,13 @@ fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
         // Summed in the same order for every R: left then right voxel, row after row.
         let blend = |c: usize, w: &[[f32; 2]; 4]| {
             let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
-            for r in 1..R {
-                acc += left[r][c] * w[r][0];
-                acc += right[r][c] * w[r][1];
+            acc += left[1][c] * w[1][0];
+            acc += right[1][c] * w[1][1];
+            if R == 4 {
+                acc += left[2][c] * w[2][0];
+                acc += right[2][c] * w[2][1];
+                acc += left[3][c] * w[3][0];
+                acc += right[3][c] * w[3][1];
             }
             acc
         };

@@ -437,6 +437,8 @@ struct SliceParams {
     k2: Option<usize>,
     ui0: usize,
     vj0: usize,
+    /// The voxel rows `[j0, j1)` that hold non-transparent voxels (empty when none do).
+    rows: (usize, usize),
     /// Opacity weights of the left and right voxel of rows (j − 1, j) of slice k, then of
     /// slice k2: the bilinear weights times (1 − t) and t.
     aw: [[f32; 2]; 4],
@@ -774,11 +776,23 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                 [fj * fi * w2, fj * (1.0 - fi) * w2],
                 [(1.0 - fj) * fi * w2, (1.0 - fj) * (1.0 - fi) * w2],
             ];
+            // The voxel rows holding anything, in this slice and the second one.
+            let jb = |k: usize| {
+                let b = rle.slice_box[k];
+                (b[0] < b[1]).then_some((b[2] as usize, b[3] as usize))
+            };
+            let rows = match (jb(k), k2.and_then(jb)) {
+                (Some(a), Some(b)) => (a.0.min(b.0), a.1.max(b.1)),
+                (Some(a), None) | (None, Some(a)) => a,
+                // vlo > vhi below: no scanline.
+                (None, None) => (usize::MAX / 4, 0),
+            };
             SliceParams {
                 k,
                 k2,
                 ui0: fi0 as usize,
                 vj0: fj0 as usize,
+                rows,
                 aw,
                 cw: aw.map(|r| r.map(|x| x * cf)),
                 cf,
@@ -805,8 +819,10 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                 }
             }
             for p in &params {
-                let vlo = v0.max(p.vj0);
-                let vhi = (v0 + rows).min(p.vj0 + nj + 1);
+                // Scanlines that non-empty voxel rows j0..j1 feed: vj0 + j0 ..= vj0 + j1.
+                let (j0, j1) = p.rows;
+                let vlo = v0.max(p.vj0 + j0);
+                let vhi = (v0 + rows).min(p.vj0 + j1 + 1);
                 for v in vlo..vhi {
                     // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
                     let b = v - p.vj0;

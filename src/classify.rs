@@ -318,7 +318,27 @@ impl ClassifiedVolume {
                         if base <= min || sc == 0 {
                             continue; // empty: no normal needed
                         }
-                        let g = gradient_at(dims, gscale, &value, x, y, z);
+                        let interior = x > 0
+                            && y > 0
+                            && z > 0
+                            && x + 1 < dims[0]
+                            && y + 1 < dims[1]
+                            && z + 1 < dims[2];
+                        // Integer samples inside the volume: central differences read
+                        // straight from the samples (the common case, without the
+                        // per-sample type dispatch).
+                        let g = match samples {
+                            Samples::U8(s) if interior => {
+                                central_difference(s, idx, [1, dims[0], slice], gscale)
+                            }
+                            Samples::U16(s) if interior => {
+                                central_difference(s, idx, [1, dims[0], slice], gscale)
+                            }
+                            Samples::I16(s) if interior => {
+                                central_difference(s, idx, [1, dims[0], slice], gscale)
+                            }
+                            _ => gradient_at(dims, gscale, &value, x, y, z),
+                        };
                         if two_d {
                             let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
                             // Below the ramp's first point or past its last, the factor is
@@ -656,12 +676,37 @@ fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f
     };
     let scalar: Vec<u16> = match vol.samples() {
         Samples::U8(v) if k == 256 && lo == 0.0 => v.par_iter().map(|&x| x as u16 + 1).collect(),
-        Samples::U8(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
-        Samples::U16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
-        Samples::I16(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+        // Integer samples: the class of every possible value looked up, not recomputed.
+        Samples::U8(v) => {
+            let lut: Vec<u16> = (0..=u8::MAX).map(|x| quant(x as f64)).collect();
+            v.par_iter().map(|&x| lut[x as usize]).collect()
+        }
+        Samples::U16(v) => {
+            let lut: Vec<u16> = (0..=u16::MAX).map(|x| quant(x as f64)).collect();
+            v.par_iter().map(|&x| lut[x as usize]).collect()
+        }
+        Samples::I16(v) => {
+            let lut: Vec<u16> = (i16::MIN..=i16::MAX).map(|x| quant(x as f64)).collect();
+            v.par_iter()
+                .map(|&x| lut[(x as i32 - i16::MIN as i32) as usize])
+                .collect()
+        }
         Samples::F32(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
     };
     Ok((scalar, values, lo, hi))
+}
+
+/// The gradient at interior voxel `i` of integer samples: what [`gradient_at`] computes
+/// there, `(f(i + stride) − f(i − stride)) · 0.5 · scale` per axis.
+#[inline(always)]
+fn central_difference<T: Copy + Into<f32>>(
+    s: &[T],
+    i: usize,
+    stride: [usize; 3],
+    scale: [f32; 3],
+) -> [f32; 3] {
+    let d = |c: usize| (s[i + stride[c]].into() - s[i - stride[c]].into()) * 0.5 * scale[c];
+    [d(0), d(1), d(2)]
 }
 
 /// Side of the blocks whose scalar-class range is summarised (VolPack's min-max octree

@@ -75,6 +75,23 @@ fn output_is_bitwise_identical_for_one_and_two_threads() {
                     ..base.clone()
                 },
             ),
+            (
+                &r2,
+                RenderSettings {
+                    supersample: 2,
+                    slice_samples: 3,
+                    max_opacity: 0.95,
+                    ..Default::default()
+                },
+            ),
+            (
+                &r,
+                RenderSettings {
+                    interp: Interp::Nearest,
+                    slice_samples: 2,
+                    ..base.clone()
+                },
+            ),
         ] {
             let one = in_pool(1, || renderer.render(&view, &settings).unwrap());
             let two = in_pool(2, || renderer.render(&view, &settings).unwrap());

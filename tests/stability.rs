@@ -586,8 +586,11 @@ mod random_scenes {
             shearwarp::Mode::Minip,
             shearwarp::Mode::Average,
         ];
+        // The seed also picks the supersampling within slices and along the ray (1 to 3 each).
         let s = RenderSettings {
             mode: modes[mode],
+            supersample: 1 + seed % 3,
+            slice_samples: 1 + (seed / 3) % 3,
             ..Default::default()
         };
         let img = r.render(&v, &s).unwrap();

@@ -69,6 +69,10 @@ pub struct IntermediateImage {
     pub pixels: Pixels,
     /// `[u_lo, u_hi, v_lo, v_hi]` (half-open): every pixel outside this box is exactly zero.
     pub bounds: [usize; 4],
+    /// `(s, m)`: pixel (X, Y) lies at (X/s − m, Y/s − m) of the factorisation's intermediate
+    /// image; `(1, 0)` for a plain composite. Warp with
+    /// [`Factorization::supersampled_warp`]`(s, m)`.
+    pub sampling: (usize, usize),
 }
 
 /// The intermediate image's pixels: RGBA, or grey and opacity when every colour is grey
@@ -102,6 +106,7 @@ impl IntermediateImage {
             height,
             pixels: Pixels::Rgba(data),
             bounds: [0, width, 0, height],
+            sampling: (1, 0),
         }
     }
 
@@ -182,22 +187,30 @@ pub fn composite(
 /// voxel. Each of the `s²` sub-pixel phases is an ordinary composite (one set of bilinear
 /// weights per slice, run-length encoding and early termination as usual) of a shifted
 /// factorisation ([`Factorization::phase`]); pixel (U, V) of phase (a, b) becomes pixel
-/// (s·U + a, s·V + b). Warp the result with [`Factorization::supersampled_warp`]. `s = 1` is
-/// [`composite`].
+/// (s·U + a, s·V + b). Warp the result with [`Factorization::supersampled_warp`] and the
+/// image's `sampling`. `s = 1` without slice interpolation is [`composite`].
 pub fn composite_supersampled(
     cv: &ClassifiedVolume,
     f: &Factorization,
     p: &CompositeParams,
     s: usize,
 ) -> IntermediateImage {
-    if s <= 1 {
+    let s = s.max(1);
+    // Slice interpolation adds sample planes up to a slice beyond the outer slices, whose
+    // offsets reach a pixel past the plain image's: a margin of two pixels keeps them inside.
+    let margin = if p.mode == Mode::Composite && p.slice_samples > 1 {
+        2
+    } else if s > 1 {
+        1
+    } else {
         return composite(cv, f, p);
-    }
-    let [w, h] = [(f.inter_size[0] + 1) * s, (f.inter_size[1] + 1) * s];
+    };
+    let grow = 2 * margin - 1;
+    let [w, h] = [(f.inter_size[0] + grow) * s, (f.inter_size[1] + grow) * s];
     let mut phases = Vec::with_capacity(s * s);
     for b in 0..s {
         for a in 0..s {
-            phases.push((a, b, composite(cv, &f.phase(s, a, b), p)));
+            phases.push((a, b, composite(cv, &f.phase(s, a, b, margin), p)));
         }
     }
     let mut bounds = [usize::MAX, 0, usize::MAX, 0];
@@ -263,6 +276,7 @@ pub fn composite_supersampled(
         height: h,
         pixels,
         bounds,
+        sampling: (s, margin),
     }
 }
 
@@ -280,6 +294,7 @@ fn rle_dispatch<const EARLY: bool>(
         height: h,
         pixels: Pixels::Grey(d),
         bounds: [0, w, 0, h],
+        sampling: (1, 0),
     };
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
     let mut img = match (shaded, near, grey) {
@@ -300,14 +315,15 @@ fn rle_dispatch<const EARLY: bool>(
         }
         (true, true, true) => grey_px(w, h, run_rle::<true, true, Grey, EARLY>(tb, f, dc)),
     };
-    img.bounds = content_bounds(tb.rle, f);
+    img.bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
     img
 }
 
 /// The box of intermediate pixels any non-transparent voxel can reach: each slice's box of
 /// non-transparent voxels, shifted by the slice's offset and widened by the one pixel a voxel
 /// reaches to its right and below.
-fn content_bounds(rle: &RleVolume, f: &Factorization) -> [usize; 4] {
+/// With slice interpolation (`beyond`), planes beyond the outer slices reach one pixel further.
+fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4] {
     let [w, h] = f.inter_size;
     let mut b = [usize::MAX, 0, usize::MAX, 0];
     for k in f.slice_order() {
@@ -327,7 +343,13 @@ fn content_bounds(rle: &RleVolume, f: &Factorization) -> [usize; 4] {
     if b[0] >= b[1] {
         return [0, 0, 0, 0];
     }
-    [b[0], b[1].min(w), b[2], b[3].min(h)]
+    let e = usize::from(beyond);
+    [
+        b[0].saturating_sub(e),
+        (b[1] + e).min(w),
+        b[2].saturating_sub(e),
+        (b[3] + e).min(h),
+    ]
 }
 
 /// The intensity modes' accumulators over the dense slices, one monomorphised loop per mode
@@ -744,26 +766,49 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
     let [_, nj, _] = rle.n;
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
-    // Sample planes front to back: every slice, and with slice interpolation `zs − 1` planes
-    // between each slice and the next one along the ray.
+    // Sample planes front to back, as (slice k, second slice, weight t of the second, position
+    // along k): every slice; with slice interpolation `zs − 1` planes between each slice and
+    // the next one along the ray, and as many beyond the outer slices, blended with the empty
+    // space outside (as a trilinear sample there is), so that the outer slices weigh as much
+    // as the others.
     let order: Vec<usize> = f.slice_order().collect();
-    let mut planes: Vec<(usize, Option<usize>, f64)> = Vec::new();
+    let dir = if f.k_increases { 1.0 } else { -1.0 };
+    let mut planes: Vec<(usize, Option<usize>, f64, f64)> = Vec::new();
+    if let (Some(&first), true) = (order.first(), zs > 1) {
+        for m in (1..zs).rev() {
+            let t = m as f64 / zs as f64;
+            planes.push((first, None, t, first as f64 - dir * t));
+        }
+    }
     for (q, &k) in order.iter().enumerate() {
-        planes.push((k, None, 0.0));
+        planes.push((k, None, 0.0, k as f64));
         if let Some(&k2) = order.get(q + 1) {
             for m in 1..zs {
-                planes.push((k, Some(k2), m as f64 / zs as f64));
+                let t = m as f64 / zs as f64;
+                planes.push((k, Some(k2), t, k as f64 + (k2 as f64 - k as f64) * t));
             }
         }
     }
+    if let (Some(&last), true) = (order.last(), zs > 1) {
+        for m in 1..zs {
+            let t = m as f64 / zs as f64;
+            planes.push((last, None, t, last as f64 + dir * t));
+        }
+    }
+    // Planes outside the slices need the margin `composite_supersampled` leaves; without it
+    // (a plain intermediate image) they are left out.
+    let fits = |pos: f64| {
+        let o = f.shear_point(0.0, 0.0, pos);
+        o[0] >= 0.0
+            && o[1] >= 0.0
+            && o[0] + (rle.n[0] + 1) as f64 <= w as f64
+            && o[1] + (rle.n[1] + 1) as f64 <= h as f64
+    };
+    planes.retain(|&(_, _, _, pos)| fits(pos));
     let params: Vec<SliceParams> = planes
         .into_iter()
-        .map(|(k, k2, t)| {
-            // The plane's position along k, and its offset in the intermediate image.
-            let pos = match k2 {
-                Some(k2) => k as f64 + (k2 as f64 - k as f64) * t,
-                None => k as f64,
-            };
+        .map(|(k, k2, t, pos)| {
+            // The plane's offset in the intermediate image.
             let o = f.shear_point(0.0, 0.0, pos);
             let (fi0, fj0) = (o[0].floor(), o[1].floor());
             let (fi, fj) = ((o[0] - fi0) as f32, (o[1] - fj0) as f32);
@@ -781,7 +826,10 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                 let b = rle.slice_box[k];
                 (b[0] < b[1]).then_some((b[2] as usize, b[3] as usize))
             };
-            let rows = match (jb(k), k2.and_then(jb)) {
+            // Nearest: a plane beyond the outer slice nearer the empty side than the slice is
+            // empty.
+            let outside = NEAREST && k2.is_none() && t > 0.5;
+            let rows = match (jb(k).filter(|_| !outside), k2.and_then(jb)) {
                 (Some(a), Some(b)) => (a.0.min(b.0), a.1.max(b.1)),
                 (Some(a), None) | (None, Some(a)) => a,
                 // vlo > vhi below: no scanline.

@@ -328,34 +328,36 @@ impl Factorization {
     }
 
     /// The factorisation of sub-pixel phase `(a, b)` of an `s`-times supersampled intermediate
-    /// image: the same view with the intermediate image shifted so that its pixel (U, V) lies
-    /// at (U − 1 + a/s, V − 1 + b/s) of this one. Its slices keep one set of bilinear weights
-    /// each; the `s²` phases interleave into the supersampled image (see
-    /// [`Factorization::supersampled_warp`]).
-    pub fn phase(&self, s: usize, a: usize, b: usize) -> Factorization {
-        let (da, db) = (1.0 - a as f64 / s as f64, 1.0 - b as f64 / s as f64);
+    /// image with a margin of `m` pixels: the same view with the intermediate image shifted so
+    /// that its pixel (U, V) lies at (U − m + a/s, V − m + b/s) of this one, and `2m − 1`
+    /// pixels wider and taller. Its slices keep one set of bilinear weights each; the `s²`
+    /// phases interleave into the supersampled image (see
+    /// [`Factorization::supersampled_warp`]). A margin of 2 leaves room for sample planes up
+    /// to one slice beyond the volume's outer slices.
+    pub fn phase(&self, s: usize, a: usize, b: usize, m: usize) -> Factorization {
+        let m = m as f64;
+        let (da, db) = (m - a as f64 / s as f64, m - b as f64 / s as f64);
+        let grow = 2 * m as usize - 1;
         let mut f = self.clone();
         f.translation = [self.translation[0] + da, self.translation[1] + db];
-        f.inter_size = [self.inter_size[0] + 1, self.inter_size[1] + 1];
+        f.inter_size = [self.inter_size[0] + grow, self.inter_size[1] + grow];
         // depth(u, v) with u = U − da, v = V − db.
         f.depth[3] = self.depth[3] - self.depth[0] * da - self.depth[1] * db;
         f.warp = self.warp * DMat3::from_cols(DVec3::X, DVec3::Y, DVec3::new(-da, -db, 1.0));
         f
     }
 
-    /// The warp of the `s`-times supersampled intermediate image, whose pixel (X, Y) lies at
-    /// (X/s − 1, Y/s − 1) of this factorisation's intermediate image.
-    /// For `s = 1` it is the warp itself.
-    pub fn supersampled_warp(&self, s: usize) -> DMat3 {
-        if s <= 1 {
-            return self.warp;
-        }
-        let r = 1.0 / s as f64;
+    /// The warp of an `s`-times supersampled intermediate image with a margin of `m` pixels,
+    /// whose pixel (X, Y) lies at (X/s − m, Y/s − m) of this factorisation's intermediate
+    /// image. For `s = 1, m = 0` it is the warp itself.
+    pub fn supersampled_warp(&self, s: usize, m: usize) -> DMat3 {
+        let r = 1.0 / s.max(1) as f64;
+        let m = m as f64;
         self.warp
             * DMat3::from_cols(
                 DVec3::new(r, 0.0, 0.0),
                 DVec3::new(0.0, r, 0.0),
-                DVec3::new(-1.0, -1.0, 1.0),
+                DVec3::new(-m, -m, 1.0),
             )
     }
 

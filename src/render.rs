@@ -186,8 +186,8 @@ impl Renderer {
     ) -> Result<IntermediateImage> {
         settings.validate()?;
         let ss = settings.supersample as u64;
-        let need = (f.inter_size[0] as u64 + 1)
-            .saturating_mul(f.inter_size[1] as u64 + 1)
+        let need = (f.inter_size[0] as u64 + 3)
+            .saturating_mul(f.inter_size[1] as u64 + 3)
             .saturating_mul(16)
             .saturating_mul(ss * ss);
         if need > settings.max_memory {
@@ -263,7 +263,7 @@ impl Renderer {
         let inter = self.intermediate(&f, settings)?;
         Ok(warp_with(
             &inter,
-            &f.supersampled_warp(settings.supersample),
+            &f.supersampled_warp(inter.sampling.0, inter.sampling.1),
             view.width(),
             view.height(),
             settings.background,

@@ -496,10 +496,17 @@ fn supersampling_a_magnified_view_moves_shear_warp_toward_the_reference() {
 fn supersampled_shear_warp_at_an_axis_view_samples_where_the_ray_caster_does() {
     // Axis-aligned, 4 pixels per voxel: supersampled 4× within slices, every final pixel has
     // its own intermediate sample; with m samples per slice spacing the planes fall where the
-    // ray caster's samples at step 1/m do. The two then composite the same trilinear samples.
-    let (r, s) = supersample_scene();
+    // ray caster's samples at step 1/m do, including those beyond the outer slices. The two
+    // then composite the same trilinear samples. The volume is translucent and dense up to
+    // its faces, so that the planes beyond the outer slices count.
+    let vol = Phantom::MarschnerLobb
+        .volume(24, shearwarp::SampleType::U8)
+        .unwrap();
+    let tf = TransferFunction::new(vec![(0.0, 0.0), (255.0, 0.3)], vec![(0.0, [1.0; 3])]).unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let s = RenderSettings::default();
     let view = View::builder().size(96, 96).build().unwrap();
-    for m in [1, 2] {
+    for m in [1, 2, 3] {
         let sw = r
             .render(
                 &view,

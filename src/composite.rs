@@ -228,15 +228,17 @@ pub fn composite_supersampled(
     if bounds[0] >= bounds[1] {
         bounds = [0, 0, 0, 0];
     }
+    /// Pixel (U, V) of phase (a, b) to pixel (s·U + a, s·V + b); `pick` gets a phase's pixels
+    /// of type T (every phase has the pixel type of the first).
     fn interleave<T: Copy + Default>(
-        w: usize,
-        h: usize,
-        s: usize,
-        parts: Vec<(usize, usize, usize, &[T])>,
+        (w, h, s): (usize, usize, usize),
+        phases: &[(usize, usize, IntermediateImage)],
+        pick: impl Fn(&Pixels) -> Option<&[T]>,
     ) -> Vec<T> {
         let mut out = vec![T::default(); w * h];
-        for (a, b, pw, d) in parts {
-            for (v, row) in d.chunks(pw).enumerate() {
+        for (a, b, img) in phases {
+            let d = pick(&img.pixels).expect("every phase has the same pixel type");
+            for (v, row) in d.chunks(img.width).enumerate() {
                 let y = v * s + b;
                 for (u, px) in row.iter().enumerate() {
                     out[y * w + u * s + a] = *px;
@@ -245,31 +247,16 @@ pub fn composite_supersampled(
         }
         out
     }
+    let size = (w, h, s);
     let pixels = match &phases[0].2.pixels {
-        Pixels::Grey(_) => Pixels::Grey(interleave(
-            w,
-            h,
-            s,
-            phases
-                .iter()
-                .map(|(a, b, img)| match &img.pixels {
-                    Pixels::Grey(d) => (*a, *b, img.width, &d[..]),
-                    Pixels::Rgba(_) => unreachable!("every phase has the same pixel type"),
-                })
-                .collect(),
-        )),
-        Pixels::Rgba(_) => Pixels::Rgba(interleave(
-            w,
-            h,
-            s,
-            phases
-                .iter()
-                .map(|(a, b, img)| match &img.pixels {
-                    Pixels::Rgba(d) => (*a, *b, img.width, &d[..]),
-                    Pixels::Grey(_) => unreachable!("every phase has the same pixel type"),
-                })
-                .collect(),
-        )),
+        Pixels::Grey(_) => Pixels::Grey(interleave(size, &phases, |p| match p {
+            Pixels::Grey(d) => Some(&d[..]),
+            Pixels::Rgba(_) => None,
+        })),
+        Pixels::Rgba(_) => Pixels::Rgba(interleave(size, &phases, |p| match p {
+            Pixels::Rgba(d) => Some(&d[..]),
+            Pixels::Grey(_) => None,
+        })),
     };
     IntermediateImage {
         width: w,
@@ -289,34 +276,36 @@ fn rle_dispatch<const EARLY: bool>(
     near: bool,
     grey: bool,
 ) -> IntermediateImage {
-    let grey_px = |w, h, d| IntermediateImage {
-        width: w,
-        height: h,
-        pixels: Pixels::Grey(d),
-        bounds: [0, w, 0, h],
-        sampling: (1, 0),
-    };
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
-    let mut img = match (shaded, near, grey) {
-        (false, false, false) => {
-            IntermediateImage::rgba(w, h, run_rle::<false, false, Rgba, EARLY>(tb, f, dc))
+    let mut img = if grey {
+        IntermediateImage {
+            width: w,
+            height: h,
+            pixels: Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near)),
+            bounds: [0, w, 0, h],
+            sampling: (1, 0),
         }
-        (false, false, true) => grey_px(w, h, run_rle::<false, false, Grey, EARLY>(tb, f, dc)),
-        (false, true, false) => {
-            IntermediateImage::rgba(w, h, run_rle::<false, true, Rgba, EARLY>(tb, f, dc))
-        }
-        (false, true, true) => grey_px(w, h, run_rle::<false, true, Grey, EARLY>(tb, f, dc)),
-        (true, false, false) => {
-            IntermediateImage::rgba(w, h, run_rle::<true, false, Rgba, EARLY>(tb, f, dc))
-        }
-        (true, false, true) => grey_px(w, h, run_rle::<true, false, Grey, EARLY>(tb, f, dc)),
-        (true, true, false) => {
-            IntermediateImage::rgba(w, h, run_rle::<true, true, Rgba, EARLY>(tb, f, dc))
-        }
-        (true, true, true) => grey_px(w, h, run_rle::<true, true, Grey, EARLY>(tb, f, dc)),
+    } else {
+        IntermediateImage::rgba(w, h, rle_pixels::<Rgba, EARLY>(tb, f, dc, shaded, near))
     };
     img.bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
     img
+}
+
+/// The shading × interpolation part of the dispatch, for one pixel type.
+fn rle_pixels<P: Px, const EARLY: bool>(
+    tb: &Tables,
+    f: &Factorization,
+    dc: Option<DepthCue>,
+    shaded: bool,
+    near: bool,
+) -> Vec<P> {
+    match (shaded, near) {
+        (false, false) => run_rle::<false, false, P, EARLY>(tb, f, dc),
+        (false, true) => run_rle::<false, true, P, EARLY>(tb, f, dc),
+        (true, false) => run_rle::<true, false, P, EARLY>(tb, f, dc),
+        (true, true) => run_rle::<true, true, P, EARLY>(tb, f, dc),
+    }
 }
 
 /// The box of intermediate pixels any non-transparent voxel can reach: each slice's box of

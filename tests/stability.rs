@@ -607,8 +607,9 @@ mod random_scenes {
         }
     }
 
-    /// The stated bound: shear-warp within RMSE 0.25 of the reference on any scene (measured
-    /// worst over these cases: about 0.07).
+    /// The stated bound: shear-warp within RMSE 0.25 of the reference on any scene (the worst
+    /// seen in 2000-case runs: about 0.21, for MIP and MinIP of volumes one to four voxels
+    /// thick, magnified, with or without supersampling).
     const BOUND: f64 = 0.25;
 
     /// Random scenes: volume size below `dim`, spacing in `sp`, any view, image side below

@@ -432,16 +432,16 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
             Some(st) => format!("{} {} step {}", r.method, r.interp, st),
             None => format!("{} {}", r.method, r.interp),
         };
-        let shape = if r.early.is_some() { "2" } else { "0" };
+        let shape = if r.early.is_some() { "2" } else { "0.5" };
         let _ = writeln!(
             s,
-            r#"<circle cx="{:.1}" cy="{:.1}" r="5" fill="{}" stroke="black" stroke-width="{shape}"><title>{label}, early {}</title></circle>"#,
-            px(r.ms),
-            py(r.err.rmse),
-            colour(r),
+            r#"<g><title>{label}, early {}</title><circle cx="{:.1}" cy="{:.1}" r="5" fill="{}" stroke="black" stroke-width="{shape}"/></g>"#,
             r.early
                 .map(|x| x.to_string())
-                .unwrap_or_else(|| "off".into())
+                .unwrap_or_else(|| "off".into()),
+            px(r.ms),
+            py(r.err.rmse),
+            colour(r)
         );
     }
     let legend = [
@@ -463,9 +463,8 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
     }
     let _ = writeln!(
         s,
-        r#"<text x="{}" y="{}">thick outline: early termination; dashed: Pareto front</text></svg>"#,
-        w - m - 330.0,
-        m + 88.0
+        r#"<text x="{}" y="40" text-anchor="middle">thick outline: early termination; dashed: Pareto front</text></svg>"#,
+        w / 2.0
     );
     s
 }

@@ -656,6 +656,8 @@ fn render(a: RenderArgs) -> Result<()> {
             frames,
             load_ms
         );
+    } else if a.no_write {
+        eprintln!("rendered {frames} frame(s), wrote nothing (--no-write)");
     } else if frames > 1 {
         eprintln!(
             "wrote {} frames, {} .. {}",

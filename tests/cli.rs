@@ -336,3 +336,13 @@ fn a_closed_stdout_stops_the_program_quietly_without_a_panic() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(o.status.success(), "{err}");
 }
+
+#[test]
+fn no_write_renders_writes_nothing_and_says_so() {
+    let d = tmpdir("nowrite");
+    let o = run(&d, &["render", "--frames", "2", "--no-write"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(files(&d).is_empty(), "left behind: {:?}", files(&d));
+    assert!(stderr(&o).contains("wrote nothing"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("wrote render"), "{}", stderr(&o));
+}

@@ -1,0 +1,82 @@
+//! Repeats one stage of a frame of the built-in demo (VolPack's example scene on brainsmall),
+//! for profiling a stage by itself:
+//!
+//! ```sh
+//! cargo build --release --example stages
+//! RAYON_NUM_THREADS=1 valgrind --tool=callgrind --callgrind-out-file=/dev/null \
+//!     target/release/examples/stages composite 11    # and again with 1: the difference / 10
+//! target/release/examples/stages render 500          # wall-clock median and minimum
+//! ```
+//!
+//! Stages: `shade` (the per-view shading table), `composite`, `warp`, `render` (all of a frame).
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use shearwarp::composite::{composite, CompositeParams};
+use shearwarp::{Renderer, Scene};
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    let (Some(stage), Some(Ok(n))) = (args.get(1), args.get(2).map(|n| n.parse::<usize>())) else {
+        eprintln!("usage: stages shade|composite|warp|render N");
+        return ExitCode::from(2);
+    };
+    if !["shade", "composite", "warp", "render"].contains(&stage.as_str()) {
+        eprintln!("unknown stage '{stage}' (shade, composite, warp, render)");
+        return ExitCode::from(2);
+    }
+    let run = || -> shearwarp::Result<Vec<f64>> {
+        let sc = Scene::demo();
+        let vol = sc.load_volume()?;
+        let tf = sc.transfer_function(vol.sample_type(), 0.0, 255.0)?;
+        let r = Renderer::new(&vol, &tf, sc.classify_options()?)?;
+        let s = sc.settings()?;
+        let v = sc.view()?;
+        let f = r.factorize(&v)?;
+        r.prepare(std::slice::from_ref(&v))?;
+        let table = r.classified().view_table(s.mode, f.sample_ratio);
+        let shade = r.shade_table(&f, &s)?;
+        let p = CompositeParams {
+            mode: s.mode,
+            interp: s.interp,
+            table: &table,
+            shade: shade.as_ref(),
+            depth_cue: s.depth_cue,
+            max_opacity: s.max_opacity,
+            slice_samples: 1,
+        };
+        let inter = composite(r.classified(), &f, &p);
+        let mut times = Vec::with_capacity(n);
+        for _ in 0..n {
+            let t = Instant::now();
+            match stage.as_str() {
+                "shade" => drop(std::hint::black_box(r.shade_table(&f, &s)?)),
+                "composite" => drop(std::hint::black_box(composite(r.classified(), &f, &p))),
+                "warp" => drop(std::hint::black_box(shearwarp::warp::warp(
+                    &inter,
+                    &f,
+                    v.width(),
+                    v.height(),
+                    s.background,
+                ))),
+                _ => drop(std::hint::black_box(r.render(&v, &s)?)),
+            }
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        Ok(times)
+    };
+    match run() {
+        Ok(mut times) => {
+            times.sort_by(f64::total_cmp);
+            if let (Some(min), Some(med)) = (times.first(), times.get(times.len() / 2)) {
+                println!("{stage}: {n} runs, median {med:.3} ms, min {min:.3} ms");
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("stages: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -134,8 +134,10 @@ pub struct CompositeParams<'a> {
     pub max_opacity: f32,
     /// Composite mode: sample planes per slice spacing along the ray; values above 1 add
     /// planes between neighbouring slices, each blended from both with one set of eight
-    /// trilinear weights. The view table's opacity must be corrected for the shorter
-    /// spacing (`sample_ratio / slice_samples`).
+    /// trilinear weights, and beyond the outer slices. The view table's opacity must be
+    /// corrected for the shorter spacing (`sample_ratio / slice_samples`). The planes beyond
+    /// the outer slices need the margin [`composite_supersampled`] gives the image;
+    /// [`composite`] alone leaves out those that do not fit.
     pub slice_samples: usize,
 }
 

@@ -309,3 +309,56 @@ fn reclassifying_for_a_new_transfer_function_equals_classifying_from_scratch() {
     let other = Phantom::Sphere.volume(16, SampleType::U8).unwrap();
     assert!(r.set_transfer_function(&other, &first).is_err());
 }
+
+#[test]
+fn every_intermediate_pixel_outside_the_content_box_is_zero() {
+    // The warp skips what lies outside `bounds`; nothing may be there.
+    let sc = Scene::demo();
+    let vol = sc.load_volume().unwrap();
+    let st = vol.stats(1);
+    let tf = sc
+        .transfer_function(vol.sample_type(), st.min, st.max)
+        .unwrap();
+    let r = Renderer::new(&vol, &tf, sc.classify_options().unwrap()).unwrap();
+    let base = sc.settings().unwrap();
+    for (rot, ss, zs) in [
+        (0.0, 1, 1),
+        (37.0, 1, 1),
+        (130.0, 2, 1),
+        (200.0, 1, 2),
+        (290.0, 3, 3),
+    ] {
+        let view = View::builder()
+            .rotate(Axis::Y, rot)
+            .rotate(Axis::X, -15.0)
+            .size(128, 128)
+            .build()
+            .unwrap();
+        let f = r.factorize(&view).unwrap();
+        let s = RenderSettings {
+            supersample: ss,
+            slice_samples: zs,
+            max_opacity: 1.0,
+            ..base.clone()
+        };
+        let img = r.intermediate(&f, &s).unwrap();
+        let [u0, u1, v0, v1] = img.bounds;
+        assert!(u0 < u1 && v0 < v1 && u1 <= img.width && v1 <= img.height);
+        let mut inside = 0;
+        for v in 0..img.height {
+            for u in 0..img.width {
+                let p = img.get(u, v);
+                if (u0..u1).contains(&u) && (v0..v1).contains(&v) {
+                    inside += (p[3] > 0.0) as usize;
+                } else {
+                    assert_eq!(
+                        p, [0.0; 4],
+                        "y:{rot} s {ss} m {zs}: pixel ({u}, {v}) outside {:?}",
+                        img.bounds
+                    );
+                }
+            }
+        }
+        assert!(inside > 1000, "y:{rot}: {inside} non-empty pixels");
+    }
+}

@@ -363,9 +363,14 @@ impl Factorization {
 
     /// True when the warp is the identity (to 1e-12): the intermediate image is the final one.
     pub fn warp_is_identity(&self) -> bool {
-        let a = (self.warp - DMat3::IDENTITY).to_cols_array();
-        a.iter().all(|x| x.abs() < 1e-12)
+        is_identity(&self.warp)
     }
+}
+
+/// True when the 2D affine map `m` is the identity to 1e-12 in every entry.
+pub fn is_identity(m: &DMat3) -> bool {
+    let a = (*m - DMat3::IDENTITY).to_cols_array();
+    a.iter().all(|x| x.abs() < 1e-12)
 }
 
 /// The view matrix: voxel space (x, y, z) to image space (pixel x, pixel y, view z in object

@@ -184,11 +184,7 @@ pub fn warp_with(
     // (zeroing a 1024² RGBA image costs a sixth of the warp).
     let mut data: Vec<[f32; 4]> = Vec::with_capacity(n);
     let out = &mut data.spare_capacity_mut()[..n];
-    let identity = (*m - DMat3::IDENTITY)
-        .to_cols_array()
-        .iter()
-        .all(|x| x.abs() < 1e-12);
-    if identity {
+    if crate::factor::is_identity(m) {
         // Intermediate pixel (x, y) is final pixel (x, y): copy the overlap, background
         // elsewhere.
         out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {

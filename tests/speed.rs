@@ -17,8 +17,8 @@ fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
         .install(f)
 }
 
-#[test]
-fn output_is_bitwise_identical_for_one_and_two_threads() {
+/// The built-in demo (VolPack's scene on brainsmall): its volume, renderer and settings.
+fn demo() -> (shearwarp::Volume, Scene, Renderer, RenderSettings) {
     let sc = Scene::demo();
     let vol = sc.load_volume().unwrap();
     let st = vol.stats(1);
@@ -27,6 +27,12 @@ fn output_is_bitwise_identical_for_one_and_two_threads() {
         .unwrap();
     let r = Renderer::new(&vol, &tf, sc.classify_options().unwrap()).unwrap();
     let base = sc.settings().unwrap();
+    (vol, sc, r, base)
+}
+
+#[test]
+fn output_is_bitwise_identical_for_one_and_two_threads() {
+    let (vol, sc, r, base) = demo();
     let rgb = TransferFunction::new(
         vec![(0.0, 0.0), (40.0, 0.0), (120.0, 0.5)],
         vec![(0.0, [1.0, 0.2, 0.1]), (200.0, [0.1, 0.5, 1.0])],
@@ -313,14 +319,7 @@ fn reclassifying_for_a_new_transfer_function_equals_classifying_from_scratch() {
 #[test]
 fn every_intermediate_pixel_outside_the_content_box_is_zero() {
     // The warp skips what lies outside `bounds`; nothing may be there.
-    let sc = Scene::demo();
-    let vol = sc.load_volume().unwrap();
-    let st = vol.stats(1);
-    let tf = sc
-        .transfer_function(vol.sample_type(), st.min, st.max)
-        .unwrap();
-    let r = Renderer::new(&vol, &tf, sc.classify_options().unwrap()).unwrap();
-    let base = sc.settings().unwrap();
+    let (_, _, r, base) = demo();
     for (rot, ss, zs) in [
         (0.0, 1, 1),
         (37.0, 1, 1),

@@ -21,7 +21,7 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::rle::RleVolume;
+use crate::rle::{RleVolume, OCCUPANCY_BLOCK};
 use crate::shading::{gradient_at, gradient_scale, normal_index};
 use crate::transfer::{correct_opacity, TransferFunction};
 use crate::volume::{Samples, Volume};
@@ -127,6 +127,8 @@ pub struct ClassifiedVolume {
     rle: [OnceLock<RleVolume>; 3],
     opts: ClassifyOptions,
     blocks: Blocks,
+    /// Per block of `blocks`, false when every voxel is transparent (for the RLE).
+    occupied: Vec<bool>,
 }
 
 /// Scalar class indices permuted so that axis `k` is the slice axis, with a one-voxel empty
@@ -170,7 +172,7 @@ impl ClassifiedVolume {
         opts: ClassifyOptions,
         progress: &(dyn Fn(f64) + Sync),
     ) -> Result<Self> {
-        Self::build(vol, tf, opts, progress, None)
+        Self::build(vol, tf, opts, progress, None, true)
     }
 
     /// Classifies the same volume again for a new transfer function, reusing what does not
@@ -190,7 +192,7 @@ impl ClassifiedVolume {
             hi: self.hi,
             blocks: std::mem::take(&mut self.blocks),
         };
-        *self = Self::build(vol, tf, self.opts, &|_| {}, Some(reuse))?;
+        *self = Self::build(vol, tf, self.opts, &|_| {}, Some(reuse), true)?;
         Ok(())
     }
 
@@ -200,6 +202,7 @@ impl ClassifiedVolume {
         opts: ClassifyOptions,
         progress: &(dyn Fn(f64) + Sync),
         reuse: Option<Reuse>,
+        skip_blocks: bool,
     ) -> Result<Self> {
         let nan = opts.nan;
         let samples = vol.samples();
@@ -244,7 +247,6 @@ impl ClassifiedVolume {
         };
         let gscale = gradient_scale(vol.spacing());
         let two_d = tf.gradient_points().is_some();
-        let need_grad = two_d || opts.shading;
         let min = tf.min_opacity();
         // Per voxel: (composite class if 2D, normal index if shading).
         let mut composite = if two_d { vec![0u16; n] } else { Vec::new() };
@@ -299,95 +301,150 @@ impl ClassifiedVolume {
             }
             _ => ((f64::NAN, 1.0), (f64::NAN, 1.0)),
         };
-        if need_grad {
-            // Only blocks whose value range can be visible need gradients.
-            let active = blocks.active(&alpha_lut, min);
-            let done = std::sync::atomic::AtomicUsize::new(0);
-            let work = |z: usize, comp: &mut [u16], norm: &mut [u16]| {
-                for y in 0..dims[1] {
-                    for x in 0..dims[0] {
-                        if !active[blocks.index(x, y, z)] {
-                            continue;
-                        }
-                        let i = x + dims[0] * y;
-                        let idx = z * slice + i;
-                        let sc = scalar[idx];
-                        let base = alpha_lut[sc as usize];
-                        // The gradient factor is at most 1, so a voxel whose value alone is
-                        // at or under the minimum opacity stays empty in 2D as well.
-                        if base <= min || sc == 0 {
-                            continue; // empty: no normal needed
-                        }
-                        let interior = x > 0
-                            && y > 0
-                            && z > 0
-                            && x + 1 < dims[0]
-                            && y + 1 < dims[1]
-                            && z + 1 < dims[2];
-                        // Integer samples inside the volume: central differences read
-                        // straight from the samples (the common case, without the
-                        // per-sample type dispatch).
-                        let g = match samples {
-                            Samples::U8(s) if interior => {
-                                central_difference(s, idx, [1, dims[0], slice], gscale)
+        // Blocks that can hold a visible voxel: the largest opacity their classes reach times,
+        // in 2D, the largest gradient factor their values allow. Every voxel a block's central
+        // differences read lies in the block grown by one voxel, whose value range R bounds
+        // |∇f| by R·|scale|/2 (voxels on the volume's faces get a zero gradient).
+        let gnorm = gscale
+            .iter()
+            .map(|&s| s as f64 * s as f64)
+            .sum::<f64>()
+            .sqrt();
+        // Quantised float classes stand for values within half a step of their own.
+        let slack = if matches!(samples, Samples::F32(_)) && k > 1 {
+            values[2] - values[1]
+        } else {
+            0.0
+        };
+        let mut active = blocks.active(&alpha_lut, min, |a, b| {
+            if !two_d {
+                return 1.0;
+            }
+            let r = values[b as usize] - values[a as usize] + slack;
+            let g = 0.5 * r * gnorm;
+            // Allowing for the f32 arithmetic of the gradients (values and their differences
+            // rounded to f32).
+            let tol = 1e-6 * g + 2.5e-7 * lo.abs().max(hi.abs()) * gnorm + 1e-9;
+            tf.max_gradient_factor(g + tol)
+        });
+        if !skip_blocks {
+            active.fill(true); // (tests: the same classes without the block bounds)
+        }
+        let nb = blocks.nb;
+        let plane = nb[0] * nb[1];
+        // Composite classes: colour levels × opacity levels, and the empty class.
+        let classes_2d = 1 + level_colors.len() * ALPHA_LEVELS;
+        // Per slab of BLOCK slices: which of its blocks hold a non-transparent voxel, and
+        // (2D) which classes occur.
+        type SlabOut = (Vec<bool>, Vec<bool>);
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let work = |bz: usize, comp: &mut [u16], norm: &mut [u16]| -> SlabOut {
+            let mut occupied = vec![false; plane];
+            let mut present = vec![false; if two_d { classes_2d } else { 0 }];
+            let (z0, z1) = (bz * BLOCK, ((bz + 1) * BLOCK).min(dims[2]));
+            for by in 0..nb[1] {
+                for bx in 0..nb[0] {
+                    let b = bx + nb[0] * by;
+                    if !active[bz * plane + b] {
+                        continue;
+                    }
+                    let (x0, x1) = (bx * BLOCK, ((bx + 1) * BLOCK).min(dims[0]));
+                    let (y0, y1) = (by * BLOCK, ((by + 1) * BLOCK).min(dims[1]));
+                    // Central differences of the block read only voxels inside the volume.
+                    let interior =
+                        x0 > 0 && y0 > 0 && z0 > 0 && x1 < dims[0] && y1 < dims[1] && z1 < dims[2];
+                    let mut any = false;
+                    for z in z0..z1 {
+                        for y in y0..y1 {
+                            for x in x0..x1 {
+                                let idx = z * slice + y * dims[0] + x;
+                                let i = idx - z0 * slice;
+                                let sc = scalar[idx];
+                                let base = alpha_lut[sc as usize];
+                                // The gradient factor is at most 1, so a voxel whose value
+                                // alone is at or under the minimum opacity stays empty in 2D.
+                                if base <= min || sc == 0 {
+                                    continue; // empty: no normal needed
+                                }
+                                // Integer samples in an interior block: central differences
+                                // read straight from the samples (the common case, without
+                                // the per-sample type dispatch).
+                                let st = [1, dims[0], slice];
+                                let g = match samples {
+                                    Samples::U8(s) if interior => {
+                                        central_difference(s, idx, st, gscale)
+                                    }
+                                    Samples::U16(s) if interior => {
+                                        central_difference(s, idx, st, gscale)
+                                    }
+                                    Samples::I16(s) if interior => {
+                                        central_difference(s, idx, st, gscale)
+                                    }
+                                    _ => gradient_at(dims, gscale, &value, x, y, z),
+                                };
+                                if two_d {
+                                    let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
+                                    // Below the ramp's first point or past its last, the
+                                    // factor is that point's, without the square root and
+                                    // the segment search.
+                                    let factor = if g2 <= ramp_lo.0 {
+                                        ramp_lo.1
+                                    } else if g2 > ramp_hi.0 {
+                                        ramp_hi.1
+                                    } else {
+                                        tf.gradient_factor(g2.sqrt())
+                                    };
+                                    let a = base * factor;
+                                    if a <= min {
+                                        continue;
+                                    }
+                                    // a ∈ (min, 1]: round half up by truncation.
+                                    let aq = ((a * ALPHA_LEVELS as f64 + 0.5) as i32)
+                                        .clamp(1, ALPHA_LEVELS as i32)
+                                        as usize;
+                                    let c = 1 + color_level(sc) * ALPHA_LEVELS + aq - 1;
+                                    comp[i] = c as u16;
+                                    present[c] = true;
+                                }
+                                any = true;
+                                if !norm.is_empty() {
+                                    norm[i] = normal_index(g);
+                                }
                             }
-                            Samples::U16(s) if interior => {
-                                central_difference(s, idx, [1, dims[0], slice], gscale)
-                            }
-                            Samples::I16(s) if interior => {
-                                central_difference(s, idx, [1, dims[0], slice], gscale)
-                            }
-                            _ => gradient_at(dims, gscale, &value, x, y, z),
-                        };
-                        if two_d {
-                            let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
-                            // Below the ramp's first point or past its last, the factor is
-                            // that point's, without the square root and the segment search.
-                            let factor = if g2 <= ramp_lo.0 {
-                                ramp_lo.1
-                            } else if g2 > ramp_hi.0 {
-                                ramp_hi.1
-                            } else {
-                                tf.gradient_factor(g2.sqrt())
-                            };
-                            let a = base * factor;
-                            comp[i] = if a <= min || sc == 0 {
-                                0
-                            } else {
-                                // a ∈ (min, 1]: round half up by truncation.
-                                let aq = ((a * ALPHA_LEVELS as f64 + 0.5) as i32)
-                                    .clamp(1, ALPHA_LEVELS as i32)
-                                    as usize;
-                                (1 + color_level(sc) * ALPHA_LEVELS + aq - 1) as u16
-                            };
-                            if comp[i] == 0 {
-                                continue;
-                            }
-                        }
-                        if !norm.is_empty() {
-                            norm[i] = normal_index(g);
                         }
                     }
+                    occupied[b] = any;
                 }
-                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                progress(d as f64 / dims[2] as f64);
-            };
-            match (two_d, opts.shading) {
-                (true, true) => composite
-                    .par_chunks_mut(slice)
-                    .zip(normals.par_chunks_mut(slice))
-                    .enumerate()
-                    .for_each(|(z, (c, m))| work(z, c, m)),
-                (true, false) => composite
-                    .par_chunks_mut(slice)
-                    .enumerate()
-                    .for_each(|(z, c)| work(z, c, &mut [])),
-                (false, _) => normals
-                    .par_chunks_mut(slice)
-                    .enumerate()
-                    .for_each(|(z, m)| work(z, &mut [], m)),
             }
-        }
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(d as f64 / nb[2] as f64);
+            (occupied, present)
+        };
+        let slab = slice * BLOCK;
+        let slabs: Vec<SlabOut> = match (two_d, opts.shading) {
+            (true, true) => composite
+                .par_chunks_mut(slab)
+                .zip(normals.par_chunks_mut(slab))
+                .enumerate()
+                .map(|(z, (c, m))| work(z, c, m))
+                .collect(),
+            (true, false) => composite
+                .par_chunks_mut(slab)
+                .enumerate()
+                .map(|(z, c)| work(z, c, &mut []))
+                .collect(),
+            (false, true) => normals
+                .par_chunks_mut(slab)
+                .enumerate()
+                .map(|(z, m)| work(z, &mut [], m))
+                .collect(),
+            // No gradients needed: a block is occupied when its classes can be visible.
+            (false, false) => {
+                progress(1.0);
+                vec![(active.clone(), Vec::new())]
+            }
+        };
+        let occupied: Vec<bool> = slabs.iter().flat_map(|s| s.0.iter().copied()).collect();
         // Per-class opacity and colour of the composite classes.
         let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = if two_d {
             let mut alpha = vec![0.0];
@@ -411,25 +468,33 @@ impl ClassifiedVolume {
                 .collect();
             (alpha, rgb)
         };
-        let classes = if two_d { &composite } else { &scalar };
-        let present = classes
-            .par_chunks(1 << 16)
-            .fold(
-                || vec![false; alpha.len()],
-                |mut seen, chunk| {
-                    for &c in chunk {
-                        seen[c as usize] = true;
-                    }
-                    seen
-                },
-            )
-            .reduce(
-                || vec![false; alpha.len()],
-                |mut a, b| {
-                    a.iter_mut().zip(b).for_each(|(x, y)| *x |= y);
-                    a
-                },
-            );
+        let present = if two_d {
+            debug_assert_eq!(alpha.len(), classes_2d);
+            let mut seen = vec![false; alpha.len()];
+            for (_, p) in &slabs {
+                seen.iter_mut().zip(p).for_each(|(x, y)| *x |= y);
+            }
+            seen
+        } else {
+            scalar
+                .par_chunks(1 << 16)
+                .fold(
+                    || vec![false; alpha.len()],
+                    |mut seen, chunk| {
+                        for &c in chunk {
+                            seen[c as usize] = true;
+                        }
+                        seen
+                    },
+                )
+                .reduce(
+                    || vec![false; alpha.len()],
+                    |mut a, b| {
+                        a.iter_mut().zip(b).for_each(|(x, y)| *x |= y);
+                        a
+                    },
+                )
+        };
         let max_class = (0..alpha.len()).rev().find(|&c| present[c]).unwrap_or(0) as u16;
         let used = (1..alpha.len())
             .filter(|&c| present[c] && alpha[c] > 0.0)
@@ -453,6 +518,7 @@ impl ClassifiedVolume {
             rle: Default::default(),
             opts,
             blocks,
+            occupied,
         })
     }
 
@@ -554,6 +620,7 @@ impl ClassifiedVolume {
                 self.classes(Mode::Composite),
                 self.normals.as_deref(),
                 &opaque,
+                Some(&self.occupied),
             )
         })
     }
@@ -711,11 +778,13 @@ fn central_difference<T: Copy + Into<f32>>(
 
 /// Side of the blocks whose scalar-class range is summarised (VolPack's min-max octree
 /// leaves play this part).
-const BLOCK: usize = 8;
+const BLOCK: usize = OCCUPANCY_BLOCK;
 
-/// Per-block minimum and maximum scalar class. A voxel in a block whose classes all have
-/// opacity at or under the minimum is transparent whatever its gradient (the gradient factor
-/// only lowers opacity), so such blocks need no gradients, normals or 2D classes.
+/// Per-block minimum and maximum scalar class over the block grown by one voxel on every
+/// side (clipped to the volume): the voxels the block's own voxels and their central
+/// differences read. A block whose classes all have opacity at or under the minimum, or
+/// (2D) whose value range cannot reach a gradient the ramp lets through, is transparent, so
+/// it needs no gradients, normals or 2D classes.
 #[derive(Default)]
 struct Blocks {
     nb: [usize; 3],
@@ -726,31 +795,61 @@ struct Blocks {
 impl Blocks {
     fn new(scalar: &[u16], dims: [usize; 3]) -> Blocks {
         let nb = dims.map(|d| d.div_ceil(BLOCK));
-        let ranges: Vec<(u16, u16)> = (0..nb[0] * nb[1] * nb[2])
+        let plane = nb[0] * nb[1];
+        // Block column bx's grown range along x: [bx·B − 1, (bx + 1)·B + 1) clipped.
+        let xr: Vec<(usize, usize)> = (0..nb[0])
+            .map(|bx| {
+                (
+                    (bx * BLOCK).saturating_sub(1),
+                    ((bx + 1) * BLOCK + 1).min(dims[0]),
+                )
+            })
+            .collect();
+        let layers: Vec<(Vec<u16>, Vec<u16>)> = (0..nb[2])
             .into_par_iter()
-            .map(|b| {
-                let (bx, by, bz) = (b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1]));
-                let span = |c: usize, d: usize| c * BLOCK..((c + 1) * BLOCK).min(d);
-                let (mut lo, mut hi) = (u16::MAX, 0u16);
-                for z in span(bz, dims[2]) {
-                    for y in span(by, dims[1]) {
-                        let row = (z * dims[1] + y) * dims[0];
-                        for &c in &scalar[row + bx * BLOCK..row + ((bx + 1) * BLOCK).min(dims[0])] {
-                            lo = lo.min(c);
-                            hi = hi.max(c);
+            .map(|bz| {
+                let (mut lo, mut hi) = (vec![u16::MAX; plane], vec![0u16; plane]);
+                let (mut rlo, mut rhi) = (vec![0u16; nb[0]], vec![0u16; nb[0]]);
+                let z0 = (bz * BLOCK).saturating_sub(1);
+                let z1 = ((bz + 1) * BLOCK + 1).min(dims[2]);
+                for z in z0..z1 {
+                    for y in 0..dims[1] {
+                        let row = &scalar[(z * dims[1] + y) * dims[0]..][..dims[0]];
+                        for (bx, &(a, b)) in xr.iter().enumerate() {
+                            let (l, h) = row[a..b]
+                                .iter()
+                                .fold((u16::MAX, 0u16), |(l, h), &c| (l.min(c), h.max(c)));
+                            rlo[bx] = l;
+                            rhi[bx] = h;
+                        }
+                        // Row y belongs to the grown ranges of blocks (y − B)/B ..= (y + 1)/B.
+                        let by0 = y.saturating_sub(BLOCK).div_ceil(BLOCK);
+                        let by1 = ((y + 1) / BLOCK).min(nb[1] - 1);
+                        for by in by0..=by1 {
+                            let o = by * nb[0];
+                            for bx in 0..nb[0] {
+                                lo[o + bx] = lo[o + bx].min(rlo[bx]);
+                                hi[o + bx] = hi[o + bx].max(rhi[bx]);
+                            }
                         }
                     }
                 }
                 (lo, hi)
             })
             .collect();
-        let (min, max) = ranges.into_iter().unzip();
+        let (mut min, mut max) = (Vec::with_capacity(plane * nb[2]), Vec::new());
+        max.reserve(plane * nb[2]);
+        for (lo, hi) in layers {
+            min.extend(lo);
+            max.extend(hi);
+        }
         Blocks { nb, min, max }
     }
 
-    /// Blocks whose class range reaches an opacity above `min`, by a sparse-table range
-    /// maximum over the class opacities.
-    fn active(&self, alpha: &[f64], min: f64) -> Vec<bool> {
+    /// Blocks that can hold a voxel of opacity above `min`: the largest class opacity over
+    /// the block's class range (a sparse-table range maximum) times `factor(lo, hi)`, a bound
+    /// on the gradient factor over that range, is above `min`.
+    fn active(&self, alpha: &[f64], min: f64, factor: impl Fn(u16, u16) -> f64) -> Vec<bool> {
         let mut table = vec![alpha.to_vec()];
         let mut w = 1;
         while 2 * w <= alpha.len() {
@@ -768,11 +867,17 @@ impl Blocks {
         self.min
             .iter()
             .zip(&self.max)
-            .map(|(&a, &b)| a <= b && range_max(a as usize, b as usize) > min)
+            .map(|(&a, &b)| {
+                if a > b {
+                    return false;
+                }
+                let m = range_max(a as usize, b as usize);
+                m > min && m * factor(a, b) > min
+            })
             .collect()
     }
 
-    #[inline]
+    #[cfg(test)]
     fn index(&self, x: usize, y: usize, z: usize) -> usize {
         x / BLOCK + self.nb[0] * (y / BLOCK + self.nb[1] * (z / BLOCK))
     }
@@ -785,4 +890,117 @@ fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
         (c[2] * a) as f32,
         a as f32,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Classes and normals with and without the block bounds, and how many blocks the
+    /// bounds skip that hold a voxel whose value alone is visible (so that only the gradient
+    /// bound can skip them).
+    fn with_and_without(vol: &Volume, tf: &TransferFunction, nan: NanPolicy) -> usize {
+        let opts = ClassifyOptions { nan, shading: true };
+        let fast = ClassifiedVolume::build(vol, tf, opts, &|_| {}, None, true).unwrap();
+        let slow = ClassifiedVolume::build(vol, tf, opts, &|_| {}, None, false).unwrap();
+        assert!(fast.classes(Mode::Composite) == slow.classes(Mode::Composite));
+        assert!(fast.normals() == slow.normals());
+        assert_eq!(fast.used_classes(), slow.used_classes());
+        assert!(!fast.used_classes().is_empty());
+        // Occupancy: false only where every voxel is transparent; exact in 2D.
+        let d = vol.dims();
+        let c = fast.classes(Mode::Composite);
+        let mut occupied = vec![false; fast.occupied.len()];
+        let mut visible_value = vec![false; fast.occupied.len()];
+        let alpha_lut = |c: u16| {
+            if c == 0 {
+                0.0
+            } else {
+                tf.opacity(fast.values[c as usize])
+            }
+        };
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    let i = x + d[0] * (y + d[1] * z);
+                    let b = fast.blocks.index(x, y, z);
+                    occupied[b] |= c[i] != 0;
+                    visible_value[b] |= alpha_lut(fast.scalar[i]) > tf.min_opacity();
+                }
+            }
+        }
+        assert_eq!(fast.occupied, occupied);
+        let mut skipped = 0;
+        for b in 0..occupied.len() {
+            skipped += (visible_value[b] && !occupied[b]) as usize;
+        }
+        skipped
+    }
+
+    #[test]
+    fn the_block_bounds_skip_only_transparent_blocks() {
+        // Flat plateaus (skipped by the gradient bound) meeting in a step at a block face
+        // (x = 15 | 16: voxel 15's gradient, 7, reads a value outside its own block) and a
+        // noisy band, on an anisotropic grid; the ramp lets gradients above 6 through, and
+        // the bound at the step, 0.5 · 20 · |(0.7, 1, 0.28)| = 12.5, is not twice that.
+        let d = [37, 29, 21];
+        let mut v = Vec::new();
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    let plateau = if x < 16 { 40.0 } else { 60.0 };
+                    let noise = if (8..12).contains(&y) {
+                        ((x * 7 + y * 13 + z * 5) % 11) as f32
+                    } else {
+                        0.0
+                    };
+                    v.push(plateau + noise + (z / 10) as f32 * 3.0);
+                }
+            }
+        }
+        let tf = TransferFunction::new(vec![(0.0, 0.0), (30.0, 1.0)], vec![(0.0, [1.0; 3])])
+            .unwrap()
+            .with_gradient_opacity(vec![(0.0, 0.0), (6.0, 0.0), (6.0, 0.5), (40.0, 1.0)])
+            .unwrap()
+            .with_min_opacity(0.01)
+            .unwrap();
+        let u8s = Volume::new(
+            d,
+            [1.0, 0.7, 2.5],
+            Samples::U8(v.iter().map(|&x| x as u8).collect()),
+        )
+        .unwrap();
+        assert!(with_and_without(&u8s, &tf, NanPolicy::Error) > 0);
+        // Floats (quantised classes) with NaN voxels treated as empty.
+        let mut f = v.clone();
+        f[5 + d[0] * (20 + d[1] * 3)] = f32::NAN;
+        f[30 + d[0] * (2 + d[1] * 17)] = f32::INFINITY;
+        // One huge value: classes 15 apart, so that the bound must allow for quantisation.
+        f[36 + d[0] * (28 + d[1] * 20)] = 1e6;
+        let floats = Volume::new(d, [1.0, 0.7, 2.5], Samples::F32(f)).unwrap();
+        assert!(with_and_without(&floats, &tf, NanPolicy::Transparent) > 0);
+        assert!(with_and_without(&floats, &tf, NanPolicy::Zero) > 0);
+        // A diagonal step 40 -> 60 (the plane x + y + z = 47.5) on an isotropic grid: next to
+        // it |∇f| = 10·√3, exactly the bound from the true range, 20. One huge value makes
+        // classes 16 apart, so that the two sides' classes are one class, 16, apart: without
+        // allowing for quantisation the bound (13.9) would skip voxels the ramp, open above
+        // 16, lets through.
+        let mut f: Vec<f32> = (0..d[0] * d[1] * d[2])
+            .map(|i| {
+                let (x, y, z) = (i % d[0], (i / d[0]) % d[1], i / (d[0] * d[1]));
+                if x + y + z >= 48 {
+                    60.0
+                } else {
+                    40.0
+                }
+            })
+            .collect();
+        f[0] = 40.0 + 16.0 * 65_534.0;
+        let tf = TransferFunction::new(vec![(0.0, 0.0), (30.0, 1.0)], vec![(0.0, [1.0; 3])])
+            .unwrap()
+            .with_gradient_opacity(vec![(0.0, 0.0), (16.0, 0.0), (16.0, 0.5), (40.0, 1.0)])
+            .unwrap();
+        let diagonal = Volume::new(d, [1.0; 3], Samples::F32(f)).unwrap();
+        with_and_without(&diagonal, &tf, NanPolicy::Error);
+    }
 }

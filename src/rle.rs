@@ -16,6 +16,9 @@
 
 use rayon::prelude::*;
 
+/// Side of the blocks of [`RleVolume::build`]'s occupancy flags.
+pub const OCCUPANCY_BLOCK: usize = 8;
+
 /// One run of non-transparent voxels in a scanline.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Span {
@@ -66,103 +69,108 @@ pub struct RleVolume {
     pair_taps: Vec<[u16; 4]>,
 }
 
+/// One slice's encoding while it is built.
+struct Slice {
+    rows: Vec<u32>,
+    spans: Vec<Span>,
+    class: Vec<u16>,
+    normal: Vec<u16>,
+    bbox: [u32; 4],
+}
+
+/// `out` cut into consecutive pieces of the given lengths.
+fn split_lengths<T>(mut out: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
+    let mut pieces = Vec::new();
+    for l in lens {
+        let (a, b) = std::mem::take(&mut out).split_at_mut(l);
+        pieces.push(a);
+        out = b;
+    }
+    pieces
+}
+
+/// The slices' rows, spans, classes and normals joined into one encoding (row starts and
+/// span offsets made global); the voxel arrays are copied in parallel.
+fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) {
+    let mut row_start = Vec::with_capacity(slices.iter().map(|s| s.rows.len()).sum::<usize>() + 1);
+    let mut spans = Vec::with_capacity(slices.iter().map(|s| s.spans.len()).sum());
+    let mut vox0 = 0u32;
+    for s in slices {
+        let span0 = spans.len() as u32;
+        row_start.extend(s.rows.iter().map(|r| r + span0));
+        spans.extend(s.spans.iter().map(|sp| Span {
+            offset: sp.offset + vox0,
+            ..*sp
+        }));
+        vox0 += s.class.len() as u32;
+    }
+    row_start.push(spans.len() as u32);
+    let join = |part: fn(&Slice) -> &[u16]| {
+        let mut out = vec![0u16; slices.iter().map(|s| part(s).len()).sum()];
+        split_lengths(&mut out, slices.iter().map(|s| part(s).len()))
+            .into_par_iter()
+            .zip(slices.par_iter())
+            .for_each(|(dst, s)| dst.copy_from_slice(part(s)));
+        out
+    };
+    (row_start, spans, join(|s| &s.class), join(|s| &s.normal))
+}
+
 impl RleVolume {
     /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z). `dims` are the
     /// volume's (x, y, z) sizes; `classes` and `normals` are x fastest; `opaque[c]` tells
     /// whether class `c` has non-zero opacity (every class index must be in range).
+    /// `occupied`, when given, has one flag per [`OCCUPANCY_BLOCK`]³ block of the volume (x
+    /// fastest, the blocks of the last partial row, column and layer included), false only
+    /// where every voxel of the block is transparent: those blocks are not read.
     pub fn build(
         dims: [usize; 3],
         axis: usize,
         classes: &[u16],
         normals: Option<&[u16]>,
         opaque: &[bool],
+        occupied: Option<&[bool]>,
     ) -> RleVolume {
+        const B: usize = OCCUPANCY_BLOCK;
         let opaque = |c: u16| opaque[c as usize];
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [dims[ci], dims[cj], dims[axis]];
         let stride = [1, dims[0], dims[0] * dims[1]];
         let (si, sj, sk) = (stride[ci], stride[cj], stride[axis]);
-        struct Slice {
-            rows: Vec<u32>,
-            spans: Vec<Span>,
-            class: Vec<u16>,
-            normal: Vec<u16>,
-            bbox: [u32; 4],
+        let nb = dims.map(|d| d.div_ceil(B));
+        if let Some(o) = occupied {
+            assert_eq!(
+                o.len(),
+                nb[0] * nb[1] * nb[2],
+                "one occupancy flag per block"
+            );
         }
-        // Slices are encoded in groups: each group's planes are first copied out of the volume
-        // with the loop order that reads memory contiguously (x fastest), then encoded row by
-        // row. Reading voxel scanlines straight from the volume would stride through memory
-        // for principal axes x and y.
+        let bstride = [1, nb[0], nb[0] * nb[1]];
+        // Slices are encoded in groups of GROUP, row j of each slice of the group in turn:
+        // for principal axes x and y the scanlines stride through memory, and the group's
+        // rows j share their cache lines (32 u16 = 64 bytes along the slice axis).
         const GROUP: usize = 32;
-        let plane = n[0] * n[1];
         let groups: Vec<Vec<Slice>> = (0..n[2].div_ceil(GROUP))
             .into_par_iter()
             .map(|g| {
                 let (k0, k1) = (g * GROUP, ((g + 1) * GROUP).min(n[2]));
-                let m = k1 - k0;
-                // Principal axis z reads scanlines in place (x fastest); the others copy.
-                let copy = axis != 2;
-                let mut pc = vec![0u16; if copy { m * plane } else { 0 }];
-                let mut pn = vec![
-                    0u16;
-                    if copy && normals.is_some() {
-                        m * plane
-                    } else {
-                        0
-                    }
-                ];
-                let mut put = |k: usize, j: usize, i: usize| {
-                    let src = k * sk + j * sj + i * si;
-                    let dst = (k - k0) * plane + j * n[0] + i;
-                    pc[dst] = classes[src];
-                    if let Some(nm) = normals {
-                        pn[dst] = nm[src];
-                    }
-                };
-                match axis {
-                    // k = x: per row j, a block of k0..k1 by all i (a small block of the
-                    // volume, read once into the cache), written row after row.
-                    0 => (0..n[1])
-                        .for_each(|j| (k0..k1).for_each(|k| (0..n[0]).for_each(|i| put(k, j, i)))),
-                    // j = x: innermost j.
-                    1 => (0..n[0])
-                        .for_each(|i| (k0..k1).for_each(|k| (0..n[1]).for_each(|j| put(k, j, i)))),
-                    _ => {}
-                }
-                // Where scanline (j, k0 + q) starts: base + q·sq + j·sr.
-                let (cls, nrm, base, sq, sr): (&[u16], &[u16], usize, usize, usize) = if copy {
-                    (&pc, &pn, 0, plane, n[0])
-                } else {
-                    (classes, normals.unwrap_or(&[]), k0 * sk, sk, sj)
-                };
-                (0..m)
-                    .map(|q| {
-                        let mut s = Slice {
-                            rows: Vec::with_capacity(n[1]),
-                            spans: Vec::new(),
-                            class: Vec::new(),
-                            normal: Vec::new(),
-                            bbox: [u32::MAX, 0, u32::MAX, 0],
-                        };
-                        for j in 0..n[1] {
-                            s.rows.push(s.spans.len() as u32);
-                            let base = base + q * sq + j * sr;
-                            let row = &cls[base..base + n[0]];
-                            let mut i = 0;
-                            while i < n[0] {
-                                if !opaque(row[i]) {
-                                    i += 1;
-                                    continue;
-                                }
-                                let start = i;
-                                while i < n[0] && opaque(row[i]) {
-                                    i += 1;
-                                }
-                                let offset = s.class.len() as u32;
-                                s.class.extend_from_slice(&row[start..i]);
-                                if normals.is_some() {
-                                    s.normal.extend_from_slice(&nrm[base + start..base + i]);
-                                }
+                let mut out: Vec<Slice> = (k0..k1)
+                    .map(|_| Slice {
+                        rows: Vec::with_capacity(n[1]),
+                        spans: Vec::new(),
+                        class: Vec::new(),
+                        normal: Vec::new(),
+                        bbox: [u32::MAX, 0, u32::MAX, 0],
+                    })
+                    .collect();
+                for j in 0..n[1] {
+                    for (s, k) in out.iter_mut().zip(k0..k1) {
+                        s.rows.push(s.spans.len() as u32);
+                        let src = k * sk + j * sj;
+                        let blocks = (j / B) * bstride[cj] + (k / B) * bstride[axis];
+                        let mut run: Option<(usize, u32)> = None;
+                        let close = |s: &mut Slice, run: &mut Option<(usize, u32)>, i: usize| {
+                            if let Some((start, offset)) = run.take() {
                                 s.spans.push(Span {
                                     start: start as u32,
                                     len: (i - start) as u32,
@@ -176,37 +184,53 @@ impl RleVolume {
                                     b[3].max(j as u32 + 1),
                                 ];
                             }
+                        };
+                        let mut i0 = 0;
+                        while i0 < n[0] {
+                            let i1 = (i0 + B).min(n[0]);
+                            if occupied.is_some_and(|o| !o[blocks + (i0 / B) * bstride[ci]]) {
+                                close(s, &mut run, i0);
+                                i0 = i1;
+                                continue;
+                            }
+                            for i in i0..i1 {
+                                let c = classes[src + i * si];
+                                if opaque(c) {
+                                    if run.is_none() {
+                                        run = Some((i, s.class.len() as u32));
+                                    }
+                                    s.class.push(c);
+                                    if let Some(nm) = normals {
+                                        s.normal.push(nm[src + i * si]);
+                                    }
+                                } else {
+                                    close(s, &mut run, i);
+                                }
+                            }
+                            i0 = i1;
                         }
-                        s
-                    })
-                    .collect()
+                        close(s, &mut run, n[0]);
+                    }
+                }
+                out
             })
             .collect();
         let slices: Vec<Slice> = groups.into_iter().flatten().collect();
+        let (row_start, spans, class, normal) = concat_slices(&slices);
         let mut out = RleVolume {
             n,
-            row_start: Vec::with_capacity(n[1] * n[2] + 1),
-            spans: Vec::with_capacity(slices.iter().map(|s| s.spans.len()).sum()),
-            class: Vec::with_capacity(slices.iter().map(|s| s.class.len()).sum()),
-            normal: Vec::with_capacity(slices.iter().map(|s| s.normal.len()).sum()),
+            row_start,
+            spans,
+            class,
+            normal,
             slice_box: slices.iter().map(|s| s.bbox).collect(),
             max_index: [0, 0],
             pair_start: Vec::new(),
             pair_runs: Vec::new(),
             pair_taps: Vec::new(),
         };
-        for s in slices {
-            let (span0, vox0) = (out.spans.len() as u32, out.class.len() as u32);
-            out.row_start.extend(s.rows.iter().map(|r| r + span0));
-            out.spans.extend(s.spans.iter().map(|sp| Span {
-                offset: sp.offset + vox0,
-                ..*sp
-            }));
-            out.class.extend(s.class);
-            out.normal.extend(s.normal);
-        }
-        out.row_start.push(out.spans.len() as u32);
-        out.max_index = [&out.class, &out.normal].map(|v| v.iter().copied().max().unwrap_or(0));
+        drop(slices);
+        out.max_index = [&out.class, &out.normal].map(|v| v.par_iter().copied().max().unwrap_or(0));
         out.build_pairs();
         out
     }
@@ -312,14 +336,12 @@ impl RleVolume {
             })
             .collect();
         let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
-        let taps: usize = per_slice.iter().map(|p| p.taps.len()).sum();
         self.pair_start = Vec::with_capacity(nk * (nj + 1) + 1);
         self.pair_runs = Vec::with_capacity(runs);
-        self.pair_taps = Vec::with_capacity(taps);
-        for p in per_slice {
-            let tap0 = self.pair_taps.len() as u32;
+        let mut tap0 = 0u32;
+        for p in &per_slice {
             let mut start = self.pair_runs.len() as u32;
-            for c in p.counts {
+            for &c in &p.counts {
                 self.pair_start.push(start);
                 start += c;
             }
@@ -327,8 +349,14 @@ impl RleVolume {
                 offset: r.offset + tap0,
                 ..*r
             }));
-            self.pair_taps.extend(p.taps);
+            tap0 += p.taps.len() as u32;
         }
+        let mut taps = vec![[0u16; 4]; tap0 as usize];
+        split_lengths(&mut taps, per_slice.iter().map(|p| p.taps.len()))
+            .into_par_iter()
+            .zip(per_slice.par_iter())
+            .for_each(|(dst, p)| dst.copy_from_slice(&p.taps));
+        self.pair_taps = taps;
         self.pair_start.push(self.pair_runs.len() as u32);
     }
 

@@ -125,6 +125,19 @@ impl TransferFunction {
         }
     }
 
+    /// The largest gradient-magnitude factor over magnitudes `0 ..= g` (1 without a gradient
+    /// ramp): the ramp at both ends and at every control point in between (both values of a
+    /// step).
+    pub fn max_gradient_factor(&self, g: f64) -> f64 {
+        match &self.gradient_opacity {
+            None => 1.0,
+            Some(p) => p.iter().filter(|&&(x, _)| (0.0..=g).contains(&x)).fold(
+                self.gradient_factor(0.0).max(self.gradient_factor(g)),
+                |m, &(_, f)| m.max(f.clamp(0.0, 1.0)),
+            ),
+        }
+    }
+
     /// A preset over the value range `[lo, hi]` of the volume.
     pub fn preset(p: Preset, lo: f64, hi: f64) -> Self {
         let span = if hi > lo { hi - lo } else { 1.0 };

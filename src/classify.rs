@@ -291,13 +291,19 @@ impl ClassifiedVolume {
         // The gradient ramp's end points as (squared magnitude, factor); NaN never compares.
         let (ramp_lo, ramp_hi) = match tf.gradient_points() {
             Some(p) if !p.is_empty() => {
-                // Exactly what the ramp gives at or before its first point and past its last.
-                let (first, last) = (p[0], p[p.len() - 1]);
+                // Exactly what the ramp gives up to the end of its leading run of points of
+                // one (clamped) value, and past the start of its trailing run: e.g. a ramp
+                // closed up to 5 rejects those voxels without a square root.
+                let f = |i: usize| p[i].1.clamp(0.0, 1.0);
+                let (mut a, mut b) = (0, p.len() - 1);
+                while a + 1 < p.len() && f(a + 1) == f(0) {
+                    a += 1;
+                }
+                while b > 0 && f(b - 1) == f(p.len() - 1) {
+                    b -= 1;
+                }
                 let sq = |x: f64| if x >= 0.0 { x * x } else { -1.0 };
-                (
-                    (sq(first.0), first.1.clamp(0.0, 1.0)),
-                    (sq(last.0), last.1.clamp(0.0, 1.0)),
-                )
+                ((sq(p[a].0), f(0)), (sq(p[b].0), f(p.len() - 1)))
             }
             _ => ((f64::NAN, 1.0), (f64::NAN, 1.0)),
         };
@@ -384,9 +390,8 @@ impl ClassifiedVolume {
                                 };
                                 if two_d {
                                     let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
-                                    // Below the ramp's first point or past its last, the
-                                    // factor is that point's, without the square root and
-                                    // the segment search.
+                                    // In the ramp's constant ends, the factor without the
+                                    // square root and the segment search.
                                     let factor = if g2 <= ramp_lo.0 {
                                         ramp_lo.1
                                     } else if g2 > ramp_hi.0 {

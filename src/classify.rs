@@ -211,11 +211,7 @@ impl ClassifiedVolume {
         let slice = dims[0] * dims[1];
         let (scalar, values, lo, hi, blocks) = match reuse {
             Some(r) => (r.scalar, r.values, r.lo, r.hi, r.blocks),
-            None => {
-                let (scalar, values, lo, hi) = scalar_classes(vol, nan)?;
-                let blocks = Blocks::new(&scalar, dims);
-                (scalar, values, lo, hi, blocks)
-            }
+            None => scalar_classes(vol, nan)?,
         };
         let k = values.len() - 1;
         let scalar_alpha = |c: u16| -> f64 {
@@ -360,10 +356,27 @@ impl ClassifiedVolume {
                     let interior =
                         x0 > 0 && y0 > 0 && z0 > 0 && x1 < dims[0] && y1 < dims[1] && z1 < dims[2];
                     let mut any = false;
+                    let st = [1, dims[0], slice];
                     for z in z0..z1 {
                         for y in y0..y1 {
+                            let row = z * slice + y * dims[0];
+                            // Integer samples in an interior block: the row's central
+                            // differences at once, straight from the samples (the common
+                            // case: vectorised, without the per-sample type dispatch).
+                            let grads = match samples {
+                                Samples::U8(s) if interior => {
+                                    Some(row_gradients(s, row + x0, st, gscale))
+                                }
+                                Samples::U16(s) if interior => {
+                                    Some(row_gradients(s, row + x0, st, gscale))
+                                }
+                                Samples::I16(s) if interior => {
+                                    Some(row_gradients(s, row + x0, st, gscale))
+                                }
+                                _ => None,
+                            };
                             for x in x0..x1 {
-                                let idx = z * slice + y * dims[0] + x;
+                                let idx = row + x;
                                 let i = idx - z0 * slice;
                                 let sc = scalar[idx];
                                 let base = alpha_lut[sc as usize];
@@ -372,21 +385,9 @@ impl ClassifiedVolume {
                                 if base <= min || sc == 0 {
                                     continue; // empty: no normal needed
                                 }
-                                // Integer samples in an interior block: central differences
-                                // read straight from the samples (the common case, without
-                                // the per-sample type dispatch).
-                                let st = [1, dims[0], slice];
-                                let g = match samples {
-                                    Samples::U8(s) if interior => {
-                                        central_difference(s, idx, st, gscale)
-                                    }
-                                    Samples::U16(s) if interior => {
-                                        central_difference(s, idx, st, gscale)
-                                    }
-                                    Samples::I16(s) if interior => {
-                                        central_difference(s, idx, st, gscale)
-                                    }
-                                    _ => gradient_at(dims, gscale, &value, x, y, z),
+                                let g = match &grads {
+                                    Some(r) => [r[0][x - x0], r[1][x - x0], r[2][x - x0]],
+                                    None => gradient_at(dims, gscale, &value, x, y, z),
                                 };
                                 if two_d {
                                     let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
@@ -702,10 +703,10 @@ struct Reuse {
     blocks: Blocks,
 }
 
-/// Scalar classes per voxel, the value of each class (class 0, empty, first), and the finite
-/// value range.
+/// Scalar classes per voxel, the value of each class (class 0, empty, first), the finite
+/// value range, and the blocks' class ranges.
 #[allow(clippy::type_complexity)]
-fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f64, f64)> {
+fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f64, f64, Blocks)> {
     let (count, first) = vol.non_finite();
     if count > 0 && nan == NanPolicy::Error {
         return Err(Error::NonFinite {
@@ -746,39 +747,66 @@ fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f
             0
         }
     };
-    let scalar: Vec<u16> = match vol.samples() {
-        Samples::U8(v) if k == 256 && lo == 0.0 => v.par_iter().map(|&x| x as u16 + 1).collect(),
-        // Integer samples: the class of every possible value looked up, not recomputed.
+    // Classes written chunk by chunk (a loop the compiler vectorises for bytes).
+    fn map<T: Copy + Sync>(v: &[T], f: impl Fn(T) -> u16 + Sync) -> Vec<u16> {
+        let mut out = vec![0u16; v.len()];
+        out.par_chunks_mut(1 << 16)
+            .zip(v.par_chunks(1 << 16))
+            .for_each(|(o, i)| o.iter_mut().zip(i).for_each(|(o, &x)| *o = f(x)));
+        out
+    }
+    // Integer samples: the class of every possible value looked up, not recomputed.
+    let (scalar, lut) = match vol.samples() {
         Samples::U8(v) => {
+            // One class per value from the smallest on (k = hi − lo + 1 ≤ 256): arithmetic.
             let lut: Vec<u16> = (0..=u8::MAX).map(|x| quant(x as f64)).collect();
-            v.par_iter().map(|&x| lut[x as usize]).collect()
+            let below = (lo as u16).wrapping_sub(1); // lo − 1, wrapping for lo = 0
+            debug_assert!(
+                (lo as usize..=hi as usize).all(|x| lut[x] == (x as u16).wrapping_sub(below))
+            );
+            (map(v, |x| (x as u16).wrapping_sub(below)), lut)
         }
         Samples::U16(v) => {
             let lut: Vec<u16> = (0..=u16::MAX).map(|x| quant(x as f64)).collect();
-            v.par_iter().map(|&x| lut[x as usize]).collect()
+            (map(v, |x| lut[x as usize]), lut)
         }
         Samples::I16(v) => {
             let lut: Vec<u16> = (i16::MIN..=i16::MAX).map(|x| quant(x as f64)).collect();
-            v.par_iter()
-                .map(|&x| lut[(x as i32 - i16::MIN as i32) as usize])
-                .collect()
+            (map(v, |x| lut[(x as i32 - i16::MIN as i32) as usize]), lut)
         }
-        Samples::F32(v) => v.par_iter().map(|&x| quant(x as f64)).collect(),
+        Samples::F32(v) => (map(v, |x| quant(x as f64)), Vec::new()),
     };
-    Ok((scalar, values, lo, hi))
+    // Classes are non-decreasing in the value, so integer samples' block ranges are taken
+    // on the samples (fewer bytes) and mapped; float classes' on the classes.
+    let dims = vol.dims();
+    let blocks = match vol.samples() {
+        Samples::U8(v) => Blocks::new(v, dims, |x| lut[x as usize]),
+        Samples::U16(v) => Blocks::new(v, dims, |x| lut[x as usize]),
+        Samples::I16(v) => Blocks::new(v, dims, |x| lut[(x as i32 - i16::MIN as i32) as usize]),
+        Samples::F32(_) => Blocks::new(&scalar, dims, |c| c),
+    };
+    Ok((scalar, values, lo, hi, blocks))
 }
 
-/// The gradient at interior voxel `i` of integer samples: what [`gradient_at`] computes
-/// there, `(f(i + stride) − f(i − stride)) · 0.5 · scale` per axis.
+/// The gradients of the `BLOCK` interior voxels from `i` on, one row of a block, of integer
+/// samples: what [`gradient_at`] computes there, `(f(i + stride) − f(i − stride)) · 0.5 ·
+/// scale` per axis, as one array per axis.
 #[inline(always)]
-fn central_difference<T: Copy + Into<f32>>(
+fn row_gradients<T: Copy + Into<f32>>(
     s: &[T],
     i: usize,
     stride: [usize; 3],
     scale: [f32; 3],
-) -> [f32; 3] {
-    let d = |c: usize| (s[i + stride[c]].into() - s[i - stride[c]].into()) * 0.5 * scale[c];
-    [d(0), d(1), d(2)]
+) -> [[f32; BLOCK]; 3] {
+    let at = |o: usize| -> &[T; BLOCK] { s[o..o + BLOCK].try_into().expect("a block row") };
+    let mut g = [[0.0f32; BLOCK]; 3];
+    for (c, gc) in g.iter_mut().enumerate() {
+        let (lo, hi) = (at(i - stride[c]), at(i + stride[c]));
+        for q in 0..BLOCK {
+            gc[q] = (hi[q].into() - lo[q].into()) * 0.5 * scale[c];
+        }
+    }
+    g
 }
 
 /// Side of the blocks whose scalar-class range is summarised (VolPack's min-max octree
@@ -798,45 +826,49 @@ struct Blocks {
 }
 
 impl Blocks {
-    fn new(scalar: &[u16], dims: [usize; 3]) -> Blocks {
+    /// The grown blocks' ranges of `data` (x fastest), mapped to classes by `class`, which
+    /// must be non-decreasing.
+    fn new<T: Copy + Ord + Send + Sync>(
+        data: &[T],
+        dims: [usize; 3],
+        class: impl Fn(T) -> u16 + Sync,
+    ) -> Blocks {
         let nb = dims.map(|d| d.div_ceil(BLOCK));
         let plane = nb[0] * nb[1];
-        // Block column bx's grown range along x: [bx·B − 1, (bx + 1)·B + 1) clipped.
-        let xr: Vec<(usize, usize)> = (0..nb[0])
-            .map(|bx| {
-                (
-                    (bx * BLOCK).saturating_sub(1),
-                    ((bx + 1) * BLOCK + 1).min(dims[0]),
-                )
-            })
-            .collect();
+        // Block `b`'s range along an axis of size `d`, grown by one: [b·B − 1, (b + 1)·B + 1).
+        let grown =
+            |b: usize, d: usize| (b * BLOCK).saturating_sub(1)..((b + 1) * BLOCK + 1).min(d);
         let layers: Vec<(Vec<u16>, Vec<u16>)> = (0..nb[2])
             .into_par_iter()
             .map(|bz| {
-                let (mut lo, mut hi) = (vec![u16::MAX; plane], vec![0u16; plane]);
-                let (mut rlo, mut rhi) = (vec![0u16; nb[0]], vec![0u16; nb[0]]);
-                let z0 = (bz * BLOCK).saturating_sub(1);
-                let z1 = ((bz + 1) * BLOCK + 1).min(dims[2]);
-                for z in z0..z1 {
-                    for y in 0..dims[1] {
-                        let row = &scalar[(z * dims[1] + y) * dims[0]..][..dims[0]];
-                        for (bx, &(a, b)) in xr.iter().enumerate() {
-                            let (l, h) = row[a..b]
-                                .iter()
-                                .fold((u16::MAX, 0u16), |(l, h), &c| (l.min(c), h.max(c)));
-                            rlo[bx] = l;
-                            rhi[bx] = h;
-                        }
-                        // Row y belongs to the grown ranges of blocks (y − B)/B ..= (y + 1)/B.
-                        let by0 = y.saturating_sub(BLOCK).div_ceil(BLOCK);
-                        let by1 = ((y + 1) / BLOCK).min(nb[1] - 1);
-                        for by in by0..=by1 {
-                            let o = by * nb[0];
-                            for bx in 0..nb[0] {
-                                lo[o + bx] = lo[o + bx].min(rlo[bx]);
-                                hi[o + bx] = hi[o + bx].max(rhi[bx]);
+                let (mut lo, mut hi) = (vec![0u16; plane], vec![0u16; plane]);
+                let (mut mn, mut mx) = (data[..dims[0]].to_vec(), data[..dims[0]].to_vec());
+                for by in 0..nb[1] {
+                    // Element-wise over the rows of the grown block row (vectorised), then
+                    // along x per block.
+                    let first =
+                        (grown(bz, dims[2]).start * dims[1] + grown(by, dims[1]).start) * dims[0];
+                    mn.copy_from_slice(&data[first..first + dims[0]]);
+                    mx.copy_from_slice(&data[first..first + dims[0]]);
+                    for z in grown(bz, dims[2]) {
+                        for y in grown(by, dims[1]) {
+                            let row = &data[(z * dims[1] + y) * dims[0]..][..dims[0]];
+                            for ((a, b), &v) in mn.iter_mut().zip(mx.iter_mut()).zip(row) {
+                                *a = (*a).min(v);
+                                *b = (*b).max(v);
                             }
                         }
+                    }
+                    for bx in 0..nb[0] {
+                        let r = grown(bx, dims[0]);
+                        let l = mn[r.clone()]
+                            .iter()
+                            .copied()
+                            .min()
+                            .expect("non-empty block");
+                        let h = mx[r].iter().copied().max().expect("non-empty block");
+                        lo[by * nb[0] + bx] = class(l);
+                        hi[by * nb[0] + bx] = class(h);
                     }
                 }
                 (lo, hi)

@@ -244,10 +244,19 @@ impl RleVolume {
     fn build_pairs(&mut self) {
         let [_, nj, nk] = self.n;
         let shaded = !self.normal.is_empty();
+        let empty: &[Span] = &[];
+        let rows = |b: usize, k: usize| {
+            [
+                if b > 0 { self.row(b - 1, k) } else { empty },
+                if b < nj { self.row(b, k) } else { empty },
+            ]
+        };
+        // First the runs of every slice (offsets from the slice's first tap), then the taps,
+        // written in place: no per-slice tap arrays to allocate and join.
         struct Pairs {
             counts: Vec<u32>,
             runs: Vec<PairRun>,
-            taps: Vec<[u16; 4]>,
+            taps: usize,
         }
         let per_slice: Vec<Pairs> = (0..nk)
             .into_par_iter()
@@ -255,27 +264,22 @@ impl RleVolume {
                 let mut p = Pairs {
                     counts: Vec::with_capacity(nj + 1),
                     runs: Vec::new(),
-                    taps: Vec::new(),
+                    taps: 0,
                 };
-                let empty: &[Span] = &[];
                 for b in 0..=nj {
-                    let rows = [
-                        if b > 0 { self.row(b - 1, k) } else { empty },
-                        if b < nj { self.row(b, k) } else { empty },
-                    ];
+                    let rows = rows(b, k);
                     let before = p.runs.len();
                     // Pixel intervals [start, end] (a span of voxels [s, e) feeds pixels
                     // s ..= e), merged across both rows in order of start into runs.
                     let (mut x, mut y) = (0usize, 0usize);
                     let mut open: Option<(usize, usize)> = None;
                     let push = |p: &mut Pairs, (lo, hi): (usize, usize)| {
-                        let offset = p.taps.len() as u32;
-                        p.taps.resize(p.taps.len() + hi - lo + 1, [0; 4]);
                         p.runs.push(PairRun {
                             start: lo as u32,
                             len: (hi - lo + 1) as u32,
-                            offset,
+                            offset: p.taps as u32,
                         });
+                        p.taps += hi - lo + 1;
                     };
                     loop {
                         let next = match (rows[0].get(x), rows[1].get(y)) {
@@ -307,10 +311,24 @@ impl RleVolume {
                     if let Some(o) = open {
                         push(&mut p, o);
                     }
+                    p.counts.push((p.runs.len() - before) as u32);
+                }
+                p
+            })
+            .collect();
+        let mut taps = vec![[0u16; 4]; per_slice.iter().map(|p| p.taps).sum()];
+        split_lengths(&mut taps, per_slice.iter().map(|p| p.taps))
+            .into_par_iter()
+            .zip(per_slice.par_iter())
+            .enumerate()
+            .for_each(|(k, (taps, p))| {
+                let mut first = 0;
+                for (b, &count) in p.counts.iter().enumerate() {
+                    let runs = &p.runs[first..first + count as usize];
+                    first += count as usize;
                     // Each span lies inside one run: copy its voxels into their pixels'
                     // right-hand taps.
-                    let runs = &p.runs[before..];
-                    for (r, spans) in rows.iter().enumerate() {
+                    for (r, spans) in rows(b, k).iter().enumerate() {
                         let mut q = 0;
                         for sp in spans.iter() {
                             while runs[q].start + runs[q].len <= sp.start {
@@ -320,21 +338,18 @@ impl RleVolume {
                             let t0 = (run.offset + sp.start - run.start) as usize;
                             let v0 = sp.offset as usize;
                             let n = sp.len as usize;
-                            for (i, t) in p.taps[t0..t0 + n].iter_mut().enumerate() {
+                            for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
                                 t[2 * r] = self.class[v0 + i];
                             }
                             if shaded {
-                                for (i, t) in p.taps[t0..t0 + n].iter_mut().enumerate() {
+                                for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
                                     t[2 * r + 1] = self.normal[v0 + i];
                                 }
                             }
                         }
                     }
-                    p.counts.push((p.runs.len() - before) as u32);
                 }
-                p
-            })
-            .collect();
+            });
         let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
         self.pair_start = Vec::with_capacity(nk * (nj + 1) + 1);
         self.pair_runs = Vec::with_capacity(runs);
@@ -349,13 +364,8 @@ impl RleVolume {
                 offset: r.offset + tap0,
                 ..*r
             }));
-            tap0 += p.taps.len() as u32;
+            tap0 += p.taps as u32;
         }
-        let mut taps = vec![[0u16; 4]; tap0 as usize];
-        split_lengths(&mut taps, per_slice.iter().map(|p| p.taps.len()))
-            .into_par_iter()
-            .zip(per_slice.par_iter())
-            .for_each(|(dst, p)| dst.copy_from_slice(&p.taps));
         self.pair_taps = taps;
         self.pair_start.push(self.pair_runs.len() as u32);
     }

@@ -340,6 +340,7 @@ impl ClassifiedVolume {
         // (2D) which classes occur.
         type SlabOut = (Vec<bool>, Vec<bool>);
         let done = std::sync::atomic::AtomicUsize::new(0);
+        let st = [1, dims[0], slice];
         let work = |bz: usize, comp: &mut [u16], norm: &mut [u16]| -> SlabOut {
             let mut occupied = vec![false; plane];
             let mut present = vec![false; if two_d { classes_2d } else { 0 }];
@@ -356,7 +357,6 @@ impl ClassifiedVolume {
                     let interior =
                         x0 > 0 && y0 > 0 && z0 > 0 && x1 < dims[0] && y1 < dims[1] && z1 < dims[2];
                     let mut any = false;
-                    let st = [1, dims[0], slice];
                     for z in z0..z1 {
                         for y in y0..y1 {
                             let row = z * slice + y * dims[0];
@@ -444,13 +444,16 @@ impl ClassifiedVolume {
                 .enumerate()
                 .map(|(z, m)| work(z, &mut [], m))
                 .collect(),
-            // No gradients needed: a block is occupied when its classes can be visible.
             (false, false) => {
                 progress(1.0);
-                vec![(active.clone(), Vec::new())]
+                Vec::new()
             }
         };
-        let occupied: Vec<bool> = slabs.iter().flat_map(|s| s.0.iter().copied()).collect();
+        let occupied: Vec<bool> = if two_d || opts.shading {
+            slabs.iter().flat_map(|s| s.0.iter().copied()).collect()
+        } else {
+            active // no gradients: a block is occupied when its classes can be visible
+        };
         // Per-class opacity and colour of the composite classes.
         let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = if two_d {
             let mut alpha = vec![0.0];

@@ -113,44 +113,98 @@ impl Tap for [f32; 2] {
 /// One in 32.32 fixed point.
 const FIX_ONE: f64 = 4_294_967_296.0;
 
+/// The pixels `x` in `0..n` whose fixed-point coordinate `c0 + x·d` has its integer part in
+/// `0..last` (`last` = image size − 1: both taps of the pixel's bilinear sample inside), as a
+/// half-open range (empty when `lo >= hi`). The coordinate is linear in `x`, so the set is an
+/// interval.
+fn interior_range(n: usize, c0: i64, d: i64, last: i64) -> (usize, usize) {
+    // 0 <= c0 + x·d <= (last << 32) − 1, solved for x in exact integer arithmetic.
+    let (c0, d, top) = (c0 as i128, d as i128, ((last as i128) << 32) - 1);
+    let n = n as i128;
+    if top < 0 {
+        return (0, 0);
+    }
+    let floor = |a: i128, e: i128| a.div_euclid(e);
+    let ceil = |a: i128, e: i128| -(-a).div_euclid(e);
+    let (lo, hi) = if d == 0 {
+        if (0..=top).contains(&c0) {
+            (0, n)
+        } else {
+            (0, 0)
+        }
+    } else if d > 0 {
+        (ceil(-c0, d), floor(top - c0, d) + 1)
+    } else {
+        (ceil(c0 - top, -d), floor(c0, -d) + 1)
+    };
+    let (lo, hi) = (lo.clamp(0, n), hi.clamp(0, n));
+    (lo as usize, hi.max(lo) as usize)
+}
+
 /// Warps the pixels of `out`, the first at fixed-point intermediate position `(uf, vf)`, each
-/// next one `step` further. Interior samples (all four taps inside the image) take the fast
-/// path, blending all four channels at once.
+/// next one `step` further. The pixels whose four taps all lie inside the image (an interval
+/// of the row, [`interior_range`]) take the fast path with no per-pixel test, blending all
+/// channels at once; the few at the row's ends sample with [`sample_bilinear`].
 #[inline(always)]
 fn warp_row<T: Tap>(
     inter: &IntermediateImage,
     d: &[T],
     out: &mut [MaybeUninit<[f32; 4]>],
-    (mut uf, mut vf): (i64, i64),
+    (uf, vf): (i64, i64),
     (duf, dvf): (i64, i64),
     bg: [f32; 4],
 ) {
     let (w1, h1) = (inter.width as i64 - 1, inter.height as i64 - 1);
     let iw = inter.width;
+    assert!(d.len() >= inter.width * inter.height);
+    let n = out.len();
+    let (ua, ub) = interior_range(n, uf, duf, w1);
+    let (va, vb) = interior_range(n, vf, dvf, h1);
+    let (xa, xb) = (ua.max(va), ub.min(vb).max(ua.max(va)));
+    let at = |x: usize| (uf + x as i64 * duf, vf + x as i64 * dvf);
+    let edge = |o: &mut MaybeUninit<[f32; 4]>, x: usize| {
+        let (u, v) = at(x);
+        o.write(over(
+            sample_bilinear(inter, u as f64 / FIX_ONE, v as f64 / FIX_ONE),
+            bg,
+        ));
+    };
+    let (head, rest) = out.split_at_mut(xa);
+    let (body, tail) = rest.split_at_mut(xb - xa);
+    for (x, o) in head.iter_mut().enumerate() {
+        edge(o, x);
+    }
+    for (x, o) in tail.iter_mut().enumerate() {
+        edge(o, xb + x);
+    }
     const SCALE: f32 = 1.0 / 4_294_967_296.0;
     let clamp = |x: f32| x.clamp(0.0, 1.0);
-    for o in out.iter_mut() {
-        let (ui, vi) = (uf >> 32, vf >> 32);
-        if ui >= 0 && vi >= 0 && ui < w1 && vi < h1 {
-            let fu = (uf as u32) as f32 * SCALE;
-            let fv = (vf as u32) as f32 * SCALE;
-            let i = vi as usize * iw + ui as usize;
-            let (a, b) = (d[i], d[i + 1]);
-            let (c, e) = (d[i + iw], d[i + iw + 1]);
-            let p = T::lerp(T::lerp(a, b, fu), T::lerp(c, e, fu), fv).rgba();
-            let t = 1.0 - p[3];
-            o.write([
-                clamp(p[0] + t * bg[0]),
-                clamp(p[1] + t * bg[1]),
-                clamp(p[2] + t * bg[2]),
-                clamp(p[3] + t * bg[3]),
-            ]);
-        } else {
-            o.write(over(
-                sample_bilinear(inter, uf as f64 / FIX_ONE, vf as f64 / FIX_ONE),
-                bg,
-            ));
-        }
+    let (mut uf, mut vf) = at(xa);
+    for o in body.iter_mut() {
+        let (ui, vi) = ((uf >> 32) as usize, (vf >> 32) as usize);
+        debug_assert!(ui + 1 < inter.width && vi + 1 < inter.height);
+        let fu = (uf as u32) as f32 * SCALE;
+        let fv = (vf as u32) as f32 * SCALE;
+        let i = vi * iw + ui;
+        // SAFETY: `interior_range` keeps every pixel of `body` at 0 <= ui < width − 1 and
+        // 0 <= vi < height − 1, so i + iw + 1 <= (vi + 1)·iw + ui + 1 < width·height <= d.len()
+        // (asserted above).
+        let (a, b, c, e) = unsafe {
+            (
+                *d.get_unchecked(i),
+                *d.get_unchecked(i + 1),
+                *d.get_unchecked(i + iw),
+                *d.get_unchecked(i + iw + 1),
+            )
+        };
+        let p = T::lerp(T::lerp(a, b, fu), T::lerp(c, e, fu), fv).rgba();
+        let t = 1.0 - p[3];
+        o.write([
+            clamp(p[0] + t * bg[0]),
+            clamp(p[1] + t * bg[1]),
+            clamp(p[2] + t * bg[2]),
+            clamp(p[3] + t * bg[3]),
+        ]);
         uf += duf;
         vf += dvf;
     }
@@ -262,5 +316,106 @@ pub fn warp_with(
 fn fill(row: &mut [MaybeUninit<[f32; 4]>], v: [f32; 4]) {
     for o in row {
         o.write(v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_interior_range_is_exactly_the_pixels_with_both_taps_inside() {
+        let one = 1i64 << 32;
+        let mut checked = 0;
+        for last in [0i64, 1, 2, 7] {
+            for n in [0usize, 1, 5, 40] {
+                for c0 in [
+                    -3 * one - 5,
+                    -one,
+                    -1,
+                    0,
+                    1,
+                    one / 3,
+                    2 * one - 1,
+                    7 * one + 9,
+                ] {
+                    for d in [-one - 7, -one / 2, -1, 0, 1, one / 5, one, 3 * one + 1] {
+                        let (lo, hi) = interior_range(n, c0, d, last);
+                        for x in 0..n {
+                            let c = c0 + x as i64 * d;
+                            let inside = (0..last).contains(&(c >> 32));
+                            assert_eq!(
+                                inside,
+                                (lo..hi).contains(&x),
+                                "n {n} c0 {c0} d {d} last {last} x {x}: range {lo}..{hi}"
+                            );
+                            checked += usize::from(inside);
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 1000, "too few interior pixels: {checked}");
+    }
+
+    /// Every pixel of the warp, interior run or row end, is the bilinear sample at the inverse
+    /// warp of its centre composited over the background.
+    #[test]
+    fn every_warped_pixel_is_the_bilinear_sample_over_the_background() {
+        let (w, h) = (23usize, 17usize);
+        // A fixed pseudo-random image with an opacity of at least the colour.
+        let mut s = 12345u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let rgba: Vec<[f32; 4]> = (0..w * h)
+            .map(|_| {
+                let a = rnd();
+                [a * rnd(), a * rnd(), a * rnd(), a]
+            })
+            .collect();
+        let grey: Vec<[f32; 2]> = rgba.iter().map(|p| [p[0], p[3]]).collect();
+        let bg = [0.1, 0.2, 0.3, 1.0];
+        let mut compared = 0;
+        for pixels in [Pixels::Rgba(rgba), Pixels::Grey(grey)] {
+            let inter = IntermediateImage {
+                width: w,
+                height: h,
+                pixels,
+                bounds: [0, w, 0, h],
+                sampling: (1, 0),
+            };
+            for (ang, scale, tx, ty) in [
+                (0.3f64, 1.0, 2.5, -1.25),
+                (-1.1, 1.7, 10.0, 12.0),
+                (2.0, 0.6, 20.0, 15.0),
+                (0.0, 1.0, 0.5, 0.0),
+            ] {
+                let (c, sn) = (ang.cos() * scale, ang.sin() * scale);
+                let m = DMat3::from_cols(
+                    DVec3::new(c, sn, 0.0),
+                    DVec3::new(-sn, c, 0.0),
+                    DVec3::new(tx, ty, 1.0),
+                );
+                let img = warp_with(&inter, &m, 40, 36, bg);
+                let inv = m.inverse();
+                for y in 0..36 {
+                    for x in 0..40 {
+                        let p = inv * DVec3::new(x as f64, y as f64, 1.0);
+                        let want = over(sample_bilinear(&inter, p.x, p.y), bg);
+                        let got = img.get(x, y);
+                        for ch in 0..4 {
+                            assert!(
+                                (got[ch] - want[ch]).abs() < 1e-5,
+                                "pixel ({x}, {y}) channel {ch}: {got:?} vs {want:?}"
+                            );
+                        }
+                        compared += usize::from(want != bg);
+                    }
+                }
+            }
+        }
+        assert!(compared > 2000, "too few covered pixels: {compared}");
     }
 }

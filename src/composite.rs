@@ -311,19 +311,19 @@ fn rle_dispatch<const EARLY: bool>(
     grey: bool,
 ) -> IntermediateImage {
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
-    let mut img = if grey {
-        IntermediateImage {
-            width: w,
-            height: h,
-            pixels: Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near)),
-            bounds: [0, w, 0, h],
-            sampling: (1, 0),
-        }
+    let bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
+    let pixels = if grey {
+        Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near, bounds))
     } else {
-        IntermediateImage::rgba(w, h, rle_pixels::<Rgba, EARLY>(tb, f, dc, shaded, near))
+        Pixels::Rgba(rle_pixels::<Rgba, EARLY>(tb, f, dc, shaded, near, bounds))
     };
-    img.bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
-    img
+    IntermediateImage {
+        width: w,
+        height: h,
+        pixels,
+        bounds,
+        sampling: (1, 0),
+    }
 }
 
 /// The shading × interpolation part of the dispatch, for one pixel type.
@@ -333,12 +333,13 @@ fn rle_pixels<P: Px, const EARLY: bool>(
     dc: Option<DepthCue>,
     shaded: bool,
     near: bool,
+    bounds: [usize; 4],
 ) -> Vec<P> {
     match (shaded, near) {
-        (false, false) => run_rle::<false, false, P, EARLY>(tb, f, dc),
-        (false, true) => run_rle::<false, true, P, EARLY>(tb, f, dc),
-        (true, false) => run_rle::<true, false, P, EARLY>(tb, f, dc),
-        (true, true) => run_rle::<true, true, P, EARLY>(tb, f, dc),
+        (false, false) => run_rle::<false, false, P, EARLY>(tb, f, dc, bounds),
+        (false, true) => run_rle::<false, true, P, EARLY>(tb, f, dc, bounds),
+        (true, false) => run_rle::<true, false, P, EARLY>(tb, f, dc, bounds),
+        (true, true) => run_rle::<true, true, P, EARLY>(tb, f, dc, bounds),
     }
 }
 
@@ -978,11 +979,13 @@ fn scan_nearest<const SHADED: bool, P: Px, const EARLY: bool>(
 
 /// Composite mode over the run-length encoding, in parallel bands of intermediate scanlines;
 /// each band composites all slices front to back. Every pixel's value depends only on its own
-/// samples, so the result is the same for any thread count.
+/// samples, so the result is the same for any thread count. `bounds` is the
+/// [`content_bounds`] box, outside which every pixel stays zero.
 fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     f: &Factorization,
     depth_cue: Option<DepthCue>,
+    bounds: [usize; 4],
 ) -> Vec<P> {
     let zs = tb.slice_samples.max(1);
     let rle = tb.rle;
@@ -1074,6 +1077,9 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
             }
         })
         .collect();
+    // Depth cueing's per-pixel fog factor is separable, `row(v)·column(u)`: the columns' factors
+    // once per frame, over the content box only.
+    let fog = depth_cue.map(|d| Fog::new(d, dcoef, k0, bounds));
     // Each band zeroes its own rows just before compositing them (in parallel, and into the
     // cache the band then works in) rather than the whole image being zeroed up front.
     let n = w * h;
@@ -1150,8 +1156,8 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                     }
                 }
             }
-            if let Some(d) = depth_cue {
-                fog_fixup(chunk, w, v0, d, dcoef, k0);
+            if let Some(fog) = &fog {
+                fog.apply(chunk, w, v0);
             }
         });
     // SAFETY: the bands cover the first n elements, and each band wrote all of its own.
@@ -1159,17 +1165,46 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
     data
 }
 
-/// The per-pixel part of the fog factor, `front·exp(−ρ(du·u + dv·v + d0 + dk·k0))`, for the
-/// rows starting at intermediate row `v0`.
-fn fog_fixup<P: Px>(rows: &mut [P], w: usize, v0: usize, d: DepthCue, dcoef: [f64; 4], k0: f64) {
-    let [du, dv, dk, d0] = dcoef;
-    let step_u = (-d.density * du).exp();
-    for (r, row) in rows.chunks_mut(w).enumerate() {
-        let v = (v0 + r) as f64;
-        let mut fac = d.front * (-d.density * (d0 + dk * k0 + dv * v)).exp();
-        for px in row {
-            px.scale_colour(fac as f32);
-            fac *= step_u;
+/// The per-pixel part of the fog factor, `front·exp(−ρ(du·u + dv·v + d0 + dk·k0))`, as a row
+/// factor times a column factor, each from its own `exp` (no product chain along the row);
+/// applied only inside the content box, where the pixels can be non-zero.
+struct Fog {
+    /// `ρ`, `front·exp(−ρ(d0 + dk·k0))` and `dv`.
+    density: f64,
+    front: f64,
+    dv: f64,
+    /// Rows `[v_lo, v_hi)` and first column of the content box.
+    rows: (usize, usize),
+    u_lo: usize,
+    /// `exp(−ρ·du·u)` for the box's columns.
+    columns: Vec<f64>,
+}
+
+impl Fog {
+    fn new(d: DepthCue, dcoef: [f64; 4], k0: f64, bounds: [usize; 4]) -> Fog {
+        let [du, dv, dk, d0] = dcoef;
+        let [u_lo, u_hi, v_lo, v_hi] = bounds;
+        Fog {
+            density: d.density,
+            front: d.front * (-d.density * (d0 + dk * k0)).exp(),
+            dv,
+            rows: (v_lo, v_hi),
+            u_lo,
+            columns: (u_lo..u_hi)
+                .map(|u| (-d.density * du * u as f64).exp())
+                .collect(),
+        }
+    }
+
+    /// Scales the colour of the band of rows starting at intermediate row `v0`.
+    fn apply<P: Px>(&self, band: &mut [P], w: usize, v0: usize) {
+        let rows = band.len() / w;
+        for v in self.rows.0.max(v0)..self.rows.1.min(v0 + rows) {
+            let fac = self.front * (-self.density * self.dv * v as f64).exp();
+            let row = &mut band[(v - v0) * w + self.u_lo..][..self.columns.len()];
+            for (px, c) in row.iter_mut().zip(&self.columns) {
+                px.scale_colour((fac * c) as f32);
+            }
         }
     }
 }

@@ -224,11 +224,13 @@ fn depth_cue_front_to_back_ratio_is_exp_minus_density() {
 fn depth_cue_matches_per_sample_fog_on_an_oblique_view() {
     // The compositor splits the fog into a slice factor and a pixel factor; compare with a
     // direct per-sample evaluation on a thin oblique sheet seen through one sample per ray.
+    // Turned about two axes, so that depth varies along both intermediate axes.
     let n = 24;
     let vol = volume_u8([n; 3], |_, _, z| if z == 10 { 255 } else { 0 });
     let r = Renderer::new(&vol, &white_step(100.0), NanPolicy::Error).unwrap();
     let view = View::builder()
         .rotate(Axis::Y, 20.0)
+        .rotate(Axis::X, 15.0)
         .size(n, n)
         .build()
         .unwrap();
@@ -243,6 +245,11 @@ fn depth_cue_matches_per_sample_fog_on_an_oblique_view() {
     };
     let f = r.factorize(&view).unwrap();
     assert_eq!(f.axis, 2);
+    let [du, dv, _, _] = f.depth_coefficients();
+    assert!(
+        du.abs() > 0.01 && dv.abs() > 0.01,
+        "depth along u {du}, v {dv}"
+    );
     let inter = r.intermediate(&f, &s).unwrap();
     let plain = r
         .intermediate(

@@ -166,17 +166,16 @@ fn composite_with(
     let t = &p.table.entries[..];
     if p.mode == Mode::Composite {
         let rle = cv.rle(f.axis);
-        let shade: &[[[f32; 4]; 2]] = p.shade.map_or(&[], |s| &s.entries[..]);
+        let shade: &[[[f32; 4]; 2]] = p.shade.map_or(&[], |s| s.entries());
         let shaded = !shade.is_empty() && !rle.normal.is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
         let tb = Tables {
             rle,
             t,
             shade,
-            shade_grey: if grey && shaded {
-                shade.iter().map(|[d, s]| [d[0], s[0]]).collect()
-            } else {
-                Vec::new()
+            shade_grey: match p.shade.and_then(|s| s.grey_entries()) {
+                Some(g) if grey && shaded => g,
+                _ => &[],
             },
             t_grey: if grey {
                 t.iter().map(|e| [e[0], e[3]]).collect()
@@ -506,7 +505,7 @@ struct Tables<'a> {
     shade: &'a [[[f32; 4]; 2]],
     /// The shading table's first channel, `[D, S]`, for grey scenes: a quarter of the bytes,
     /// so that it stays in the first-level cache.
-    shade_grey: Vec<[f32; 2]>,
+    shade_grey: &'a [[f32; 2]],
     /// For grey scenes, each class's premultiplied grey and opacity (`t`'s channels 0 and 3).
     t_grey: Vec<[f32; 2]>,
     max_opacity: f32,

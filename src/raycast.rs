@@ -187,7 +187,7 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
     let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
         return px;
     };
-    let shade = s.shade.as_ref().map_or(&[][..], |t| &t.entries[..]);
+    let shade = s.shade.as_ref().map_or(&[][..], |t| t.entries());
     let early = A::EARLY && s.max_opacity < 1.0;
     let mut t = lo.ceil();
     while t <= hi {

@@ -199,15 +199,27 @@ fn unit_normals() -> &'static [[f64; 3]] {
 #[derive(Clone, Debug)]
 pub struct ShadeTable {
     /// One entry per normal index.
-    pub entries: Vec<[[f32; 4]; 2]>,
+    entries: Vec<[[f32; 4]; 2]>,
+    /// For grey lights on a grey material, each entry's `[D, S]` (its first channel); else
+    /// empty.
+    grey: Vec<[f32; 2]>,
 }
 
 impl ShadeTable {
-    /// True when every entry is grey (r = g = b): grey lights on a grey material.
+    /// The entries, one per normal index: `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]`.
+    pub fn entries(&self) -> &[[[f32; 4]; 2]] {
+        &self.entries
+    }
+
+    /// True when the table was built from grey lights on a grey material, so that every
+    /// entry is grey (r = g = b).
     pub fn is_grey(&self) -> bool {
-        self.entries
-            .iter()
-            .all(|[d, s]| d[0] == d[1] && d[1] == d[2] && s[0] == s[1] && s[1] == s[2])
+        !self.grey.is_empty()
+    }
+
+    /// For a grey table ([`ShadeTable::is_grey`]), each entry's `[D, S]`.
+    pub fn grey_entries(&self) -> Option<&[[f32; 2]]> {
+        self.is_grey().then_some(&self.grey[..])
     }
 
     /// Builds the table for object rotation `rotation` (object → eye).
@@ -241,17 +253,25 @@ impl ShadeTable {
         // Grey lights on a grey material: one channel computed, copied to the other two.
         let same = |c: &[f64; 3]| c[0] == c[1] && c[1] == c[2];
         let grey = same(&m.ambient) && lights.iter().all(|(_, _, kd, ks)| same(kd) && same(ks));
-        let channels = if grey { 1 } else { 3 };
-        let entry = |idx: usize| {
-            let mut d = m.ambient;
-            let mut s = [0.0f64; 3];
+        // `D` and `S` of normal `idx` for the first `C` channels (C = 1 for grey tables).
+        fn entry<const C: usize>(
+            idx: usize,
+            normals: &[[f64; 3]],
+            v: DVec3,
+            lights: &[(DVec3, DVec3, [f64; 3], [f64; 3])],
+            m: &crate::shading::Material,
+            two_sided: bool,
+            int_shininess: bool,
+        ) -> ([f32; C], [f32; C]) {
+            let mut d: [f64; C] = std::array::from_fn(|ch| m.ambient[ch]);
+            let mut s = [0.0f64; C];
             if idx > 0 {
                 let mut n = DVec3::from(normals[idx]);
                 if n.dot(v) < 0.0 {
                     n = -n;
                 }
-                for (l, h, kd, ks) in &lights {
-                    let (nl, nh) = if lighting.two_sided {
+                for (l, h, kd, ks) in lights {
+                    let (nl, nh) = if two_sided {
                         (n.dot(*l).abs(), n.dot(*h).abs())
                     } else {
                         (n.dot(*l).max(0.0), n.dot(*h).max(0.0))
@@ -263,31 +283,45 @@ impl ShadeTable {
                     } else {
                         nh.powf(m.shininess)
                     };
-                    for ch in 0..channels {
+                    for ch in 0..C {
                         d[ch] += kd[ch] * nl;
                         s[ch] += ks[ch] * spec;
                     }
                 }
             }
-            let mut e = [[0.0f32; 4]; 2];
-            for ch in 0..channels {
-                let dc = d[ch].clamp(0.0, 1.0);
-                e[0][ch] = dc as f32;
-                e[1][ch] = s[ch].clamp(0.0, 1.0 - dc) as f32;
-            }
-            if grey {
-                e[0] = [e[0][0], e[0][0], e[0][0], 0.0];
-                e[1] = [e[1][0], e[1][0], e[1][0], 0.0];
-            }
-            e
-        };
+            let dc = d.map(|x| x.clamp(0.0, 1.0));
+            (
+                dc.map(|x| x as f32),
+                std::array::from_fn(|ch| s[ch].clamp(0.0, 1.0 - dc[ch]) as f32),
+            )
+        }
+        let two = lighting.two_sided;
         use rayon::prelude::*;
-        ShadeTable {
-            entries: (0..NORMAL_COUNT)
-                .into_par_iter()
-                .with_min_len(1024)
-                .map(entry)
-                .collect(),
+        let idx = (0..NORMAL_COUNT).into_par_iter().with_min_len(1024);
+        if grey {
+            let g: Vec<[f32; 2]> = idx
+                .map(|i| {
+                    let ([d], [s]) = entry::<1>(i, normals, v, &lights, m, two, int_shininess);
+                    [d, s]
+                })
+                .collect();
+            ShadeTable {
+                entries: g
+                    .iter()
+                    .map(|&[d, s]| [[d, d, d, 0.0], [s, s, s, 0.0]])
+                    .collect(),
+                grey: g,
+            }
+        } else {
+            ShadeTable {
+                entries: idx
+                    .map(|i| {
+                        let (d, s) = entry::<3>(i, normals, v, &lights, m, two, int_shininess);
+                        [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]]
+                    })
+                    .collect(),
+                grey: Vec::new(),
+            }
         }
     }
 }

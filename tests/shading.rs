@@ -181,8 +181,8 @@ fn zero_gradient_voxels_shade_to_ambient_and_nothing_is_nan() {
         }),
         glam::DMat3::IDENTITY,
     );
-    assert_eq!(t.entries[0][0][..3], [amb as f32; 3]);
-    assert_eq!(t.entries[0][1][..3], [0.0; 3]);
+    assert_eq!(t.entries()[0][0][..3], [amb as f32; 3]);
+    assert_eq!(t.entries()[0][1][..3], [0.0; 3]);
 }
 
 #[test]

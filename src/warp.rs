@@ -85,6 +85,25 @@ pub fn over(p: [f32; 4], background: [f32; 4]) -> [f32; 4] {
 trait Tap: Copy {
     fn lerp(a: Self, b: Self, t: f32) -> Self;
     fn rgba(self) -> [f32; 4];
+
+    /// The bilinear sample of taps `i`, `i + 1` (weight `fu`), `i + iw` and `i + iw + 1`:
+    /// the two horizontal lerps, then the vertical one, as RGBA.
+    ///
+    /// # Safety
+    /// `i + iw + 1 < d.len()`.
+    #[inline(always)]
+    unsafe fn bilerp(d: &[Self], i: usize, iw: usize, fu: f32, fv: f32) -> [f32; 4] {
+        // SAFETY: the caller's bound covers all four taps.
+        let (a, b, c, e) = unsafe {
+            (
+                *d.get_unchecked(i),
+                *d.get_unchecked(i + 1),
+                *d.get_unchecked(i + iw),
+                *d.get_unchecked(i + iw + 1),
+            )
+        };
+        Self::lerp(Self::lerp(a, b, fu), Self::lerp(c, e, fu), fv).rgba()
+    }
 }
 
 impl Tap for [f32; 4] {
@@ -107,6 +126,26 @@ impl Tap for [f32; 2] {
     #[inline(always)]
     fn rgba(self) -> [f32; 4] {
         [self[0], self[0], self[0], self[1]]
+    }
+
+    /// Each row's two taps read as one 4-lane value and both rows' horizontal lerps done as
+    /// one 4-lane lerp: the same operations per channel as the generic sample, in the same
+    /// order, so the same bits.
+    #[inline(always)]
+    unsafe fn bilerp(d: &[Self], i: usize, iw: usize, fu: f32, fv: f32) -> [f32; 4] {
+        // SAFETY: taps i, i + 1 and i + iw, i + iw + 1 are in bounds (the caller's bound), and
+        // each pair is adjacent in memory; `[f32; 4]` has the alignment of `[f32; 2]`.
+        let (r0, r1) = unsafe {
+            (
+                d.as_ptr().add(i).cast::<[f32; 4]>().read(),
+                d.as_ptr().add(i + iw).cast::<[f32; 4]>().read(),
+            )
+        };
+        let a = [r0[0], r0[1], r1[0], r1[1]];
+        let b = [r0[2], r0[3], r1[2], r1[3]];
+        let h: [f32; 4] = std::array::from_fn(|c| a[c] + (b[c] - a[c]) * fu);
+        let p = [h[0] + (h[2] - h[0]) * fv, h[1] + (h[3] - h[1]) * fv];
+        [p[0], p[0], p[0], p[1]]
     }
 }
 
@@ -189,15 +228,7 @@ fn warp_row<T: Tap>(
         // SAFETY: `interior_range` keeps every pixel of `body` at 0 <= ui < width − 1 and
         // 0 <= vi < height − 1, so i + iw + 1 <= (vi + 1)·iw + ui + 1 < width·height <= d.len()
         // (asserted above).
-        let (a, b, c, e) = unsafe {
-            (
-                *d.get_unchecked(i),
-                *d.get_unchecked(i + 1),
-                *d.get_unchecked(i + iw),
-                *d.get_unchecked(i + iw + 1),
-            )
-        };
-        let p = T::lerp(T::lerp(a, b, fu), T::lerp(c, e, fu), fv).rgba();
+        let p = unsafe { T::bilerp(d, i, iw, fu, fv) };
         let t = 1.0 - p[3];
         o.write([
             clamp(p[0] + t * bg[0]),
@@ -417,5 +448,38 @@ mod tests {
             }
         }
         assert!(compared > 2000, "too few covered pixels: {compared}");
+    }
+
+    /// The grey warp (both rows' taps blended as one 4-lane lerp) gives the bits of the RGBA
+    /// warp of the same grey image.
+    #[test]
+    fn the_grey_warp_has_the_bits_of_the_rgba_warp() {
+        let (w, h) = (19usize, 13usize);
+        let grey: Vec<[f32; 2]> = (0..w * h)
+            .map(|i| {
+                let a = ((i * 37 % 101) as f32 / 100.0).min(1.0);
+                [a * ((i * 53 % 97) as f32 / 96.0), a]
+            })
+            .collect();
+        let rgba: Vec<[f32; 4]> = grey.iter().map(|&[g, a]| [g, g, g, a]).collect();
+        let img = |pixels| IntermediateImage {
+            width: w,
+            height: h,
+            pixels,
+            bounds: [0, w, 0, h],
+            sampling: (1, 0),
+        };
+        let (g, c) = (img(Pixels::Grey(grey)), img(Pixels::Rgba(rgba)));
+        let m = DMat3::from_cols(
+            DVec3::new(1.3, 0.4, 0.0),
+            DVec3::new(-0.5, 1.1, 0.0),
+            DVec3::new(3.2, 1.7, 1.0),
+        );
+        let bg = [0.2, 0.2, 0.2, 1.0];
+        let (a, b) = (warp_with(&g, &m, 33, 29, bg), warp_with(&c, &m, 33, 29, bg));
+        let bits =
+            |i: &Image| -> Vec<u32> { i.data.iter().flatten().map(|x| x.to_bits()).collect() };
+        assert!(bits(&a) == bits(&b), "grey and RGBA warps differ");
+        assert!(a.data.iter().filter(|p| **p != bg).count() > 200);
     }
 }

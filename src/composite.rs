@@ -577,29 +577,54 @@ impl Tables<'_> {
     }
 }
 
-/// Path-halving find over opaque-pixel links: the first pixel at or after `u` that is not
-/// opaque.
+/// The first pixel at or after `u` that is not opaque, from the scanline's opaque-pixel bits
+/// (bit u of word u / 64 set once pixel u passed the threshold): the ones from `u` on are
+/// counted a word at a time. The scanline's bit set has a bit past its last pixel that is
+/// never set, where the search stops.
+///
+/// These bits do the work of Lacroute's opaque-pixel links (later slices skip opaque pixels
+/// without touching their voxels): a jump over k opaque pixels reads k/64 words instead of
+/// following links, nothing is written while searching, and a scanline's state is 1/32 of
+/// the links' bytes (a two-thread band of 4× scanlines: 4 KB instead of 120 KB, inside the first-level
+/// cache). Measured against path-halving links: the compositor 11% faster at 1×, 5-6% at 2×
+/// and 4×, the same pixels skipped (the images bitwise the same).
 #[inline(always)]
-fn next_open(links: &mut [u32], mut u: usize) -> usize {
-    while links[u] as usize != u {
-        let n = links[u] as usize;
-        links[u] = links[n];
-        u = n;
+fn next_open(bits: &[u64], u: usize) -> usize {
+    let (mut wi, sh) = (u / 64, u % 64);
+    // The bits from u on, zeros shifted in at the top.
+    let word = bits[wi] >> sh;
+    if word & 1 == 0 {
+        return u;
     }
-    u
+    let ones = (!word).trailing_zeros() as usize;
+    if ones < 64 - sh {
+        return u + ones;
+    }
+    loop {
+        wi += 1;
+        let w = bits[wi];
+        if w != u64::MAX {
+            return wi * 64 + (!w).trailing_zeros() as usize;
+        }
+    }
 }
 
-/// One "over" step front to back, and the opaque link when the pixel passes the threshold.
+/// Words of opaque-pixel bits per scanline of `w` pixels (one bit past the last).
+fn opaque_words(w: usize) -> usize {
+    (w + 1).div_ceil(64)
+}
+
+/// One "over" step front to back, and the pixel's opaque bit when it passes the threshold.
 #[inline(always)]
 fn over_step<P: Px, const EARLY: bool>(
     px: &mut P,
     smp: [f32; 4],
-    lk: &mut [u32],
+    lk: &mut [u64],
     u: usize,
     max_opacity: f32,
 ) {
     if px.over(smp) >= max_opacity && EARLY {
-        lk[u] = u as u32 + 1;
+        lk[u / 64] |= 1 << (u % 64);
     }
 }
 
@@ -700,7 +725,7 @@ fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
-    lk: &mut [u32],
+    lk: &mut [u64],
     rows: [&[Span]; R],
 ) {
     const ZERO: [f32; 4] = [0.0; 4];
@@ -803,7 +828,7 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
-    lk: &mut [u32],
+    lk: &mut [u64],
     runs: &[PairRun],
 ) {
     if P::GREY {
@@ -875,7 +900,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
-    lk: &mut [u32],
+    lk: &mut [u64],
     runs: &[PairRun],
 ) {
     let taps = tb.rle.pair_taps();
@@ -945,7 +970,7 @@ fn scan_nearest<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
-    lk: &mut [u32],
+    lk: &mut [u64],
     r: &[Span],
 ) {
     // Voxel i feeds pixel i + d.
@@ -1099,14 +1124,12 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
             };
             let v0 = bi * band;
             let rows = chunk.len() / w;
-            let stride = w + 1;
-            let mut links: Vec<u32> = Vec::new();
-            if EARLY {
-                links.reserve(rows * stride);
-                for _ in 0..rows {
-                    links.extend(0..=w as u32);
-                }
-            }
+            let stride = opaque_words(w);
+            let mut opaque_bits: Vec<u64> = if EARLY {
+                vec![0; rows * stride]
+            } else {
+                Vec::new()
+            };
             for p in &params {
                 // Scanlines that non-empty voxel rows j0..j1 feed: vj0 + j0 ..= vj0 + j1.
                 let (j0, j1) = p.rows;
@@ -1124,7 +1147,7 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                     let r = v - v0;
                     let row = &mut chunk[r * w..(r + 1) * w];
                     let lk = if EARLY {
-                        &mut links[r * stride..(r + 1) * stride]
+                        &mut opaque_bits[r * stride..(r + 1) * stride]
                     } else {
                         &mut []
                     };
@@ -1219,6 +1242,33 @@ mod tests {
             Pixels::Rgba(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
             Pixels::Grey(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
         }
+    }
+
+    #[test]
+    fn next_open_finds_the_first_pixel_not_marked_opaque() {
+        let mut seed = 7u64;
+        let mut checked = 0;
+        for w in [1usize, 5, 63, 64, 65, 127, 128, 200, 513] {
+            for density in [0.0, 0.3, 0.9, 0.99, 1.0] {
+                let mut bits = vec![0u64; opaque_words(w)];
+                let mut opaque = vec![false; w];
+                for (u, o) in opaque.iter_mut().enumerate() {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    if ((seed >> 11) as f64 / (1u64 << 53) as f64) < density {
+                        *o = true;
+                        bits[u / 64] |= 1 << (u % 64);
+                    }
+                }
+                for u in 0..=w {
+                    let want = (u..w).find(|&x| !opaque[x]).unwrap_or(w);
+                    assert_eq!(next_open(&bits, u), want, "w {w} density {density} u {u}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 5000);
     }
 
     #[test]

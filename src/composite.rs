@@ -585,9 +585,9 @@ impl Tables<'_> {
 /// These bits do the work of Lacroute's opaque-pixel links (later slices skip opaque pixels
 /// without touching their voxels): a jump over k opaque pixels reads k/64 words instead of
 /// following links, nothing is written while searching, and a scanline's state is 1/32 of
-/// the links' bytes (a two-thread band of 4× scanlines: 4 KB instead of 120 KB, inside the first-level
-/// cache). Measured against path-halving links: the compositor 11% faster at 1×, 5-6% at 2×
-/// and 4×, the same pixels skipped (the images bitwise the same).
+/// the links' bytes (a two-thread band of 4× scanlines: 4 KB instead of 120 KB, inside the
+/// first-level cache). Measured against path-halving links: the compositor 11% faster at 1×,
+/// 5-6% at 2× and 4×, the same pixels skipped (the images bitwise the same).
 #[inline(always)]
 fn next_open(bits: &[u64], u: usize) -> usize {
     let (mut wi, sh) = (u / 64, u % 64);

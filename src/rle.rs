@@ -119,7 +119,8 @@ fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) 
 impl RleVolume {
     /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z). `dims` are the
     /// volume's (x, y, z) sizes; `classes` and `normals` are x fastest; `opaque[c]` tells
-    /// whether class `c` has non-zero opacity (every class index must be in range).
+    /// whether class `c` has non-zero opacity (a class at or past `opaque.len()` is
+    /// transparent).
     /// `occupied`, when given, has one flag per [`OCCUPANCY_BLOCK`]³ block of the volume (x
     /// fastest, the blocks of the last partial row, column and layer included), false only
     /// where every voxel of the block is transparent: those blocks are not read.
@@ -132,7 +133,13 @@ impl RleVolume {
         occupied: Option<&[bool]>,
     ) -> RleVolume {
         const B: usize = OCCUPANCY_BLOCK;
-        let opaque = |c: u16| opaque[c as usize];
+        // Indexed by any u16 without a bounds check per voxel (5% of the encoding's
+        // instructions on brain-x2).
+        let mut table = vec![false; 1 << 16].into_boxed_slice();
+        let known = opaque.len().min(1 << 16);
+        table[..known].copy_from_slice(&opaque[..known]);
+        let table: Box<[bool; 1 << 16]> = table.try_into().expect("65536 entries");
+        let opaque = |c: u16| table[c as usize];
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [dims[ci], dims[cj], dims[axis]];
         let stride = [1, dims[0], dims[0] * dims[1]];

@@ -275,15 +275,20 @@ impl ClassifiedVolume {
                 }
             })
             .collect();
-        let color_level = |c: u16| -> usize {
-            if c == 0 {
-                0
-            } else if k <= COLOR_LEVELS {
-                bin_level[c as usize - 1]
-            } else {
-                bin_level[(c as usize - 1) * COLOR_LEVELS / k]
-            }
-        };
+        // Each scalar class's colour level, looked up per voxel.
+        // (At most COLOR_LEVELS levels: u16 keeps the table small for float volumes' classes.)
+        let level_of: Vec<u16> = (0..values.len())
+            .map(|c| {
+                (if c == 0 {
+                    0
+                } else if k <= COLOR_LEVELS {
+                    bin_level[c - 1]
+                } else {
+                    bin_level[(c - 1) * COLOR_LEVELS / k]
+                }) as u16
+            })
+            .collect();
+        let color_level = |c: u16| -> usize { level_of[c as usize] as usize };
         // The gradient ramp's end points as (squared magnitude, factor); NaN never compares.
         let (ramp_lo, ramp_hi) = match tf.gradient_points() {
             Some(p) if !p.is_empty() => {

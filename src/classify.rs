@@ -882,8 +882,8 @@ impl Blocks {
                 (lo, hi)
             })
             .collect();
-        let (mut min, mut max) = (Vec::with_capacity(plane * nb[2]), Vec::new());
-        max.reserve(plane * nb[2]);
+        let mut min = Vec::with_capacity(plane * nb[2]);
+        let mut max = Vec::with_capacity(plane * nb[2]);
         for (lo, hi) in layers {
             min.extend(lo);
             max.extend(hi);

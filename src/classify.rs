@@ -16,7 +16,7 @@
 //! the opacity corrected for that view's sample distance. The compositor and the ray caster
 //! both sample that table, so they share classification exactly.
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use rayon::prelude::*;
 
@@ -104,16 +104,28 @@ impl Mode {
 }
 
 /// A volume classified against a transfer function.
+///
+/// It shares the volume's samples (no copy) and makes the per-voxel scalar class array from
+/// them on first use (the intensity modes, the ray caster and a 1D classification's RLE need
+/// it; a 2D classification's compositing does not). The 2D composite classes and the normals
+/// are kept only in the 8³ blocks that hold a non-transparent voxel.
 pub struct ClassifiedVolume {
     dims: [usize; 3],
     spacing: [f64; 3],
-    scalar: Vec<u16>,
+    samples: Arc<Samples>,
+    map: ScalarMap,
+    scalar: OnceLock<Vec<u16>>,
     /// Scalar value of each scalar class (class 0, empty, has the value `lo`).
     values: Vec<f64>,
     lo: f64,
     hi: f64,
-    /// Composite classes when they differ from the scalar ones (2D classification).
-    composite: Option<Vec<u16>>,
+    /// True when the composite classes differ from the scalar ones (2D classification):
+    /// they are then in `store`.
+    two_d: bool,
+    /// The 2D composite classes and the normals of the occupied blocks.
+    store: BlockStore,
+    /// Every voxel's composite class and normal, made on first use (the ray caster's).
+    dense: OnceLock<[Vec<u16>; 2]>,
     /// Uncorrected opacity and straight colour per composite class.
     alpha: Vec<f64>,
     rgb: Vec<[f64; 3]>,
@@ -121,7 +133,6 @@ pub struct ClassifiedVolume {
     used: Vec<u16>,
     /// The largest composite class index present.
     max_class: u16,
-    normals: Option<Vec<u16>>,
     tf: TransferFunction,
     scalar_axes: [OnceLock<AxisVolume>; 3],
     rle: [OnceLock<RleVolume>; 3],
@@ -178,21 +189,24 @@ impl ClassifiedVolume {
     /// Classifies the same volume again for a new transfer function, reusing what does not
     /// depend on it (the scalar classes, the value range, the per-block value ranges) and
     /// visiting only the 8³ blocks that can be non-transparent under `tf`. The run-length
-    /// encodings are rebuilt on next use. `vol` must be the volume this was classified from.
+    /// encodings are rebuilt on next use. `vol` must be the volume this was classified from
+    /// (its dimensions are checked; the samples used are the ones kept from it).
     pub fn reclassify(&mut self, vol: &Volume, tf: &TransferFunction) -> Result<()> {
-        if vol.dims() != self.dims || vol.len() != self.scalar.len() {
+        if vol.dims() != self.dims || vol.len() != self.samples.len() {
             return Err(Error::invalid(
                 "reclassify needs the volume the renderer was built from",
             ));
         }
+        let kept = Volume::from_shared(self.dims, self.spacing, Arc::clone(&self.samples));
         let reuse = Reuse {
+            map: std::mem::take(&mut self.map),
             scalar: std::mem::take(&mut self.scalar),
             values: std::mem::take(&mut self.values),
             lo: self.lo,
             hi: self.hi,
             blocks: std::mem::take(&mut self.blocks),
         };
-        *self = Self::build(vol, tf, self.opts, &|_| {}, Some(reuse), true)?;
+        *self = Self::build(&kept, tf, self.opts, &|_| {}, Some(reuse), true)?;
         Ok(())
     }
 
@@ -207,10 +221,9 @@ impl ClassifiedVolume {
         let nan = opts.nan;
         let samples = vol.samples();
         let dims = vol.dims();
-        let n = vol.len();
         let slice = dims[0] * dims[1];
-        let (scalar, values, lo, hi, blocks) = match reuse {
-            Some(r) => (r.scalar, r.values, r.lo, r.hi, r.blocks),
+        let (map, scalar, values, lo, hi, blocks) = match reuse {
+            Some(r) => (r.map, r.scalar, r.values, r.lo, r.hi, r.blocks),
             None => scalar_classes(vol, nan)?,
         };
         let k = values.len() - 1;
@@ -244,13 +257,6 @@ impl ClassifiedVolume {
         let gscale = gradient_scale(vol.spacing());
         let two_d = tf.gradient_points().is_some();
         let min = tf.min_opacity();
-        // Per voxel: (composite class if 2D, normal index if shading).
-        let mut composite = if two_d { vec![0u16; n] } else { Vec::new() };
-        let mut normals = if opts.shading {
-            vec![0u16; n]
-        } else {
-            Vec::new()
-        };
         let alpha_lut: Vec<f64> = (0..values.len()).map(|c| scalar_alpha(c as u16)).collect();
         // 2D classes quantise colour to COLOR_LEVELS bins of the scalar range; bins of the
         // same colour share one level, so a constant colour needs only ALPHA_LEVELS classes.
@@ -341,14 +347,30 @@ impl ClassifiedVolume {
         let plane = nb[0] * nb[1];
         // Composite classes: colour levels × opacity levels, and the empty class.
         let classes_2d = 1 + level_colors.len() * ALPHA_LEVELS;
-        // Per slab of BLOCK slices: which of its blocks hold a non-transparent voxel, and
-        // (2D) which classes occur.
-        type SlabOut = (Vec<bool>, Vec<bool>);
+        // Per slab of BLOCK slices: which of its blocks hold a non-transparent voxel, (2D)
+        // which classes occur, and the 2D classes and normals of the blocks that do, BLOCK³
+        // values a block (x fastest) in block order.
+        struct SlabOut {
+            occupied: Vec<bool>,
+            present: Vec<bool>,
+            slot: Vec<u32>,
+            class: Vec<u16>,
+            normal: Vec<u16>,
+        }
         let done = std::sync::atomic::AtomicUsize::new(0);
         let st = [1, dims[0], slice];
-        let work = |bz: usize, comp: &mut [u16], norm: &mut [u16]| -> SlabOut {
-            let mut occupied = vec![false; plane];
-            let mut present = vec![false; if two_d { classes_2d } else { 0 }];
+        const B3: usize = BLOCK * BLOCK * BLOCK;
+        let work = |bz: usize| -> SlabOut {
+            let mut out = SlabOut {
+                occupied: vec![false; plane],
+                present: vec![false; if two_d { classes_2d } else { 0 }],
+                slot: vec![NONE; plane],
+                class: Vec::new(),
+                normal: Vec::new(),
+            };
+            // One block's classes and normals while it is classified.
+            let (mut comp, mut norm) = ([0u16; B3], [0u16; B3]);
+            let mut stored = 0u32;
             let (z0, z1) = (bz * BLOCK, ((bz + 1) * BLOCK).min(dims[2]));
             for by in 0..nb[1] {
                 for bx in 0..nb[0] {
@@ -365,6 +387,10 @@ impl ClassifiedVolume {
                     for z in z0..z1 {
                         for y in y0..y1 {
                             let row = z * slice + y * dims[0];
+                            let local = BLOCK * (y - y0) + BLOCK * BLOCK * (z - z0);
+                            // The row's scalar classes, straight from the samples.
+                            let mut scalar = [0u16; BLOCK];
+                            map.row(samples, row + x0, &mut scalar[..x1 - x0]);
                             // Integer samples in an interior block: the row's central
                             // differences at once, straight from the samples (the common
                             // case: vectorised, without the per-sample type dispatch).
@@ -381,9 +407,8 @@ impl ClassifiedVolume {
                                 _ => None,
                             };
                             for x in x0..x1 {
-                                let idx = row + x;
-                                let i = idx - z0 * slice;
-                                let sc = scalar[idx];
+                                let l = local + x - x0;
+                                let sc = scalar[x - x0];
                                 let base = alpha_lut[sc as usize];
                                 // The gradient factor is at most 1, so a voxel whose value
                                 // alone is at or under the minimum opacity stays empty in 2D.
@@ -414,48 +439,47 @@ impl ClassifiedVolume {
                                         .clamp(1, ALPHA_LEVELS as i32)
                                         as usize;
                                     let c = 1 + color_level(sc) * ALPHA_LEVELS + aq - 1;
-                                    comp[i] = c as u16;
-                                    present[c] = true;
+                                    comp[l] = c as u16;
+                                    out.present[c] = true;
                                 }
                                 any = true;
-                                if !norm.is_empty() {
-                                    norm[i] = normal_index(g);
+                                if opts.shading {
+                                    norm[l] = normal_index(g);
                                 }
                             }
                         }
                     }
-                    occupied[b] = any;
+                    out.occupied[b] = any;
+                    if any {
+                        out.slot[b] = stored;
+                        stored += 1;
+                        // (Only a stored block wrote: the buffers are zero again for the next.)
+                        if two_d {
+                            out.class.extend_from_slice(&comp);
+                            comp.fill(0);
+                        }
+                        if opts.shading {
+                            out.normal.extend_from_slice(&norm);
+                            norm.fill(0);
+                        }
+                    }
                 }
             }
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             progress(d as f64 / nb[2] as f64);
-            (occupied, present)
+            out
         };
-        let slab = slice * BLOCK;
-        let slabs: Vec<SlabOut> = match (two_d, opts.shading) {
-            (true, true) => composite
-                .par_chunks_mut(slab)
-                .zip(normals.par_chunks_mut(slab))
-                .enumerate()
-                .map(|(z, (c, m))| work(z, c, m))
-                .collect(),
-            (true, false) => composite
-                .par_chunks_mut(slab)
-                .enumerate()
-                .map(|(z, c)| work(z, c, &mut []))
-                .collect(),
-            (false, true) => normals
-                .par_chunks_mut(slab)
-                .enumerate()
-                .map(|(z, m)| work(z, &mut [], m))
-                .collect(),
-            (false, false) => {
-                progress(1.0);
-                Vec::new()
-            }
+        let slabs: Vec<SlabOut> = if two_d || opts.shading {
+            (0..nb[2]).into_par_iter().map(work).collect()
+        } else {
+            progress(1.0);
+            Vec::new()
         };
         let occupied: Vec<bool> = if two_d || opts.shading {
-            slabs.iter().flat_map(|s| s.0.iter().copied()).collect()
+            slabs
+                .iter()
+                .flat_map(|s| s.occupied.iter().copied())
+                .collect()
         } else {
             active // no gradients: a block is occupied when its classes can be visible
         };
@@ -485,12 +509,14 @@ impl ClassifiedVolume {
         let present = if two_d {
             debug_assert_eq!(alpha.len(), classes_2d);
             let mut seen = vec![false; alpha.len()];
-            for (_, p) in &slabs {
-                seen.iter_mut().zip(p).for_each(|(x, y)| *x |= y);
+            for sl in &slabs {
+                seen.iter_mut().zip(&sl.present).for_each(|(x, y)| *x |= y);
             }
             seen
         } else {
+            // (1D: the composite classes are the scalar ones, which its RLE reads anyway.)
             scalar
+                .get_or_init(|| map.all(samples))
                 .par_chunks(1 << 16)
                 .fold(
                     || vec![false; alpha.len()],
@@ -514,19 +540,32 @@ impl ClassifiedVolume {
             .filter(|&c| present[c] && alpha[c] > 0.0)
             .map(|c| c as u16)
             .collect();
+        let mut store = BlockStore {
+            slot: Vec::with_capacity(if slabs.is_empty() { 0 } else { plane * nb[2] }),
+            class: Vec::with_capacity(slabs.len()),
+            normal: Vec::with_capacity(slabs.len()),
+        };
+        for sl in slabs {
+            store.slot.extend(sl.slot);
+            store.class.push(sl.class);
+            store.normal.push(sl.normal);
+        }
         Ok(ClassifiedVolume {
             dims,
             spacing: vol.spacing(),
+            samples: vol.shared_samples(),
+            map,
             scalar,
             values,
             lo,
             hi,
-            composite: if two_d { Some(composite) } else { None },
+            two_d,
+            store,
+            dense: OnceLock::new(),
             alpha,
             rgb,
             used,
             max_class,
-            normals: if opts.shading { Some(normals) } else { None },
             tf: tf.clone(),
             scalar_axes: Default::default(),
             rle: Default::default(),
@@ -554,23 +593,61 @@ impl ClassifiedVolume {
     }
     /// True when normals were computed (views can be shaded).
     pub fn has_normals(&self) -> bool {
-        self.normals.is_some()
+        self.opts.shading
     }
     /// Composite classes with non-zero opacity that occur in the volume.
     pub fn used_classes(&self) -> &[u16] {
         &self.used
     }
-    /// The per-voxel class array used by `mode`, x fastest.
-    pub fn classes(&self, mode: Mode) -> &[u16] {
-        match (&self.composite, mode.is_intensity()) {
-            (Some(c), false) => c,
-            _ => &self.scalar,
+    /// The per-voxel scalar classes, x fastest (made from the samples on first use).
+    pub fn scalar_classes(&self) -> &[u16] {
+        self.scalar.get_or_init(|| self.map.all(&self.samples))
+    }
+    /// Each voxel's class for `mode` and its normal index (0 without shading).
+    pub fn voxels(&self, mode: Mode) -> Voxels<'_> {
+        Voxels {
+            dims: self.dims,
+            nb: self.blocks.nb,
+            dense: (!self.two_d || mode.is_intensity()).then(|| self.scalar_classes()),
+            store: &self.store,
         }
     }
-    /// The per-voxel normal indices, x fastest (None without shading).
-    pub fn normals(&self) -> Option<&[u16]> {
-        self.normals.as_deref()
+
+    /// Every voxel's class for `mode` and, with shading, its normal index, as dense arrays
+    /// (x fastest) made and kept on first use, 2 bytes a voxel each: quicker to read voxel
+    /// by voxel than [`ClassifiedVolume::voxels`] (the ray caster reads them).
+    pub fn dense_voxels(&self, mode: Mode) -> DenseVoxels<'_> {
+        if mode.is_intensity() || !(self.two_d || self.opts.shading) {
+            return DenseVoxels {
+                classes: self.scalar_classes(),
+                normals: &[],
+            };
+        }
+        let [class, normal] = self.dense.get_or_init(|| {
+            let all = self.voxels(Mode::Composite);
+            [
+                if self.two_d {
+                    all.classes()
+                } else {
+                    Vec::new()
+                },
+                if self.opts.shading {
+                    all.normals()
+                } else {
+                    Vec::new()
+                },
+            ]
+        });
+        DenseVoxels {
+            classes: if self.two_d {
+                class
+            } else {
+                self.scalar_classes()
+            },
+            normals: normal,
+        }
     }
+
     /// The scalar value a scalar class stands for.
     pub fn class_value(&self, c: u16) -> f64 {
         self.values[c as usize]
@@ -593,7 +670,7 @@ impl ClassifiedVolume {
         }
         let len = self.max_class as usize + 1;
         let mut entries = vec![[0.0f32; 4]; len];
-        if self.composite.is_some() {
+        if self.two_d {
             // 2D classes: the corrected opacity depends on the opacity level only.
             let corr: Vec<f64> = (0..=ALPHA_LEVELS)
                 .map(|aq| correct_opacity(aq as f64 / ALPHA_LEVELS as f64, ratio))
@@ -629,10 +706,8 @@ impl ClassifiedVolume {
         self.rle[axis].get_or_init(|| {
             let opaque: Vec<bool> = self.alpha.iter().map(|&a| a > 0.0).collect();
             RleVolume::build(
-                self.dims,
                 axis,
-                self.classes(Mode::Composite),
-                self.normals.as_deref(),
+                &self.voxels(Mode::Composite),
                 &opaque,
                 Some(&self.occupied),
             )
@@ -654,7 +729,7 @@ impl ClassifiedVolume {
     }
 
     /// Bytes held by the classified volume, including the axis copies and run-length
-    /// encodings built so far.
+    /// encodings built so far (not the samples it shares with the volume).
     pub fn memory_bytes(&self) -> usize {
         let axes: usize = self
             .scalar_axes
@@ -668,10 +743,8 @@ impl ClassifiedVolume {
             .filter_map(|r| r.get())
             .map(RleVolume::bytes)
             .sum();
-        axes + rle
-            + 2 * (self.scalar.len()
-                + self.composite.as_ref().map_or(0, Vec::len)
-                + self.normals.as_ref().map_or(0, Vec::len))
+        let dense = self.dense.get().map_or(0, |[c, n]| 2 * (c.len() + n.len()));
+        axes + rle + self.scalar.get().map_or(0, |s| s.len() * 2) + self.store.bytes() + dense
     }
 
     fn build_axis(&self, axis: usize) -> AxisVolume {
@@ -697,24 +770,29 @@ impl ClassifiedVolume {
             n,
             row,
             slice,
-            class: copy(&self.scalar),
+            class: copy(self.scalar_classes()),
         }
     }
 }
 
 /// What reclassification keeps from a previous classification.
 struct Reuse {
-    scalar: Vec<u16>,
+    map: ScalarMap,
+    scalar: OnceLock<Vec<u16>>,
     values: Vec<f64>,
     lo: f64,
     hi: f64,
     blocks: Blocks,
 }
 
-/// Scalar classes per voxel, the value of each class (class 0, empty, first), the finite
-/// value range, and the blocks' class ranges.
+/// The map from samples to scalar classes, the value of each class (class 0, empty, first),
+/// the finite value range, and the blocks' class ranges (float volumes' scalar classes are
+/// made here, for their block ranges; integer volumes' are left to first use).
 #[allow(clippy::type_complexity)]
-fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f64, f64, Blocks)> {
+fn scalar_classes(
+    vol: &Volume,
+    nan: NanPolicy,
+) -> Result<(ScalarMap, OnceLock<Vec<u16>>, Vec<f64>, f64, f64, Blocks)> {
     let (count, first) = vol.non_finite();
     if count > 0 && nan == NanPolicy::Error {
         return Err(Error::NonFinite {
@@ -746,54 +824,290 @@ fn scalar_classes(vol: &Volume, nan: NanPolicy) -> Result<(Vec<u16>, Vec<f64>, f
     } else {
         0.0
     };
-    let quant = |v: f64| -> u16 {
-        if v.is_finite() {
-            1 + (((v - lo) * scale).round() as usize).min(k - 1) as u16
-        } else if nan == NanPolicy::Zero {
-            1 + (((0.0 - lo) * scale).round() as usize).min(k - 1) as u16
-        } else {
-            0
-        }
+    let mut map = ScalarMap {
+        lut: Vec::new(),
+        lo,
+        scale,
+        k,
+        nan,
     };
-    // Classes written chunk by chunk (a loop the compiler vectorises for bytes).
-    fn map<T: Copy + Sync>(v: &[T], f: impl Fn(T) -> u16 + Sync) -> Vec<u16> {
-        let mut out = vec![0u16; v.len()];
-        out.par_chunks_mut(1 << 16)
-            .zip(v.par_chunks(1 << 16))
-            .for_each(|(o, i)| o.iter_mut().zip(i).for_each(|(o, &x)| *o = f(x)));
-        out
-    }
     // Integer samples: the class of every possible value looked up, not recomputed.
-    let (scalar, lut) = match vol.samples() {
-        Samples::U8(v) => {
-            // One class per value from the smallest on (k = hi − lo + 1 ≤ 256): arithmetic.
-            let lut: Vec<u16> = (0..=u8::MAX).map(|x| quant(x as f64)).collect();
-            let below = (lo as u16).wrapping_sub(1); // lo − 1, wrapping for lo = 0
-            debug_assert!(
-                (lo as usize..=hi as usize).all(|x| lut[x] == (x as u16).wrapping_sub(below))
-            );
-            (map(v, |x| (x as u16).wrapping_sub(below)), lut)
-        }
-        Samples::U16(v) => {
-            let lut: Vec<u16> = (0..=u16::MAX).map(|x| quant(x as f64)).collect();
-            (map(v, |x| lut[x as usize]), lut)
-        }
-        Samples::I16(v) => {
-            let lut: Vec<u16> = (i16::MIN..=i16::MAX).map(|x| quant(x as f64)).collect();
-            (map(v, |x| lut[(x as i32 - i16::MIN as i32) as usize]), lut)
-        }
-        Samples::F32(v) => (map(v, |x| quant(x as f64)), Vec::new()),
+    map.lut = match vol.samples() {
+        Samples::U8(_) => (0..=u8::MAX).map(|x| map.quant(x as f64)).collect(),
+        Samples::U16(_) => (0..=u16::MAX).map(|x| map.quant(x as f64)).collect(),
+        Samples::I16(_) => (i16::MIN..=i16::MAX).map(|x| map.quant(x as f64)).collect(),
+        Samples::F32(_) => Vec::new(),
     };
+    if let Samples::U8(_) = vol.samples() {
+        // One class per value from the smallest on (k = hi − lo + 1 ≤ 256): arithmetic.
+        let below = (lo as u16).wrapping_sub(1); // lo − 1, wrapping for lo = 0
+        debug_assert!(
+            (lo as usize..=hi as usize).all(|x| map.lut[x] == (x as u16).wrapping_sub(below))
+        );
+    }
     // Classes are non-decreasing in the value, so integer samples' block ranges are taken
     // on the samples (fewer bytes) and mapped; float classes' on the classes.
     let dims = vol.dims();
+    let lut = &map.lut;
+    let scalar = OnceLock::new();
     let blocks = match vol.samples() {
         Samples::U8(v) => Blocks::new(v, dims, |x| lut[x as usize]),
         Samples::U16(v) => Blocks::new(v, dims, |x| lut[x as usize]),
         Samples::I16(v) => Blocks::new(v, dims, |x| lut[(x as i32 - i16::MIN as i32) as usize]),
-        Samples::F32(_) => Blocks::new(&scalar, dims, |c| c),
+        Samples::F32(_) => Blocks::new(scalar.get_or_init(|| map.all(vol.samples())), dims, |c| c),
     };
-    Ok((scalar, values, lo, hi, blocks))
+    Ok((map, scalar, values, lo, hi, blocks))
+}
+
+/// Sample value → scalar class: one class per value of an integer range of at most
+/// [`MAX_CLASSES`] values, else [`MAX_CLASSES`] equal bins of the finite range.
+#[derive(Default)]
+struct ScalarMap {
+    /// Integer samples: the class of every value of the type (i16 offset by 32 768).
+    lut: Vec<u16>,
+    lo: f64,
+    scale: f64,
+    k: usize,
+    nan: NanPolicy,
+}
+
+impl ScalarMap {
+    fn quant(&self, v: f64) -> u16 {
+        let (lo, k) = (self.lo, self.k);
+        if v.is_finite() {
+            1 + (((v - lo) * self.scale).round() as usize).min(k - 1) as u16
+        } else if self.nan == NanPolicy::Zero {
+            1 + (((0.0 - lo) * self.scale).round() as usize).min(k - 1) as u16
+        } else {
+            0
+        }
+    }
+
+    /// The classes of the samples `start .. start + out.len()`.
+    #[inline]
+    fn row(&self, s: &Samples, start: usize, out: &mut [u16]) {
+        let n = out.len();
+        let lut = &self.lut;
+        match s {
+            Samples::U8(v) => {
+                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
+                    *o = lut[x as usize];
+                }
+            }
+            Samples::U16(v) => {
+                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
+                    *o = lut[x as usize];
+                }
+            }
+            Samples::I16(v) => {
+                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
+                    *o = lut[(x as i32 - i16::MIN as i32) as usize];
+                }
+            }
+            Samples::F32(v) => {
+                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
+                    *o = self.quant(x as f64);
+                }
+            }
+        }
+    }
+
+    /// The class of every sample.
+    fn all(&self, s: &Samples) -> Vec<u16> {
+        // Classes written chunk by chunk (a loop the compiler vectorises for bytes).
+        fn map<T: Copy + Sync>(v: &[T], f: impl Fn(T) -> u16 + Sync) -> Vec<u16> {
+            let mut out = vec![0u16; v.len()];
+            out.par_chunks_mut(1 << 16)
+                .zip(v.par_chunks(1 << 16))
+                .for_each(|(o, i)| o.iter_mut().zip(i).for_each(|(o, &x)| *o = f(x)));
+            out
+        }
+        let lut = &self.lut;
+        match s {
+            Samples::U8(v) => {
+                // Classes are the values from the smallest on (see `scalar_classes`).
+                let below = (self.lo as u16).wrapping_sub(1);
+                map(v, |x| (x as u16).wrapping_sub(below))
+            }
+            Samples::U16(v) => map(v, |x| lut[x as usize]),
+            Samples::I16(v) => map(v, |x| lut[(x as i32 - i16::MIN as i32) as usize]),
+            Samples::F32(v) => map(v, |x| self.quant(x as f64)),
+        }
+    }
+}
+
+/// No stored block (see [`BlockStore`]).
+const NONE: u32 = u32::MAX;
+
+/// The 2D composite classes and the normal indices of the blocks that hold a non-transparent
+/// voxel, [`BLOCK`]³ values a block (x fastest; a partial block's missing voxels are 0), slab
+/// by slab of blocks; every voxel of any other block has class and normal 0.
+#[derive(Default)]
+struct BlockStore {
+    /// Per block: its index among its slab's stored blocks, or [`NONE`] (empty when nothing
+    /// is stored: 1D classification without shading).
+    slot: Vec<u32>,
+    /// Per slab: the classes of its stored blocks (empty in 1D).
+    class: Vec<Vec<u16>>,
+    /// Per slab: the normals of its stored blocks (empty without shading).
+    normal: Vec<Vec<u16>>,
+}
+
+impl BlockStore {
+    fn bytes(&self) -> usize {
+        self.slot.len() * 4
+            + 2 * self
+                .class
+                .iter()
+                .chain(&self.normal)
+                .map(Vec::len)
+                .sum::<usize>()
+    }
+}
+
+/// Every voxel's class for one mode and normal index, dense (from
+/// [`ClassifiedVolume::dense_voxels`]).
+pub struct DenseVoxels<'a> {
+    /// The classes, x fastest.
+    pub classes: &'a [u16],
+    /// The normal indices, x fastest (empty without shading or for an intensity mode).
+    pub normals: &'a [u16],
+}
+
+/// Each voxel's class (for one mode) and normal index, from [`ClassifiedVolume::voxels`].
+pub struct Voxels<'a> {
+    dims: [usize; 3],
+    nb: [usize; 3],
+    /// The classes when they are the scalar ones, x fastest; else they are in `store`.
+    dense: Option<&'a [u16]>,
+    store: &'a BlockStore,
+}
+
+/// Up to [`BLOCK`] values along one axis inside one block: value q is `data[base + q·stride]`.
+#[derive(Clone, Copy)]
+pub(crate) struct Lane<'a> {
+    data: &'a [u16],
+    base: usize,
+    stride: usize,
+}
+
+impl Lane<'_> {
+    #[inline]
+    pub(crate) fn get(&self, q: usize) -> u16 {
+        self.data[self.base + q * self.stride]
+    }
+}
+
+impl<'a> Voxels<'a> {
+    /// Volume dimensions (x, y, z).
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    /// Voxel (x, y, z)'s block and its place in a block.
+    #[inline]
+    fn block(&self, p: [usize; 3]) -> (usize, usize) {
+        let b = p[0] / BLOCK + self.nb[0] * (p[1] / BLOCK + self.nb[1] * (p[2] / BLOCK));
+        let l = p[0] % BLOCK + BLOCK * (p[1] % BLOCK + BLOCK * (p[2] % BLOCK));
+        (b, l)
+    }
+
+    /// The slab of the block holding voxel `p` and the offset of that voxel in the slab's
+    /// stored values, if the block is stored.
+    #[inline]
+    fn stored(&self, p: [usize; 3]) -> Option<(usize, usize)> {
+        let (b, l) = self.block(p);
+        match self.store.slot.get(b) {
+            Some(&s) if s != NONE => Some((p[2] / BLOCK, s as usize * BLOCK.pow(3) + l)),
+            _ => None,
+        }
+    }
+
+    /// The class of voxel (x, y, z) (inside the volume).
+    #[inline]
+    pub fn class(&self, x: usize, y: usize, z: usize) -> u16 {
+        self.get(x, y, z, false).0
+    }
+
+    /// The normal index of voxel (x, y, z) (inside the volume); 0 without shading.
+    #[inline]
+    pub fn normal(&self, x: usize, y: usize, z: usize) -> u16 {
+        self.get(x, y, z, true).1
+    }
+
+    /// The class of voxel (x, y, z) (inside the volume) and, if `normal`, its normal index
+    /// (else 0).
+    #[inline(always)]
+    pub fn get(&self, x: usize, y: usize, z: usize, normal: bool) -> (u16, u16) {
+        let at = self.stored([x, y, z]);
+        let class = match (self.dense, at) {
+            (Some(d), _) => d[x + self.dims[0] * (y + self.dims[1] * z)],
+            (None, Some((slab, o))) => self.store.class[slab][o],
+            (None, None) => 0,
+        };
+        let n = match at {
+            Some((slab, o)) if normal => self.store.normal[slab].get(o).copied().unwrap_or(0),
+            _ => 0,
+        };
+        (class, n)
+    }
+
+    /// Every voxel's class, x fastest (a copy).
+    pub fn classes(&self) -> Vec<u16> {
+        self.dense_copy(|x, y, z| self.class(x, y, z))
+    }
+
+    /// Every voxel's normal index, x fastest (a copy; all 0 without shading).
+    pub fn normals(&self) -> Vec<u16> {
+        self.dense_copy(|x, y, z| self.normal(x, y, z))
+    }
+
+    fn dense_copy(&self, f: impl Fn(usize, usize, usize) -> u16 + Sync) -> Vec<u16> {
+        let [nx, ny, _] = self.dims;
+        let mut out = vec![0u16; self.dims.iter().product()];
+        out.par_chunks_mut(nx * ny).enumerate().for_each(|(z, s)| {
+            for (i, o) in s.iter_mut().enumerate() {
+                *o = f(i % nx, i / nx, z);
+            }
+        });
+        out
+    }
+
+    /// True when there are normals.
+    pub(crate) fn has_normals(&self) -> bool {
+        self.store.normal.iter().any(|n| !n.is_empty())
+    }
+
+    /// The classes and normals (None: all 0) of the up to [`BLOCK`] voxels from `p` on along
+    /// axis `axis`, inside `p`'s block (`p[axis]` a multiple of [`BLOCK`]); None when the
+    /// block is not stored and the classes are not dense (all transparent).
+    #[inline]
+    pub(crate) fn lanes(&self, p: [usize; 3], axis: usize) -> Option<(Lane<'a>, Option<Lane<'a>>)> {
+        let at = self.stored(p);
+        let store = self.store;
+        let in_block = [1, BLOCK, BLOCK * BLOCK][axis];
+        let class = match (self.dense, at) {
+            (Some(d), _) => Lane {
+                data: d,
+                base: p[0] + self.dims[0] * (p[1] + self.dims[1] * p[2]),
+                stride: [1, self.dims[0], self.dims[0] * self.dims[1]][axis],
+            },
+            (None, Some((slab, o))) => Lane {
+                data: &store.class[slab],
+                base: o,
+                stride: in_block,
+            },
+            (None, None) => return None,
+        };
+        let normal = at.and_then(|(slab, o)| {
+            (!store.normal[slab].is_empty()).then(|| Lane {
+                data: &store.normal[slab],
+                base: o,
+                stride: in_block,
+            })
+        });
+        Some((class, normal))
+    }
 }
 
 /// The gradients of the `BLOCK` interior voxels from `i` on, one row of a block, of integer
@@ -948,13 +1262,15 @@ mod tests {
         let opts = ClassifyOptions { nan, shading: true };
         let fast = ClassifiedVolume::build(vol, tf, opts, &|_| {}, None, true).unwrap();
         let slow = ClassifiedVolume::build(vol, tf, opts, &|_| {}, None, false).unwrap();
-        assert!(fast.classes(Mode::Composite) == slow.classes(Mode::Composite));
-        assert!(fast.normals() == slow.normals());
+        let (fv, sv) = (fast.voxels(Mode::Composite), slow.voxels(Mode::Composite));
+        assert!(fv.classes() == sv.classes());
+        assert!(fv.normals() == sv.normals());
+        assert!(fv.normals().iter().any(|&n| n != 0));
         assert_eq!(fast.used_classes(), slow.used_classes());
         assert!(!fast.used_classes().is_empty());
         // Occupancy: false only where every voxel is transparent; exact in 2D.
         let d = vol.dims();
-        let c = fast.classes(Mode::Composite);
+        let c = fv.classes();
         let mut occupied = vec![false; fast.occupied.len()];
         let mut visible_value = vec![false; fast.occupied.len()];
         let alpha_lut = |c: u16| {
@@ -970,7 +1286,7 @@ mod tests {
                     let i = x + d[0] * (y + d[1] * z);
                     let b = fast.blocks.index(x, y, z);
                     occupied[b] |= c[i] != 0;
-                    visible_value[b] |= alpha_lut(fast.scalar[i]) > tf.min_opacity();
+                    visible_value[b] |= alpha_lut(fast.scalar_classes()[i]) > tf.min_opacity();
                 }
             }
         }

@@ -97,17 +97,13 @@ pub fn raycast(
     let dir = (inv * DVec4::new(0.0, 0.0, 1.0, 0.0)).truncate();
     let step = dir * (rc.step * d0 / (dir * sp).length());
     let shade = crate::render::shade_table_for(cv, &f, settings)?;
-    let shaded = shade.is_some();
     // Rays start on the view plane z = 0, so depth(t) = 0.5 + t·dz.
     let dz = (f.view_matrix * step.extend(0.0)).z;
+    let dense = cv.dense_voxels(settings.mode);
     let setup = Setup {
         cv,
-        classes: cv.classes(settings.mode),
-        normals: if shaded {
-            cv.normals().unwrap_or(&[])
-        } else {
-            &[]
-        },
+        classes: dense.classes,
+        normals: if shade.is_some() { dense.normals } else { &[] },
         table: cv.view_table(settings.mode, rc.step).entries,
         shade,
         depth_cue: if settings.mode == Mode::Composite {

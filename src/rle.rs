@@ -16,6 +16,8 @@
 
 use rayon::prelude::*;
 
+use crate::classify::Voxels;
+
 /// Side of the blocks of [`RleVolume::build`]'s occupancy flags.
 pub const OCCUPANCY_BLOCK: usize = 8;
 
@@ -117,21 +119,20 @@ fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) 
 }
 
 impl RleVolume {
-    /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z). `dims` are the
-    /// volume's (x, y, z) sizes; `classes` and `normals` are x fastest; `opaque[c]` tells
-    /// whether class `c` has non-zero opacity (a class at or past `opaque.len()` is
-    /// transparent).
+    /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z): the classes and
+    /// normals of `voxels`; `opaque[c]` tells whether class `c` has non-zero opacity (a class
+    /// at or past `opaque.len()` is transparent).
     /// `occupied`, when given, has one flag per [`OCCUPANCY_BLOCK`]³ block of the volume (x
     /// fastest, the blocks of the last partial row, column and layer included), false only
     /// where every voxel of the block is transparent: those blocks are not read.
     pub fn build(
-        dims: [usize; 3],
         axis: usize,
-        classes: &[u16],
-        normals: Option<&[u16]>,
+        voxels: &Voxels,
         opaque: &[bool],
         occupied: Option<&[bool]>,
     ) -> RleVolume {
+        let dims = voxels.dims();
+        let shaded = voxels.has_normals();
         const B: usize = OCCUPANCY_BLOCK;
         // Indexed by any u16 without a bounds check per voxel (5% of the encoding's
         // instructions on brain-x2).
@@ -142,8 +143,6 @@ impl RleVolume {
         let opaque = |c: u16| table[c as usize];
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [dims[ci], dims[cj], dims[axis]];
-        let stride = [1, dims[0], dims[0] * dims[1]];
-        let (si, sj, sk) = (stride[ci], stride[cj], stride[axis]);
         let nb = dims.map(|d| d.div_ceil(B));
         if let Some(o) = occupied {
             assert_eq!(
@@ -173,7 +172,6 @@ impl RleVolume {
                 for j in 0..n[1] {
                     for (s, k) in out.iter_mut().zip(k0..k1) {
                         s.rows.push(s.spans.len() as u32);
-                        let src = k * sk + j * sj;
                         let blocks = (j / B) * bstride[cj] + (k / B) * bstride[axis];
                         let mut run: Option<(usize, u32)> = None;
                         let close = |s: &mut Slice, run: &mut Option<(usize, u32)>, i: usize| {
@@ -195,20 +193,26 @@ impl RleVolume {
                         let mut i0 = 0;
                         while i0 < n[0] {
                             let i1 = (i0 + B).min(n[0]);
-                            if occupied.is_some_and(|o| !o[blocks + (i0 / B) * bstride[ci]]) {
+                            let mut p = [0; 3];
+                            (p[ci], p[cj], p[axis]) = (i0, j, k);
+                            let lanes = match occupied {
+                                Some(o) if !o[blocks + (i0 / B) * bstride[ci]] => None,
+                                _ => voxels.lanes(p, ci),
+                            };
+                            let Some((cl, nl)) = lanes else {
                                 close(s, &mut run, i0);
                                 i0 = i1;
                                 continue;
-                            }
+                            };
                             for i in i0..i1 {
-                                let c = classes[src + i * si];
+                                let c = cl.get(i - i0);
                                 if opaque(c) {
                                     if run.is_none() {
                                         run = Some((i, s.class.len() as u32));
                                     }
                                     s.class.push(c);
-                                    if let Some(nm) = normals {
-                                        s.normal.push(nm[src + i * si]);
+                                    if shaded {
+                                        s.normal.push(nl.map_or(0, |nl| nl.get(i - i0)));
                                     }
                                 } else {
                                     close(s, &mut run, i);

@@ -2,6 +2,8 @@
 //!
 //! Samples are stored x fastest, then y, then z. Loaders live in [`crate::loaders`].
 
+use std::sync::Arc;
+
 use crate::error::{Error, Result};
 
 /// The sample type of a volume.
@@ -104,7 +106,8 @@ impl Samples {
 pub struct Volume {
     dims: [usize; 3],
     spacing: [f64; 3],
-    samples: Samples,
+    /// Shared, so that a classified volume can keep them without a copy.
+    samples: Arc<Samples>,
 }
 
 /// The range and a coarse histogram of a volume's finite values.
@@ -144,8 +147,17 @@ impl Volume {
         Ok(Volume {
             dims,
             spacing,
-            samples,
+            samples: Arc::new(samples),
         })
+    }
+    /// A volume on samples already checked against `dims` (a classified volume's own).
+    pub(crate) fn from_shared(dims: [usize; 3], spacing: [f64; 3], samples: Arc<Samples>) -> Self {
+        debug_assert_eq!(voxel_count(dims).ok(), Some(samples.len()));
+        Volume {
+            dims,
+            spacing,
+            samples,
+        }
     }
     /// Dimensions (x, y, z) in voxels.
     pub fn dims(&self) -> [usize; 3] {
@@ -165,9 +177,14 @@ impl Volume {
     pub fn samples(&self) -> &Samples {
         &self.samples
     }
-    /// Mutable access to the samples (their count cannot change).
+    /// The samples, shared (no copy).
+    pub fn shared_samples(&self) -> Arc<Samples> {
+        Arc::clone(&self.samples)
+    }
+    /// Mutable access to the samples (their count cannot change); copies them first when
+    /// they are shared (with a clone of this volume or a classified volume).
     pub fn samples_mut(&mut self) -> &mut Samples {
-        &mut self.samples
+        Arc::make_mut(&mut self.samples)
     }
     /// The sample type.
     pub fn sample_type(&self) -> SampleType {
@@ -206,7 +223,7 @@ impl Volume {
             }
             (lo, hi, nf)
         }
-        let (mut min, mut max, nf) = match &self.samples {
+        let (mut min, mut max, nf) = match &*self.samples {
             Samples::U8(v) if v.is_empty() => (0.0, 0.0, 0),
             Samples::U8(v) => {
                 // One pass over both, in a form the compiler vectorises.
@@ -255,7 +272,7 @@ impl Volume {
     }
     /// Count of non-finite samples and the coordinates of the first one.
     pub fn non_finite(&self) -> (usize, Option<[usize; 3]>) {
-        let Samples::F32(v) = &self.samples else {
+        let Samples::F32(v) = &*self.samples else {
             return (0, None);
         };
         let mut count = 0;

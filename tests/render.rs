@@ -311,7 +311,7 @@ fn two_d_classification_follows_its_definition_voxel_by_voxel() {
     .unwrap();
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
     let cv = r.classified();
-    let classes = cv.classes(Mode::Composite);
+    let classes = cv.voxels(Mode::Composite).classes();
     let (mut before, mut inside, mut past) = (0, 0, 0);
     for z in 0..dims[2] {
         for y in 0..dims[1] {

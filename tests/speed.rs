@@ -142,8 +142,8 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
     )
     .unwrap();
     let cv = r.classified();
-    let classes = cv.classes(Mode::Composite);
-    let normals = cv.normals().unwrap();
+    let vox = cv.voxels(Mode::Composite);
+    let (classes, normals) = (vox.classes(), vox.normals());
     let d = cv.dims();
     for axis in 0..3 {
         let rle = cv.rle(axis);
@@ -403,4 +403,48 @@ fn every_intermediate_pixel_outside_the_content_box_is_zero() {
         }
         assert!(inside > 1000, "y:{rot}: {inside} non-empty pixels");
     }
+}
+
+#[test]
+fn the_classified_volume_keeps_the_volume_it_was_made_from_and_little_else() {
+    // The demo (2D classification, shaded): classes and normals only in occupied blocks, no
+    // scalar class array until a mode needs one.
+    let (mut vol, sc, r, base) = demo();
+    let n = vol.len();
+    // (Dense, the 2D classes, normals and scalar classes would be 6 bytes a voxel.)
+    assert!(
+        r.classified().memory_bytes() < 2 * n,
+        "{} bytes for {n} voxels",
+        r.classified().memory_bytes()
+    );
+    let view = sc.views().unwrap().remove(0);
+    let mip = RenderSettings {
+        mode: Mode::Mip,
+        lighting: None,
+        ..base.clone()
+    };
+    let (composite, intensity) = (
+        r.render(&view, &base).unwrap(),
+        Renderer::new(
+            &vol,
+            &r.classified().transfer_function().clone(),
+            NanPolicy::Error,
+        )
+        .unwrap()
+        .render(&view, &mip)
+        .unwrap(),
+    );
+    // The volume changed after classification: the renderer keeps the samples it was made
+    // from (shared until then, copied on write), for its lazily made scalar classes and for
+    // reclassification.
+    match vol.samples_mut() {
+        shearwarp::Samples::U8(s) => s.iter_mut().for_each(|v| *v = 255 - *v),
+        _ => unreachable!("brainsmall is u8"),
+    }
+    assert_eq!(r.render(&view, &mip).unwrap(), intensity);
+    assert!(r.classified().memory_bytes() >= 2 * n); // now with the scalar classes
+    let mut r = r;
+    let tf = r.classified().transfer_function().clone();
+    r.set_transfer_function(&vol, &tf).unwrap();
+    assert_eq!(r.render(&view, &base).unwrap(), composite);
 }

@@ -549,12 +549,7 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
     let cv = r.classified();
     assert_eq!(cv.range(), (-1024.0, 3071.0));
-    for (i, &c) in cv
-        .classes(shearwarp::Mode::Mip)
-        .iter()
-        .enumerate()
-        .take(4096)
-    {
+    for (i, &c) in cv.scalar_classes().iter().enumerate().take(4096) {
         assert_eq!(cv.class_value(c), (i % 4096) as f64 - 1024.0);
     }
     let u16s: Vec<u16> = (0..4096).map(|i| (i * 16) as u16).collect();

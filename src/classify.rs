@@ -343,6 +343,8 @@ impl ClassifiedVolume {
         if !skip_blocks {
             active.fill(true); // (tests: the same classes without the block bounds)
         }
+        // The ramp is 0 up to ramp_lo: a voxel there is empty (a = base · 0 ≤ min).
+        let closed_below = two_d && ramp_lo.1 == 0.0 && min >= 0.0;
         let nb = blocks.nb;
         let plane = nb[0] * nb[1];
         // Composite classes: colour levels × opacity levels, and the empty class.
@@ -388,9 +390,6 @@ impl ClassifiedVolume {
                         for y in y0..y1 {
                             let row = z * slice + y * dims[0];
                             let local = BLOCK * (y - y0) + BLOCK * BLOCK * (z - z0);
-                            // The row's scalar classes, straight from the samples.
-                            let mut scalar = [0u16; BLOCK];
-                            map.row(samples, row + x0, &mut scalar[..x1 - x0]);
                             // Integer samples in an interior block: the row's central
                             // differences at once, straight from the samples (the common
                             // case: vectorised, without the per-sample type dispatch).
@@ -406,21 +405,43 @@ impl ClassifiedVolume {
                                 }
                                 _ => None,
                             };
-                            for x in x0..x1 {
-                                let l = local + x - x0;
-                                let sc = scalar[x - x0];
+                            // Their squared magnitudes (2D), as each voxel's below computes
+                            // them; a row whose every one lies in a closed leading end of the
+                            // ramp (factor 0) is empty, whatever its values.
+                            let g2row: Option<[f32; BLOCK]> = match &grads {
+                                Some(r) if two_d => Some(std::array::from_fn(|q| {
+                                    r[0][q] * r[0][q] + r[1][q] * r[1][q] + r[2][q] * r[2][q]
+                                })),
+                                _ => None,
+                            };
+                            if let (true, Some(g2)) = (closed_below, &g2row) {
+                                if g2.iter().all(|&v| v as f64 <= ramp_lo.0) {
+                                    continue;
+                                }
+                            }
+                            // The row's scalar classes, straight from the samples.
+                            let w = (x1 - x0).min(BLOCK);
+                            let mut scalar = [0u16; BLOCK];
+                            map.row(samples, row + x0, &mut scalar[..w]);
+                            for q in 0..w {
+                                let x = x0 + q;
+                                let sc = scalar[q];
                                 let base = alpha_lut[sc as usize];
                                 // The gradient factor is at most 1, so a voxel whose value
                                 // alone is at or under the minimum opacity stays empty in 2D.
                                 if base <= min || sc == 0 {
                                     continue; // empty: no normal needed
                                 }
+                                let l = local + q;
                                 let g = match &grads {
-                                    Some(r) => [r[0][x - x0], r[1][x - x0], r[2][x - x0]],
+                                    Some(r) => [r[0][q], r[1][q], r[2][q]],
                                     None => gradient_at(dims, gscale, &value, x, y, z),
                                 };
                                 if two_d {
-                                    let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) as f64;
+                                    let g2 = match &g2row {
+                                        Some(g2) => g2[q],
+                                        None => g[0] * g[0] + g[1] * g[1] + g[2] * g[2],
+                                    } as f64;
                                     // In the ramp's constant ends, the factor without the
                                     // square root and the segment search.
                                     let factor = if g2 <= ramp_lo.0 {

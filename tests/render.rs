@@ -536,3 +536,33 @@ fn supersampled_shear_warp_at_an_axis_view_samples_where_the_ray_caster_does() {
         assert!(e0.rmse > 20.0 * e.rmse.max(1e-6), "m {m}: {e0:?} vs {e:?}");
     }
 }
+
+#[test]
+fn gradients_at_the_closed_end_of_the_ramp_are_empty_and_just_past_it_are_not() {
+    // f = c·(x + y) + 10 along x and y (exact central differences: |∇f| = c·√2, 2c² squared)
+    // against a ramp closed up to √50 (squared 50): c = 5 lies on the closed end (empty),
+    // c = 6 just past it (visible) — in whole rows of interior blocks too.
+    let tf = TransferFunction::new(vec![(0.0, 1.0), (255.0, 1.0)], vec![(0.0, [1.0; 3])])
+        .unwrap()
+        .with_gradient_opacity(vec![(0.0, 0.0), (50f64.sqrt(), 0.0), (40.0, 1.0)])
+        .unwrap()
+        .with_min_opacity(0.01)
+        .unwrap();
+    let dims = [20, 20, 20];
+    for (c, visible) in [(4usize, false), (5, false), (6, true)] {
+        let vol = volume_u8(dims, |x, y, _| (c * (x + y) + 10) as u8);
+        let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        let vox = r.classified().voxels(Mode::Composite);
+        for z in 1..dims[2] - 1 {
+            for y in 1..dims[1] - 1 {
+                for x in 1..dims[0] - 1 {
+                    assert_eq!(
+                        vox.class(x, y, z) != 0,
+                        visible,
+                        "c = {c}, voxel ({x}, {y}, {z})"
+                    );
+                }
+            }
+        }
+    }
+}

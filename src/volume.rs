@@ -4,6 +4,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
 
 /// The sample type of a volume.
@@ -210,10 +212,25 @@ impl Volume {
     }
     /// Range and histogram of the finite values, over `bins` bins.
     pub fn stats(&self, bins: usize) -> Stats {
-        fn range<T: Copy + Into<f64>>(v: &[T]) -> (f64, f64, usize) {
+        /// Integer samples: one pass over both ends per chunk, in a form the compiler
+        /// vectorises, chunks in parallel.
+        fn int_range<T: Copy + Ord + Into<f64> + Send + Sync>(v: &[T]) -> (f64, f64, usize) {
+            let ends = v
+                .par_chunks(1 << 20)
+                .map(|c| {
+                    let first = (c[0], c[0]);
+                    c.iter().fold(first, |(lo, hi), &x| (lo.min(x), hi.max(x)))
+                })
+                .reduce_with(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+            match ends {
+                Some((lo, hi)) => (lo.into(), hi.into(), 0),
+                None => (f64::INFINITY, f64::NEG_INFINITY, 0),
+            }
+        }
+        fn float_range(v: &[f32]) -> (f64, f64, usize) {
             let (mut lo, mut hi, mut nf) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
             for &x in v {
-                let x: f64 = x.into();
+                let x = x as f64;
                 if x.is_finite() {
                     lo = lo.min(x);
                     hi = hi.max(x);
@@ -224,17 +241,10 @@ impl Volume {
             (lo, hi, nf)
         }
         let (mut min, mut max, nf) = match &*self.samples {
-            Samples::U8(v) if v.is_empty() => (0.0, 0.0, 0),
-            Samples::U8(v) => {
-                // One pass over both, in a form the compiler vectorises.
-                let (lo, hi) = v
-                    .iter()
-                    .fold((u8::MAX, u8::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-                (lo as f64, hi as f64, 0)
-            }
-            Samples::U16(v) => range(v),
-            Samples::I16(v) => range(v),
-            Samples::F32(v) => range(v),
+            Samples::U8(v) => int_range(v),
+            Samples::U16(v) => int_range(v),
+            Samples::I16(v) => int_range(v),
+            Samples::F32(v) => float_range(v),
         };
         if min > max {
             min = 0.0;

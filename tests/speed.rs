@@ -132,111 +132,123 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
     .unwrap()
     .with_min_opacity(0.1)
     .unwrap();
-    let r = Renderer::new(
-        &vol,
-        &tf,
-        ClassifyOptions {
-            nan: NanPolicy::Error,
-            shading: true,
-        },
-    )
-    .unwrap();
-    let cv = r.classified();
-    let vox = cv.voxels(Mode::Composite);
-    let (classes, normals) = (vox.classes(), vox.normals());
-    let d = cv.dims();
-    for axis in 0..3 {
-        let rle = cv.rle(axis);
-        let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
-        let mut count = 0;
-        for k in 0..d[axis] {
-            // The slice's box of non-transparent voxels.
-            let mut bbox = [usize::MAX, 0, usize::MAX, 0];
-            for j in 0..d[cj] {
-                let mut dense = vec![None; d[ci]];
-                for sp in rle.row(j, k) {
-                    for q in 0..sp.len as usize {
-                        let o = sp.offset as usize + q;
-                        dense[sp.start as usize + q] = Some((rle.class[o], rle.normal[o]));
+    // And 2D: the classes kept by block, with their row masks.
+    let tf2 = tf
+        .clone()
+        .with_gradient_opacity(vec![(0.0, 0.0), (3.0, 0.0), (12.0, 1.0)])
+        .unwrap();
+    for (tf, shading) in [(&tf, true), (&tf2, true), (&tf2, false), (&tf, false)] {
+        let r = Renderer::new(
+            &vol,
+            tf,
+            ClassifyOptions {
+                nan: NanPolicy::Error,
+                shading,
+            },
+        )
+        .unwrap();
+        let cv = r.classified();
+        let vox = cv.voxels(Mode::Composite);
+        let (classes, normals) = (vox.classes(), vox.normals());
+        let d = cv.dims();
+        for axis in 0..3 {
+            let rle = cv.rle(axis);
+            let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
+            let mut count = 0;
+            for k in 0..d[axis] {
+                // The slice's box of non-transparent voxels.
+                let mut bbox = [usize::MAX, 0, usize::MAX, 0];
+                for j in 0..d[cj] {
+                    let mut dense = vec![None; d[ci]];
+                    for sp in rle.row(j, k) {
+                        for q in 0..sp.len as usize {
+                            let o = sp.offset as usize + q;
+                            dense[sp.start as usize + q] =
+                                Some((rle.class[o], rle.normal.get(o).copied().unwrap_or(0)));
+                        }
                     }
-                }
-                for (i, got) in dense.iter().enumerate() {
-                    let mut p = [0; 3];
-                    (p[ci], p[cj], p[axis]) = (i, j, k);
-                    let idx = p[0] + d[0] * (p[1] + d[1] * p[2]);
-                    let c = classes[idx];
-                    let want = (cv.class_alpha(c) > 0.0).then_some((c, normals[idx]));
-                    assert_eq!(*got, want, "axis {axis} voxel {p:?}");
-                    count += want.is_some() as usize;
-                    if want.is_some() {
-                        bbox = [
-                            bbox[0].min(i),
-                            bbox[1].max(i + 1),
-                            bbox[2].min(j),
-                            bbox[3].max(j + 1),
-                        ];
-                    }
-                }
-            }
-            // Pixel runs of row pairs (b − 1, b): pixel a is in a run exactly when voxel
-            // a − 1 or a of either row is non-transparent, and its taps are voxel a of both
-            // rows, (class, normal) or zero.
-            let voxel = |i: usize, j: usize| -> Option<(u16, u16)> {
-                let mut p = [0; 3];
-                (p[ci], p[cj], p[axis]) = (i, j, k);
-                let idx = p[0] + d[0] * (p[1] + d[1] * p[2]);
-                (cv.class_alpha(classes[idx]) > 0.0).then_some((classes[idx], normals[idx]))
-            };
-            for b in 0..=d[cj] {
-                let rows: Vec<usize> = [b.wrapping_sub(1), b]
-                    .into_iter()
-                    .filter(|&j| j < d[cj])
-                    .collect();
-                let mut got = vec![None; d[ci] + 1];
-                let mut last_end = 0;
-                for run in rle.pair_runs(b, k) {
-                    assert!(
-                        run.len > 0 && run.start >= last_end,
-                        "axis {axis} runs in order"
-                    );
-                    last_end = run.start + run.len;
-                    for q in 0..run.len as usize {
-                        got[run.start as usize + q] =
-                            Some(rle.pair_taps()[run.offset as usize + q]);
-                    }
-                }
-                for (a, g) in got.iter().enumerate() {
-                    let any = rows.iter().any(|&j| {
-                        (a > 0 && voxel(a - 1, j).is_some()) || (a < d[ci] && voxel(a, j).is_some())
-                    });
-                    assert_eq!(g.is_some(), any, "axis {axis} slice {k} pair {b} pixel {a}");
-                    if let Some(t) = g {
-                        for (r, j) in [b.wrapping_sub(1), b].into_iter().enumerate() {
-                            let want = if j < d[cj] && a < d[ci] {
-                                voxel(a, j).map_or([0, 0], |(c, n)| [c, n])
-                            } else {
-                                [0, 0]
-                            };
-                            assert_eq!([t[2 * r], t[2 * r + 1]], want, "axis {axis} pixel {a}");
+                    for (i, got) in dense.iter().enumerate() {
+                        let mut p = [0; 3];
+                        (p[ci], p[cj], p[axis]) = (i, j, k);
+                        let idx = p[0] + d[0] * (p[1] + d[1] * p[2]);
+                        let c = classes[idx];
+                        let want = (cv.class_alpha(c) > 0.0).then_some((c, normals[idx]));
+                        assert_eq!(*got, want, "axis {axis} voxel {p:?}");
+                        count += want.is_some() as usize;
+                        if want.is_some() {
+                            bbox = [
+                                bbox[0].min(i),
+                                bbox[1].max(i + 1),
+                                bbox[2].min(j),
+                                bbox[3].max(j + 1),
+                            ];
                         }
                     }
                 }
+                // Pixel runs of row pairs (b − 1, b): pixel a is in a run exactly when voxel
+                // a − 1 or a of either row is non-transparent, and its taps are voxel a of both
+                // rows, (class, normal) or zero.
+                let voxel = |i: usize, j: usize| -> Option<(u16, u16)> {
+                    let mut p = [0; 3];
+                    (p[ci], p[cj], p[axis]) = (i, j, k);
+                    let idx = p[0] + d[0] * (p[1] + d[1] * p[2]);
+                    (cv.class_alpha(classes[idx]) > 0.0).then_some((classes[idx], normals[idx]))
+                };
+                for b in 0..=d[cj] {
+                    let rows: Vec<usize> = [b.wrapping_sub(1), b]
+                        .into_iter()
+                        .filter(|&j| j < d[cj])
+                        .collect();
+                    let mut got = vec![None; d[ci] + 1];
+                    let mut last_end = 0;
+                    for run in rle.pair_runs(b, k) {
+                        assert!(
+                            run.len > 0 && run.start >= last_end,
+                            "axis {axis} runs in order"
+                        );
+                        last_end = run.start + run.len;
+                        for q in 0..run.len as usize {
+                            got[run.start as usize + q] =
+                                Some(rle.pair_taps()[run.offset as usize + q]);
+                        }
+                    }
+                    for (a, g) in got.iter().enumerate() {
+                        let any = rows.iter().any(|&j| {
+                            (a > 0 && voxel(a - 1, j).is_some())
+                                || (a < d[ci] && voxel(a, j).is_some())
+                        });
+                        assert_eq!(g.is_some(), any, "axis {axis} slice {k} pair {b} pixel {a}");
+                        if let Some(t) = g {
+                            for (r, j) in [b.wrapping_sub(1), b].into_iter().enumerate() {
+                                let want = if j < d[cj] && a < d[ci] {
+                                    voxel(a, j).map_or([0, 0], |(c, n)| [c, n])
+                                } else {
+                                    [0, 0]
+                                };
+                                assert_eq!([t[2 * r], t[2 * r + 1]], want, "axis {axis} pixel {a}");
+                            }
+                        }
+                    }
+                }
+                let b = rle.slice_box[k].map(|x| x as usize);
+                if bbox[0] == usize::MAX {
+                    assert!(b[0] >= b[1], "axis {axis} slice {k}: empty, box {b:?}");
+                } else {
+                    assert_eq!(b, bbox, "axis {axis} slice {k}");
+                }
             }
-            let b = rle.slice_box[k].map(|x| x as usize);
-            if bbox[0] == usize::MAX {
-                assert!(b[0] >= b[1], "axis {axis} slice {k}: empty, box {b:?}");
-            } else {
-                assert_eq!(b, bbox, "axis {axis} slice {k}");
-            }
+            assert_eq!(rle.voxels(), count);
+            assert!(count > 0 && count < classes.len());
+            // The largest indices stored (what the compositor checks its tables against).
+            assert_eq!(Some(rle.max_class()), rle.class.iter().copied().max());
+            assert_eq!(
+                rle.max_normal(),
+                rle.normal.iter().copied().max().unwrap_or(0)
+            );
+            assert!(rle.max_class() > 0 && (rle.max_normal() > 0) == shading);
         }
-        assert_eq!(rle.voxels(), count);
-        assert!(count > 0 && count < classes.len());
-        // The largest indices stored (what the compositor checks its tables against).
-        assert_eq!(Some(rle.max_class()), rle.class.iter().copied().max());
-        assert_eq!(Some(rle.max_normal()), rle.normal.iter().copied().max());
-        assert!(rle.max_class() > 0 && rle.max_normal() > 0);
+        assert_eq!(cv.rle_axes(), vec![0, 1, 2]);
     }
-    assert_eq!(cv.rle_axes(), vec![0, 1, 2]);
 }
 
 #[test]

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # VolPack's example scene, rendered by VolPack (through ../shared/bench/volpack/run.sh) and by
 # shearwarp in the same run, at 1x, 2x and 4x: frame times (median over the same turntables:
-# 72, 36 and 12 frames, 5 degrees apart), preprocessing, and the RMSE in grey levels between
-# the first frames.
+# 72, 36 and 12 frames, 5 degrees apart), preprocessing (VolPack's vpClassifyVolume, and its
+# whole preprocessing with vpVolumeNormals, from scripts/volpack-prep.c), and the RMSE in grey
+# levels between the first frames.
 #
 # usage: scripts/volpack-compare.sh [OUTDIR]     (default /tmp/volpack-bench)
 # Needs libvolpack1-dev (run.sh installs it) and builds shearwarp in release mode.
@@ -15,6 +16,12 @@ sw=$here/target/release/shearwarp
 scene=$here/data/volpack-example.toml
 echo "== VolPack (one core)"
 bash "$shared/bench/volpack/run.sh" "$out"
+# VolPack's whole preprocessing (gradients and normals, then classification and RLE): the
+# harness's prep_ms times vpClassifyVolume only.
+gcc -O2 -o "$out/volpack-prep" "$here/scripts/volpack-prep.c" -lvolpack -lm
+"$out/volpack-prep" "$out/brain-x1.raw" 128 128 84
+"$out/volpack-prep" "$out/brain-x2.raw" 256 256 168
+"$out/volpack-prep" "$out/brain-x4.raw" 512 512 336
 vol() {
   case $1 in
     1) echo "" ;;

@@ -421,11 +421,11 @@ impl ClassifiedVolume {
                             }
                             // The row's scalar classes, straight from the samples.
                             let w = (x1 - x0).min(BLOCK);
-                            let mut scalar = [0u16; BLOCK];
-                            map.row(samples, row + x0, &mut scalar[..w]);
+                            let mut row_classes = [0u16; BLOCK];
+                            map.row(samples, row + x0, &mut row_classes[..w]);
                             for q in 0..w {
                                 let x = x0 + q;
-                                let sc = scalar[q];
+                                let sc = row_classes[q];
                                 let base = alpha_lut[sc as usize];
                                 // The gradient factor is at most 1, so a voxel whose value
                                 // alone is at or under the minimum opacity stays empty in 2D.

@@ -1044,22 +1044,25 @@ impl<'a> Voxels<'a> {
         }
     }
 
-    /// The class of voxel (x, y, z) (inside the volume).
+    /// The class of voxel (x, y, z); 0 (empty) outside the volume.
     #[inline]
     pub fn class(&self, x: usize, y: usize, z: usize) -> u16 {
         self.get(x, y, z, false).0
     }
 
-    /// The normal index of voxel (x, y, z) (inside the volume); 0 without shading.
+    /// The normal index of voxel (x, y, z); 0 without shading and outside the volume.
     #[inline]
     pub fn normal(&self, x: usize, y: usize, z: usize) -> u16 {
         self.get(x, y, z, true).1
     }
 
-    /// The class of voxel (x, y, z) (inside the volume) and, if `normal`, its normal index
-    /// (else 0).
+    /// The class of voxel (x, y, z) and, if `normal`, its normal index (else 0); both 0
+    /// outside the volume.
     #[inline(always)]
     pub fn get(&self, x: usize, y: usize, z: usize, normal: bool) -> (u16, u16) {
+        if x >= self.dims[0] || y >= self.dims[1] || z >= self.dims[2] {
+            return (0, 0);
+        }
         let at = self.stored([x, y, z]);
         let class = match (self.dense, at) {
             (Some(d), _) => d[x + self.dims[0] * (y + self.dims[1] * z)],

@@ -552,6 +552,12 @@ fn gradients_at_the_closed_end_of_the_ramp_are_empty_and_just_past_it_are_not() 
     for (c, visible) in [(4usize, false), (5, false), (6, true)] {
         let vol = volume_u8(dims, |x, y, _| (c * (x + y) + 10) as u8);
         let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        // Outside the volume every voxel is empty (the scalar classes are dense: x = 20 would
+        // otherwise read voxel (0, y + 1, z)).
+        let scalar = r.classified().voxels(Mode::Mip);
+        assert_ne!(scalar.class(dims[0] - 1, 5, 5), 0);
+        assert_eq!(scalar.class(dims[0], 5, 5), 0);
+        assert_eq!(scalar.get(3, dims[1], 5, true), (0, 0));
         let vox = r.classified().voxels(Mode::Composite);
         for z in 1..dims[2] - 1 {
             for y in 1..dims[1] - 1 {

@@ -631,6 +631,7 @@ impl ClassifiedVolume {
             nb: self.blocks.nb,
             dense: (!self.two_d || mode.is_intensity()).then(|| self.scalar_classes()),
             store: &self.store,
+            shaded: self.opts.shading,
         }
     }
 
@@ -859,13 +860,6 @@ fn scalar_classes(
         Samples::I16(_) => (i16::MIN..=i16::MAX).map(|x| map.quant(x as f64)).collect(),
         Samples::F32(_) => Vec::new(),
     };
-    if let Samples::U8(_) = vol.samples() {
-        // One class per value from the smallest on (k = hi − lo + 1 ≤ 256): arithmetic.
-        let below = (lo as u16).wrapping_sub(1); // lo − 1, wrapping for lo = 0
-        debug_assert!(
-            (lo as usize..=hi as usize).all(|x| map.lut[x] == (x as u16).wrapping_sub(below))
-        );
-    }
     // Classes are non-decreasing in the value, so integer samples' block ranges are taken
     // on the samples (fewer bytes) and mapped; float classes' on the classes.
     let dims = vol.dims();
@@ -874,7 +868,7 @@ fn scalar_classes(
     let blocks = match vol.samples() {
         Samples::U8(v) => Blocks::new(v, dims, |x| lut[x as usize]),
         Samples::U16(v) => Blocks::new(v, dims, |x| lut[x as usize]),
-        Samples::I16(v) => Blocks::new(v, dims, |x| lut[(x as i32 - i16::MIN as i32) as usize]),
+        Samples::I16(v) => Blocks::new(v, dims, |x| lut[i16_slot(x)]),
         Samples::F32(_) => Blocks::new(scalar.get_or_init(|| map.all(vol.samples())), dims, |c| c),
     };
     Ok((map, scalar, values, lo, hi, blocks))
@@ -907,29 +901,18 @@ impl ScalarMap {
     /// The classes of the samples `start .. start + out.len()`.
     #[inline]
     fn row(&self, s: &Samples, start: usize, out: &mut [u16]) {
-        let n = out.len();
-        let lut = &self.lut;
+        #[inline(always)]
+        fn each<T: Copy>(out: &mut [u16], v: &[T], f: impl Fn(T) -> u16) {
+            for (o, &x) in out.iter_mut().zip(v) {
+                *o = f(x);
+            }
+        }
+        let (lut, range) = (&self.lut, start..start + out.len());
         match s {
-            Samples::U8(v) => {
-                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
-                    *o = lut[x as usize];
-                }
-            }
-            Samples::U16(v) => {
-                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
-                    *o = lut[x as usize];
-                }
-            }
-            Samples::I16(v) => {
-                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
-                    *o = lut[(x as i32 - i16::MIN as i32) as usize];
-                }
-            }
-            Samples::F32(v) => {
-                for (o, &x) in out.iter_mut().zip(&v[start..start + n]) {
-                    *o = self.quant(x as f64);
-                }
-            }
+            Samples::U8(v) => each(out, &v[range], |x| lut[x as usize]),
+            Samples::U16(v) => each(out, &v[range], |x| lut[x as usize]),
+            Samples::I16(v) => each(out, &v[range], |x| lut[i16_slot(x)]),
+            Samples::F32(v) => each(out, &v[range], |x| self.quant(x as f64)),
         }
     }
 
@@ -946,15 +929,24 @@ impl ScalarMap {
         let lut = &self.lut;
         match s {
             Samples::U8(v) => {
-                // Classes are the values from the smallest on (see `scalar_classes`).
-                let below = (self.lo as u16).wrapping_sub(1);
+                // One class per value from the smallest on (k = hi − lo + 1 ≤ 256):
+                // arithmetic, which the compiler vectorises.
+                let below = (self.lo as u16).wrapping_sub(1); // lo − 1, wrapping for lo = 0
+                let lo = self.lo as usize;
+                debug_assert!((lo..lo + self.k).all(|x| lut[x] == (x as u16).wrapping_sub(below)));
                 map(v, |x| (x as u16).wrapping_sub(below))
             }
             Samples::U16(v) => map(v, |x| lut[x as usize]),
-            Samples::I16(v) => map(v, |x| lut[(x as i32 - i16::MIN as i32) as usize]),
+            Samples::I16(v) => map(v, |x| lut[i16_slot(x)]),
             Samples::F32(v) => map(v, |x| self.quant(x as f64)),
         }
     }
+}
+
+/// The index of an i16 value in a table over every i16 (from `i16::MIN` on).
+#[inline(always)]
+fn i16_slot(x: i16) -> usize {
+    (x as i32 - i16::MIN as i32) as usize
 }
 
 /// No stored block (see [`BlockStore`]).
@@ -1002,6 +994,8 @@ pub struct Voxels<'a> {
     /// The classes when they are the scalar ones, x fastest; else they are in `store`.
     dense: Option<&'a [u16]>,
     store: &'a BlockStore,
+    /// Normals were computed (they are in `store`).
+    shaded: bool,
 }
 
 /// Up to [`BLOCK`] values along one axis inside one block: value q is `data[base + q·stride]`.
@@ -1099,7 +1093,7 @@ impl<'a> Voxels<'a> {
 
     /// True when there are normals.
     pub(crate) fn has_normals(&self) -> bool {
-        self.store.normal.iter().any(|n| !n.is_empty())
+        self.shaded
     }
 
     /// The classes and normals (None: all 0) of the up to [`BLOCK`] voxels from `p` on along

@@ -163,7 +163,8 @@ fn bench_volpack(c: &mut Criterion) {
         g.bench_function(format!("shearwarp {name}"), |b| {
             b.iter(|| {
                 i = (i + 1) % views.len();
-                r.render(&views[i], &s).expect("render")
+                // 8-bit grey, as VolPack's frames are.
+                r.render_as::<u8>(&views[i], &s).expect("render")
             })
         });
     }

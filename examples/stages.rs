@@ -8,7 +8,8 @@
 //! target/release/examples/stages render 500          # wall-clock median and minimum
 //! ```
 //!
-//! Stages: `shade` (the per-view shading table), `composite`, `warp`, `render` (all of a frame).
+//! Stages: `shade` (the per-view shading table), `composite`, `warp`, `render` (all of a frame;
+//! the warp and the frame into 8-bit grey pixels, as the CLI renders the scene's grey PNG).
 //! `PERCENTILES=1` also prints the spread of the times; `SW_VOLUME=PATH,NX,NY,NZ,SIZE` renders
 //! a raw u8 volume (e.g. `scripts/volpack-compare.sh`'s `brain-x2.raw,256,256,168,512`) with
 //! the same scene instead of brainsmall.
@@ -69,14 +70,15 @@ fn main() -> ExitCode {
             match stage.as_str() {
                 "shade" => drop(std::hint::black_box(r.shade_table(&f, &s)?)),
                 "composite" => drop(std::hint::black_box(composite(r.classified(), &f, &p))),
-                "warp" => drop(std::hint::black_box(shearwarp::warp::warp(
+                // Into 8-bit grey, as the CLI renders the demo's grey PNG.
+                "warp" => drop(std::hint::black_box(shearwarp::warp::warp_as::<u8>(
                     &inter,
-                    &f,
+                    &f.warp,
                     v.width(),
                     v.height(),
                     s.background,
                 ))),
-                _ => drop(std::hint::black_box(r.render(&v, &s)?)),
+                _ => drop(std::hint::black_box(r.render_as::<u8>(&v, &s)?)),
             }
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }

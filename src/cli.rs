@@ -565,7 +565,7 @@ fn render(a: RenderArgs) -> Result<()> {
     if let Some(p) = &a.write_scene {
         return shearwarp::output::write_atomic(p, sc.to_toml().as_bytes());
     }
-    shearwarp::output::ImageFormat::from_path(&a.output)?;
+    let format = shearwarp::output::ImageFormat::from_path(&a.output)?;
     let mut settings = sc.settings()?;
     settings.max_memory = a.max_memory.saturating_mul(1 << 20);
     let views = sc.views()?;
@@ -611,17 +611,39 @@ fn render(a: RenderArgs) -> Result<()> {
     } else {
         None
     };
+    // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
+    // warp, no float image), and timed so, with or without --no-write.
+    let png8 = format == shearwarp::output::ImageFormat::Png && bits == Bits::Eight;
     let mut times = Vec::with_capacity(frames);
     for (i, v) in views.iter().enumerate() {
-        let t = Instant::now();
-        let img = renderer.render(v, &settings)?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
         let out = frame_path(&a.output, i, frames);
-        if !a.no_write {
-            if sc.render.grey {
-                shearwarp::output::save_grey(&img, &out, bits)?;
-            } else {
-                save_image(&img, &out, bits)?;
+        let t = Instant::now();
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        let write = !a.no_write;
+        use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey, write_atomic};
+        match (png8, sc.render.grey) {
+            (true, true) => {
+                let img = renderer.render_as::<u8>(v, &settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &grey8_png_bytes(&img)?)?;
+                }
+            }
+            (true, false) => {
+                let img = renderer.render_as::<[u8; 4]>(v, &settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &rgba8_png_bytes(&img)?)?;
+                }
+            }
+            (false, grey) => {
+                let img = renderer.render(v, &settings)?;
+                times.push(ms(t));
+                if write && grey {
+                    save_grey(&img, &out, bits)?;
+                } else if write {
+                    save_image(&img, &out, bits)?;
+                }
             }
         }
         if let Some(b) = &bar {

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::warp::Image;
+use crate::warp::{FinalPixel, Image};
 
 /// PNG bit depth.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -75,6 +75,7 @@ fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<(
 }
 
 /// Straight (un-premultiplied) RGBA of a premultiplied pixel, clamped to [0, 1].
+#[inline]
 pub fn unpremultiply(p: [f32; 4]) -> [f32; 4] {
     let a = p[3].clamp(0.0, 1.0);
     if a <= 0.0 {
@@ -88,34 +89,88 @@ pub fn unpremultiply(p: [f32; 4]) -> [f32; 4] {
     ]
 }
 
+/// `x` clamped to [0, 1] and scaled to 0..=255, rounded half away from zero: the value of
+/// `(x.clamp(0.0, 1.0) * 255.0).round() as u8` (NaN gives 0), without the `roundf` call
+/// and saturating conversion that costs (2-4 ns a value here, a third of a 1024² warp).
+/// For 0 <= s < 2²³ the integer part `t` converts exactly and `s − t` is exact, so the
+/// comparison with 0.5 decides the rounding exactly.
+#[inline(always)]
+pub fn unit_to_u8(x: f32) -> u8 {
+    // `max` first: NaN becomes 0 (`clamp` would keep it, and NaN has no integer part).
+    #[allow(clippy::manual_clamp)]
+    let s = x.max(0.0).min(1.0) * 255.0;
+    // SAFETY: 0 <= s <= 255, finite, so its integer part fits an i32.
+    let t = unsafe { s.to_int_unchecked::<i32>() };
+    (t + i32::from(s - t as f32 >= 0.5)) as u8
+}
+
+/// 8-bit luminance of a premultiplied pixel ([`luminance`]), as grey PNGs store it.
+impl FinalPixel for u8 {
+    #[inline(always)]
+    fn from_rgba(p: [f32; 4]) -> Self {
+        unit_to_u8(luminance(p))
+    }
+}
+
+/// Straight 8-bit RGBA of a premultiplied pixel ([`unpremultiply`]), as RGBA PNGs store it.
+impl FinalPixel for [u8; 4] {
+    #[inline(always)]
+    fn from_rgba(p: [f32; 4]) -> Self {
+        unpremultiply(p).map(unit_to_u8)
+    }
+}
+
+/// Encodes an 8-bit image (straight RGBA, as [`FinalPixel`] for `[u8; 4]` makes it) as PNG.
+pub fn rgba8_png_bytes(img: &Image<[u8; 4]>) -> Result<Vec<u8>> {
+    encode8(
+        img.data.as_flattened(),
+        img,
+        image::ExtendedColorType::Rgba8,
+    )
+}
+
+/// Encodes an 8-bit grey image (luminance, as [`FinalPixel`] for `u8` makes it) as PNG.
+pub fn grey8_png_bytes(img: &Image<u8>) -> Result<Vec<u8>> {
+    encode8(&img.data, img, image::ExtendedColorType::L8)
+}
+
+fn encode8<P>(bytes: &[u8], img: &Image<P>, colour: image::ExtendedColorType) -> Result<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(bytes, img.width as u32, img.height as u32, colour)
+        .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
+    Ok(out)
+}
+
 /// Encodes an image as PNG bytes.
 pub fn png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
-    let (w, h) = (img.width as u32, img.height as u32);
-    let mut out = std::io::Cursor::new(Vec::new());
-    let fmt = image::ImageFormat::Png;
-    let res = match bits {
-        Bits::Eight => {
-            let buf: Vec<u8> = img
-                .data
-                .iter()
-                .flat_map(|&p| unpremultiply(p).map(|c| (c * 255.0).round() as u8))
-                .collect();
-            image::RgbaImage::from_raw(w, h, buf)
-                .expect("buffer size")
-                .write_to(&mut out, fmt)
-        }
+    match bits {
+        Bits::Eight => rgba8_png_bytes(&img.convert()),
         Bits::Sixteen => {
             let buf: Vec<u16> = img
                 .data
                 .iter()
                 .flat_map(|&p| unpremultiply(p).map(|c| (c * 65535.0).round() as u16))
                 .collect();
-            image::ImageBuffer::<image::Rgba<u16>, _>::from_raw(w, h, buf)
-                .expect("buffer size")
-                .write_to(&mut out, fmt)
+            encode16(
+                image::ImageBuffer::<image::Rgba<u16>, _>::from_raw(
+                    img.width as u32,
+                    img.height as u32,
+                    buf,
+                )
+                .expect("buffer size"),
+            )
         }
-    };
-    res.map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
+    }
+}
+
+fn encode16<P: image::PixelWithColorType<Subpixel = u16>>(
+    img: image::ImageBuffer<P, Vec<u16>>,
+) -> Result<Vec<u8>> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
     Ok(out.into_inner())
 }
 
@@ -136,39 +191,27 @@ pub fn save_image(img: &Image, path: &Path, bits: Bits) -> Result<()> {
 
 /// Luminance (Rec. 601 weights) of a premultiplied pixel, as composited (alpha ignored: use
 /// an opaque background).
+#[inline]
 pub fn luminance(p: [f32; 4]) -> f32 {
     (0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).clamp(0.0, 1.0)
 }
 
 /// Encodes an image's luminance as a grey PNG.
 pub fn grey_png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
-    let (w, h) = (img.width as u32, img.height as u32);
-    let mut out = std::io::Cursor::new(Vec::new());
-    let fmt = image::ImageFormat::Png;
-    let res = match bits {
-        Bits::Eight => image::GrayImage::from_raw(
-            w,
-            h,
-            img.data
-                .iter()
-                .map(|&p| (luminance(p) * 255.0).round() as u8)
-                .collect(),
-        )
-        .expect("buffer size")
-        .write_to(&mut out, fmt),
-        Bits::Sixteen => image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
-            w,
-            h,
-            img.data
-                .iter()
-                .map(|&p| (luminance(p) * 65535.0).round() as u16)
-                .collect::<Vec<u16>>(),
-        )
-        .expect("buffer size")
-        .write_to(&mut out, fmt),
-    };
-    res.map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
-    Ok(out.into_inner())
+    match bits {
+        Bits::Eight => grey8_png_bytes(&img.convert()),
+        Bits::Sixteen => encode16(
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+                img.width as u32,
+                img.height as u32,
+                img.data
+                    .iter()
+                    .map(|&p| (luminance(p) * 65535.0).round() as u16)
+                    .collect::<Vec<u16>>(),
+            )
+            .expect("buffer size"),
+        ),
+    }
 }
 
 /// Writes the luminance of `img` as a grey PNG, or (for `.exr`) the full float image.

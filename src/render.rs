@@ -8,7 +8,7 @@ use crate::factor::{Factorization, View};
 use crate::shading::{DepthCue, Lighting, ShadeTable};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
-use crate::warp::{warp_with, Image};
+use crate::warp::{warp_as, FinalPixel, Image};
 
 /// Settings that do not change the geometry of a view.
 #[derive(Clone, Debug, PartialEq)]
@@ -242,14 +242,30 @@ impl Renderer {
     /// parallel stage, or the next frame's, does not wait for a sleeping thread to be woken
     /// (see [`warm`]).
     pub fn render(&self, view: &View, settings: &RenderSettings) -> Result<Image> {
+        self.render_as(view, settings)
+    }
+
+    /// [`Renderer::render`] into pixels of type `P` ([`FinalPixel`]), each converted as the
+    /// warp makes it: e.g. `u8` for an 8-bit grey PNG, which then needs no float image. The
+    /// pixels are those of [`Image::convert`] on [`Renderer::render`]'s image.
+    pub fn render_as<P: FinalPixel>(
+        &self,
+        view: &View,
+        settings: &RenderSettings,
+    ) -> Result<Image<P>> {
         warm::touch();
         let img = self.render_frame(view, settings);
         warm::touch();
         img
     }
 
-    fn render_frame(&self, view: &View, settings: &RenderSettings) -> Result<Image> {
-        let out = (view.width() as u64 * view.height() as u64).saturating_mul(16);
+    fn render_frame<P: FinalPixel>(
+        &self,
+        view: &View,
+        settings: &RenderSettings,
+    ) -> Result<Image<P>> {
+        let px = std::mem::size_of::<P>() as u64;
+        let out = (view.width() as u64 * view.height() as u64).saturating_mul(px);
         if out > settings.max_memory {
             return Err(Error::TooLarge {
                 what: format!("the {}x{} image", view.width(), view.height()),
@@ -259,7 +275,7 @@ impl Renderer {
         }
         let f = self.factorize(view)?;
         let inter = self.intermediate(&f, settings)?;
-        Ok(warp_with(
+        Ok(warp_as(
             &inter,
             &f.supersampled_warp(inter.sampling.0, inter.sampling.1),
             view.width(),

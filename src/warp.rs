@@ -13,20 +13,21 @@ use rayon::prelude::*;
 use crate::composite::{IntermediateImage, Pixels};
 use crate::factor::Factorization;
 
-/// A final image: premultiplied RGBA in [0, 1], row-major, row 0 at the top.
+/// A final image, row-major, row 0 at the top: by default premultiplied RGBA in [0, 1];
+/// [`FinalPixel`] lists the other pixel types the warp writes directly.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Image {
+pub struct Image<P = [f32; 4]> {
     /// Width in pixels.
     pub width: usize,
     /// Height in pixels.
     pub height: usize,
-    /// Pixels, premultiplied RGBA.
-    pub data: Vec<[f32; 4]>,
+    /// Pixels.
+    pub data: Vec<P>,
 }
 
-impl Image {
+impl<P: Copy> Image<P> {
     /// An image filled with one colour.
-    pub fn filled(width: usize, height: usize, c: [f32; 4]) -> Self {
+    pub fn filled(width: usize, height: usize, c: P) -> Self {
         Image {
             width,
             height,
@@ -34,8 +35,38 @@ impl Image {
         }
     }
     /// Pixel (x, y).
-    pub fn get(&self, x: usize, y: usize) -> [f32; 4] {
+    pub fn get(&self, x: usize, y: usize) -> P {
         self.data[y * self.width + x]
+    }
+}
+
+impl Image {
+    /// The image in pixels of type `P`, each converted as the warp converts it ([`warp_as`]).
+    pub fn convert<P: FinalPixel>(&self) -> Image<P> {
+        Image {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|&p| P::from_rgba(p)).collect(),
+        }
+    }
+}
+
+/// A pixel type the warp writes directly, converted from the premultiplied RGBA of the
+/// final pixel (composited over the background, each channel clamped to [0, 1]) as the warp
+/// makes it, so that no float image is written to be converted afterwards (a 1024² float
+/// image is 16 MB; its 8-bit luminance, 1 MB).
+///
+/// `[f32; 4]` is the pixel itself; [`crate::output`] adds the 8-bit PNG pixels (`u8`
+/// luminance, `[u8; 4]` straight RGBA).
+pub trait FinalPixel: Copy + Send + Sync {
+    /// The pixel for premultiplied RGBA `p`.
+    fn from_rgba(p: [f32; 4]) -> Self;
+}
+
+impl FinalPixel for [f32; 4] {
+    #[inline(always)]
+    fn from_rgba(p: [f32; 4]) -> Self {
+        p
     }
 }
 
@@ -185,10 +216,10 @@ fn interior_range(n: usize, c0: i64, d: i64, last: i64) -> (usize, usize) {
 /// of the row, [`interior_range`]) take the fast path with no per-pixel test, blending all
 /// channels at once; the few at the row's ends sample with [`sample_bilinear`].
 #[inline(always)]
-fn warp_row<T: Tap>(
+fn warp_row<T: Tap, O: FinalPixel>(
     inter: &IntermediateImage,
     d: &[T],
-    out: &mut [MaybeUninit<[f32; 4]>],
+    out: &mut [MaybeUninit<O>],
     (uf, vf): (i64, i64),
     (duf, dvf): (i64, i64),
     bg: [f32; 4],
@@ -201,12 +232,12 @@ fn warp_row<T: Tap>(
     let (va, vb) = interior_range(n, vf, dvf, h1);
     let (xa, xb) = (ua.max(va), ub.min(vb).max(ua.max(va)));
     let at = |x: usize| (uf + x as i64 * duf, vf + x as i64 * dvf);
-    let edge = |o: &mut MaybeUninit<[f32; 4]>, x: usize| {
+    let edge = |o: &mut MaybeUninit<O>, x: usize| {
         let (u, v) = at(x);
-        o.write(over(
+        o.write(O::from_rgba(over(
             sample_bilinear(inter, u as f64 / FIX_ONE, v as f64 / FIX_ONE),
             bg,
-        ));
+        )));
     };
     let (head, rest) = out.split_at_mut(xa);
     let (body, tail) = rest.split_at_mut(xb - xa);
@@ -230,12 +261,12 @@ fn warp_row<T: Tap>(
         // (asserted above).
         let p = unsafe { T::bilerp(d, i, iw, fu, fv) };
         let t = 1.0 - p[3];
-        o.write([
+        o.write(O::from_rgba([
             clamp(p[0] + t * bg[0]),
             clamp(p[1] + t * bg[1]),
             clamp(p[2] + t * bg[2]),
             clamp(p[3] + t * bg[3]),
-        ]);
+        ]));
         uf += duf;
         vf += dvf;
     }
@@ -263,11 +294,22 @@ pub fn warp_with(
     height: usize,
     background: [f32; 4],
 ) -> Image {
-    let over = |p: [f32; 4]| over(p, background);
+    warp_as(inter, m, width, height, background)
+}
+
+/// [`warp_with`] into pixels of type `P`: each final pixel converted as it is made.
+pub fn warp_as<P: FinalPixel>(
+    inter: &IntermediateImage,
+    m: &DMat3,
+    width: usize,
+    height: usize,
+    background: [f32; 4],
+) -> Image<P> {
+    let over = |p: [f32; 4]| P::from_rgba(over(p, background));
     let n = width * height;
     // The image is written once, pixel by pixel: left uninitialised rather than zeroed first
     // (zeroing a 1024² RGBA image costs a sixth of the warp).
-    let mut data: Vec<[f32; 4]> = Vec::with_capacity(n);
+    let mut data: Vec<P> = Vec::with_capacity(n);
     let out = &mut data.spare_capacity_mut()[..n];
     if crate::factor::is_identity(m) {
         // Intermediate pixel (x, y) is final pixel (x, y): copy the overlap, background
@@ -311,7 +353,7 @@ pub fn warp_with(
             lo = lo.max(t0.min(t1) - 1.0);
             hi = hi.min(t0.max(t1) + 1.0);
         }
-        let bg = background;
+        let bg = P::from_rgba(background);
         if hi < lo {
             fill(row, bg);
             return;
@@ -344,7 +386,7 @@ pub fn warp_with(
     }
 }
 
-fn fill(row: &mut [MaybeUninit<[f32; 4]>], v: [f32; 4]) {
+fn fill<P: Copy>(row: &mut [MaybeUninit<P>], v: P) {
     for o in row {
         o.write(v);
     }

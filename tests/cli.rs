@@ -346,3 +346,38 @@ fn no_write_renders_writes_nothing_and_says_so() {
     assert!(stderr(&o).contains("wrote nothing"), "{}", stderr(&o));
     assert!(!stderr(&o).contains("wrote render"), "{}", stderr(&o));
 }
+
+/// An 8-bit PNG frame, grey or RGBA, holds the library's float frame converted
+/// ([`shearwarp::Image::convert`]): the CLI renders it straight into 8-bit pixels.
+#[test]
+fn eight_bit_pngs_hold_the_float_frame_converted() {
+    let d = tmpdir("png8");
+    let mut sc = shearwarp::Scene::demo();
+    let render_lib = |sc: &shearwarp::Scene| {
+        let vol = sc.load_volume().unwrap();
+        let st = vol.stats(1);
+        let tf = sc
+            .transfer_function(vol.sample_type(), st.min, st.max)
+            .unwrap();
+        let r = shearwarp::Renderer::new(&vol, &tf, sc.classify_options().unwrap()).unwrap();
+        r.render(&sc.view().unwrap(), &sc.settings().unwrap())
+            .unwrap()
+    };
+    let o = run(&d, &["render", "--rotate", "y:33", "-o", "g.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // --rotate replaces the scene's rotations.
+    sc.view.rotate = vec!["y:33".into()];
+    let f = render_lib(&sc);
+    let grey = image::open(d.join("g.png")).unwrap();
+    assert!(matches!(grey, image::DynamicImage::ImageLuma8(_)));
+    let same = |a: &[u8], b: &[u8]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y);
+    assert!(same(&grey.into_luma8().into_raw(), &f.convert::<u8>().data));
+    sc.render.grey = false;
+    std::fs::write(d.join("c.toml"), sc.to_toml()).unwrap();
+    let o = run(&d, &["render", "--scene", "c.toml", "-o", "c.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c = image::open(d.join("c.png")).unwrap();
+    assert!(matches!(c, image::DynamicImage::ImageRgba8(_)));
+    let want: Vec<u8> = f.convert::<[u8; 4]>().data.into_iter().flatten().collect();
+    assert!(same(&c.into_rgba8().into_raw(), &want));
+}

@@ -572,3 +572,105 @@ fn gradients_at_the_closed_end_of_the_ramp_are_empty_and_just_past_it_are_not() 
         }
     }
 }
+
+/// The 8-bit pixels the warp writes directly are the float image's pixels converted
+/// afterwards, bit for bit: grey luminance and straight RGBA, for rotated views (the warp's
+/// interior runs and row ends), an identity warp (the copy), a background and grey and colour
+/// intermediate images; and the conversion is the plain rounding formula.
+#[test]
+fn eight_bit_frames_are_the_float_frames_converted() {
+    use shearwarp::output::unit_to_u8;
+    use shearwarp::warp::FinalPixel;
+    let reference = |x: f32| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+    // Every float within 300 ulps of each rounding boundary (k + 0.5) / 255 and of each
+    // level k / 255, and a sweep over [0, 1].
+    let mut checked = 0;
+    for k in 0..=255u32 {
+        for c in [(k as f32 + 0.5) / 255.0, k as f32 / 255.0] {
+            for d in -300i32..=300 {
+                let x = f32::from_bits(c.to_bits().wrapping_add_signed(d));
+                assert_eq!(unit_to_u8(x), reference(x), "{x}");
+                checked += 1;
+            }
+        }
+    }
+    for i in 0..=1_000_000 {
+        let x = i as f32 / 1e6 * 1.02 - 0.01;
+        assert_eq!(unit_to_u8(x), reference(x), "{x}");
+    }
+    assert!(checked > 300_000);
+    for v in [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        2.0,
+        -3.0,
+        0.5 / 255.0,
+    ] {
+        assert_eq!(unit_to_u8(v), reference(v), "{v}");
+    }
+    let colour = TransferFunction::new(
+        vec![(0.0, 0.0), (255.0, 0.9)],
+        vec![(0.0, [1.0, 0.2, 0.1]), (255.0, [0.1, 0.5, 1.0])],
+    )
+    .unwrap();
+    let vol = blob(21);
+    let mut grey_seen = false;
+    for tf in [grey_tf(), colour] {
+        let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        for (bg, views) in [
+            (
+                [0.0; 4],
+                vec![View::builder().size(21, 21).build().unwrap()],
+            ),
+            (
+                [0.2, 0.3, 0.4, 1.0],
+                vec![
+                    View::builder()
+                        .rotate(Axis::Y, 37.0)
+                        .rotate(Axis::X, -20.0)
+                        .size(40, 33)
+                        .zoom(1.3)
+                        .build()
+                        .unwrap(),
+                    View::builder()
+                        .rotate(Axis::Z, 200.0)
+                        .size(17, 29)
+                        .zoom(0.6)
+                        .build()
+                        .unwrap(),
+                ],
+            ),
+        ] {
+            let s = RenderSettings {
+                background: bg,
+                ..Default::default()
+            };
+            for v in &views {
+                let f = r.render(v, &s).unwrap();
+                grey_seen |= r
+                    .intermediate(&r.factorize(v).unwrap(), &s)
+                    .unwrap()
+                    .is_grey();
+                let g = r.render_as::<u8>(v, &s).unwrap();
+                let c = r.render_as::<[u8; 4]>(v, &s).unwrap();
+                assert_eq!(
+                    (g.width, g.height, c.width, c.height),
+                    (f.width, f.height, f.width, f.height)
+                );
+                assert_eq!(g, f.convert::<u8>());
+                assert_eq!(c, f.convert::<[u8; 4]>());
+                let mut lit = 0;
+                for (i, p) in f.data.iter().enumerate() {
+                    let straight = shearwarp::output::unpremultiply(*p).map(reference);
+                    assert_eq!(c.data[i], straight, "pixel {i}");
+                    assert_eq!(g.data[i], reference(shearwarp::output::luminance(*p)));
+                    assert_eq!(<[u8; 4]>::from_rgba(*p), straight);
+                    lit += usize::from((1..255).contains(&g.data[i]));
+                }
+                assert!(lit > 20, "too few pixels between black and white: {lit}");
+            }
+        }
+    }
+    assert!(grey_seen, "no grey intermediate image was exercised");
+}

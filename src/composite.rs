@@ -609,6 +609,24 @@ fn next_open(bits: &[u64], u: usize) -> usize {
     }
 }
 
+/// The open pixels from `u` on within `u`'s word of opaque-pixel bits: `Ok(n)`, pixels
+/// `u .. u + n` are open (n ≥ 1; they can be composited with no per-pixel test, and the bits
+/// of those that become opaque set in that one word); `Err(o)` when `u` is opaque, `o` being
+/// the next open pixel ([`next_open`]).
+#[inline(always)]
+fn open_stretch(bits: &[u64], u: usize) -> Result<usize, usize> {
+    let sh = u % 64;
+    // Zeros shift in at the top: a zero word is open to the word's end.
+    let word = bits[u / 64] >> sh;
+    if word & 1 != 0 {
+        Err(next_open(bits, u))
+    } else if word == 0 {
+        Ok(64 - sh)
+    } else {
+        Ok(word.trailing_zeros() as usize)
+    }
+}
+
 /// Words of opaque-pixel bits per scanline of `w` pixels (one bit past the last).
 fn opaque_words(w: usize) -> usize {
     (w + 1).div_ceil(64)
@@ -863,29 +881,45 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
             [ZERO; 2]
         };
         while x < e {
+            // As in `scan_pairs_grey`: a stretch of open pixels at a time.
             let u = p.ui0 + x;
+            let (wi, sh) = (u / 64, u % 64);
+            let mut end = e;
             if EARLY {
-                let o = next_open(lk, u);
-                if o != u {
-                    x = o - p.ui0;
-                    if x < e {
-                        left = dec(taps[off + x - s - 1]);
+                match open_stretch(lk, u) {
+                    Ok(n) => end = e.min(x + n),
+                    Err(o) => {
+                        x = o - p.ui0;
+                        if x < e {
+                            left = dec(taps[off + x - s - 1]);
+                        }
+                        continue;
                     }
-                    continue;
                 }
             }
-            let right = dec(taps[off + x - s]);
-            // The order of `scan_rows`' sums.
-            let blend = |c: usize, w: &[[f32; 2]; 4]| {
-                let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
-                acc += left[1][c] * w[1][0];
-                acc += right[1][c] * w[1][1];
-                acc
-            };
-            let smp = [blend(0, cw), blend(1, cw), blend(2, cw), blend(3, w)];
-            over_step::<P, EARLY>(&mut row[u], smp, lk, u, tb.max_opacity);
-            left = right;
-            x += 1;
+            let mut opaque = 0u64;
+            let taps = &taps[off + x - s..off + end - s];
+            let px = &mut row[u..u + (end - x)];
+            for (i, (&tap, px)) in taps.iter().zip(px.iter_mut()).enumerate() {
+                let right = dec(tap);
+                // The order of `scan_rows`' sums.
+                let blend = |c: usize, w: &[[f32; 2]; 4]| {
+                    let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
+                    acc += left[1][c] * w[1][0];
+                    acc += right[1][c] * w[1][1];
+                    acc
+                };
+                let smp = [blend(0, cw), blend(1, cw), blend(2, cw), blend(3, w)];
+                let alpha = px.over(smp);
+                if EARLY {
+                    opaque |= u64::from(alpha >= tb.max_opacity) << (sh + i);
+                }
+                left = right;
+            }
+            if EARLY {
+                lk[wi] |= opaque;
+            }
+            x = end;
         }
         a = x;
     }
@@ -904,6 +938,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     runs: &[PairRun],
 ) {
     let taps = tb.rle.pair_taps();
+    let max_opacity = tb.max_opacity;
     let dec = |t: [u16; 4]| {
         [
             tb.decode_grey::<SHADED>(t[0], t[1]),
@@ -933,31 +968,43 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
             [ZERO; 2]
         };
         while x < e {
+            // The stretch x..end of open pixels within one word of opaque bits (the rest of
+            // the run without early termination): composited with no per-pixel test, the
+            // bits of the pixels it makes opaque gathered and set once.
             let u = p.ui0 + x;
+            let (wi, sh) = (u / 64, u % 64);
+            let mut end = e;
             if EARLY {
-                let o = next_open(lk, u);
-                if o != u {
-                    x = o - p.ui0;
-                    if x < e {
-                        left = dec(taps[off + x - s - 1]);
+                match open_stretch(lk, u) {
+                    Ok(n) => end = e.min(x + n),
+                    Err(o) => {
+                        x = o - p.ui0;
+                        if x < e {
+                            left = dec(taps[off + x - s - 1]);
+                        }
+                        continue;
                     }
-                    continue;
                 }
             }
-            let right = dec(taps[off + x - s]);
-            // The order of `scan_rows`' sums, both channels at once.
-            let mut acc = add(mul(left[0], w[0][0]), mul(right[0], w[0][1]));
-            acc = add(acc, mul(left[1], w[1][0]));
-            acc = add(acc, mul(right[1], w[1][1]));
-            over_step::<P, EARLY>(
-                &mut row[u],
-                [acc[0], 0.0, 0.0, acc[1]],
-                lk,
-                u,
-                tb.max_opacity,
-            );
-            left = right;
-            x += 1;
+            let mut opaque = 0u64;
+            let taps = &taps[off + x - s..off + end - s];
+            let px = &mut row[u..u + (end - x)];
+            for (i, (&tap, px)) in taps.iter().zip(px.iter_mut()).enumerate() {
+                let right = dec(tap);
+                // The order of `scan_rows`' sums, both channels at once.
+                let mut acc = add(mul(left[0], w[0][0]), mul(right[0], w[0][1]));
+                acc = add(acc, mul(left[1], w[1][0]));
+                acc = add(acc, mul(right[1], w[1][1]));
+                let alpha = px.over([acc[0], 0.0, 0.0, acc[1]]);
+                if EARLY {
+                    opaque |= u64::from(alpha >= max_opacity) << (sh + i);
+                }
+                left = right;
+            }
+            if EARLY {
+                lk[wi] |= opaque;
+            }
+            x = end;
         }
         a = x;
     }
@@ -1245,7 +1292,7 @@ mod tests {
     }
 
     #[test]
-    fn next_open_finds_the_first_pixel_not_marked_opaque() {
+    fn next_open_and_open_stretch_follow_the_opaque_bits() {
         let mut seed = 7u64;
         let mut checked = 0;
         for w in [1usize, 5, 63, 64, 65, 127, 128, 200, 513] {
@@ -1264,6 +1311,22 @@ mod tests {
                 for u in 0..=w {
                     let want = (u..w).find(|&x| !opaque[x]).unwrap_or(w);
                     assert_eq!(next_open(&bits, u), want, "w {w} density {density} u {u}");
+                    // The open stretch from an open pixel: up to the next opaque one or the
+                    // end of its word (the bit past the last pixel is open).
+                    let stretch = if want == u {
+                        let word_end = (u / 64 + 1) * 64;
+                        Ok((u..word_end)
+                            .find(|&x| x < w && opaque[x])
+                            .unwrap_or(word_end)
+                            - u)
+                    } else {
+                        Err(want)
+                    };
+                    assert_eq!(
+                        open_stretch(&bits, u),
+                        stretch,
+                        "w {w} density {density} u {u}"
+                    );
                     checked += 1;
                 }
             }

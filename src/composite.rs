@@ -556,7 +556,7 @@ impl Tables<'_> {
     /// the encoding (grey scenes fill only channels 0 and 3).
     #[inline(always)]
     fn decode<const SHADED: bool, P: Px>(&self, c: u16, n: u16) -> [f32; 4] {
-        // SAFETY: `c` and `n` come from the encoding (its packed voxels or its pair taps, zero
+        // SAFETY: `c` and `n` come from the encoding (its packed voxels or its row taps, zero
         // or stored values), and `composite` checked that `t` and the shading tables are
         // longer than the largest class and normal index stored.
         let e = unsafe { *self.t.get_unchecked(c as usize) };
@@ -839,7 +839,8 @@ fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
 
 /// [`scan_rows`] for the two voxel rows of one slice, from the encoding's pixel runs of the
 /// row pair ([`RleVolume::pair_runs`]): each pixel of a run reads its two right-hand taps from
-/// one array and takes the previous pixel's as its left-hand ones, with no span bookkeeping.
+/// the rows' tap arrays ([`RleVolume::row_taps`]) and takes the previous pixel's as its
+/// left-hand ones, with no span bookkeeping.
 /// The same samples, summed in the same order, as [`scan_rows`].
 #[inline(always)]
 fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
@@ -853,7 +854,7 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
         return scan_pairs_grey::<SHADED, P, EARLY>(tb, p, row, lk, runs);
     }
     const ZERO: [f32; 4] = [0.0; 4];
-    let taps = tb.rle.pair_taps();
+    let taps = tb.rle.row_taps();
     let dec = |t: [u16; 4]| {
         [
             tb.decode::<SHADED, P>(t[0], t[1]),
@@ -865,21 +866,22 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
     // The first pixel not yet composited or skipped.
     let mut a = 0usize;
     for run in runs {
-        let (s, e, off) = (
+        let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
-            run.offset as usize,
+            run.taps.map(|t| t as usize),
         );
+        // Pixel x's right-hand taps, both rows.
+        let tap = |x: usize| {
+            let (a, b) = (taps[t0 + x - s], taps[t1 + x - s]);
+            [a[0], a[1], b[0], b[1]]
+        };
         if e <= a {
             continue;
         }
         let mut x = a.max(s);
         // Zero at the run's start; else the right-hand taps of the pixel before.
-        let mut left = if x > s {
-            dec(taps[off + x - s - 1])
-        } else {
-            [ZERO; 2]
-        };
+        let mut left = if x > s { dec(tap(x - 1)) } else { [ZERO; 2] };
         while x < e {
             // As in `scan_pairs_grey`: a stretch of open pixels at a time.
             let u = p.ui0 + x;
@@ -891,17 +893,20 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
                     Err(o) => {
                         x = o - p.ui0;
                         if x < e {
-                            left = dec(taps[off + x - s - 1]);
+                            left = dec(tap(x - 1));
                         }
                         continue;
                     }
                 }
             }
             let mut opaque = 0u64;
-            let taps = &taps[off + x - s..off + end - s];
+            let (up, down) = (
+                &taps[t0 + x - s..t0 + end - s],
+                &taps[t1 + x - s..t1 + end - s],
+            );
             let px = &mut row[u..u + (end - x)];
-            for (i, (&tap, px)) in taps.iter().zip(px.iter_mut()).enumerate() {
-                let right = dec(tap);
+            for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
+                let right = dec([a[0], a[1], b[0], b[1]]);
                 // The order of `scan_rows`' sums.
                 let blend = |c: usize, w: &[[f32; 2]; 4]| {
                     let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
@@ -937,7 +942,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     lk: &mut [u64],
     runs: &[PairRun],
 ) {
-    let taps = tb.rle.pair_taps();
+    let taps = tb.rle.row_taps();
     let max_opacity = tb.max_opacity;
     let dec = |t: [u16; 4]| {
         [
@@ -953,20 +958,21 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     const ZERO: [f32; 2] = [0.0; 2];
     let mut a = 0usize;
     for run in runs {
-        let (s, e, off) = (
+        let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
-            run.offset as usize,
+            run.taps.map(|t| t as usize),
         );
+        // Pixel x's right-hand taps, both rows.
+        let tap = |x: usize| {
+            let (a, b) = (taps[t0 + x - s], taps[t1 + x - s]);
+            [a[0], a[1], b[0], b[1]]
+        };
         if e <= a {
             continue;
         }
         let mut x = a.max(s);
-        let mut left = if x > s {
-            dec(taps[off + x - s - 1])
-        } else {
-            [ZERO; 2]
-        };
+        let mut left = if x > s { dec(tap(x - 1)) } else { [ZERO; 2] };
         while x < e {
             // The stretch x..end of open pixels within one word of opaque bits (the rest of
             // the run without early termination): composited with no per-pixel test, the
@@ -980,17 +986,20 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
                     Err(o) => {
                         x = o - p.ui0;
                         if x < e {
-                            left = dec(taps[off + x - s - 1]);
+                            left = dec(tap(x - 1));
                         }
                         continue;
                     }
                 }
             }
             let mut opaque = 0u64;
-            let taps = &taps[off + x - s..off + end - s];
+            let (up, down) = (
+                &taps[t0 + x - s..t0 + end - s],
+                &taps[t1 + x - s..t1 + end - s],
+            );
             let px = &mut row[u..u + (end - x)];
-            for (i, (&tap, px)) in taps.iter().zip(px.iter_mut()).enumerate() {
-                let right = dec(tap);
+            for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
+                let right = dec([a[0], a[1], b[0], b[1]]);
                 // The order of `scan_rows`' sums, both channels at once.
                 let mut acc = add(mul(left[0], w[0][0]), mul(right[0], w[0][1]));
                 acc = add(acc, mul(left[1], w[1][0]));

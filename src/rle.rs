@@ -9,10 +9,14 @@
 //!
 //! For the common case, one bilinear plane per slice, the pairs of neighbouring scanlines are
 //! also stored merged ([`RleVolume::pair_runs`]): the runs of intermediate pixels the pair
-//! feeds and, per pixel, the class and normal of its two right-hand voxels. Which pixels a
-//! pair feeds does not depend on the view, so this is built once with the encoding; the
-//! compositor then reads one 8-byte entry per pixel instead of keeping a cursor in each row's
-//! spans (a fifth fewer compositor instructions; about 9% more memory at 4x).
+//! feeds, each pointing at its pixels' right-hand voxels (class and normal, zero where
+//! transparent) in both scanlines' tap arrays ([`RleVolume::row_taps`]; a scanline's array
+//! covers the runs of both pairs it is in, so each voxel is stored once). Which pixels a pair
+//! feeds does not depend on the view, so this is built once with the encoding; the compositor
+//! then reads two 4-byte entries per pixel instead of keeping a cursor in each row's spans (a
+//! fifth fewer compositor instructions). Per-pair taps (8 bytes per pixel of each pair, every
+//! voxel stored twice) held 41 MB at 4x where the row taps hold 22 MB; a frame reads about
+//! that much, and the 2x and 4x frames are 12-27% faster for it.
 
 use rayon::prelude::*;
 
@@ -40,8 +44,9 @@ pub struct PairRun {
     pub start: u32,
     /// Number of pixels.
     pub len: u32,
-    /// Index of the run's first pixel in [`RleVolume::pair_taps`].
-    pub offset: u32,
+    /// Index in [`RleVolume::row_taps`] of the run's first pixel's tap in row b − 1 and in
+    /// row b.
+    pub taps: [u32; 2],
 }
 
 /// A run-length-encoded classified volume for one principal axis.
@@ -68,7 +73,7 @@ pub struct RleVolume {
     /// of slice k.
     pair_start: Vec<u32>,
     pair_runs: Vec<PairRun>,
-    pair_taps: Vec<[u16; 4]>,
+    row_taps: Vec<[u16; 2]>,
 }
 
 /// One slice's encoding while it is built.
@@ -238,7 +243,7 @@ impl RleVolume {
             max_index: [0, 0],
             pair_start: Vec::new(),
             pair_runs: Vec::new(),
-            pair_taps: Vec::new(),
+            row_taps: Vec::new(),
         };
         drop(slices);
         out.max_index = [&out.class, &out.normal].map(|v| v.par_iter().copied().max().unwrap_or(0));
@@ -248,12 +253,19 @@ impl RleVolume {
 
     /// Builds the pixel runs of every pair of neighbouring voxel rows (b − 1, b) of every
     /// slice, b = 0 ..= n_j (a missing row is empty): the runs of pixels a whose taps,
-    /// voxels a − 1 and a of either row, hold a non-transparent voxel, and per pixel its
-    /// right-hand taps, voxel a of each row, as (class, normal, class, normal), zero where the
-    /// voxel is transparent. Each pixel's left-hand taps are the previous pixel's right-hand
-    /// ones, and zero at a run's start (voxel `start − 1` is transparent in both rows).
+    /// voxels a − 1 and a of either row, hold a non-transparent voxel. A pixel's right-hand
+    /// taps are voxel a of each row, as (class, normal), zero where the voxel is transparent;
+    /// its left-hand taps are the previous pixel's right-hand ones, and zero at a run's start
+    /// (voxel `start − 1` is transparent in both rows).
+    ///
+    /// The taps are stored per voxel row, not per pair: row j holds its (class, normal) for
+    /// every pixel of the runs of the two pairs it is in, (j − 1, j) and (j, j + 1), merged
+    /// into intervals ([`RleVolume::row_taps`]), and each run points at its first pixel in
+    /// both rows' intervals (a missing row at the zeros in front). Each voxel is then stored
+    /// once, not once per pair (half the bytes a frame reads), and the compositor reads row j
+    /// for scanline pair (j − 1, j) and again, from the cache, for the next one.
     fn build_pairs(&mut self) {
-        let [_, nj, nk] = self.n;
+        let [ni, nj, nk] = self.n;
         let shaded = !self.normal.is_empty();
         let empty: &[Span] = &[];
         let rows = |b: usize, k: usize| {
@@ -262,11 +274,21 @@ impl RleVolume {
                 if b < nj { self.row(b, k) } else { empty },
             ]
         };
-        // First the runs of every slice (offsets from the slice's first tap), then the taps,
-        // written in place: no per-slice tap arrays to allocate and join.
+        /// Pixel intervals `[lo, hi)` with the index of their first pixel's tap (slice-local).
+        #[derive(Clone, Copy)]
+        struct Interval {
+            lo: u32,
+            hi: u32,
+            off: u32,
+        }
+        // Per slice: the runs (taps slice-local, NONE for a missing row), their count per
+        // pair, each row's tap intervals (`row_iv[row_first[j]..row_first[j + 1]]`) and taps.
+        const NONE: u32 = u32::MAX;
         struct Pairs {
             counts: Vec<u32>,
             runs: Vec<PairRun>,
+            row_iv: Vec<Interval>,
+            row_first: Vec<u32>,
             taps: usize,
         }
         let per_slice: Vec<Pairs> = (0..nk)
@@ -275,6 +297,8 @@ impl RleVolume {
                 let mut p = Pairs {
                     counts: Vec::with_capacity(nj + 1),
                     runs: Vec::new(),
+                    row_iv: Vec::new(),
+                    row_first: Vec::with_capacity(nj + 1),
                     taps: 0,
                 };
                 for b in 0..=nj {
@@ -288,9 +312,8 @@ impl RleVolume {
                         p.runs.push(PairRun {
                             start: lo as u32,
                             len: (hi - lo + 1) as u32,
-                            offset: p.taps as u32,
+                            taps: [NONE; 2],
                         });
-                        p.taps += hi - lo + 1;
                     };
                     loop {
                         let next = match (rows[0].get(x), rows[1].get(y)) {
@@ -324,38 +347,107 @@ impl RleVolume {
                     }
                     p.counts.push((p.runs.len() - before) as u32);
                 }
+                // Row j's intervals: the runs of pairs j and j + 1 merged, in order.
+                let mut first = vec![0usize; nj + 2];
+                for b in 0..=nj {
+                    first[b + 1] = first[b] + p.counts[b] as usize;
+                }
+                for j in 0..nj {
+                    p.row_first.push(p.row_iv.len() as u32);
+                    let (a, c) = (
+                        &p.runs[first[j]..first[j + 1]],
+                        &p.runs[first[j + 1]..first[j + 2]],
+                    );
+                    let (mut x, mut y) = (0, 0);
+                    let mut open: Option<(u32, u32)> = None;
+                    loop {
+                        let r = match (a.get(x), c.get(y)) {
+                            (Some(r), Some(s)) if r.start <= s.start => {
+                                x += 1;
+                                r
+                            }
+                            (_, Some(s)) => {
+                                y += 1;
+                                s
+                            }
+                            (Some(r), None) => {
+                                x += 1;
+                                r
+                            }
+                            (None, None) => break,
+                        };
+                        let (lo, hi) = (r.start, r.start + r.len);
+                        open = match open {
+                            Some((olo, ohi)) if lo <= ohi => Some((olo, ohi.max(hi))),
+                            Some((olo, ohi)) => {
+                                p.row_iv.push(Interval {
+                                    lo: olo,
+                                    hi: ohi,
+                                    off: p.taps as u32,
+                                });
+                                p.taps += (ohi - olo) as usize;
+                                Some((lo, hi))
+                            }
+                            None => Some((lo, hi)),
+                        };
+                    }
+                    if let Some((olo, ohi)) = open {
+                        p.row_iv.push(Interval {
+                            lo: olo,
+                            hi: ohi,
+                            off: p.taps as u32,
+                        });
+                        p.taps += (ohi - olo) as usize;
+                    }
+                }
+                p.row_first.push(p.row_iv.len() as u32);
+                // Each run lies inside one interval of each of its rows: point at its first
+                // pixel there.
+                for b in 0..=nj {
+                    for (r, j) in [b.wrapping_sub(1), b].into_iter().enumerate() {
+                        if j >= nj {
+                            continue;
+                        }
+                        let iv = &p.row_iv[p.row_first[j] as usize..p.row_first[j + 1] as usize];
+                        let mut q = 0;
+                        for run in &mut p.runs[first[b]..first[b + 1]] {
+                            while iv[q].hi <= run.start {
+                                q += 1;
+                            }
+                            debug_assert!(iv[q].lo <= run.start && run.start + run.len <= iv[q].hi);
+                            run.taps[r] = iv[q].off + run.start - iv[q].lo;
+                        }
+                    }
+                }
                 p
             })
             .collect();
-        let mut taps = vec![[0u16; 4]; per_slice.iter().map(|p| p.taps).sum()];
-        split_lengths(&mut taps, per_slice.iter().map(|p| p.taps))
+        // The zeros every missing row's run points at (a run has at most n_i + 1 pixels), then
+        // the slices' row taps.
+        let zeros = ni + 1;
+        let total = zeros + per_slice.iter().map(|p| p.taps).sum::<usize>();
+        let mut taps = vec![[0u16; 2]; total];
+        split_lengths(&mut taps[zeros..], per_slice.iter().map(|p| p.taps))
             .into_par_iter()
             .zip(per_slice.par_iter())
             .enumerate()
             .for_each(|(k, (taps, p))| {
-                let mut first = 0;
-                for (b, &count) in p.counts.iter().enumerate() {
-                    let runs = &p.runs[first..first + count as usize];
-                    first += count as usize;
-                    // Each span lies inside one run: copy its voxels into their pixels'
-                    // right-hand taps.
-                    for (r, spans) in rows(b, k).iter().enumerate() {
-                        let mut q = 0;
-                        for sp in spans.iter() {
-                            while runs[q].start + runs[q].len <= sp.start {
-                                q += 1;
-                            }
-                            let run = runs[q];
-                            let t0 = (run.offset + sp.start - run.start) as usize;
-                            let v0 = sp.offset as usize;
-                            let n = sp.len as usize;
+                // Each span of row j lies inside one of its intervals: copy its voxels there.
+                for j in 0..nj {
+                    let iv = &p.row_iv[p.row_first[j] as usize..p.row_first[j + 1] as usize];
+                    let mut q = 0;
+                    for sp in self.row(j, k) {
+                        while iv[q].hi <= sp.start {
+                            q += 1;
+                        }
+                        let t0 = (iv[q].off + sp.start - iv[q].lo) as usize;
+                        let (v0, n) = (sp.offset as usize, sp.len as usize);
+                        for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
+                            t[0] = self.class[v0 + i];
+                        }
+                        if shaded {
                             for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
-                                t[2 * r] = self.class[v0 + i];
-                            }
-                            if shaded {
-                                for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
-                                    t[2 * r + 1] = self.normal[v0 + i];
-                                }
+                                t[1] = self.normal[v0 + i];
                             }
                         }
                     }
@@ -364,7 +456,7 @@ impl RleVolume {
         let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
         self.pair_start = Vec::with_capacity(nk * (nj + 1) + 1);
         self.pair_runs = Vec::with_capacity(runs);
-        let mut tap0 = 0u32;
+        let mut tap0 = zeros as u32;
         for p in &per_slice {
             let mut start = self.pair_runs.len() as u32;
             for &c in &p.counts {
@@ -372,27 +464,28 @@ impl RleVolume {
                 start += c;
             }
             self.pair_runs.extend(p.runs.iter().map(|r| PairRun {
-                offset: r.offset + tap0,
+                taps: r.taps.map(|t| if t == NONE { 0 } else { t + tap0 }),
                 ..*r
             }));
             tap0 += p.taps as u32;
         }
-        self.pair_taps = taps;
+        self.row_taps = taps;
         self.pair_start.push(self.pair_runs.len() as u32);
     }
 
     /// The pixel runs of voxel rows (b − 1, b) of slice k, b = 0 ..= n_j (see
-    /// [`PairRun`]); their taps are in [`RleVolume::pair_taps`].
+    /// [`PairRun`]); their taps are in [`RleVolume::row_taps`].
     #[inline]
     pub fn pair_runs(&self, b: usize, k: usize) -> &[PairRun] {
         let r = k * (self.n[1] + 1) + b;
         &self.pair_runs[self.pair_start[r] as usize..self.pair_start[r + 1] as usize]
     }
 
-    /// Per pixel of every pair run, its right-hand taps: (class, normal) of voxel a of rows
-    /// b − 1 and b, zero for a transparent voxel (normals zero without shading).
-    pub fn pair_taps(&self) -> &[[u16; 4]] {
-        &self.pair_taps
+    /// The right-hand taps of the pair runs' pixels, row by row: `row_taps()[run.taps[r] + q]`
+    /// is (class, normal) of voxel `run.start + q` of the run's row r (0: b − 1, 1: b), zero
+    /// for a transparent voxel or a missing row (normals zero without shading).
+    pub fn row_taps(&self) -> &[[u16; 2]] {
+        &self.row_taps
     }
 
     /// The largest class index stored (0 when none).
@@ -424,6 +517,6 @@ impl RleVolume {
             + (self.class.len() + self.normal.len()) * 2
             + self.pair_start.len() * 4
             + self.pair_runs.len() * std::mem::size_of::<PairRun>()
-            + self.pair_taps.len() * 8
+            + self.row_taps.len() * 4
     }
 }

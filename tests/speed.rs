@@ -208,8 +208,9 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                         );
                         last_end = run.start + run.len;
                         for q in 0..run.len as usize {
+                            let t = run.taps.map(|t| rle.row_taps()[t as usize + q]);
                             got[run.start as usize + q] =
-                                Some(rle.pair_taps()[run.offset as usize + q]);
+                                Some([t[0][0], t[0][1], t[1][0], t[1][1]]);
                         }
                     }
                     for (a, g) in got.iter().enumerate() {

@@ -627,6 +627,29 @@ fn open_stretch(bits: &[u64], u: usize) -> Result<usize, usize> {
     }
 }
 
+/// Where the stretch of open pixels from pixel `x` of a run ending at `e` ends, `x` being
+/// intermediate pixel `u`: `Ok(end)`, at most `e` ([`open_stretch`]; `e` without early
+/// termination), or `Err(o)`, the next open intermediate pixel, when `u` is opaque.
+#[inline(always)]
+fn stretch_end<const EARLY: bool>(
+    lk: &[u64],
+    u: usize,
+    x: usize,
+    e: usize,
+) -> Result<usize, usize> {
+    if !EARLY {
+        return Ok(e);
+    }
+    open_stretch(lk, u).map(|n| e.min(x + n))
+}
+
+/// The right-hand taps of pixels `a..b` of a run in its two rows' tap arrays (the run's
+/// first pixel at `t[0]` and `t[1]`).
+#[inline(always)]
+fn run_taps(taps: &[[u16; 2]], t: [usize; 2], a: usize, b: usize) -> (&[[u16; 2]], &[[u16; 2]]) {
+    (&taps[t[0] + a..t[0] + b], &taps[t[1] + a..t[1] + b])
+}
+
 /// Words of opaque-pixel bits per scanline of `w` pixels (one bit past the last).
 fn opaque_words(w: usize) -> usize {
     (w + 1).div_ceil(64)
@@ -885,25 +908,18 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
         while x < e {
             // As in `scan_pairs_grey`: a stretch of open pixels at a time.
             let u = p.ui0 + x;
-            let (wi, sh) = (u / 64, u % 64);
-            let mut end = e;
-            if EARLY {
-                match open_stretch(lk, u) {
-                    Ok(n) => end = e.min(x + n),
-                    Err(o) => {
-                        x = o - p.ui0;
-                        if x < e {
-                            left = dec(tap(x - 1));
-                        }
-                        continue;
+            let end = match stretch_end::<EARLY>(lk, u, x, e) {
+                Ok(end) => end,
+                Err(o) => {
+                    x = o - p.ui0;
+                    if x < e {
+                        left = dec(tap(x - 1));
                     }
+                    continue;
                 }
-            }
-            let mut opaque = 0u64;
-            let (up, down) = (
-                &taps[t0 + x - s..t0 + end - s],
-                &taps[t1 + x - s..t1 + end - s],
-            );
+            };
+            let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
+            let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
             let px = &mut row[u..u + (end - x)];
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
                 let right = dec([a[0], a[1], b[0], b[1]]);
@@ -978,25 +994,18 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
             // the run without early termination): composited with no per-pixel test, the
             // bits of the pixels it makes opaque gathered and set once.
             let u = p.ui0 + x;
-            let (wi, sh) = (u / 64, u % 64);
-            let mut end = e;
-            if EARLY {
-                match open_stretch(lk, u) {
-                    Ok(n) => end = e.min(x + n),
-                    Err(o) => {
-                        x = o - p.ui0;
-                        if x < e {
-                            left = dec(tap(x - 1));
-                        }
-                        continue;
+            let end = match stretch_end::<EARLY>(lk, u, x, e) {
+                Ok(end) => end,
+                Err(o) => {
+                    x = o - p.ui0;
+                    if x < e {
+                        left = dec(tap(x - 1));
                     }
+                    continue;
                 }
-            }
-            let mut opaque = 0u64;
-            let (up, down) = (
-                &taps[t0 + x - s..t0 + end - s],
-                &taps[t1 + x - s..t1 + end - s],
-            );
+            };
+            let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
+            let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
             let px = &mut row[u..u + (end - x)];
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
                 let right = dec([a[0], a[1], b[0], b[1]]);

@@ -96,6 +96,46 @@ fn split_lengths<T>(mut out: &mut [T], lens: impl Iterator<Item = usize>) -> Vec
     pieces
 }
 
+/// Merges two lists of half-open intervals (`iv` of each item), each sorted by start, where
+/// they overlap or touch, and hands each merged interval `[lo, hi)` to `out`, in order.
+fn merge_intervals<T>(
+    a: &[T],
+    b: &[T],
+    iv: impl Fn(&T) -> (u32, u32),
+    mut out: impl FnMut(u32, u32),
+) {
+    let (mut x, mut y) = (0, 0);
+    let mut open: Option<(u32, u32)> = None;
+    loop {
+        let next = match (a.get(x), b.get(y)) {
+            (Some(p), Some(q)) if iv(p).0 <= iv(q).0 => {
+                x += 1;
+                iv(p)
+            }
+            (_, Some(q)) => {
+                y += 1;
+                iv(q)
+            }
+            (Some(p), None) => {
+                x += 1;
+                iv(p)
+            }
+            (None, None) => break,
+        };
+        open = match open {
+            Some((lo, hi)) if next.0 <= hi => Some((lo, hi.max(next.1))),
+            Some(o) => {
+                out(o.0, o.1);
+                Some(next)
+            }
+            None => Some(next),
+        };
+    }
+    if let Some((lo, hi)) = open {
+        out(lo, hi);
+    }
+}
+
 /// The slices' rows, spans, classes and normals joined into one encoding (row starts and
 /// span offsets made global); the voxel arrays are copied in parallel.
 fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) {
@@ -304,47 +344,16 @@ impl RleVolume {
                 for b in 0..=nj {
                     let rows = rows(b, k);
                     let before = p.runs.len();
-                    // Pixel intervals [start, end] (a span of voxels [s, e) feeds pixels
-                    // s ..= e), merged across both rows in order of start into runs.
-                    let (mut x, mut y) = (0usize, 0usize);
-                    let mut open: Option<(usize, usize)> = None;
-                    let push = |p: &mut Pairs, (lo, hi): (usize, usize)| {
+                    // A span of voxels [s, e) feeds pixels s ..= e; the pixel intervals of
+                    // both rows, merged, are the runs.
+                    let span = |sp: &Span| (sp.start, sp.start + sp.len + 1);
+                    merge_intervals(rows[0], rows[1], span, |lo, hi| {
                         p.runs.push(PairRun {
-                            start: lo as u32,
-                            len: (hi - lo + 1) as u32,
+                            start: lo,
+                            len: hi - lo,
                             taps: [NONE; 2],
-                        });
-                    };
-                    loop {
-                        let next = match (rows[0].get(x), rows[1].get(y)) {
-                            (Some(a), Some(c)) if a.start <= c.start => {
-                                x += 1;
-                                *a
-                            }
-                            (_, Some(c)) => {
-                                y += 1;
-                                *c
-                            }
-                            (Some(a), None) => {
-                                x += 1;
-                                *a
-                            }
-                            (None, None) => break,
-                        };
-                        let (lo, hi) = (next.start as usize, (next.start + next.len) as usize);
-                        open = match open {
-                            // Overlapping or adjacent pixel intervals form one run.
-                            Some((olo, ohi)) if lo <= ohi + 1 => Some((olo, ohi.max(hi))),
-                            Some(o) => {
-                                push(&mut p, o);
-                                Some((lo, hi))
-                            }
-                            None => Some((lo, hi)),
-                        };
-                    }
-                    if let Some(o) = open {
-                        push(&mut p, o);
-                    }
+                        })
+                    });
                     p.counts.push((p.runs.len() - before) as u32);
                 }
                 // Row j's intervals: the runs of pairs j and j + 1 merged, in order.
@@ -358,47 +367,15 @@ impl RleVolume {
                         &p.runs[first[j]..first[j + 1]],
                         &p.runs[first[j + 1]..first[j + 2]],
                     );
-                    let (mut x, mut y) = (0, 0);
-                    let mut open: Option<(u32, u32)> = None;
-                    loop {
-                        let r = match (a.get(x), c.get(y)) {
-                            (Some(r), Some(s)) if r.start <= s.start => {
-                                x += 1;
-                                r
-                            }
-                            (_, Some(s)) => {
-                                y += 1;
-                                s
-                            }
-                            (Some(r), None) => {
-                                x += 1;
-                                r
-                            }
-                            (None, None) => break,
-                        };
-                        let (lo, hi) = (r.start, r.start + r.len);
-                        open = match open {
-                            Some((olo, ohi)) if lo <= ohi => Some((olo, ohi.max(hi))),
-                            Some((olo, ohi)) => {
-                                p.row_iv.push(Interval {
-                                    lo: olo,
-                                    hi: ohi,
-                                    off: p.taps as u32,
-                                });
-                                p.taps += (ohi - olo) as usize;
-                                Some((lo, hi))
-                            }
-                            None => Some((lo, hi)),
-                        };
-                    }
-                    if let Some((olo, ohi)) = open {
+                    let run = |r: &PairRun| (r.start, r.start + r.len);
+                    merge_intervals(a, c, run, |lo, hi| {
                         p.row_iv.push(Interval {
-                            lo: olo,
-                            hi: ohi,
+                            lo,
+                            hi,
                             off: p.taps as u32,
                         });
-                        p.taps += (ohi - olo) as usize;
-                    }
+                        p.taps += (hi - lo) as usize;
+                    });
                 }
                 p.row_first.push(p.row_iv.len() as u32);
                 // Each run lies inside one interval of each of its rows: point at its first

@@ -613,14 +613,13 @@ fn render(a: RenderArgs) -> Result<()> {
     };
     // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
     // warp, no float image), and timed so, with or without --no-write.
+    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey, write_atomic};
     let png8 = format == shearwarp::output::ImageFormat::Png && bits == Bits::Eight;
+    let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
     let mut times = Vec::with_capacity(frames);
     for (i, v) in views.iter().enumerate() {
         let out = frame_path(&a.output, i, frames);
         let t = Instant::now();
-        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-        let write = !a.no_write;
-        use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey, write_atomic};
         match (png8, sc.render.grey) {
             (true, true) => {
                 let img = renderer.render_as::<u8>(v, &settings)?;

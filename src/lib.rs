@@ -67,7 +67,7 @@ pub use scene::Scene;
 pub use shading::{DepthCue, Light, Lighting, Material};
 pub use transfer::{Preset, TransferFunction};
 pub use volume::{SampleType, Samples, Volume};
-pub use warp::Image;
+pub use warp::{FinalPixel, Image};
 
 /// The built-in demo volume: VolPack's `brainsmall.den` (128 × 128 × 84 MRI head), embedded.
 pub const DEMO_DEN: &[u8] = include_bytes!("../data/brainsmall.den");

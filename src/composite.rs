@@ -878,10 +878,11 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
     }
     const ZERO: [f32; 4] = [0.0; 4];
     let taps = tb.rle.row_taps();
-    let dec = |t: [u16; 4]| {
+    // A pixel's taps in rows b − 1 and b, each (class, normal).
+    let dec = |(a, b): ([u16; 2], [u16; 2])| {
         [
-            tb.decode::<SHADED, P>(t[0], t[1]),
-            tb.decode::<SHADED, P>(t[2], t[3]),
+            tb.decode::<SHADED, P>(a[0], a[1]),
+            tb.decode::<SHADED, P>(b[0], b[1]),
         ]
     };
     let w = &p.aw;
@@ -895,10 +896,7 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
             run.taps.map(|t| t as usize),
         );
         // Pixel x's right-hand taps, both rows.
-        let tap = |x: usize| {
-            let (a, b) = (taps[t0 + x - s], taps[t1 + x - s]);
-            [a[0], a[1], b[0], b[1]]
-        };
+        let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
         if e <= a {
             continue;
         }
@@ -922,7 +920,7 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
             let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
             let px = &mut row[u..u + (end - x)];
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
-                let right = dec([a[0], a[1], b[0], b[1]]);
+                let right = dec((*a, *b));
                 // The order of `scan_rows`' sums.
                 let blend = |c: usize, w: &[[f32; 2]; 4]| {
                     let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
@@ -949,7 +947,8 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
 /// [`scan_pairs`] for grey scenes: each tap as (grey, opacity) and each weight as (colour
 /// weight, opacity weight), so that both channels are blended together, in the same order.
 /// (Its run walk repeats `scan_pairs`': one walk generic over the tap type, with the decoding
-/// and blending as closures, measured 5.6% more compositor instructions.)
+/// and blending as closures, measured 5.6% more compositor instructions; with the stretch
+/// loop as the closure, 2% more.)
 #[inline(always)]
 fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     tb: &Tables,
@@ -960,10 +959,11 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
 ) {
     let taps = tb.rle.row_taps();
     let max_opacity = tb.max_opacity;
-    let dec = |t: [u16; 4]| {
+    // As in `scan_pairs`.
+    let dec = |(a, b): ([u16; 2], [u16; 2])| {
         [
-            tb.decode_grey::<SHADED>(t[0], t[1]),
-            tb.decode_grey::<SHADED>(t[2], t[3]),
+            tb.decode_grey::<SHADED>(a[0], a[1]),
+            tb.decode_grey::<SHADED>(b[0], b[1]),
         ]
     };
     // (colour, opacity) weight of the left and right tap of rows b − 1 and b.
@@ -980,10 +980,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
             run.taps.map(|t| t as usize),
         );
         // Pixel x's right-hand taps, both rows.
-        let tap = |x: usize| {
-            let (a, b) = (taps[t0 + x - s], taps[t1 + x - s]);
-            [a[0], a[1], b[0], b[1]]
-        };
+        let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
         if e <= a {
             continue;
         }
@@ -1008,7 +1005,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
             let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
             let px = &mut row[u..u + (end - x)];
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
-                let right = dec([a[0], a[1], b[0], b[1]]);
+                let right = dec((*a, *b));
                 // The order of `scan_rows`' sums, both channels at once.
                 let mut acc = add(mul(left[0], w[0][0]), mul(right[0], w[0][1]));
                 acc = add(acc, mul(left[1], w[1][0]));

@@ -122,25 +122,38 @@ impl FinalPixel for [u8; 4] {
 
 /// Encodes an 8-bit image (straight RGBA, as [`FinalPixel`] for `[u8; 4]` makes it) as PNG.
 pub fn rgba8_png_bytes(img: &Image<[u8; 4]>) -> Result<Vec<u8>> {
-    encode8(
-        img.data.as_flattened(),
-        img,
-        image::ExtendedColorType::Rgba8,
-    )
+    let colour = image::ExtendedColorType::Rgba8;
+    encode_png(img.data.as_flattened(), img.width, img.height, colour)
 }
 
 /// Encodes an 8-bit grey image (luminance, as [`FinalPixel`] for `u8` makes it) as PNG.
 pub fn grey8_png_bytes(img: &Image<u8>) -> Result<Vec<u8>> {
-    encode8(&img.data, img, image::ExtendedColorType::L8)
+    encode_png(
+        &img.data,
+        img.width,
+        img.height,
+        image::ExtendedColorType::L8,
+    )
 }
 
-fn encode8<P>(bytes: &[u8], img: &Image<P>, colour: image::ExtendedColorType) -> Result<Vec<u8>> {
+/// PNG bytes of `bytes` (16-bit samples in native byte order), `w × h` pixels of `colour`.
+fn encode_png(
+    bytes: &[u8],
+    w: usize,
+    h: usize,
+    colour: image::ExtendedColorType,
+) -> Result<Vec<u8>> {
     use image::ImageEncoder;
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
-        .write_image(bytes, img.width as u32, img.height as u32, colour)
+        .write_image(bytes, w as u32, h as u32, colour)
         .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
     Ok(out)
+}
+
+/// 16-bit samples as native-order bytes, for [`encode_png`].
+fn ne_bytes(samples: impl Iterator<Item = u16>) -> Vec<u8> {
+    samples.flat_map(u16::to_ne_bytes).collect()
 }
 
 /// Encodes an image as PNG bytes.
@@ -148,30 +161,15 @@ pub fn png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
     match bits {
         Bits::Eight => rgba8_png_bytes(&img.convert()),
         Bits::Sixteen => {
-            let buf: Vec<u16> = img
-                .data
-                .iter()
-                .flat_map(|&p| unpremultiply(p).map(|c| (c * 65535.0).round() as u16))
-                .collect();
-            encode16(
-                image::ImageBuffer::<image::Rgba<u16>, _>::from_raw(
-                    img.width as u32,
-                    img.height as u32,
-                    buf,
-                )
-                .expect("buffer size"),
-            )
+            let buf = ne_bytes(
+                img.data
+                    .iter()
+                    .flat_map(|&p| unpremultiply(p).map(|c| (c * 65535.0).round() as u16)),
+            );
+            let colour = image::ExtendedColorType::Rgba16;
+            encode_png(&buf, img.width, img.height, colour)
         }
     }
-}
-
-fn encode16<P: image::PixelWithColorType<Subpixel = u16>>(
-    img: image::ImageBuffer<P, Vec<u16>>,
-) -> Result<Vec<u8>> {
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)
-        .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
-    Ok(out.into_inner())
 }
 
 /// Writes `img` to `path` (format from the extension; `bits` applies to PNG).
@@ -200,17 +198,14 @@ pub fn luminance(p: [f32; 4]) -> f32 {
 pub fn grey_png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
     match bits {
         Bits::Eight => grey8_png_bytes(&img.convert()),
-        Bits::Sixteen => encode16(
-            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
-                img.width as u32,
-                img.height as u32,
+        Bits::Sixteen => {
+            let buf = ne_bytes(
                 img.data
                     .iter()
-                    .map(|&p| (luminance(p) * 65535.0).round() as u16)
-                    .collect::<Vec<u16>>(),
-            )
-            .expect("buffer size"),
-        ),
+                    .map(|&p| (luminance(p) * 65535.0).round() as u16),
+            );
+            encode_png(&buf, img.width, img.height, image::ExtendedColorType::L16)
+        }
     }
 }
 

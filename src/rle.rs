@@ -331,6 +331,27 @@ impl RleVolume {
             row_first: Vec<u32>,
             taps: usize,
         }
+        /// Finds, for pixel ranges in order of start, the tap of their first pixel in the one
+        /// interval of a row that holds each.
+        struct TapCursor<'a> {
+            iv: &'a [Interval],
+            q: usize,
+        }
+        impl<'a> TapCursor<'a> {
+            /// Over row j's intervals, `row_iv[row_first[j]..row_first[j + 1]]`.
+            fn new(row_iv: &'a [Interval], row_first: &[u32], j: usize) -> Self {
+                let iv = &row_iv[row_first[j] as usize..row_first[j + 1] as usize];
+                TapCursor { iv, q: 0 }
+            }
+            fn tap(&mut self, start: u32, len: u32) -> u32 {
+                while self.iv[self.q].hi <= start {
+                    self.q += 1;
+                }
+                let iv = self.iv[self.q];
+                debug_assert!(iv.lo <= start && start + len <= iv.hi);
+                iv.off + start - iv.lo
+            }
+        }
         let per_slice: Vec<Pairs> = (0..nk)
             .into_par_iter()
             .map(|k| {
@@ -385,14 +406,9 @@ impl RleVolume {
                         if j >= nj {
                             continue;
                         }
-                        let iv = &p.row_iv[p.row_first[j] as usize..p.row_first[j + 1] as usize];
-                        let mut q = 0;
+                        let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
                         for run in &mut p.runs[first[b]..first[b + 1]] {
-                            while iv[q].hi <= run.start {
-                                q += 1;
-                            }
-                            debug_assert!(iv[q].lo <= run.start && run.start + run.len <= iv[q].hi);
-                            run.taps[r] = iv[q].off + run.start - iv[q].lo;
+                            run.taps[r] = at.tap(run.start, run.len);
                         }
                     }
                 }
@@ -411,13 +427,9 @@ impl RleVolume {
             .for_each(|(k, (taps, p))| {
                 // Each span of row j lies inside one of its intervals: copy its voxels there.
                 for j in 0..nj {
-                    let iv = &p.row_iv[p.row_first[j] as usize..p.row_first[j + 1] as usize];
-                    let mut q = 0;
+                    let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
                     for sp in self.row(j, k) {
-                        while iv[q].hi <= sp.start {
-                            q += 1;
-                        }
-                        let t0 = (iv[q].off + sp.start - iv[q].lo) as usize;
+                        let t0 = at.tap(sp.start, sp.len) as usize;
                         let (v0, n) = (sp.offset as usize, sp.len as usize);
                         for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
                             t[0] = self.class[v0 + i];

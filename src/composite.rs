@@ -185,7 +185,7 @@ fn composite_with(
             max_opacity: p.max_opacity,
             slice_samples: p.slice_samples,
             // The pair runs stand for a transparent voxel by class 0: it must be empty.
-            pairs: pairs && t.first() == Some(&[0.0; 4]),
+            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
         };
         // What `Tables::voxel` relies on to index without bounds checks.
         assert!(
@@ -871,10 +871,10 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
     p: &SliceParams,
     row: &mut [P],
     lk: &mut [u64],
-    runs: &[PairRun],
+    (runs, base): (&[PairRun], [usize; 2]),
 ) {
     if P::GREY {
-        return scan_pairs_grey::<SHADED, P, EARLY>(tb, p, row, lk, runs);
+        return scan_pairs_grey::<SHADED, P, EARLY>(tb, p, row, lk, (runs, base));
     }
     const ZERO: [f32; 4] = [0.0; 4];
     let taps = tb.rle.row_taps();
@@ -893,7 +893,10 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
         let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
-            run.taps.map(|t| t as usize),
+            [
+                base[0] + run.taps[0] as usize,
+                base[1] + run.taps[1] as usize,
+            ],
         );
         // Pixel x's right-hand taps, both rows.
         let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
@@ -955,7 +958,7 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     p: &SliceParams,
     row: &mut [P],
     lk: &mut [u64],
-    runs: &[PairRun],
+    (runs, base): (&[PairRun], [usize; 2]),
 ) {
     let taps = tb.rle.row_taps();
     let max_opacity = tb.max_opacity;
@@ -977,7 +980,10 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
         let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
-            run.taps.map(|t| t as usize),
+            [
+                base[0] + run.taps[0] as usize,
+                base[1] + run.taps[1] as usize,
+            ],
         );
         // Pixel x's right-hand taps, both rows.
         let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
@@ -1215,7 +1221,7 @@ fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
                     };
                     if !NEAREST && p.k2.is_none() && tb.pairs {
                         let runs = rle.pair_runs(b, p.k);
-                        if !runs.is_empty() {
+                        if !runs.0.is_empty() {
                             scan_pairs::<SHADED, P, EARLY>(tb, p, row, lk, runs);
                         }
                         continue;
@@ -1347,6 +1353,62 @@ mod tests {
             }
         }
         assert!(checked > 5000);
+    }
+
+    #[test]
+    fn pair_runs_are_built_up_to_the_longest_scanline_their_16_bits_hold() {
+        // Scanlines of 65534 voxels (the longest whose n_i + 1 pixels fit 16 bits) get pair
+        // runs; 65535 do not, and composite from the spans. Runs reach the scanline's end.
+        let tf = TransferFunction::new(
+            vec![(0.0, 0.0), (20.0, 0.0), (200.0, 0.8)],
+            vec![(0.0, [1.0; 3])],
+        )
+        .unwrap();
+        for ni in [65534usize, 65535] {
+            let dims = [ni, 3, 3];
+            let mut data = vec![0u8; ni * 9];
+            for (idx, d) in data.iter_mut().enumerate() {
+                let (x, y, z) = (idx % ni, (idx / ni) % 3, idx / (3 * ni));
+                if x % 97 < 40 || x + 3 >= ni {
+                    *d = (60 + (x * 7 + y * 13 + z * 5) % 190) as u8;
+                }
+            }
+            let vol =
+                crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data)).unwrap();
+            let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+            let v = View::builder()
+                .rotate(Axis::X, 10.0)
+                .size(64, 64)
+                .build()
+                .unwrap();
+            let f = r.factorize(&v).unwrap();
+            assert_eq!(f.axis, 2, "the view looks along z: scanlines along x");
+            let s = crate::RenderSettings::default();
+            let table = r.classified().view_table(s.mode, f.sample_ratio);
+            let p = CompositeParams {
+                mode: s.mode,
+                interp: Interp::Bilinear,
+                table: &table,
+                shade: None,
+                depth_cue: None,
+                max_opacity: 0.95,
+                slice_samples: 1,
+            };
+            let rle = r.classified().rle(2);
+            assert_eq!(rle.has_pairs(), ni < 65535, "n_i {ni}");
+            if rle.has_pairs() {
+                let last = (0..=3)
+                    .flat_map(|b| (0..3).flat_map(move |k| rle.pair_runs(b, k).0.iter()))
+                    .map(|r| r.start as usize + r.len as usize)
+                    .max();
+                assert_eq!(last, Some(ni + 1), "a run ends at the last pixel");
+            }
+            let a = composite_with(r.classified(), &f, &p, true);
+            let b = composite_with(r.classified(), &f, &p, false);
+            let (a, b) = (bits(&a), bits(&b));
+            assert!(a == b, "n_i {ni}: pair runs and spans differ");
+            assert!(a.iter().filter(|&&x| x != 0).count() > 100_000);
+        }
     }
 
     #[test]

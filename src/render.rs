@@ -322,15 +322,16 @@ impl Renderer {
         let [ni, nj, nk] = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
         let n = ni * nj * nk;
         // At most every voxel's class (and normal); per scanline a span list and a row start,
-        // and at most n_i + 1 pixels of 4-byte row taps; per pair of neighbouring scanlines a
-        // run start and runs (at most one per span of the two rows).
+        // and at most n_i + 1 pixels of 4-byte row taps and a row base; per pair of
+        // neighbouring scanlines a run start and 8-byte runs (at most one per span of the two
+        // rows).
         let per = if self.cv.has_normals() { 4 } else { 2 };
         let (rows, pair_pixels) = (nj * nk, (ni + 1) * (nj + 1) * nk);
         let need = n
             .saturating_mul(per)
-            .saturating_add(rows.saturating_mul(16))
+            .saturating_add(rows.saturating_mul(16 + 4))
             .saturating_add((rows * (ni + 1)).saturating_mul(4))
-            .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 16));
+            .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8));
         let what = format!("the run-length encoding for principal axis {axis}");
         // The row taps (at most n_i + 1 per scanline, and n_i + 1 zeros) are indexed by u32.
         if pair_pixels + ni + 1 > u32::MAX as u64 {

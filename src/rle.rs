@@ -39,14 +39,18 @@ pub struct Span {
 /// A run of intermediate pixels that a pair of neighbouring voxel rows feeds (see
 /// [`RleVolume::pair_runs`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+///
+/// Eight bytes: a frame at 4x reads half a million of them per axis, so every field is 16-bit
+/// (the encoding builds pair runs only when n_i + 1 fits in 16 bits; see
+/// [`RleVolume::has_pairs`]).
 pub struct PairRun {
     /// First pixel: voxel i's pixel, i.e. the pixel whose right-hand taps are voxels `start`.
-    pub start: u32,
+    pub start: u16,
     /// Number of pixels.
-    pub len: u32,
-    /// Index in [`RleVolume::row_taps`] of the run's first pixel's tap in row b − 1 and in
-    /// row b.
-    pub taps: [u32; 2],
+    pub len: u16,
+    /// Index of the run's first pixel's tap in row b − 1's and in row b's tap array, from the
+    /// start of that row's taps (the bases [`RleVolume::pair_runs`] returns).
+    pub taps: [u16; 2],
 }
 
 /// A run-length-encoded classified volume for one principal axis.
@@ -73,6 +77,9 @@ pub struct RleVolume {
     /// of slice k.
     pair_start: Vec<u32>,
     pair_runs: Vec<PairRun>,
+    /// `row_base[k·(n_j + 2) + j + 1]`: where row j's taps start in `row_taps`; rows −1 and
+    /// n_j (missing) start at the zeros in front.
+    row_base: Vec<u32>,
     row_taps: Vec<[u16; 2]>,
 }
 
@@ -283,11 +290,15 @@ impl RleVolume {
             max_index: [0, 0],
             pair_start: Vec::new(),
             pair_runs: Vec::new(),
+            row_base: Vec::new(),
             row_taps: Vec::new(),
         };
         drop(slices);
         out.max_index = [&out.class, &out.normal].map(|v| v.par_iter().copied().max().unwrap_or(0));
-        out.build_pairs();
+        // A run's start, length and taps are 16-bit: at most n_i + 1 pixels.
+        if n[0] < u16::MAX as usize {
+            out.build_pairs();
+        }
         out
     }
 
@@ -321,14 +332,16 @@ impl RleVolume {
             hi: u32,
             off: u32,
         }
-        // Per slice: the runs (taps slice-local, NONE for a missing row), their count per
-        // pair, each row's tap intervals (`row_iv[row_first[j]..row_first[j + 1]]`) and taps.
-        const NONE: u32 = u32::MAX;
+        // Per slice: the runs (taps from their rows' starts, NONE for a missing row), their
+        // count per pair, each row's tap intervals (`row_iv[row_first[j]..row_first[j + 1]]`),
+        // where its taps start (slice-local) and the slice's taps.
+        const NONE: u16 = u16::MAX;
         struct Pairs {
             counts: Vec<u32>,
             runs: Vec<PairRun>,
             row_iv: Vec<Interval>,
             row_first: Vec<u32>,
+            row_base: Vec<u32>,
             taps: usize,
         }
         /// Finds, for pixel ranges in order of start, the tap of their first pixel in the one
@@ -360,6 +373,7 @@ impl RleVolume {
                     runs: Vec::new(),
                     row_iv: Vec::new(),
                     row_first: Vec::with_capacity(nj + 1),
+                    row_base: Vec::with_capacity(nj),
                     taps: 0,
                 };
                 for b in 0..=nj {
@@ -369,9 +383,10 @@ impl RleVolume {
                     // both rows, merged, are the runs.
                     let span = |sp: &Span| (sp.start, sp.start + sp.len + 1);
                     merge_intervals(rows[0], rows[1], span, |lo, hi| {
+                        // (n_i + 1 < 2^16, checked by `build`.)
                         p.runs.push(PairRun {
-                            start: lo,
-                            len: hi - lo,
+                            start: lo as u16,
+                            len: (hi - lo) as u16,
                             taps: [NONE; 2],
                         })
                     });
@@ -384,11 +399,12 @@ impl RleVolume {
                 }
                 for j in 0..nj {
                     p.row_first.push(p.row_iv.len() as u32);
+                    p.row_base.push(p.taps as u32);
                     let (a, c) = (
                         &p.runs[first[j]..first[j + 1]],
                         &p.runs[first[j + 1]..first[j + 2]],
                     );
-                    let run = |r: &PairRun| (r.start, r.start + r.len);
+                    let run = |r: &PairRun| (r.start.into(), (r.start + r.len).into());
                     merge_intervals(a, c, run, |lo, hi| {
                         p.row_iv.push(Interval {
                             lo,
@@ -400,7 +416,8 @@ impl RleVolume {
                 }
                 p.row_first.push(p.row_iv.len() as u32);
                 // Each run lies inside one interval of each of its rows: point at its first
-                // pixel there.
+                // pixel there, from the row's first tap (a row's taps cover pixels 0 ..= n_i at
+                // most, so the offset is 16-bit).
                 for b in 0..=nj {
                     for (r, j) in [b.wrapping_sub(1), b].into_iter().enumerate() {
                         if j >= nj {
@@ -408,7 +425,9 @@ impl RleVolume {
                         }
                         let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
                         for run in &mut p.runs[first[b]..first[b + 1]] {
-                            run.taps[r] = at.tap(run.start, run.len);
+                            let t = at.tap(run.start.into(), run.len.into()) - p.row_base[j];
+                            debug_assert!(t + u32::from(run.len) <= ni as u32 + 1);
+                            run.taps[r] = t as u16;
                         }
                     }
                 }
@@ -445,6 +464,7 @@ impl RleVolume {
         let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
         self.pair_start = Vec::with_capacity(nk * (nj + 1) + 1);
         self.pair_runs = Vec::with_capacity(runs);
+        self.row_base = Vec::with_capacity(nk * (nj + 2));
         let mut tap0 = zeros as u32;
         for p in &per_slice {
             let mut start = self.pair_runs.len() as u32;
@@ -453,26 +473,44 @@ impl RleVolume {
                 start += c;
             }
             self.pair_runs.extend(p.runs.iter().map(|r| PairRun {
-                taps: r.taps.map(|t| if t == NONE { 0 } else { t + tap0 }),
+                taps: r.taps.map(|t| if t == NONE { 0 } else { t }),
                 ..*r
             }));
+            self.row_base.push(0);
+            self.row_base.extend(p.row_base.iter().map(|b| b + tap0));
+            self.row_base.push(0);
             tap0 += p.taps as u32;
         }
         self.row_taps = taps;
         self.pair_start.push(self.pair_runs.len() as u32);
     }
 
-    /// The pixel runs of voxel rows (b − 1, b) of slice k, b = 0 ..= n_j (see
-    /// [`PairRun`]); their taps are in [`RleVolume::row_taps`].
-    #[inline]
-    pub fn pair_runs(&self, b: usize, k: usize) -> &[PairRun] {
-        let r = k * (self.n[1] + 1) + b;
-        &self.pair_runs[self.pair_start[r] as usize..self.pair_start[r + 1] as usize]
+    /// Whether the pair runs were built (exactly when n_i + 1 < 2^16; else
+    /// [`RleVolume::pair_runs`] is empty and the compositor walks the rows' spans).
+    pub fn has_pairs(&self) -> bool {
+        !self.pair_start.is_empty()
     }
 
-    /// The right-hand taps of the pair runs' pixels, row by row: `row_taps()[run.taps[r] + q]`
-    /// is (class, normal) of voxel `run.start + q` of the run's row r (0: b − 1, 1: b), zero
-    /// for a transparent voxel or a missing row (normals zero without shading).
+    /// The pixel runs of voxel rows (b − 1, b) of slice k, b = 0 ..= n_j (see [`PairRun`]),
+    /// and where the two rows' taps start in [`RleVolume::row_taps`]. Empty without
+    /// [`RleVolume::has_pairs`].
+    #[inline]
+    pub fn pair_runs(&self, b: usize, k: usize) -> (&[PairRun], [usize; 2]) {
+        if !self.has_pairs() {
+            return (&[], [0; 2]);
+        }
+        let r = k * (self.n[1] + 1) + b;
+        let q = k * (self.n[1] + 2) + b;
+        (
+            &self.pair_runs[self.pair_start[r] as usize..self.pair_start[r + 1] as usize],
+            [self.row_base[q] as usize, self.row_base[q + 1] as usize],
+        )
+    }
+
+    /// The right-hand taps of the pair runs' pixels, row by row: with `(runs, base) =
+    /// pair_runs(b, k)`, `row_taps()[base[r] + run.taps[r] + q]` is (class, normal) of voxel
+    /// `run.start + q` of the run's row r (0: b − 1, 1: b), zero for a transparent voxel or a
+    /// missing row (normals zero without shading).
     pub fn row_taps(&self) -> &[[u16; 2]] {
         &self.row_taps
     }
@@ -506,6 +544,7 @@ impl RleVolume {
             + (self.class.len() + self.normal.len()) * 2
             + self.pair_start.len() * 4
             + self.pair_runs.len() * std::mem::size_of::<PairRun>()
+            + self.row_base.len() * 4
             + self.row_taps.len() * 4
     }
 }

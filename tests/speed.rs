@@ -201,14 +201,18 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                         .collect();
                     let mut got = vec![None; d[ci] + 1];
                     let mut last_end = 0;
-                    for run in rle.pair_runs(b, k) {
+                    let (runs, base) = rle.pair_runs(b, k);
+                    assert!(rle.has_pairs(), "axis {axis}: pair runs built");
+                    for run in runs {
                         assert!(
                             run.len > 0 && run.start >= last_end,
                             "axis {axis} runs in order"
                         );
                         last_end = run.start + run.len;
                         for q in 0..run.len as usize {
-                            let t = run.taps.map(|t| rle.row_taps()[t as usize + q]);
+                            let t: [_; 2] = std::array::from_fn(|r| {
+                                rle.row_taps()[base[r] + run.taps[r] as usize + q]
+                            });
                             got[run.start as usize + q] =
                                 Some([t[0][0], t[0][1], t[1][0], t[1][1]]);
                         }

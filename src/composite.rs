@@ -166,9 +166,14 @@ fn composite_with(
     let t = &p.table.entries[..];
     if p.mode == Mode::Composite {
         let rle = cv.rle(f.axis);
-        let shade: &[[[f32; 4]; 2]] = p.shade.map_or(&[], |s| s.entries());
-        let shaded = !shade.is_empty() && !rle.normal.is_empty();
+        let shade_len = p.shade.map_or(0, |s| s.len());
+        let shaded = shade_len > 0 && !rle.normal.is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
+        // A grey scene reads only the grey table's entries (see `ShadeTable::entries`).
+        let shade: &[[[f32; 4]; 2]] = match p.shade {
+            Some(s) if !grey => s.entries(),
+            _ => &[],
+        };
         let tb = Tables {
             rle,
             t,
@@ -194,11 +199,10 @@ fn composite_with(
             t.len(),
             rle.max_class()
         );
-        // (The grey shading table, used exactly when `grey && shaded`, is as long as `shade`.)
+        // (The table read, `shade` or `shade_grey` when `grey && shaded`, has `shade_len`.)
         assert!(
-            !shaded || (rle.max_normal() as usize) < shade.len(),
-            "the shading table has {} entries, the volume uses normal {}",
-            shade.len(),
+            !shaded || (rle.max_normal() as usize) < shade_len,
+            "the shading table has {shade_len} entries, the volume uses normal {}",
             rle.max_normal()
         );
         let dc = p.depth_cue;

@@ -198,8 +198,9 @@ fn unit_normals() -> &'static [[f64; 3]] {
 /// specular term `S` per channel, as `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]`.
 #[derive(Clone, Debug)]
 pub struct ShadeTable {
-    /// One entry per normal index.
-    entries: Vec<[[f32; 4]; 2]>,
+    /// One entry per normal index; for a grey table made from `grey` when first asked for
+    /// (a grey scene's compositor reads only `grey`: a frame does not write the 135 KB).
+    entries: std::sync::OnceLock<Vec<[[f32; 4]; 2]>>,
     /// For grey lights on a grey material, each entry's `[D, S]` (its first channel); else
     /// empty.
     grey: Vec<[f32; 2]>,
@@ -208,7 +209,22 @@ pub struct ShadeTable {
 impl ShadeTable {
     /// The entries, one per normal index: `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]`.
     pub fn entries(&self) -> &[[[f32; 4]; 2]] {
-        &self.entries
+        self.entries.get_or_init(|| {
+            self.grey
+                .iter()
+                .map(|&[d, s]| [[d, d, d, 0.0], [s, s, s, 0.0]])
+                .collect()
+        })
+    }
+
+    /// Number of entries (normal indices), [`NORMAL_COUNT`].
+    pub fn len(&self) -> usize {
+        self.entries.get().map_or(self.grey.len(), Vec::len)
+    }
+
+    /// Never: a table has an entry per normal index (for clippy's `len_without_is_empty`).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// True when the table was built from grey lights on a grey material, so that every
@@ -306,10 +322,7 @@ impl ShadeTable {
                 })
                 .collect();
             ShadeTable {
-                entries: g
-                    .iter()
-                    .map(|&[d, s]| [[d, d, d, 0.0], [s, s, s, 0.0]])
-                    .collect(),
+                entries: std::sync::OnceLock::new(),
                 grey: g,
             }
         } else {
@@ -319,7 +332,8 @@ impl ShadeTable {
                         let (d, s) = entry::<3>(i, normals, v, &lights, m, two, int_shininess);
                         [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]]
                     })
-                    .collect(),
+                    .collect::<Vec<_>>()
+                    .into(),
                 grey: Vec::new(),
             }
         }

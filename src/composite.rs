@@ -1022,18 +1022,21 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
-use grey_arrays as grey_lanes;
-/// `grey_lanes`: the arithmetic of [`scan_pairs_grey`]'s pixels: a pixel's two right-hand taps decoded as
-/// (grey, opacity) of rows b − 1 and b, and its bilinear sample from its left and right taps,
-/// summed in the order of `scan_rows` (row b − 1's left and right, then row b's left, then
-/// its right; each tap's grey `g·D + a·S` when shaded), so that both give the same bits.
-/// On x86-64 the four values of a pixel's taps are one SSE register, `[g_(b−1), g_b, a_(b−1),
-/// a_b]`: 37% fewer instructions per pixel than the compiler's code for the arrays.
+// `grey_lanes`: the arithmetic of `scan_pairs_grey`'s pixels: a pixel's two right-hand taps
+// decoded as (grey, opacity) of rows b − 1 and b, and its bilinear sample from its left and
+// right taps, summed in the order of `scan_rows` (row b − 1's left and right, then row b's
+// left, then its right; each tap's grey `g·D + a·S` when shaded), so that both give the same
+// bits. On x86-64 the four values of a pixel's taps are one SSE register, `[g_(b−1), g_b,
+// a_(b−1), a_b]`: a third fewer instructions per pixel than the compiler's code for the
+// arrays (66 → 42 in the loop's body).
 #[cfg(target_arch = "x86_64")]
 use grey_sse as grey_lanes;
 
-/// [`grey_lanes`] on x86-64.
+// (Other targets.)
+#[cfg(not(target_arch = "x86_64"))]
+use grey_arrays as grey_lanes;
+
+/// `grey_lanes` on x86-64.
 #[cfg(target_arch = "x86_64")]
 mod grey_sse {
     use std::arch::x86_64::*;
@@ -1106,7 +1109,7 @@ mod grey_sse {
     }
 }
 
-/// [`grey_lanes`] on arrays, for other targets (and the tests): the same operations in the
+/// `grey_lanes` on arrays, for other targets (and the tests): the same operations in the
 /// same order.
 #[cfg(any(test, not(target_arch = "x86_64")))]
 mod grey_arrays {

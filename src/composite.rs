@@ -632,13 +632,6 @@ fn stretch_end<const EARLY: bool>(
     open_stretch(lk, u).map(|n| e.min(x + n))
 }
 
-/// The right-hand taps of pixels `a..b` of a run in its two rows' tap arrays (the run's
-/// first pixel at `t[0]` and `t[1]`).
-#[inline(always)]
-fn run_taps(taps: &[[u16; 2]], t: [usize; 2], a: usize, b: usize) -> (&[[u16; 2]], &[[u16; 2]]) {
-    (&taps[t[0] + a..t[0] + b], &taps[t[1] + a..t[1] + b])
-}
-
 /// Words of opaque-pixel bits per scanline of `w` pixels (one bit past the last).
 fn opaque_words(w: usize) -> usize {
     (w + 1).div_ceil(64)
@@ -887,11 +880,15 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
                 base[1] + run.taps[1] as usize,
             ],
         );
-        // Pixel x's right-hand taps, both rows.
-        let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
         if e <= a {
             continue;
         }
+        // As in `scan_pairs_grey`.
+        let n = e - s;
+        let (ru, rd) = (&taps[t0..t0 + n], &taps[t1..t1 + n]);
+        let rpx = &mut row[p.ui0 + s..p.ui0 + e];
+        // Pixel x's right-hand taps, both rows.
+        let tap = |x: usize| (ru[x - s], rd[x - s]);
         let mut x = a.max(s);
         // Zero at the run's start; else the right-hand taps of the pixel before.
         let mut left = if x > s { dec(tap(x - 1)) } else { [ZERO; 2] };
@@ -909,8 +906,8 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
                 }
             };
             let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
-            let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
-            let px = &mut row[u..u + (end - x)];
+            let (q0, q1) = (x - s, end - s);
+            let (up, down, px) = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
                 let right = dec((*a, *b));
                 // The order of `scan_rows`' sums.
@@ -979,11 +976,15 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
                 base[1] + run.taps[1] as usize,
             ],
         );
-        // Pixel x's right-hand taps, both rows.
-        let tap = |x: usize| (taps[t0 + x - s], taps[t1 + x - s]);
         if e <= a {
             continue;
         }
+        // The run's right-hand taps in both rows and its pixels, sliced once per run.
+        let n = e - s;
+        let (ru, rd) = (&taps[t0..t0 + n], &taps[t1..t1 + n]);
+        let rpx = &mut row[p.ui0 + s..p.ui0 + e];
+        // Pixel x's right-hand taps, both rows.
+        let tap = |x: usize| (ru[x - s], rd[x - s]);
         let mut x = a.max(s);
         let mut left = if x > s { dec(tap(x - 1)) } else { zero };
         while x < e {
@@ -1002,8 +1003,8 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
                 }
             };
             let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
-            let (up, down) = run_taps(taps, [t0, t1], x - s, end - s);
-            let px = &mut row[u..u + (end - x)];
+            let (q0, q1) = (x - s, end - s);
+            let (up, down, px) = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
             for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
                 let right = dec((*a, *b));
                 let [g, o] = grey_lanes::sample(left, right, &w);

@@ -174,8 +174,9 @@ pub fn normal_of(index: u16) -> [f64; 3] {
     n.to_array()
 }
 
-/// `x^n` by binary exponentiation, inlined (the `powi` intrinsic is a library call).
-#[inline]
+/// `x^n` by binary exponentiation, inlined (the `powi` intrinsic is a library call); as
+/// [`entries`] does it lane by lane.
+#[cfg(test)]
 fn ipow(mut x: f64, mut n: u32) -> f64 {
     let mut r = 1.0;
     while n > 0 {
@@ -188,10 +189,148 @@ fn ipow(mut x: f64, mut n: u32) -> f64 {
     r
 }
 
-/// The unit normal of every index ([`normal_of`]), computed once per process.
+/// Normals per lane-wise step of the shading table (`ShadeTable::new`).
+const LANES: usize = 4;
+
+/// The unit normal of every index ([`normal_of`]), computed once per process (and zeros past
+/// the last).
 fn unit_normals() -> &'static [[f64; 3]] {
     static TABLE: std::sync::OnceLock<Vec<[f64; 3]>> = std::sync::OnceLock::new();
-    TABLE.get_or_init(|| (0..NORMAL_COUNT).map(|i| normal_of(i as u16)).collect())
+    // Padded with zero normals to whole chunks of LANES (for `entries`).
+    TABLE.get_or_init(|| {
+        (0..NORMAL_COUNT.next_multiple_of(LANES))
+            .map(|i| {
+                if i < NORMAL_COUNT {
+                    normal_of(i as u16)
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect()
+    })
+}
+
+/// A light as the shading table uses it, in object space: the direction toward it, the half
+/// vector, and its colour times the material's diffuse and specular colours.
+type ViewLight = (DVec3, DVec3, [f64; 3], [f64; 3]);
+
+/// `D` and `S` of normal `idx` for the first `C` channels (C = 1 for grey tables), one normal
+/// at a time: the reference [`entries`] is tested against.
+#[cfg(test)]
+fn entry<const C: usize>(
+    idx: usize,
+    normals: &[[f64; 3]],
+    v: DVec3,
+    lights: &[ViewLight],
+    m: &crate::shading::Material,
+    two_sided: bool,
+    int_shininess: bool,
+) -> ([f32; C], [f32; C]) {
+    let mut d: [f64; C] = std::array::from_fn(|ch| m.ambient[ch]);
+    let mut s = [0.0f64; C];
+    if idx > 0 {
+        let mut n = DVec3::from(normals[idx]);
+        if n.dot(v) < 0.0 {
+            n = -n;
+        }
+        for (l, h, kd, ks) in lights {
+            let (nl, nh) = if two_sided {
+                (n.dot(*l).abs(), n.dot(*h).abs())
+            } else {
+                (n.dot(*l).max(0.0), n.dot(*h).max(0.0))
+            };
+            let spec = if nh <= 0.0 {
+                0.0
+            } else if int_shininess {
+                ipow(nh, m.shininess as u32)
+            } else {
+                nh.powf(m.shininess)
+            };
+            for ch in 0..C {
+                d[ch] += kd[ch] * nl;
+                s[ch] += ks[ch] * spec;
+            }
+        }
+    }
+    let dc = d.map(|x| x.clamp(0.0, 1.0));
+    (
+        dc.map(|x| x as f32),
+        std::array::from_fn(|ch| s[ch].clamp(0.0, 1.0 - dc[ch]) as f32),
+    )
+}
+
+/// `D` and `S` of normals `i0 .. i0 + LANES` for the first `C` channels (C = 1 for grey
+/// tables), lane by lane: for each light `n·l` and `n·h` (n turned toward the viewer, clamped
+/// at 0 or, two-sided, their absolute values), `D = ambient + Σ kd·n·l` and `S = Σ ks·(n·h)^e`,
+/// `D` clamped to [0, 1] and `S` to [0, 1 − D]. Index 0 (no normal) is the ambient term
+/// alone. Four normals at a time, the compiler keeps two lanes in each SSE register: half the
+/// time of one normal at a time, the same operations in the same order (the same bits,
+/// tested).
+fn entries<const C: usize>(
+    i0: usize,
+    normals: &[[f64; 3]],
+    v: DVec3,
+    lights: &[ViewLight],
+    m: &crate::shading::Material,
+    two_sided: bool,
+    int_shininess: bool,
+) -> [([f32; C], [f32; C]); LANES] {
+    #[inline(always)]
+    fn lane(f: impl Fn(usize) -> f64) -> [f64; LANES] {
+        std::array::from_fn(f)
+    }
+    let dot = |n: &[[f64; LANES]; 3], d: DVec3| {
+        lane(|l| (n[0][l] * d.x) + (n[1][l] * d.y) + (n[2][l] * d.z))
+    };
+    let n0: [[f64; LANES]; 3] = std::array::from_fn(|c| lane(|l| normals[i0 + l][c]));
+    // Toward the viewer: n or −n.
+    let nv = dot(&n0, v);
+    let n: [[f64; LANES]; 3] =
+        std::array::from_fn(|c| lane(|l| if nv[l] < 0.0 { -n0[c][l] } else { n0[c][l] }));
+    let mut d: [[f64; LANES]; C] = std::array::from_fn(|ch| [m.ambient[ch]; LANES]);
+    let mut s = [[0.0f64; LANES]; C];
+    for (l, h, kd, ks) in lights {
+        let (nl, nh) = (dot(&n, *l), dot(&n, *h));
+        let (nl, nh) = if two_sided {
+            (nl.map(f64::abs), nh.map(f64::abs))
+        } else {
+            (nl.map(|x| x.max(0.0)), nh.map(|x| x.max(0.0)))
+        };
+        let pow = if int_shininess {
+            // `ipow` lane by lane.
+            let (mut r, mut x, mut e) = ([1.0f64; LANES], nh, m.shininess as u32);
+            while e > 0 {
+                if e & 1 == 1 {
+                    r = lane(|q| r[q] * x[q]);
+                }
+                x = lane(|q| x[q] * x[q]);
+                e >>= 1;
+            }
+            r
+        } else {
+            nh.map(|x| x.powf(m.shininess))
+        };
+        let spec = lane(|q| if nh[q] <= 0.0 { 0.0 } else { pow[q] });
+        for ch in 0..C {
+            d[ch] = lane(|q| d[ch][q] + kd[ch] * nl[q]);
+            s[ch] = lane(|q| s[ch][q] + ks[ch] * spec[q]);
+        }
+    }
+    std::array::from_fn(|q| {
+        let (d, s) = if i0 + q == 0 {
+            (m.ambient, [0.0; 3])
+        } else {
+            (
+                std::array::from_fn(|ch| if ch < C { d[ch][q] } else { 0.0 }),
+                std::array::from_fn(|ch| if ch < C { s[ch][q] } else { 0.0 }),
+            )
+        };
+        let dc: [f64; C] = std::array::from_fn(|ch| d[ch].clamp(0.0, 1.0));
+        (
+            dc.map(|x| x as f32),
+            std::array::from_fn(|ch| s[ch].clamp(0.0, 1.0 - dc[ch]) as f32),
+        )
+    })
 }
 
 /// Per-view shading table: for each normal index, the diffuse-plus-ambient factor `D` and the
@@ -255,7 +394,7 @@ impl ShadeTable {
             .collect();
         let m = &lighting.material;
         // Per light: direction toward it, half vector, and colour times the material.
-        let lights: Vec<(DVec3, DVec3, [f64; 3], [f64; 3])> = lights
+        let lights: Vec<ViewLight> = lights
             .iter()
             .map(|&(l, h, c)| {
                 let kd = [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]);
@@ -269,71 +408,44 @@ impl ShadeTable {
         // Grey lights on a grey material: one channel computed, copied to the other two.
         let same = |c: &[f64; 3]| c[0] == c[1] && c[1] == c[2];
         let grey = same(&m.ambient) && lights.iter().all(|(_, _, kd, ks)| same(kd) && same(ks));
-        // `D` and `S` of normal `idx` for the first `C` channels (C = 1 for grey tables).
-        fn entry<const C: usize>(
-            idx: usize,
-            normals: &[[f64; 3]],
-            v: DVec3,
-            lights: &[(DVec3, DVec3, [f64; 3], [f64; 3])],
-            m: &crate::shading::Material,
-            two_sided: bool,
-            int_shininess: bool,
-        ) -> ([f32; C], [f32; C]) {
-            let mut d: [f64; C] = std::array::from_fn(|ch| m.ambient[ch]);
-            let mut s = [0.0f64; C];
-            if idx > 0 {
-                let mut n = DVec3::from(normals[idx]);
-                if n.dot(v) < 0.0 {
-                    n = -n;
-                }
-                for (l, h, kd, ks) in lights {
-                    let (nl, nh) = if two_sided {
-                        (n.dot(*l).abs(), n.dot(*h).abs())
-                    } else {
-                        (n.dot(*l).max(0.0), n.dot(*h).max(0.0))
-                    };
-                    let spec = if nh <= 0.0 {
-                        0.0
-                    } else if int_shininess {
-                        ipow(nh, m.shininess as u32)
-                    } else {
-                        nh.powf(m.shininess)
-                    };
-                    for ch in 0..C {
-                        d[ch] += kd[ch] * nl;
-                        s[ch] += ks[ch] * spec;
-                    }
-                }
-            }
-            let dc = d.map(|x| x.clamp(0.0, 1.0));
-            (
-                dc.map(|x| x as f32),
-                std::array::from_fn(|ch| s[ch].clamp(0.0, 1.0 - dc[ch]) as f32),
-            )
-        }
         let two = lighting.two_sided;
-        use rayon::prelude::*;
-        let idx = (0..NORMAL_COUNT).into_par_iter().with_min_len(1024);
+        // Every normal's `D` and `S` (`C` channels) into `out`, LANES normals at a time, each
+        // through `put`.
+        fn fill<T: Send, const C: usize>(
+            out: &mut [T],
+            lanes: impl Fn(usize) -> [([f32; C], [f32; C]); LANES] + Sync,
+            put: impl Fn(([f32; C], [f32; C])) -> T + Sync,
+        ) {
+            use rayon::prelude::*;
+            out.par_chunks_mut(LANES)
+                .with_min_len(256)
+                .enumerate()
+                .for_each(|(c, out)| {
+                    for (o, e) in out.iter_mut().zip(lanes(c * LANES)) {
+                        *o = put(e);
+                    }
+                });
+        }
         if grey {
-            let g: Vec<[f32; 2]> = idx
-                .map(|i| {
-                    let ([d], [s]) = entry::<1>(i, normals, v, &lights, m, two, int_shininess);
-                    [d, s]
-                })
-                .collect();
+            let mut g = vec![[0.0f32; 2]; NORMAL_COUNT];
+            fill::<_, 1>(
+                &mut g,
+                |i0| entries::<1>(i0, normals, v, &lights, m, two, int_shininess),
+                |([d], [s])| [d, s],
+            );
             ShadeTable {
                 entries: std::sync::OnceLock::new(),
                 grey: g,
             }
         } else {
+            let mut e = vec![[[0.0f32; 4]; 2]; NORMAL_COUNT];
+            fill::<_, 3>(
+                &mut e,
+                |i0| entries::<3>(i0, normals, v, &lights, m, two, int_shininess),
+                |(d, s)| [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]],
+            );
             ShadeTable {
-                entries: idx
-                    .map(|i| {
-                        let (d, s) = entry::<3>(i, normals, v, &lights, m, two, int_shininess);
-                        [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]]
-                    })
-                    .collect::<Vec<_>>()
-                    .into(),
+                entries: e.into(),
                 grey: Vec::new(),
             }
         }
@@ -374,4 +486,80 @@ pub fn gradient_scale(spacing: [f64; 3]) -> [f32; 3] {
         (d0 / spacing[1]) as f32,
         (d0 / spacing[2]) as f32,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lane_wise_table_has_the_bits_of_the_normal_by_normal_one() {
+        let rotation = DMat3::from_euler(glam::EulerRot::YXZ, 0.7, -0.4, 0.2);
+        // Two grey lights (as in VolPack's example scene) on VolPack's default material.
+        let grey = Lighting {
+            lights: vec![
+                Light {
+                    direction: [0.3, -0.2, 1.0],
+                    color: [0.8; 3],
+                },
+                Light {
+                    direction: [-0.6, 0.5, 0.7],
+                    color: [0.4; 3],
+                },
+            ],
+            material: Material::default(),
+            two_sided: false,
+        };
+        let mut colour = grey.clone();
+        colour.material.diffuse = [0.9, 0.5, 0.2];
+        colour.material.ambient = [0.1, 0.05, 0.0];
+        let mut two = grey.clone();
+        two.two_sided = true;
+        let mut rough = colour.clone();
+        rough.material.shininess = 7.5;
+        let mut tables = 0;
+        for l in [&grey, &colour, &two, &rough] {
+            let t = ShadeTable::new(l, rotation);
+            let inv = rotation.transpose();
+            let v = (inv * DVec3::NEG_Z).normalize();
+            let m = &l.material;
+            let lights: Vec<ViewLight> = l
+                .lights
+                .iter()
+                .map(|li| {
+                    let ld = (inv * -DVec3::from(li.direction)).normalize();
+                    let h = (ld + v).normalize_or_zero();
+                    let c = li.color;
+                    (
+                        ld,
+                        h,
+                        [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]),
+                        [0, 1, 2].map(|ch| c[ch] * m.specular[ch]),
+                    )
+                })
+                .collect();
+            let int = m.shininess.fract() == 0.0;
+            assert_eq!(t.len(), NORMAL_COUNT);
+            assert_eq!(t.is_grey(), std::ptr::eq(l, &grey) || std::ptr::eq(l, &two));
+            let bits = |x: [f32; 4]| x.map(f32::to_bits);
+            for (i, e) in t.entries().iter().enumerate() {
+                let (d, s) = entry::<3>(i, unit_normals(), v, &lights, m, l.two_sided, int);
+                let want = [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]];
+                assert_eq!(bits(e[0]), bits(want[0]), "normal {i}: D");
+                assert_eq!(bits(e[1]), bits(want[1]), "normal {i}: S");
+            }
+            if let Some(g) = t.grey_entries() {
+                for (i, e) in g.iter().enumerate() {
+                    let ([d], [s]) = entry::<1>(i, unit_normals(), v, &lights, m, l.two_sided, int);
+                    assert_eq!(e.map(f32::to_bits), [d, s].map(f32::to_bits), "normal {i}");
+                }
+            }
+            // Not a table of zeros or of one value.
+            let distinct: std::collections::BTreeSet<u32> =
+                t.entries().iter().map(|e| e[0][0].to_bits()).collect();
+            assert!(distinct.len() > 100);
+            tables += 1;
+        }
+        assert_eq!(tables, 4);
+    }
 }

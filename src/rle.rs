@@ -22,6 +22,13 @@ use rayon::prelude::*;
 
 use crate::classify::Voxels;
 
+/// A row pair's pixel runs at most this many pixels apart are stored as one run, the pixels
+/// between with zero taps ([`RleVolume::pair_runs`]). Compositing such a pixel adds a zero
+/// sample, which leaves it bitwise as it was, and costs less than entering another run:
+/// up to 8 the compositor's instructions fall (1x −4%, 2x −6%; its time 10-15% less), for
+/// 1.6% more bytes at 4x.
+pub const RUN_GAP: u32 = 8;
+
 /// Side of the blocks of [`RleVolume::build`]'s occupancy flags.
 pub const OCCUPANCY_BLOCK: usize = 8;
 
@@ -104,10 +111,12 @@ fn split_lengths<T>(mut out: &mut [T], lens: impl Iterator<Item = usize>) -> Vec
 }
 
 /// Merges two lists of half-open intervals (`iv` of each item), each sorted by start, where
-/// they overlap or touch, and hands each merged interval `[lo, hi)` to `out`, in order.
+/// they overlap, touch or lie at most `gap` apart, and hands each merged interval `[lo, hi)`
+/// to `out`, in order.
 fn merge_intervals<T>(
     a: &[T],
     b: &[T],
+    gap: u32,
     iv: impl Fn(&T) -> (u32, u32),
     mut out: impl FnMut(u32, u32),
 ) {
@@ -130,7 +139,7 @@ fn merge_intervals<T>(
             (None, None) => break,
         };
         open = match open {
-            Some((lo, hi)) if next.0 <= hi => Some((lo, hi.max(next.1))),
+            Some((lo, hi)) if next.0 <= hi + gap => Some((lo, hi.max(next.1))),
             Some(o) => {
                 out(o.0, o.1);
                 Some(next)
@@ -304,7 +313,8 @@ impl RleVolume {
 
     /// Builds the pixel runs of every pair of neighbouring voxel rows (b − 1, b) of every
     /// slice, b = 0 ..= n_j (a missing row is empty): the runs of pixels a whose taps,
-    /// voxels a − 1 and a of either row, hold a non-transparent voxel. A pixel's right-hand
+    /// voxels a − 1 and a of either row, hold a non-transparent voxel, joined across gaps of
+    /// at most [`RUN_GAP`] pixels. A pixel's right-hand
     /// taps are voxel a of each row, as (class, normal), zero where the voxel is transparent;
     /// its left-hand taps are the previous pixel's right-hand ones, and zero at a run's start
     /// (voxel `start − 1` is transparent in both rows).
@@ -382,7 +392,7 @@ impl RleVolume {
                     // A span of voxels [s, e) feeds pixels s ..= e; the pixel intervals of
                     // both rows, merged, are the runs.
                     let span = |sp: &Span| (sp.start, sp.start + sp.len + 1);
-                    merge_intervals(rows[0], rows[1], span, |lo, hi| {
+                    merge_intervals(rows[0], rows[1], RUN_GAP, span, |lo, hi| {
                         // (n_i + 1 < 2^16, checked by `build`.)
                         p.runs.push(PairRun {
                             start: lo as u16,
@@ -405,7 +415,7 @@ impl RleVolume {
                         &p.runs[first[j + 1]..first[j + 2]],
                     );
                     let run = |r: &PairRun| (r.start.into(), (r.start + r.len).into());
-                    merge_intervals(a, c, run, |lo, hi| {
+                    merge_intervals(a, c, 0, run, |lo, hi| {
                         p.row_iv.push(Interval {
                             lo,
                             hi,

@@ -4,6 +4,7 @@
 mod common;
 use common::volume_u8;
 use shearwarp::composite::Interp;
+use shearwarp::rle::RUN_GAP;
 use shearwarp::{
     Axis, ClassifyOptions, Mode, NanPolicy, Phantom, Precision, RayCastSettings, RenderSettings,
     Renderer, SampleType, Scene, TransferFunction, View,
@@ -115,6 +116,8 @@ fn output_is_bitwise_identical_for_one_and_two_threads() {
 fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
     // A box of unequal sides (cut from a phantom), so that mixing up axes shows.
     let ml = Phantom::MarschnerLobb.volume(41, SampleType::U8).unwrap();
+    // Pair runs joined across a gap (checked below to happen).
+    let mut joined = 0usize;
     let dims = [37, 23, 11];
     let mut cut = Vec::with_capacity(dims.iter().product());
     for z in 0..dims[2] {
@@ -185,9 +188,10 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                         }
                     }
                 }
-                // Pixel runs of row pairs (b − 1, b): pixel a is in a run exactly when voxel
-                // a − 1 or a of either row is non-transparent, and its taps are voxel a of both
-                // rows, (class, normal) or zero.
+                // Pixel runs of row pairs (b − 1, b): the pixels a fed by a non-transparent
+                // voxel a − 1 or a of either row, in intervals joined across gaps of at most
+                // RUN_GAP pixels; every pixel's taps are voxel a of both rows, (class,
+                // normal) or zero.
                 let voxel = |i: usize, j: usize| -> Option<(u16, u16)> {
                     let mut p = [0; 3];
                     (p[ci], p[cj], p[axis]) = (i, j, k);
@@ -217,12 +221,31 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                                 Some([t[0][0], t[0][1], t[1][0], t[1][1]]);
                         }
                     }
+                    let fed: Vec<bool> = (0..=d[ci])
+                        .map(|a| {
+                            rows.iter().any(|&j| {
+                                (a > 0 && voxel(a - 1, j).is_some())
+                                    || (a < d[ci] && voxel(a, j).is_some())
+                            })
+                        })
+                        .collect();
+                    // The runs the definition gives: fed intervals, joined across short gaps.
+                    let mut want: Vec<(usize, usize)> = Vec::new();
+                    for a in (0..fed.len()).filter(|&a| fed[a]) {
+                        match want.last_mut() {
+                            Some(r) if a <= r.1 + RUN_GAP as usize => r.1 = a + 1,
+                            _ => want.push((a, a + 1)),
+                        }
+                    }
+                    let have: Vec<(usize, usize)> = runs
+                        .iter()
+                        .map(|r| (r.start as usize, (r.start + r.len) as usize))
+                        .collect();
+                    assert_eq!(have, want, "axis {axis} slice {k} pair {b}: runs");
+                    let intervals =
+                        fed.windows(2).filter(|w| !w[0] && w[1]).count() + usize::from(fed[0]);
+                    joined += intervals - want.len();
                     for (a, g) in got.iter().enumerate() {
-                        let any = rows.iter().any(|&j| {
-                            (a > 0 && voxel(a - 1, j).is_some())
-                                || (a < d[ci] && voxel(a, j).is_some())
-                        });
-                        assert_eq!(g.is_some(), any, "axis {axis} slice {k} pair {b} pixel {a}");
                         if let Some(t) = g {
                             for (r, j) in [b.wrapping_sub(1), b].into_iter().enumerate() {
                                 let want = if j < d[cj] && a < d[ci] {
@@ -254,6 +277,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
         }
         assert_eq!(cv.rle_axes(), vec![0, 1, 2]);
     }
+    assert!(joined > 0, "no pair runs were joined across a gap");
 }
 
 #[test]

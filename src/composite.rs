@@ -905,10 +905,10 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
                     continue;
                 }
             };
-            let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
+            let (wi, mut bit, mut opaque) = (u / 64, 1u64 << (u % 64), 0u64);
             let (q0, q1) = (x - s, end - s);
             let (up, down, px) = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
-            for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
+            for ((a, b), px) in up.iter().zip(down).zip(px.iter_mut()) {
                 let right = dec((*a, *b));
                 // The order of `scan_rows`' sums.
                 let blend = |c: usize, w: &[[f32; 2]; 4]| {
@@ -920,7 +920,14 @@ fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
                 let smp = [blend(0, cw), blend(1, cw), blend(2, cw), blend(3, w)];
                 let alpha = px.over(smp);
                 if EARLY {
-                    opaque |= u64::from(alpha >= tb.max_opacity) << (sh + i);
+                    // As in `scan_pairs_grey`.
+                    let with = opaque | bit;
+                    opaque = if alpha >= tb.max_opacity {
+                        with
+                    } else {
+                        opaque
+                    };
+                    bit <<= 1;
                 }
                 left = right;
             }
@@ -1002,15 +1009,19 @@ fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
                     continue;
                 }
             };
-            let (wi, sh, mut opaque) = (u / 64, u % 64, 0u64);
+            let (wi, mut bit, mut opaque) = (u / 64, 1u64 << (u % 64), 0u64);
             let (q0, q1) = (x - s, end - s);
             let (up, down, px) = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
-            for (i, ((a, b), px)) in up.iter().zip(down).zip(px.iter_mut()).enumerate() {
+            for ((a, b), px) in up.iter().zip(down).zip(px.iter_mut()) {
                 let right = dec((*a, *b));
                 let [g, o] = grey_lanes::sample(left, right, &w);
                 let alpha = px.over([g, 0.0, 0.0, o]);
                 if EARLY {
-                    opaque |= u64::from(alpha >= max_opacity) << (sh + i);
+                    // The pixel's bit when it became opaque: a select and a doubling, not a
+                    // shift by a variable count.
+                    let with = opaque | bit;
+                    opaque = if alpha >= max_opacity { with } else { opaque };
+                    bit <<= 1;
                 }
                 left = right;
             }

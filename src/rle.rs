@@ -16,7 +16,9 @@
 //! then reads two 4-byte entries per pixel instead of keeping a cursor in each row's spans (a
 //! fifth fewer compositor instructions). Per-pair taps (8 bytes per pixel of each pair, every
 //! voxel stored twice) held 41 MB at 4x where the row taps hold 22 MB; a frame reads about
-//! that much, and the 2x and 4x frames are 12-27% faster for it.
+//! that much, and the 2x and 4x frames are 12-27% faster for it. Runs at most [`RUN_GAP`]
+//! pixels apart are joined, the pixels between with zero taps (a no-op to composite, and
+//! cheaper than entering another run).
 
 use rayon::prelude::*;
 

@@ -214,18 +214,55 @@ fn unit_normals() -> &'static [[f64; 3]] {
 /// vector, and its colour times the material's diffuse and specular colours.
 type ViewLight = (DVec3, DVec3, [f64; 3], [f64; 3]);
 
+/// What a view's shading table is computed from: the unit normals, the direction toward the
+/// viewer and the lights in object space, and the material.
+struct ViewShading<'a> {
+    normals: &'a [[f64; 3]],
+    v: DVec3,
+    lights: Vec<ViewLight>,
+    m: &'a Material,
+    two_sided: bool,
+    /// Integer exponents (VolPack's scenes use 10) by repeated multiplication, not libm pow.
+    int_shininess: bool,
+}
+
+impl<'a> ViewShading<'a> {
+    /// For object rotation `rotation` (object → eye).
+    fn new(lighting: &'a Lighting, rotation: DMat3) -> ViewShading<'a> {
+        let inv = rotation.transpose();
+        // Toward the viewer: the viewer looks along view +z.
+        let v = (inv * DVec3::NEG_Z).normalize();
+        let m = &lighting.material;
+        let lights = lighting
+            .lights
+            .iter()
+            .map(|l| {
+                // The direction toward the light is minus the travel direction.
+                let ld = (inv * -DVec3::from(l.direction)).normalize();
+                let h = (ld + v).normalize_or_zero();
+                let c = l.color;
+                let kd = [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]);
+                let ks = [0, 1, 2].map(|ch| c[ch] * m.specular[ch]);
+                (ld, h, kd, ks)
+            })
+            .collect();
+        ViewShading {
+            normals: unit_normals(),
+            v,
+            lights,
+            m,
+            two_sided: lighting.two_sided,
+            int_shininess: m.shininess.fract() == 0.0 && m.shininess <= 1024.0,
+        }
+    }
+}
+
 /// `D` and `S` of normal `idx` for the first `C` channels (C = 1 for grey tables), one normal
 /// at a time: the reference [`entries`] is tested against.
 #[cfg(test)]
-fn entry<const C: usize>(
-    idx: usize,
-    normals: &[[f64; 3]],
-    v: DVec3,
-    lights: &[ViewLight],
-    m: &crate::shading::Material,
-    two_sided: bool,
-    int_shininess: bool,
-) -> ([f32; C], [f32; C]) {
+fn entry<const C: usize>(idx: usize, vs: &ViewShading) -> ([f32; C], [f32; C]) {
+    let (normals, v, lights, m) = (vs.normals, vs.v, &vs.lights, vs.m);
+    let (two_sided, int_shininess) = (vs.two_sided, vs.int_shininess);
     let mut d: [f64; C] = std::array::from_fn(|ch| m.ambient[ch]);
     let mut s = [0.0f64; C];
     if idx > 0 {
@@ -266,15 +303,15 @@ fn entry<const C: usize>(
 /// alone. Four normals at a time, the compiler keeps two lanes in each SSE register: half the
 /// time of one normal at a time, the same operations in the same order (the same bits,
 /// tested).
-fn entries<const C: usize>(
-    i0: usize,
-    normals: &[[f64; 3]],
-    v: DVec3,
-    lights: &[ViewLight],
-    m: &crate::shading::Material,
-    two_sided: bool,
-    int_shininess: bool,
-) -> [([f32; C], [f32; C]); LANES] {
+fn entries<const C: usize>(i0: usize, vs: &ViewShading) -> [([f32; C], [f32; C]); LANES] {
+    let ViewShading {
+        normals,
+        v,
+        ref lights,
+        m,
+        two_sided,
+        int_shininess,
+    } = *vs;
     #[inline(always)]
     fn lane(f: impl Fn(usize) -> f64) -> [f64; LANES] {
         std::array::from_fn(f)
@@ -379,36 +416,11 @@ impl ShadeTable {
 
     /// Builds the table for object rotation `rotation` (object → eye).
     pub fn new(lighting: &Lighting, rotation: DMat3) -> ShadeTable {
-        let inv = rotation.transpose();
-        // Toward the viewer: the viewer looks along view +z.
-        let v = (inv * DVec3::NEG_Z).normalize();
-        let lights: Vec<(DVec3, DVec3, [f64; 3])> = lighting
-            .lights
-            .iter()
-            .map(|l| {
-                // The direction toward the light is minus the travel direction.
-                let ld = (inv * -DVec3::from(l.direction)).normalize();
-                let h = (ld + v).normalize_or_zero();
-                (ld, h, l.color)
-            })
-            .collect();
-        let m = &lighting.material;
-        // Per light: direction toward it, half vector, and colour times the material.
-        let lights: Vec<ViewLight> = lights
-            .iter()
-            .map(|&(l, h, c)| {
-                let kd = [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]);
-                let ks = [0, 1, 2].map(|ch| c[ch] * m.specular[ch]);
-                (l, h, kd, ks)
-            })
-            .collect();
-        // Integer exponents (VolPack's scenes use 10) by repeated multiplication, not libm pow.
-        let int_shininess = m.shininess.fract() == 0.0 && m.shininess <= 1024.0;
-        let normals = unit_normals();
+        let vs = ViewShading::new(lighting, rotation);
+        let m = vs.m;
         // Grey lights on a grey material: one channel computed, copied to the other two.
         let same = |c: &[f64; 3]| c[0] == c[1] && c[1] == c[2];
-        let grey = same(&m.ambient) && lights.iter().all(|(_, _, kd, ks)| same(kd) && same(ks));
-        let two = lighting.two_sided;
+        let grey = same(&m.ambient) && vs.lights.iter().all(|(_, _, kd, ks)| same(kd) && same(ks));
         // Every normal's `D` and `S` (`C` channels) into `out`, LANES normals at a time, each
         // through `put`.
         fn fill<T: Send, const C: usize>(
@@ -428,11 +440,7 @@ impl ShadeTable {
         }
         if grey {
             let mut g = vec![[0.0f32; 2]; NORMAL_COUNT];
-            fill::<_, 1>(
-                &mut g,
-                |i0| entries::<1>(i0, normals, v, &lights, m, two, int_shininess),
-                |([d], [s])| [d, s],
-            );
+            fill::<_, 1>(&mut g, |i0| entries::<1>(i0, &vs), |([d], [s])| [d, s]);
             ShadeTable {
                 entries: std::sync::OnceLock::new(),
                 grey: g,
@@ -441,7 +449,7 @@ impl ShadeTable {
             let mut e = vec![[[0.0f32; 4]; 2]; NORMAL_COUNT];
             fill::<_, 3>(
                 &mut e,
-                |i0| entries::<3>(i0, normals, v, &lights, m, two, int_shininess),
+                |i0| entries::<3>(i0, &vs),
                 |(d, s)| [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]],
             );
             ShadeTable {
@@ -520,37 +528,19 @@ mod tests {
         let mut tables = 0;
         for l in [&grey, &colour, &two, &rough] {
             let t = ShadeTable::new(l, rotation);
-            let inv = rotation.transpose();
-            let v = (inv * DVec3::NEG_Z).normalize();
-            let m = &l.material;
-            let lights: Vec<ViewLight> = l
-                .lights
-                .iter()
-                .map(|li| {
-                    let ld = (inv * -DVec3::from(li.direction)).normalize();
-                    let h = (ld + v).normalize_or_zero();
-                    let c = li.color;
-                    (
-                        ld,
-                        h,
-                        [0, 1, 2].map(|ch| c[ch] * m.diffuse[ch]),
-                        [0, 1, 2].map(|ch| c[ch] * m.specular[ch]),
-                    )
-                })
-                .collect();
-            let int = m.shininess.fract() == 0.0;
+            let vs = ViewShading::new(l, rotation);
             assert_eq!(t.len(), NORMAL_COUNT);
             assert_eq!(t.is_grey(), std::ptr::eq(l, &grey) || std::ptr::eq(l, &two));
             let bits = |x: [f32; 4]| x.map(f32::to_bits);
             for (i, e) in t.entries().iter().enumerate() {
-                let (d, s) = entry::<3>(i, unit_normals(), v, &lights, m, l.two_sided, int);
+                let (d, s) = entry::<3>(i, &vs);
                 let want = [[d[0], d[1], d[2], 0.0], [s[0], s[1], s[2], 0.0]];
                 assert_eq!(bits(e[0]), bits(want[0]), "normal {i}: D");
                 assert_eq!(bits(e[1]), bits(want[1]), "normal {i}: S");
             }
             if let Some(g) = t.grey_entries() {
                 for (i, e) in g.iter().enumerate() {
-                    let ([d], [s]) = entry::<1>(i, unit_normals(), v, &lights, m, l.two_sided, int);
+                    let ([d], [s]) = entry::<1>(i, &vs);
                     assert_eq!(e.map(f32::to_bits), [d, s].map(f32::to_bits), "normal {i}");
                 }
             }

@@ -47,11 +47,11 @@ pub struct Span {
 
 /// A run of intermediate pixels that a pair of neighbouring voxel rows feeds (see
 /// [`RleVolume::pair_runs`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 ///
 /// Eight bytes: a frame at 4x reads half a million of them per axis, so every field is 16-bit
 /// (the encoding builds pair runs only when n_i + 1 fits in 16 bits; see
 /// [`RleVolume::has_pairs`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PairRun {
     /// First pixel: voxel i's pixel, i.e. the pixel whose right-hand taps are voxels `start`.
     pub start: u16,
@@ -344,10 +344,10 @@ impl RleVolume {
             hi: u32,
             off: u32,
         }
-        // Per slice: the runs (taps from their rows' starts, NONE for a missing row), their
-        // count per pair, each row's tap intervals (`row_iv[row_first[j]..row_first[j + 1]]`),
-        // where its taps start (slice-local) and the slice's taps.
-        const NONE: u16 = u16::MAX;
+        // Per slice: the runs (taps from their rows' starts; a missing row's stay 0, its base
+        // being the zeros in front), their count per pair, each row's tap intervals
+        // (`row_iv[row_first[j]..row_first[j + 1]]`), where its taps start (slice-local) and
+        // the slice's taps.
         struct Pairs {
             counts: Vec<u32>,
             runs: Vec<PairRun>,
@@ -399,7 +399,7 @@ impl RleVolume {
                         p.runs.push(PairRun {
                             start: lo as u16,
                             len: (hi - lo) as u16,
-                            taps: [NONE; 2],
+                            taps: [0; 2],
                         })
                     });
                     p.counts.push((p.runs.len() - before) as u32);
@@ -484,10 +484,7 @@ impl RleVolume {
                 self.pair_start.push(start);
                 start += c;
             }
-            self.pair_runs.extend(p.runs.iter().map(|r| PairRun {
-                taps: r.taps.map(|t| if t == NONE { 0 } else { t }),
-                ..*r
-            }));
+            self.pair_runs.extend_from_slice(&p.runs);
             self.row_base.push(0);
             self.row_base.extend(p.row_base.iter().map(|b| b + tap0));
             self.row_base.push(0);

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 mod volpack_ffi;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use shearwarp::composite::Interp;
+use shearwarp::Interp;
 use shearwarp::{Precision, RayCastSettings, Renderer, Scene};
 
 /// As the CLI does: the calling thread is one of the global pool's workers, so that a frame's

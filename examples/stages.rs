@@ -63,13 +63,18 @@ fn main() -> ExitCode {
             max_opacity: s.max_opacity,
             slice_samples: 1,
         };
-        let inter = composite(r.classified(), &f, &p);
+        let inter = composite(r.classified(), r.encodings(), &f, &p);
         let mut times = Vec::with_capacity(n);
         for _ in 0..n {
             let t = Instant::now();
             match stage.as_str() {
                 "shade" => drop(std::hint::black_box(r.shade_table(&f, &s)?)),
-                "composite" => drop(std::hint::black_box(composite(r.classified(), &f, &p))),
+                "composite" => drop(std::hint::black_box(composite(
+                    r.classified(),
+                    r.encodings(),
+                    &f,
+                    &p,
+                ))),
                 // Into 8-bit grey, as the CLI renders the demo's grey PNG.
                 "warp" => drop(std::hint::black_box(shearwarp::warp::warp_as::<u8>(
                     &inter,

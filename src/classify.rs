@@ -21,7 +21,6 @@ use std::sync::{Arc, OnceLock};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::rle::{RleVolume, OCCUPANCY_BLOCK};
 use crate::shading::{gradient_at, gradient_scale, normal_index};
 use crate::transfer::{correct_opacity, TransferFunction};
 use crate::volume::{Samples, Volume};
@@ -135,7 +134,6 @@ pub struct ClassifiedVolume {
     max_class: u16,
     tf: TransferFunction,
     scalar_axes: [OnceLock<AxisVolume>; 3],
-    rle: [OnceLock<RleVolume>; 3],
     opts: ClassifyOptions,
     blocks: Blocks,
     /// Per block of `blocks`, false when every voxel is transparent (for the RLE).
@@ -188,9 +186,8 @@ impl ClassifiedVolume {
 
     /// Classifies the same volume again for a new transfer function, reusing what does not
     /// depend on it (the scalar classes, the value range, the per-block value ranges) and
-    /// visiting only the 8³ blocks that can be non-transparent under `tf`. The run-length
-    /// encodings are rebuilt on next use. `vol` must be the volume this was classified from
-    /// (its dimensions are checked; the samples used are the ones kept from it).
+    /// visiting only the 8³ blocks that can be non-transparent under `tf`. `vol` must be the volume this was classified
+    /// from (its dimensions are checked; the samples used are the ones kept from it).
     pub fn reclassify(&mut self, vol: &Volume, tf: &TransferFunction) -> Result<()> {
         if vol.dims() != self.dims || vol.len() != self.samples.len() {
             return Err(Error::invalid(
@@ -589,7 +586,6 @@ impl ClassifiedVolume {
             max_class,
             tf: tf.clone(),
             scalar_axes: Default::default(),
-            rle: Default::default(),
             opts,
             blocks,
             occupied,
@@ -722,23 +718,15 @@ impl ClassifiedVolume {
         self.scalar_axes[axis].get_or_init(|| self.build_axis(axis))
     }
 
-    /// The run-length-encoded composite classes (and normals) for principal axis `axis`,
-    /// built on first use and cached: only the axes views actually use are ever encoded.
-    pub fn rle(&self, axis: usize) -> &RleVolume {
-        self.rle[axis].get_or_init(|| {
-            let opaque: Vec<bool> = self.alpha.iter().map(|&a| a > 0.0).collect();
-            RleVolume::build(
-                axis,
-                &self.voxels(Mode::Composite),
-                &opaque,
-                Some(&self.occupied),
-            )
-        })
+    /// Per composite class, whether it has non-zero opacity (what the run-length encoding
+    /// keeps).
+    pub(crate) fn opaque_classes(&self) -> Vec<bool> {
+        self.alpha.iter().map(|&a| a > 0.0).collect()
     }
 
-    /// The principal axes whose run-length encoding has been built.
-    pub fn rle_axes(&self) -> Vec<usize> {
-        (0..3).filter(|&a| self.rle[a].get().is_some()).collect()
+    /// Per [`BLOCK`]³ block (x fastest), false only where every voxel is transparent.
+    pub(crate) fn occupied_blocks(&self) -> &[bool] {
+        &self.occupied
     }
 
     /// True when every class present has a grey colour (r = g = b), so that a grey light and
@@ -750,8 +738,8 @@ impl ClassifiedVolume {
         })
     }
 
-    /// Bytes held by the classified volume, including the axis copies and run-length
-    /// encodings built so far (not the samples it shares with the volume).
+    /// Bytes held by the classified volume, including the axis copies built so far (not the
+    /// samples it shares with the volume).
     pub fn memory_bytes(&self) -> usize {
         let axes: usize = self
             .scalar_axes
@@ -759,14 +747,8 @@ impl ClassifiedVolume {
             .filter_map(|a| a.get())
             .map(|a| a.class.len() * 2)
             .sum();
-        let rle: usize = self
-            .rle
-            .iter()
-            .filter_map(|r| r.get())
-            .map(RleVolume::bytes)
-            .sum();
         let dense = self.dense.get().map_or(0, |[c, n]| 2 * (c.len() + n.len()));
-        axes + rle + self.scalar.get().map_or(0, |s| s.len() * 2) + self.store.bytes() + dense
+        axes + self.scalar.get().map_or(0, |s| s.len() * 2) + self.store.bytes() + dense
     }
 
     fn build_axis(&self, axis: usize) -> AxisVolume {
@@ -1150,8 +1132,9 @@ fn row_gradients<T: Copy + Into<f32>>(
 }
 
 /// Side of the blocks whose scalar-class range is summarised (VolPack's min-max octree
-/// leaves play this part).
-const BLOCK: usize = OCCUPANCY_BLOCK;
+/// leaves play this part), that keep the 2D classes and normals, and of the occupancy flags
+/// the run-length encoding reads.
+pub const BLOCK: usize = 8;
 
 /// Per-block minimum and maximum scalar class over the block grown by one voxel on every
 /// side (clipped to the volume): the voxels the block's own voxels and their central

@@ -667,7 +667,7 @@ fn render(a: RenderArgs) -> Result<()> {
             class_ms,
             rle_ms,
             axes,
-            renderer.classified().memory_bytes(),
+            renderer.memory_bytes(),
             peak_rss_bytes(),
             d[0],
             d[1],

@@ -31,32 +31,10 @@ use rayon::prelude::*;
 
 use crate::classify::{AxisVolume, ClassifiedVolume, Mode, ViewTable};
 use crate::factor::Factorization;
-use crate::rle::{PairRun, RleVolume, Span};
+use crate::rle::{Encodings, PairRun, RleVolume, Span};
 use crate::sample::{self, Accumulate, Max, Mean, Min};
+use crate::settings::Interp;
 use crate::shading::{DepthCue, ShadeTable};
-
-/// Sampling within a slice.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Interp {
-    /// Nearest voxel.
-    Nearest,
-    /// Bilinear blend of the four neighbouring voxels.
-    #[default]
-    Bilinear,
-}
-
-impl Interp {
-    /// Parses `nearest` or `bilinear` (also `trilinear`, which means bilinear here).
-    pub fn parse(s: &str) -> crate::Result<Self> {
-        match s {
-            "nearest" => Ok(Interp::Nearest),
-            "bilinear" | "linear" | "trilinear" => Ok(Interp::Bilinear),
-            _ => Err(crate::Error::invalid(format!(
-                "unknown interpolation '{s}' (nearest, bilinear)"
-            ))),
-        }
-    }
-}
 
 /// The intermediate image: premultiplied colour and opacity, aligned with the slices.
 #[derive(Clone, Debug)]
@@ -148,16 +126,18 @@ pub struct CompositeParams<'a> {
 /// transparency to skip, composite the dense slices.
 pub fn composite(
     cv: &ClassifiedVolume,
+    enc: &Encodings,
     f: &Factorization,
     p: &CompositeParams,
 ) -> IntermediateImage {
-    composite_with(cv, f, p, true)
+    composite_with(cv, enc, f, p, true)
 }
 
 /// [`composite`], optionally without the row pairs' pixel runs (`pairs = false`: the spans of
 /// both rows are walked instead; the tests compare the two).
 fn composite_with(
     cv: &ClassifiedVolume,
+    enc: &Encodings,
     f: &Factorization,
     p: &CompositeParams,
     pairs: bool,
@@ -165,7 +145,7 @@ fn composite_with(
     let near = p.interp == Interp::Nearest;
     let t = &p.table.entries[..];
     if p.mode == Mode::Composite {
-        let rle = cv.rle(f.axis);
+        let rle = enc.axis(cv, f.axis);
         let shade_len = p.shade.map_or(0, |s| s.len());
         let shaded = shade_len > 0 && !rle.normal.is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
@@ -228,6 +208,7 @@ fn composite_with(
 /// image's `sampling`. `s = 1` without slice interpolation is [`composite`].
 pub fn composite_supersampled(
     cv: &ClassifiedVolume,
+    enc: &Encodings,
     f: &Factorization,
     p: &CompositeParams,
     s: usize,
@@ -240,14 +221,14 @@ pub fn composite_supersampled(
     } else if s > 1 {
         1
     } else {
-        return composite(cv, f, p);
+        return composite(cv, enc, f, p);
     };
     let grow = 2 * margin - 1;
     let [w, h] = [(f.inter_size[0] + grow) * s, (f.inter_size[1] + grow) * s];
     let mut phases = Vec::with_capacity(s * s);
     for b in 0..s {
         for a in 0..s {
-            phases.push((a, b, composite(cv, &f.phase(s, a, b, margin), p)));
+            phases.push((a, b, composite(cv, enc, &f.phase(s, a, b, margin), p)));
         }
     }
     let mut bounds = [usize::MAX, 0, usize::MAX, 0];
@@ -1573,7 +1554,7 @@ mod tests {
                 .unwrap();
             let f = r.factorize(&v).unwrap();
             assert_eq!(f.axis, 2, "the view looks along z: scanlines along x");
-            let s = crate::RenderSettings::default();
+            let s = crate::settings::RenderSettings::default();
             let table = r.classified().view_table(s.mode, f.sample_ratio);
             let p = CompositeParams {
                 mode: s.mode,
@@ -1584,7 +1565,7 @@ mod tests {
                 max_opacity: 0.95,
                 slice_samples: 1,
             };
-            let rle = r.classified().rle(2);
+            let rle = r.encodings().axis(r.classified(), 2);
             assert_eq!(rle.has_pairs(), ni < 65535, "n_i {ni}");
             if rle.has_pairs() {
                 let last = (0..=3)
@@ -1593,8 +1574,8 @@ mod tests {
                     .max();
                 assert_eq!(last, Some(ni + 1), "a run ends at the last pixel");
             }
-            let a = composite_with(r.classified(), &f, &p, true);
-            let b = composite_with(r.classified(), &f, &p, false);
+            let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
+            let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
             let (a, b) = (bits(&a), bits(&b));
             assert!(a == b, "n_i {ni}: pair runs and spans differ");
             assert!(a.iter().filter(|&&x| x != 0).count() > 100_000);
@@ -1627,7 +1608,7 @@ mod tests {
                 .unwrap(),
         );
         let mut compared = 0;
-        let unlit = crate::RenderSettings::default();
+        let unlit = crate::settings::RenderSettings::default();
         for (r, settings, max_opacity) in [
             (&shaded, &base, 0.95),
             (&shaded, &base, 1.0),
@@ -1636,7 +1617,7 @@ mod tests {
         ] {
             for v in &views {
                 let f = r.factorize(v).unwrap();
-                let s = crate::RenderSettings {
+                let s = crate::settings::RenderSettings {
                     max_opacity,
                     ..settings.clone()
                 };
@@ -1651,8 +1632,8 @@ mod tests {
                     max_opacity,
                     slice_samples: 1,
                 };
-                let a = composite_with(r.classified(), &f, &p, true);
-                let b = composite_with(r.classified(), &f, &p, false);
+                let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
+                let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
                 assert_eq!(a.bounds, b.bounds);
                 let (a, b) = (bits(&a), bits(&b));
                 assert!(a == b, "pair runs and spans differ");

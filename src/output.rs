@@ -178,11 +178,18 @@ pub fn save_image(img: &Image, path: &Path, bits: Bits) -> Result<()> {
         ImageFormat::Png => write_atomic(path, &png_bytes(img, bits)?),
         ImageFormat::Exr => write_atomic_with(path, |tmp| {
             let w = img.width;
-            exr::prelude::write_rgba_file(tmp, img.width, img.height, |x, y| {
+            use exr::prelude::{Image as ExrImage, SpecificChannels, Vec2, WritableImage};
+            let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
                 let p = img.data[y * w + x];
                 (p[0], p[1], p[2], p[3])
-            })
-            .map_err(|e| std::io::Error::other(e.to_string()))
+            });
+            // Compressed in order on one thread, so that the same image is the same file
+            // (in parallel, the blocks land in the order they finish).
+            ExrImage::from_channels((img.width, img.height), channels)
+                .write()
+                .non_parallel()
+                .to_file(tmp)
+                .map_err(|e| std::io::Error::other(e.to_string()))
         }),
     }
 }

@@ -18,11 +18,10 @@ use glam::{DVec3, DVec4};
 use rayon::prelude::*;
 
 use crate::classify::{ClassifiedVolume, Mode};
-use crate::composite::Interp;
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
-use crate::render::RenderSettings;
 use crate::sample::{self, Accumulate, Max, Mean, Min, Over, Real};
+use crate::settings::{shade_table_for, Interp, RenderSettings};
 use crate::shading::{DepthCue, ShadeTable};
 use crate::warp::{over, Image};
 
@@ -96,7 +95,7 @@ pub fn raycast(
     let inv = f.view_matrix.inverse();
     let dir = (inv * DVec4::new(0.0, 0.0, 1.0, 0.0)).truncate();
     let step = dir * (rc.step * d0 / (dir * sp).length());
-    let shade = crate::render::shade_table_for(cv, &f, settings)?;
+    let shade = shade_table_for(cv, &f, settings)?;
     // Rays start on the view plane z = 0, so depth(t) = 0.5 + t·dz.
     let dz = (f.view_matrix * step.extend(0.0)).z;
     let dense = cv.dense_voxels(settings.mode);

@@ -2,138 +2,22 @@
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
-use crate::composite::{composite_supersampled, CompositeParams, IntermediateImage, Interp};
+use crate::composite::{composite_supersampled, CompositeParams, IntermediateImage};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
-use crate::shading::{DepthCue, Lighting, ShadeTable};
+use crate::raycast::{raycast, RayCastSettings};
+use crate::rle::Encodings;
+use crate::settings::{shade_table_for, Progress, RenderSettings};
+use crate::shading::ShadeTable;
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
 use crate::warp::{warp_as, FinalPixel, Image};
 
-/// Settings that do not change the geometry of a view.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RenderSettings {
-    /// How samples combine along a ray.
-    pub mode: Mode,
-    /// Sampling within a slice.
-    pub interp: Interp,
-    /// Early ray termination threshold (composite mode); 1.0 = off.
-    pub max_opacity: f32,
-    /// Background, premultiplied RGBA.
-    pub background: [f32; 4],
-    /// Largest intermediate image, in bytes, a render may allocate.
-    pub max_memory: u64,
-    /// Phong shading (composite mode; the renderer must have been built with shading).
-    pub lighting: Option<Lighting>,
-    /// Depth cueing (composite mode).
-    pub depth_cue: Option<DepthCue>,
-    /// Intermediate-image samples per voxel along each slice axis: 1 is classic shear-warp;
-    /// `s` composites `s²` sub-pixel phases (each with one set of bilinear weights per slice)
-    /// for about `s²` times the work, so that magnified views keep detail the 2D warp would
-    /// blur. 1 to [`MAX_SUPERSAMPLE`].
-    pub supersample: usize,
-    /// Composite mode: samples per slice spacing along the ray. 1 is classic shear-warp (one
-    /// sample per slice); `m` adds `m − 1` planes between neighbouring slices, each blended
-    /// from both slices with one set of eight (trilinear) weights, for about `m` times the
-    /// work and `m` times denser sampling along the ray. 1 to [`MAX_SUPERSAMPLE`].
-    pub slice_samples: usize,
-}
-
-/// The largest supersampling factor (within slices and along the ray).
-pub const MAX_SUPERSAMPLE: usize = 8;
-
-impl Default for RenderSettings {
-    fn default() -> Self {
-        RenderSettings {
-            mode: Mode::Composite,
-            interp: Interp::Bilinear,
-            max_opacity: 1.0,
-            background: [0.0, 0.0, 0.0, 1.0],
-            max_memory: DEFAULT_MAX_MEMORY,
-            lighting: None,
-            depth_cue: None,
-            supersample: 1,
-            slice_samples: 1,
-        }
-    }
-}
-
-/// The default memory limit for one render's buffers: 4 GiB.
-pub const DEFAULT_MAX_MEMORY: u64 = 4 << 30;
-
-impl RenderSettings {
-    /// Checks the settings for nonsense values.
-    pub fn validate(&self) -> Result<()> {
-        if !(self.max_opacity > 0.0 && self.max_opacity <= 1.0) {
-            return Err(Error::invalid(format!(
-                "max opacity {} must be in (0, 1]",
-                self.max_opacity
-            )));
-        }
-        if self
-            .background
-            .iter()
-            .any(|c| !c.is_finite() || !(0.0..=1.0).contains(c))
-        {
-            return Err(Error::invalid("background components must be in [0, 1]"));
-        }
-        if !(1..=MAX_SUPERSAMPLE).contains(&self.supersample) {
-            return Err(Error::invalid(format!(
-                "supersampling factor {} must be 1 to {MAX_SUPERSAMPLE}",
-                self.supersample
-            )));
-        }
-        if !(1..=MAX_SUPERSAMPLE).contains(&self.slice_samples) {
-            return Err(Error::invalid(format!(
-                "samples per slice {} must be 1 to {MAX_SUPERSAMPLE}",
-                self.slice_samples
-            )));
-        }
-        if let Some(l) = &self.lighting {
-            l.validate()?;
-        }
-        if let Some(d) = &self.depth_cue {
-            d.validate()?;
-        }
-        Ok(())
-    }
-}
-
-/// Progress of long work, reported through a callback.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Progress {
-    /// What is being done.
-    pub stage: &'static str,
-    /// Units done.
-    pub done: u64,
-    /// Units in all.
-    pub total: u64,
-}
-
-/// The shading table a view needs under `settings`, shared by the compositor and the ray
-/// caster: none for the intensity modes or without lights; an error when the volume was
-/// classified without normals.
-pub(crate) fn shade_table_for(
-    cv: &ClassifiedVolume,
-    f: &Factorization,
-    settings: &RenderSettings,
-) -> Result<Option<ShadeTable>> {
-    match &settings.lighting {
-        Some(l) if settings.mode == Mode::Composite => {
-            if !cv.has_normals() {
-                return Err(Error::invalid(
-                    "lighting needs a renderer built with shading (ClassifyOptions::shading)",
-                ));
-            }
-            Ok(Some(ShadeTable::new(l, f.rotation)))
-        }
-        _ => Ok(None),
-    }
-}
-
 /// Renders many views of one volume classified once.
 pub struct Renderer {
     cv: ClassifiedVolume,
+    /// The run-length encodings of `cv`, per principal axis, built on first use.
+    enc: Encodings,
 }
 
 impl Renderer {
@@ -146,6 +30,7 @@ impl Renderer {
     ) -> Result<Self> {
         Ok(Renderer {
             cv: ClassifiedVolume::new(volume, tf, opts.into())?,
+            enc: Encodings::new(),
         })
     }
 
@@ -158,18 +43,33 @@ impl Renderer {
     ) -> Result<Self> {
         Ok(Renderer {
             cv: ClassifiedVolume::with_progress(volume, tf, opts.into(), progress)?,
+            enc: Encodings::new(),
         })
     }
 
     /// Classifies the same volume again for a new transfer function (fast: only blocks that
-    /// can be non-transparent are revisited; see [`ClassifiedVolume::reclassify`]).
+    /// can be non-transparent are revisited; see [`ClassifiedVolume::reclassify`]). The
+    /// run-length encodings are rebuilt on next use.
     pub fn set_transfer_function(&mut self, volume: &Volume, tf: &TransferFunction) -> Result<()> {
-        self.cv.reclassify(volume, tf)
+        self.cv.reclassify(volume, tf)?;
+        self.enc = Encodings::new();
+        Ok(())
     }
 
     /// The classified volume.
     pub fn classified(&self) -> &ClassifiedVolume {
         &self.cv
+    }
+
+    /// The run-length encodings built so far (per principal axis, on first use).
+    pub fn encodings(&self) -> &Encodings {
+        &self.enc
+    }
+
+    /// Bytes held by the classified volume and the encodings built so far (not the samples
+    /// shared with the volume).
+    pub fn memory_bytes(&self) -> usize {
+        self.cv.memory_bytes() + self.enc.bytes()
     }
 
     /// Factorises `view` for this volume.
@@ -211,6 +111,7 @@ impl Renderer {
         let shade = self.shade_table(f, settings)?;
         Ok(composite_supersampled(
             &self.cv,
+            &self.enc,
             f,
             &CompositeParams {
                 mode: settings.mode,
@@ -290,9 +191,9 @@ impl Renderer {
         &self,
         view: &View,
         settings: &RenderSettings,
-        rc: &crate::raycast::RayCastSettings,
+        rc: &RayCastSettings,
     ) -> Result<Image> {
-        crate::raycast::raycast(&self.cv, view, settings, rc)
+        raycast(&self.cv, view, settings, rc)
     }
 
     /// Builds the run-length encodings the given views will use (normally built on first use),
@@ -304,7 +205,7 @@ impl Renderer {
             let a = self.factorize(v)?.axis;
             if !axes.contains(&a) {
                 self.check_rle_memory(a, settings)?;
-                self.cv.rle(a);
+                self.enc.axis(&self.cv, a);
                 axes.push(a);
             }
         }
@@ -315,7 +216,7 @@ impl Renderer {
     /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it could
     /// need more than `settings.max_memory`, or more entries than its 32-bit offsets address.
     fn check_rle_memory(&self, axis: usize, settings: &RenderSettings) -> Result<()> {
-        if self.cv.rle_axes().contains(&axis) {
+        if self.enc.built().contains(&axis) {
             return Ok(());
         }
         let d = self.cv.dims();

@@ -5,12 +5,12 @@
 use std::fmt::Write as _;
 use std::time::Instant;
 
-use crate::composite::Interp;
 use crate::error::{Error, Result};
 use crate::factor::{Axis, View};
 use crate::metrics::{compare, ImageError};
 use crate::raycast::{Precision, RayCastSettings};
-use crate::render::{Progress, RenderSettings, Renderer};
+use crate::render::Renderer;
+use crate::settings::{Interp, Progress, RenderSettings};
 
 /// A rendering method and its settings.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,5 +1,6 @@
 //! The run-length-encoded classified volume (Lacroute & Levoy 1994, §4.1), one per principal
-//! axis, built on first use and cached by [`crate::ClassifiedVolume`].
+//! axis, built from a [`ClassifiedVolume`] on first use and kept in [`Encodings`] (which the
+//! renderer owns beside the classified volume).
 //!
 //! The volume is permuted so that k is the slice axis; each voxel scanline (fixed j, k) is
 //! stored as the spans of its non-transparent voxels (a voxel is transparent when its class
@@ -22,7 +23,9 @@
 
 use rayon::prelude::*;
 
-use crate::classify::Voxels;
+use std::sync::OnceLock;
+
+use crate::classify::{ClassifiedVolume, Mode, Voxels, BLOCK};
 
 /// A row pair's pixel runs at most this many pixels apart are stored as one run, the pixels
 /// between with zero taps ([`RleVolume::pair_runs`]). Compositing such a pixel adds a zero
@@ -31,8 +34,47 @@ use crate::classify::Voxels;
 /// 1.6% more bytes at 4x.
 pub const RUN_GAP: u32 = 8;
 
-/// Side of the blocks of [`RleVolume::build`]'s occupancy flags.
-pub const OCCUPANCY_BLOCK: usize = 8;
+/// The run-length encodings of one classified volume, one per principal axis, each built on
+/// first use: only the axes views actually use are ever encoded.
+#[derive(Debug, Default)]
+pub struct Encodings {
+    axes: [OnceLock<RleVolume>; 3],
+}
+
+impl Encodings {
+    /// No encoding built yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The encoding of `cv`'s composite classes (and normals) for principal axis `axis`
+    /// (0 = x, 1 = y, 2 = z), built on first use. Every call must pass the same classified
+    /// volume (after a reclassification, start from new `Encodings`).
+    pub fn axis(&self, cv: &ClassifiedVolume, axis: usize) -> &RleVolume {
+        self.axes[axis].get_or_init(|| {
+            RleVolume::build(
+                axis,
+                &cv.voxels(Mode::Composite),
+                &cv.opaque_classes(),
+                Some(cv.occupied_blocks()),
+            )
+        })
+    }
+
+    /// The principal axes whose encoding has been built.
+    pub fn built(&self) -> Vec<usize> {
+        (0..3).filter(|&a| self.axes[a].get().is_some()).collect()
+    }
+
+    /// Bytes held by the encodings built so far.
+    pub fn bytes(&self) -> usize {
+        self.axes
+            .iter()
+            .filter_map(|r| r.get())
+            .map(RleVolume::bytes)
+            .sum()
+    }
+}
 
 /// One run of non-transparent voxels in a scanline.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -185,7 +227,7 @@ impl RleVolume {
     /// Encodes the volume for principal axis `axis` (0 = x, 1 = y, 2 = z): the classes and
     /// normals of `voxels`; `opaque[c]` tells whether class `c` has non-zero opacity (a class
     /// at or past `opaque.len()` is transparent).
-    /// `occupied`, when given, has one flag per [`OCCUPANCY_BLOCK`]³ block of the volume (x
+    /// `occupied`, when given, has one flag per [`BLOCK`]³ block of the volume (x
     /// fastest, the blocks of the last partial row, column and layer included), false only
     /// where every voxel of the block is transparent: those blocks are not read.
     pub fn build(
@@ -196,7 +238,7 @@ impl RleVolume {
     ) -> RleVolume {
         let dims = voxels.dims();
         let shaded = voxels.has_normals();
-        const B: usize = OCCUPANCY_BLOCK;
+        const B: usize = BLOCK;
         // Indexed by any u16 without a bounds check per voxel (5% of the encoding's
         // instructions on brain-x2).
         let mut table = vec![false; 1 << 16].into_boxed_slice();

@@ -23,11 +23,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::classify::{ClassifyOptions, Mode, NanPolicy};
-use crate::composite::Interp;
 use crate::error::{Error, Result};
 use crate::factor::{Axis, View};
 use crate::loaders::{load, Endian, LoadOptions, RawSpec};
-use crate::render::RenderSettings;
+use crate::settings::{Interp, RenderSettings};
 use crate::shading::{DepthCue, Light, Lighting, Material};
 use crate::transfer::{Preset, TransferFunction};
 use crate::volume::{SampleType, Volume};
@@ -384,7 +383,7 @@ impl Scene {
             interp: Interp::parse(&r.interp)?,
             max_opacity: r.max_opacity,
             background: [b[0] * b[3], b[1] * b[3], b[2] * b[3], b[3]],
-            max_memory: crate::render::DEFAULT_MAX_MEMORY,
+            max_memory: crate::settings::DEFAULT_MAX_MEMORY,
             lighting: self.lighting(),
             depth_cue: self.depth_cue.as_ref().map(|d| DepthCue {
                 front: d.front,

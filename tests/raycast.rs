@@ -3,9 +3,9 @@
 
 mod common;
 use common::volume_u8;
-use shearwarp::composite::Interp;
 use shearwarp::metrics::{compare, ssim};
 use shearwarp::report::{self, Method};
+use shearwarp::Interp;
 use shearwarp::{
     Axis, ClassifyOptions, DepthCue, Image, Light, Lighting, Material, Mode, NanPolicy, Phantom,
     Precision, RayCastSettings, RenderSettings, Renderer, SampleType, TransferFunction, View,

@@ -3,8 +3,8 @@
 
 mod common;
 use common::volume_u8;
-use shearwarp::composite::Interp;
 use shearwarp::rle::RUN_GAP;
+use shearwarp::Interp;
 use shearwarp::{
     Axis, ClassifyOptions, Mode, NanPolicy, Phantom, Precision, RayCastSettings, RenderSettings,
     Renderer, SampleType, Scene, TransferFunction, View,
@@ -155,7 +155,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
         let (classes, normals) = (vox.classes(), vox.normals());
         let d = cv.dims();
         for axis in 0..3 {
-            let rle = cv.rle(axis);
+            let rle = r.encodings().axis(cv, axis);
             let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
             let mut count = 0;
             for k in 0..d[axis] {
@@ -275,7 +275,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
             );
             assert!(rle.max_class() > 0 && (rle.max_normal() > 0) == shading);
         }
-        assert_eq!(cv.rle_axes(), vec![0, 1, 2]);
+        assert_eq!(r.encodings().built(), vec![0, 1, 2]);
     }
     assert!(joined > 0, "no pair runs were joined across a gap");
 }
@@ -454,9 +454,9 @@ fn the_classified_volume_keeps_the_volume_it_was_made_from_and_little_else() {
     let n = vol.len();
     // (Dense, the 2D classes, normals and scalar classes would be 6 bytes a voxel.)
     assert!(
-        r.classified().memory_bytes() < 2 * n,
+        r.memory_bytes() < 2 * n,
         "{} bytes for {n} voxels",
-        r.classified().memory_bytes()
+        r.memory_bytes()
     );
     let view = sc.views().unwrap().remove(0);
     let mip = RenderSettings {
@@ -483,7 +483,7 @@ fn the_classified_volume_keeps_the_volume_it_was_made_from_and_little_else() {
         _ => unreachable!("brainsmall is u8"),
     }
     assert_eq!(r.render(&view, &mip).unwrap(), intensity);
-    assert!(r.classified().memory_bytes() >= 2 * n); // now with the scalar classes
+    assert!(r.memory_bytes() >= 2 * n); // now with the scalar classes
     let mut r = r;
     let tf = r.classified().transfer_function().clone();
     r.set_transfer_function(&vol, &tf).unwrap();

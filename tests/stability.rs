@@ -420,20 +420,20 @@ fn extreme_zooms_and_sizes() {
         Err(Error::TooLarge { what, .. }) => assert!(what.contains("run-length"), "{what}"),
         other => panic!("expected TooLarge, got {other:?}"),
     }
-    assert!(rb.classified().rle_axes().is_empty());
+    assert!(rb.encodings().built().is_empty());
     // So is preparing it for a turntable.
     let view8 = View::builder().size(8, 8).build().unwrap();
     match rb.prepare(std::slice::from_ref(&view8), &small) {
         Err(Error::TooLarge { what, .. }) => assert!(what.contains("run-length"), "{what}"),
         other => panic!("expected TooLarge, got {other:?}"),
     }
-    assert!(rb.classified().rle_axes().is_empty());
+    assert!(rb.encodings().built().is_empty());
     // The estimate checked against the limit is at least what the encoding takes: with the
     // limit one byte under the size of the built encoding, a fresh renderer refuses it.
     let axes = rb
         .prepare(std::slice::from_ref(&view8), &RenderSettings::default())
         .unwrap();
-    let built = rb.classified().rle(axes[0]).bytes() as u64;
+    let built = rb.encodings().axis(rb.classified(), axes[0]).bytes() as u64;
     let fresh = classify_big();
     let under = RenderSettings {
         max_memory: built - 1,

@@ -1,0 +1,151 @@
+//! Render settings: what a view is rendered with besides its geometry, and the vocabulary
+//! the renderer, the ray caster, the report and scene files share for it.
+
+use crate::classify::{ClassifiedVolume, Mode};
+use crate::error::{Error, Result};
+use crate::factor::Factorization;
+use crate::shading::{DepthCue, Lighting, ShadeTable};
+
+/// Sampling within a slice.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Interp {
+    /// Nearest voxel.
+    Nearest,
+    /// Bilinear blend of the four neighbouring voxels.
+    #[default]
+    Bilinear,
+}
+
+impl Interp {
+    /// Parses `nearest` or `bilinear` (also `trilinear`, which means bilinear here).
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "nearest" => Ok(Interp::Nearest),
+            "bilinear" | "linear" | "trilinear" => Ok(Interp::Bilinear),
+            _ => Err(Error::invalid(format!(
+                "unknown interpolation '{s}' (nearest, bilinear)"
+            ))),
+        }
+    }
+}
+
+/// Settings that do not change the geometry of a view.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    /// How samples combine along a ray.
+    pub mode: Mode,
+    /// Sampling within a slice.
+    pub interp: Interp,
+    /// Early ray termination threshold (composite mode); 1.0 = off.
+    pub max_opacity: f32,
+    /// Background, premultiplied RGBA.
+    pub background: [f32; 4],
+    /// Largest intermediate image, in bytes, a render may allocate.
+    pub max_memory: u64,
+    /// Phong shading (composite mode; the renderer must have been built with shading).
+    pub lighting: Option<Lighting>,
+    /// Depth cueing (composite mode).
+    pub depth_cue: Option<DepthCue>,
+    /// Intermediate-image samples per voxel along each slice axis: 1 is classic shear-warp;
+    /// `s` composites `s²` sub-pixel phases (each with one set of bilinear weights per slice)
+    /// for about `s²` times the work, so that magnified views keep detail the 2D warp would
+    /// blur. 1 to [`MAX_SUPERSAMPLE`].
+    pub supersample: usize,
+    /// Composite mode: samples per slice spacing along the ray. 1 is classic shear-warp (one
+    /// sample per slice); `m` adds `m − 1` planes between neighbouring slices, each blended
+    /// from both slices with one set of eight (trilinear) weights, for about `m` times the
+    /// work and `m` times denser sampling along the ray. 1 to [`MAX_SUPERSAMPLE`].
+    pub slice_samples: usize,
+}
+
+/// The largest supersampling factor (within slices and along the ray).
+pub const MAX_SUPERSAMPLE: usize = 8;
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            mode: Mode::Composite,
+            interp: Interp::Bilinear,
+            max_opacity: 1.0,
+            background: [0.0, 0.0, 0.0, 1.0],
+            max_memory: DEFAULT_MAX_MEMORY,
+            lighting: None,
+            depth_cue: None,
+            supersample: 1,
+            slice_samples: 1,
+        }
+    }
+}
+
+/// The default memory limit for one render's buffers: 4 GiB.
+pub const DEFAULT_MAX_MEMORY: u64 = 4 << 30;
+
+impl RenderSettings {
+    /// Checks the settings for nonsense values.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.max_opacity > 0.0 && self.max_opacity <= 1.0) {
+            return Err(Error::invalid(format!(
+                "max opacity {} must be in (0, 1]",
+                self.max_opacity
+            )));
+        }
+        if self
+            .background
+            .iter()
+            .any(|c| !c.is_finite() || !(0.0..=1.0).contains(c))
+        {
+            return Err(Error::invalid("background components must be in [0, 1]"));
+        }
+        if !(1..=MAX_SUPERSAMPLE).contains(&self.supersample) {
+            return Err(Error::invalid(format!(
+                "supersampling factor {} must be 1 to {MAX_SUPERSAMPLE}",
+                self.supersample
+            )));
+        }
+        if !(1..=MAX_SUPERSAMPLE).contains(&self.slice_samples) {
+            return Err(Error::invalid(format!(
+                "samples per slice {} must be 1 to {MAX_SUPERSAMPLE}",
+                self.slice_samples
+            )));
+        }
+        if let Some(l) = &self.lighting {
+            l.validate()?;
+        }
+        if let Some(d) = &self.depth_cue {
+            d.validate()?;
+        }
+        Ok(())
+    }
+}
+
+/// Progress of long work, reported through a callback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// What is being done.
+    pub stage: &'static str,
+    /// Units done.
+    pub done: u64,
+    /// Units in all.
+    pub total: u64,
+}
+
+/// The shading table a view needs under `settings`, shared by the compositor and the ray
+/// caster: none for the intensity modes or without lights; an error when the volume was
+/// classified without normals.
+pub(crate) fn shade_table_for(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    settings: &RenderSettings,
+) -> Result<Option<ShadeTable>> {
+    match &settings.lighting {
+        Some(l) if settings.mode == Mode::Composite => {
+            if !cv.has_normals() {
+                return Err(Error::invalid(
+                    "lighting needs a renderer built with shading (ClassifyOptions::shading)",
+                ));
+            }
+            Ok(Some(ShadeTable::new(l, f.rotation)))
+        }
+        _ => Ok(None),
+    }
+}

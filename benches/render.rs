@@ -100,7 +100,7 @@ fn bench_reclassify(c: &mut Criterion) {
     });
     let mut r = Renderer::new(&vol, &tf, opts).expect("classify");
     g.bench_function("reclassify", |b| {
-        b.iter(|| r.set_transfer_function(&vol, &tf2).expect("reclassify"))
+        b.iter(|| r.set_transfer_function(&tf2).expect("reclassify"))
     });
     g.finish();
 }

@@ -186,14 +186,9 @@ impl ClassifiedVolume {
 
     /// Classifies the same volume again for a new transfer function, reusing what does not
     /// depend on it (the scalar classes, the value range, the per-block value ranges) and
-    /// visiting only the 8³ blocks that can be non-transparent under `tf`. `vol` must be the volume this was classified
-    /// from (its dimensions are checked; the samples used are the ones kept from it).
-    pub fn reclassify(&mut self, vol: &Volume, tf: &TransferFunction) -> Result<()> {
-        if vol.dims() != self.dims || vol.len() != self.samples.len() {
-            return Err(Error::invalid(
-                "reclassify needs the volume the renderer was built from",
-            ));
-        }
+    /// visiting only the 8³ blocks that can be non-transparent under `tf`. The samples are
+    /// the ones kept from the volume it was classified from.
+    pub fn reclassify(&mut self, tf: &TransferFunction) -> Result<()> {
         let kept = Volume::from_shared(self.dims, self.spacing, Arc::clone(&self.samples));
         let reuse = Reuse {
             map: std::mem::take(&mut self.map),

@@ -32,6 +32,23 @@
 //! assert_eq!(image.width, 64);
 //! # Ok::<(), shearwarp::Error>(())
 //! ```
+//!
+//! Load a file, render it, save a PNG (through a temporary file and a rename):
+//!
+//! ```
+//! use shearwarp::{load, save_image, Bits, LoadOptions, NanPolicy, Preset, RenderSettings,
+//!                 Renderer, TransferFunction, View};
+//! let vol = load("data/shepp-logan-64.nrrd".as_ref(), &LoadOptions::default())?;
+//! let range = vol.stats(0); // the value range, no histogram
+//! let tf = TransferFunction::preset(Preset::Grey, range.min, range.max);
+//! let renderer = Renderer::new(&vol, &tf, NanPolicy::Error)?;
+//! let view = View::builder().size(256, 256).build()?;
+//! let image = renderer.render(&view, &RenderSettings::default())?;
+//! let out = std::env::temp_dir().join("shearwarp-doc-example.png");
+//! save_image(&image, &out, Bits::Eight)?;
+//! # std::fs::remove_file(&out).ok();
+//! # Ok::<(), shearwarp::Error>(())
+//! ```
 
 #![warn(missing_docs)]
 

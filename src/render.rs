@@ -50,8 +50,8 @@ impl Renderer {
     /// Classifies the same volume again for a new transfer function (fast: only blocks that
     /// can be non-transparent are revisited; see [`ClassifiedVolume::reclassify`]). The
     /// run-length encodings are rebuilt on next use.
-    pub fn set_transfer_function(&mut self, volume: &Volume, tf: &TransferFunction) -> Result<()> {
-        self.cv.reclassify(volume, tf)?;
+    pub fn set_transfer_function(&mut self, tf: &TransferFunction) -> Result<()> {
+        self.cv.reclassify(tf)?;
         self.enc = Encodings::new();
         Ok(())
     }

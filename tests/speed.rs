@@ -385,7 +385,7 @@ fn reclassifying_for_a_new_transfer_function_equals_classifying_from_scratch() {
     let mut r = Renderer::new(&vol, &first, opts).unwrap();
     r.render(&view, &s).unwrap(); // builds an RLE that reclassification must drop
     for tf in [&second, &third, &first] {
-        r.set_transfer_function(&vol, tf).unwrap();
+        r.set_transfer_function(tf).unwrap();
         let fresh = Renderer::new(&vol, tf, opts).unwrap();
         assert_eq!(
             r.render(&view, &s).unwrap(),
@@ -396,8 +396,6 @@ fn reclassifying_for_a_new_transfer_function_equals_classifying_from_scratch() {
             fresh.classified().used_classes()
         );
     }
-    let other = Phantom::Sphere.volume(16, SampleType::U8).unwrap();
-    assert!(r.set_transfer_function(&other, &first).is_err());
 }
 
 #[test]
@@ -486,6 +484,6 @@ fn the_classified_volume_keeps_the_volume_it_was_made_from_and_little_else() {
     assert!(r.memory_bytes() >= 2 * n); // now with the scalar classes
     let mut r = r;
     let tf = r.classified().transfer_function().clone();
-    r.set_transfer_function(&vol, &tf).unwrap();
+    r.set_transfer_function(&tf).unwrap();
     assert_eq!(r.render(&view, &base).unwrap(), composite);
 }

@@ -257,13 +257,26 @@ pub fn main() -> i32 {
         // The reader of our output went away: stop quietly, as a pipeline expects.
         Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => 0,
         Err(e) => {
-            eprintln!("shearwarp: error: {e}");
+            match hint(&e) {
+                Some(h) => eprintln!("shearwarp: error: {e} ({h})"),
+                None => eprintln!("shearwarp: error: {e}"),
+            }
             if e.is_usage() {
                 2
             } else {
                 1
             }
         }
+    }
+}
+
+/// What to change on the command line for errors the library reports in its own terms.
+fn hint(e: &Error) -> Option<&'static str> {
+    match e {
+        Error::NonFinite { .. } => Some("--nan transparent|zero renders it anyway"),
+        Error::TooLarge { .. } => Some("raise the limit with --max-memory, in MiB"),
+        Error::UnknownFormat { .. } => Some("give --dims X,Y,Z and --type for a raw file"),
+        _ => None,
     }
 }
 

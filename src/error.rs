@@ -26,7 +26,7 @@ pub enum Error {
         msg: String,
     },
     /// Non-finite samples in float data (see `NanPolicy`).
-    #[error("volume has {count} non-finite voxel(s) (NaN or Inf); the first is at (x={}, y={}, z={}); use --nan transparent|zero to render anyway", first[0], first[1], first[2])]
+    #[error("volume has {count} non-finite voxel(s) (NaN or Inf); the first is at (x={}, y={}, z={}); under the NaN policy 'transparent' or 'zero' it renders", first[0], first[1], first[2])]
     NonFinite {
         /// How many voxels are NaN or infinite.
         count: usize,
@@ -34,7 +34,7 @@ pub enum Error {
         first: [usize; 3],
     },
     /// A request would need more memory than allowed.
-    #[error("{what} would need {need} bytes, more than the limit of {limit} bytes (raise it with --max-memory)")]
+    #[error("{what} would need {need} bytes, more than the memory limit of {limit} bytes")]
     TooLarge {
         /// What would be allocated.
         what: String,
@@ -42,6 +42,12 @@ pub enum Error {
         need: u64,
         /// The limit in force.
         limit: u64,
+    },
+    /// A file whose format neither its name nor its content tells.
+    #[error("{path}: cannot tell the format (neither a .den, .nrrd, .nhdr, .mhd or .mha name nor a known signature); read it as raw, with its dimensions and sample type")]
+    UnknownFormat {
+        /// The file.
+        path: PathBuf,
     },
     /// A nonsensical option or argument (a usage error).
     #[error("{0}")]

@@ -97,12 +97,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let format = Format::from_path(path).or_else(|| sniff(&bytes));
         match format {
-            Some(Format::Raw) | None => {
-                return Err(Error::format(
-                    path,
-                    "cannot tell the format: give --dims X,Y,Z and --type for a raw file, or use a .den, .nrrd, .nhdr, .mhd or .mha file",
-                ))
-            }
+            Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
             Some(f) => decode(&bytes, f, path)?,
         }
     };

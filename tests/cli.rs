@@ -381,3 +381,37 @@ fn eight_bit_pngs_hold_the_float_frame_converted() {
     let want: Vec<u8> = f.convert::<[u8; 4]>().data.into_iter().flatten().collect();
     assert!(same(&c.into_rgba8().into_raw(), &want));
 }
+
+#[test]
+fn library_errors_get_the_flag_that_changes_them() {
+    let d = tmpdir("hints");
+    // Neither a known name nor a known signature.
+    std::fs::write(d.join("mystery.dat"), b"hello").unwrap();
+    // A float volume with a NaN, given as raw.
+    let mut f = Vec::new();
+    for i in 0..8 {
+        f.extend_from_slice(&(if i == 3 { f32::NAN } else { i as f32 }).to_le_bytes());
+    }
+    std::fs::write(d.join("nan.raw"), &f).unwrap();
+    let raw = ["--dims", "2,2,2", "--type", "f32"];
+    let cases: [(Vec<&str>, &str, i32); 3] = [
+        (vec!["render", "mystery.dat"], "--dims X,Y,Z and --type", 1),
+        (
+            [&["render", "nan.raw"][..], &raw[..]].concat(),
+            "--nan transparent|zero",
+            1,
+        ),
+        (
+            vec!["render", "--size", "4000", "--max-memory", "1"],
+            "--max-memory",
+            1,
+        ),
+    ];
+    for (args, hint, code) in cases {
+        let o = run(&d, &args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(code), "{args:?}: {e}");
+        assert!(e.contains(hint), "{args:?}: {e}");
+    }
+    assert_eq!(files(&d), ["mystery.dat", "nan.raw"], "nothing written");
+}

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use shearwarp::loaders::{decode, load_raw};
 use shearwarp::{
-    load, save, Endian, Format, LoadOptions, RawSpec, SampleType, Samples, SaveOptions, Volume,
+    load, save, Endian, Error, Format, LoadOptions, RawSpec, SampleType, Samples, SaveOptions,
+    Volume,
 };
 
 fn tmpdir(name: &str) -> PathBuf {
@@ -243,12 +244,13 @@ fn raw_size_mismatch_says_by_how_much() {
 }
 
 #[test]
-fn unknown_formats_ask_for_raw_options() {
+fn unknown_formats_are_named_as_such() {
     let dir = tmpdir("unknown");
     let p = dir.join("mystery.dat");
     std::fs::write(&p, b"hello").unwrap();
-    let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
-    assert!(e.contains("--dims"), "{e}");
+    let e = load(&p, &LoadOptions::default()).unwrap_err();
+    assert!(matches!(e, Error::UnknownFormat { .. }), "{e}");
+    assert!(e.to_string().contains("read it as raw"), "{e}");
 }
 
 mod fuzz {

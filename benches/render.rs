@@ -151,8 +151,10 @@ fn bench_volpack(c: &mut Criterion) {
         let tf = scene
             .transfer_function(vol.sample_type(), st.min, st.max)
             .expect("tf");
-        let r =
+        let mut r =
             Renderer::new(&vol, &tf, scene.classify_options().expect("opts")).expect("classify");
+        // As the CLI renders a stream of frames.
+        r.set_thread_spin(shearwarp::render::warm::SPIN);
         let s = scene.settings().expect("settings");
         let v0 = scene.view().expect("view");
         let views: Vec<_> = (0..72)

@@ -47,7 +47,9 @@ fn main() -> ExitCode {
         }
         let vol = sc.load_volume()?;
         let tf = sc.transfer_function(vol.sample_type(), 0.0, 255.0)?;
-        let r = Renderer::new(&vol, &tf, sc.classify_options()?)?;
+        let mut r = Renderer::new(&vol, &tf, sc.classify_options()?)?;
+        // As the CLI renders a stream of frames.
+        r.set_thread_spin(shearwarp::render::warm::SPIN);
         let s = sc.settings()?;
         let v = sc.view()?;
         let f = r.factorize(&v)?;

@@ -602,8 +602,10 @@ fn render(a: RenderArgs) -> Result<()> {
     let stats = vol.stats(1);
     let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
     let t_class = Instant::now();
-    let renderer = Renderer::new(&vol, &tf, opts)?;
+    let mut renderer = Renderer::new(&vol, &tf, opts)?;
     let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
+    // A turntable is a stream of frames: keep the pool's threads awake between them.
+    renderer.set_thread_spin(shearwarp::render::warm::SPIN);
     // Encode the principal axes the frames need up front, so that frame times are rendering
     // only (otherwise the first frame on each axis pays for its encoding).
     let t_rle = Instant::now();

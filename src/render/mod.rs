@@ -1,6 +1,8 @@
 //! The renderer: owns a classified volume and renders views of it, tying the pipeline's
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
+use std::time::Duration;
+
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
 use crate::composite::{composite_supersampled, CompositeParams, IntermediateImage};
 use crate::error::{Error, Result};
@@ -13,11 +15,15 @@ use crate::transfer::TransferFunction;
 use crate::volume::Volume;
 use crate::warp::{warp_as, FinalPixel, Image};
 
+pub mod warm;
+
 /// Renders many views of one volume classified once.
 pub struct Renderer {
     cv: ClassifiedVolume,
     /// The run-length encodings of `cv`, per principal axis, built on first use.
     enc: Encodings,
+    /// How long rayon's other threads poll for work after a frame.
+    spin: Duration,
 }
 
 impl Renderer {
@@ -31,6 +37,7 @@ impl Renderer {
         Ok(Renderer {
             cv: ClassifiedVolume::new(volume, tf, opts.into())?,
             enc: Encodings::new(),
+            spin: Duration::ZERO,
         })
     }
 
@@ -44,6 +51,7 @@ impl Renderer {
         Ok(Renderer {
             cv: ClassifiedVolume::with_progress(volume, tf, opts.into(), progress)?,
             enc: Encodings::new(),
+            spin: Duration::ZERO,
         })
     }
 
@@ -59,6 +67,14 @@ impl Renderer {
     /// The classified volume.
     pub fn classified(&self) -> &ClassifiedVolume {
         &self.cv
+    }
+
+    /// Keeps rayon's other threads polling for work (busy-waiting) for `time` after each
+    /// frame, so that a stream of frames does not wait for sleeping threads to wake (see
+    /// [`warm`]; [`warm::SPIN`] is what the CLI uses). Zero, the default, lets them sleep
+    /// as soon as rayon does.
+    pub fn set_thread_spin(&mut self, time: Duration) {
+        self.spin = time;
     }
 
     /// The run-length encodings built so far (per principal axis, on first use).
@@ -138,10 +154,10 @@ impl Renderer {
 
     /// Renders `view` into a final image.
     ///
-    /// With more than one thread in rayon's pool, the pool's other threads are kept busy-waiting
-    /// for work from the start of a frame until [`warm::spin_time`] after its end, so that the next
-    /// parallel stage, or the next frame's, does not wait for a sleeping thread to be woken
-    /// (see [`warm`]).
+    /// With [`Renderer::set_thread_spin`] and more than one thread in rayon's pool, the pool's
+    /// other threads busy-wait for work from the start of a frame until that long after its
+    /// end, so that the next parallel stage, or the next frame's, does not wait for a sleeping
+    /// thread to be woken (see [`warm`]).
     pub fn render(&self, view: &View, settings: &RenderSettings) -> Result<Image> {
         self.render_as(view, settings)
     }
@@ -154,9 +170,9 @@ impl Renderer {
         view: &View,
         settings: &RenderSettings,
     ) -> Result<Image<P>> {
-        warm::touch();
+        warm::touch(self.spin);
         let img = self.render_frame(view, settings);
-        warm::touch();
+        warm::touch(self.spin);
         img
     }
 
@@ -273,114 +289,5 @@ impl Renderer {
                 Ok(img)
             })
             .collect()
-    }
-}
-
-/// Keeping rayon's threads awake across a frame.
-///
-/// A frame is a few parallel stages (shading table, compositing bands, warp rows) with short
-/// sequential steps between them, and frames follow each other closely. Between two stages
-/// rayon's idle threads spin only briefly, then sleep; on this project's two-core virtual
-/// machine waking a sleeping thread costs 50–90 µs, as much as a small frame's whole parallel
-/// gain (measured: 16 blocks of 180 µs of work on two threads took 92 µs with the other
-/// thread awake and 134–174 µs when 20–1000 µs of sequential work came between repetitions).
-/// So, as OpenMP runtimes do by default (an active wait policy), [`warm::touch`] keeps one
-/// task per other thread polling for work ([`rayon::yield_now`], which runs any job it finds)
-/// until [`warm::SPIN`] (or `SHEARWARP_SPIN_US` microseconds) after the last touch; then the
-/// tasks end and the threads sleep as usual. With one thread nothing is spawned. The spinning
-/// tasks never touch the image, so results do not change.
-pub mod warm {
-    use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-    use std::sync::OnceLock;
-    use std::time::{Duration, Instant};
-
-    /// How long the other threads keep polling after the last [`touch`], by default; the
-    /// environment variable `SHEARWARP_SPIN_US` (microseconds, 0 to turn polling off) sets
-    /// it instead.
-    pub const SPIN: Duration = Duration::from_millis(2);
-
-    /// The polling time in effect ([`SPIN`] or `SHEARWARP_SPIN_US`), read once.
-    pub fn spin_time() -> Duration {
-        static T: OnceLock<Duration> = OnceLock::new();
-        *T.get_or_init(|| {
-            std::env::var("SHEARWARP_SPIN_US")
-                .ok()
-                .and_then(|s| s.trim().parse::<u64>().ok())
-                .map_or(SPIN, Duration::from_micros)
-        })
-    }
-
-    static EPOCH: OnceLock<Instant> = OnceLock::new();
-    /// Nanoseconds since `EPOCH` until which the spinning tasks poll.
-    static DEADLINE: AtomicU64 = AtomicU64::new(0);
-    /// Spinning tasks alive.
-    static SPINNERS: AtomicUsize = AtomicUsize::new(0);
-
-    fn now() -> u64 {
-        EPOCH.get_or_init(Instant::now).elapsed().as_nanos() as u64
-    }
-
-    /// Extends the polling deadline to [`spin_time`] from now and, unless they are still polling,
-    /// starts a polling task on every other thread of the current pool.
-    pub fn touch() {
-        let threads = rayon::current_num_threads();
-        let polling = spin_time();
-        if threads < 2 || polling.is_zero() {
-            return;
-        }
-        DEADLINE.fetch_max(now() + polling.as_nanos() as u64, Ordering::Relaxed);
-        if SPINNERS
-            .compare_exchange(0, threads, Ordering::Relaxed, Ordering::Relaxed)
-            .is_ok()
-        {
-            let me = rayon::current_thread_index();
-            // One task per thread of the pool; the calling thread's returns at once (it has
-            // its own work to do).
-            rayon::spawn_broadcast(move |ctx| {
-                if Some(ctx.index()) != me {
-                    spin();
-                }
-                SPINNERS.fetch_sub(1, Ordering::Relaxed);
-            });
-        }
-    }
-
-    /// Polls for work (running any job found) until the deadline.
-    fn spin() {
-        while now() < DEADLINE.load(Ordering::Relaxed) {
-            if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                std::hint::spin_loop();
-            }
-        }
-    }
-
-    #[cfg(test)]
-    mod tests {
-        use super::*;
-
-        #[test]
-        fn polling_tasks_start_with_two_threads_and_end_after_the_deadline() {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(2)
-                .build()
-                .unwrap();
-            let spin = spin_time();
-            if spin.is_zero() {
-                return; // turned off by SHEARWARP_SPIN_US=0
-            }
-            let t0 = Instant::now();
-            pool.install(touch);
-            // The other thread's task polls until the deadline, SPIN after the touch.
-            let alive = SPINNERS.load(Ordering::Relaxed);
-            assert!(alive >= 1 || t0.elapsed() >= spin);
-            let t = Instant::now();
-            while SPINNERS.load(Ordering::Relaxed) > 0 {
-                assert!(
-                    t.elapsed() < spin * 500 + Duration::from_millis(100),
-                    "polling tasks still alive long after the deadline"
-                );
-                std::thread::sleep(spin / 4);
-            }
-        }
     }
 }

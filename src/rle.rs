@@ -14,12 +14,11 @@
 //! transparent) in both scanlines' tap arrays ([`RleVolume::row_taps`]; a scanline's array
 //! covers the runs of both pairs it is in, so each voxel is stored once). Which pixels a pair
 //! feeds does not depend on the view, so this is built once with the encoding; the compositor
-//! then reads two 4-byte entries per pixel instead of keeping a cursor in each row's spans (a
-//! fifth fewer compositor instructions). Per-pair taps (8 bytes per pixel of each pair, every
-//! voxel stored twice) held 41 MB at 4x where the row taps hold 22 MB; a frame reads about
-//! that much, and the 2x and 4x frames are 12-27% faster for it. Runs at most [`RUN_GAP`]
-//! pixels apart are joined, the pixels between with zero taps (a no-op to composite, and
-//! cheaper than entering another run).
+//! then reads two 4-byte entries per pixel instead of keeping a cursor in each row's spans.
+//! Row taps rather than per-pair taps store every voxel once rather than twice, and a frame
+//! reads about as many bytes as they hold. Runs at most [`RUN_GAP`] pixels apart are joined,
+//! the pixels between with zero taps (a no-op to composite, and cheaper than entering another
+//! run). The measurements behind each choice are in `docs/performance.md`.
 
 use rayon::prelude::*;
 
@@ -29,9 +28,8 @@ use crate::classify::{ClassifiedVolume, Mode, Voxels, BLOCK};
 
 /// A row pair's pixel runs at most this many pixels apart are stored as one run, the pixels
 /// between with zero taps ([`RleVolume::pair_runs`]). Compositing such a pixel adds a zero
-/// sample, which leaves it bitwise as it was, and costs less than entering another run:
-/// up to 8 the compositor's instructions fall (1x −4%, 2x −6%; its time 10-15% less), for
-/// 1.6% more bytes at 4x.
+/// sample, which leaves it bitwise as it was, and costs less than entering another run (the
+/// compositor's instructions fall up to a gap of about 8: `docs/performance.md`).
 pub const RUN_GAP: u32 = 8;
 
 /// The run-length encodings of one classified volume, one per principal axis, each built on
@@ -239,8 +237,7 @@ impl RleVolume {
         let dims = voxels.dims();
         let shaded = voxels.has_normals();
         const B: usize = BLOCK;
-        // Indexed by any u16 without a bounds check per voxel (5% of the encoding's
-        // instructions on brain-x2).
+        // Indexed by any u16 without a bounds check per voxel.
         let mut table = vec![false; 1 << 16].into_boxed_slice();
         let known = opaque.len().min(1 << 16);
         table[..known].copy_from_slice(&opaque[..known]);

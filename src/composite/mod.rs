@@ -1,0 +1,426 @@
+//! The slice compositor: blends the sheared slices front to back into the intermediate
+//! image (Lacroute & Levoy 1994, §4).
+//!
+//! Per slice, the integer offset and **one set of bilinear weights** come from the fractional
+//! part of `shear · k + translation`; every intermediate pixel of that slice blends the same
+//! four neighbouring voxels with those weights. The inner loop is generic over the mode, the
+//! interpolation and shading, so each combination is a separate monomorphised loop with no
+//! per-voxel branch on settings.
+//!
+//! Compositing is front to back in f32: `C += (1 − A)·c`, `A += (1 − A)·a`, which allows early
+//! ray termination and never lets A leave [0, 1] (each step adds a convex share of what is left).
+//! It is also the accurate order for thin media: on 4096 samples of α = 1e-4 it is within
+//! 8.1e-8 of the f64 result, where back-to-front (`A = a + (1 − a)·A`, which rescales the whole
+//! sum by a rounded `1 − a` at every step) is 2.3e-5 off; on a mixed ray (thin with an opaque
+//! sample every 512) both stay within 1e-5 (7.1e-6 and 1.9e-6). Measured by
+//! `tests/stability.rs`.
+//!
+//! Depth cueing costs nothing per voxel: depth is linear in (u, v, k), so the fog factor
+//! `front·exp(−ρ·depth)` splits into a per-slice factor, folded into the slice's colour weights,
+//! and a per-pixel factor applied once after the last slice.
+//!
+//! Two optional refinements keep the constant-weights-per-plane structure and trade time for
+//! accuracy (see `shearwarp compare`): **supersampling** within slices
+//! ([`composite_supersampled`]: `s²` sub-pixel phases, each an ordinary composite, interleaved
+//! into an `s`-times finer intermediate image), and **slice interpolation**
+//! ([`CompositeParams::slice_samples`]: planes between neighbouring slices, each blended from
+//! both slices with one set of eight weights, so that rays are sampled more densely than one
+//! sample per slice).
+
+mod bands;
+mod fog;
+mod intensity;
+mod opaque;
+mod pairs;
+mod pairs_grey;
+mod pixel;
+mod planes;
+mod rows;
+mod supersample;
+mod tables;
+
+pub use intensity::project_values;
+pub use supersample::composite_supersampled;
+
+use bands::run_rle;
+use intensity::accumulate_intensity;
+use pixel::{Grey, Px, Rgba};
+use tables::Tables;
+
+use crate::classify::{ClassifiedVolume, Mode, ViewTable};
+use crate::factor::Factorization;
+use crate::rle::{Encodings, RleVolume};
+use crate::sample;
+use crate::settings::Interp;
+use crate::shading::{DepthCue, ShadeTable};
+
+/// The intermediate image: premultiplied colour and opacity, aligned with the slices.
+#[derive(Clone, Debug)]
+pub struct IntermediateImage {
+    /// Width (along i).
+    pub width: usize,
+    /// Height (along j).
+    pub height: usize,
+    /// Pixels, row-major.
+    pub pixels: Pixels,
+    /// `[u_lo, u_hi, v_lo, v_hi]` (half-open): every pixel outside this box is exactly zero.
+    pub bounds: [usize; 4],
+    /// `(s, m)`: pixel (X, Y) lies at (X/s − m, Y/s − m) of the factorisation's intermediate
+    /// image; `(1, 0)` for a plain composite. Warp with
+    /// [`Factorization::supersampled_warp`]`(s, m)`.
+    pub sampling: (usize, usize),
+}
+
+/// The intermediate image's pixels: RGBA, or grey and opacity when every colour is grey
+/// (half the memory for the compositor and the warp to move).
+#[derive(Clone, Debug)]
+pub enum Pixels {
+    /// Premultiplied RGBA.
+    Rgba(Vec<[f32; 4]>),
+    /// Premultiplied grey and opacity.
+    Grey(Vec<[f32; 2]>),
+}
+
+impl IntermediateImage {
+    /// Pixel (u, v) as premultiplied RGBA.
+    pub fn get(&self, u: usize, v: usize) -> [f32; 4] {
+        let i = v * self.width + u;
+        match &self.pixels {
+            Pixels::Rgba(d) => d[i],
+            Pixels::Grey(d) => [d[i][0], d[i][0], d[i][0], d[i][1]],
+        }
+    }
+
+    /// True when the pixels are stored as grey and opacity.
+    pub fn is_grey(&self) -> bool {
+        matches!(self.pixels, Pixels::Grey(_))
+    }
+
+    fn rgba(width: usize, height: usize, data: Vec<[f32; 4]>) -> Self {
+        IntermediateImage {
+            width,
+            height,
+            pixels: Pixels::Rgba(data),
+            bounds: [0, width, 0, height],
+            sampling: (1, 0),
+        }
+    }
+
+    fn rgba_mut(&mut self) -> &mut [[f32; 4]] {
+        match &mut self.pixels {
+            Pixels::Rgba(d) => d,
+            Pixels::Grey(_) => unreachable!("the intensity modes composite RGBA"),
+        }
+    }
+}
+
+/// Everything the compositor needs for one view besides the volume and the factorisation.
+pub struct CompositeParams<'a> {
+    /// How samples combine.
+    pub mode: Mode,
+    /// Sampling within a slice.
+    pub interp: Interp,
+    /// Per-class table for this view.
+    pub table: &'a ViewTable,
+    /// Shading table (composite mode, shaded volumes only).
+    pub shade: Option<&'a ShadeTable>,
+    /// Depth cueing (composite mode only).
+    pub depth_cue: Option<DepthCue>,
+    /// Early termination threshold (composite mode); ≥ 1 never stops early.
+    pub max_opacity: f32,
+    /// Composite mode: sample planes per slice spacing along the ray; values above 1 add
+    /// planes between neighbouring slices, each blended from both with one set of eight
+    /// trilinear weights, and beyond the outer slices. The view table's opacity must be
+    /// corrected for the shorter spacing (`sample_ratio / slice_samples`). The planes beyond
+    /// the outer slices need the margin [`composite_supersampled`] gives the image;
+    /// [`composite`] alone leaves out those that do not fit.
+    pub slice_samples: usize,
+}
+
+/// Composites every slice of `cv` for factorisation `f` into a new intermediate image.
+///
+/// Composite mode walks the run-length encoding ([`crate::rle`]) with opaque-pixel skipping,
+/// in parallel bands of intermediate scanlines; the intensity modes, which have no
+/// transparency to skip, composite the dense slices.
+pub fn composite(
+    cv: &ClassifiedVolume,
+    enc: &Encodings,
+    f: &Factorization,
+    p: &CompositeParams,
+) -> IntermediateImage {
+    composite_with(cv, enc, f, p, true)
+}
+
+/// [`composite`], optionally without the row pairs' pixel runs (`pairs = false`: the spans of
+/// both rows are walked instead; the tests compare the two).
+fn composite_with(
+    cv: &ClassifiedVolume,
+    enc: &Encodings,
+    f: &Factorization,
+    p: &CompositeParams,
+    pairs: bool,
+) -> IntermediateImage {
+    let near = p.interp == Interp::Nearest;
+    let t = &p.table.entries[..];
+    if p.mode == Mode::Composite {
+        let rle = enc.axis(cv, f.axis);
+        let shade_len = p.shade.map_or(0, |s| s.len());
+        let shaded = shade_len > 0 && !rle.normal.is_empty();
+        let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
+        // A grey scene reads only the grey table's entries (see `ShadeTable::entries`).
+        let shade: &[[[f32; 4]; 2]] = match p.shade {
+            Some(s) if !grey => s.entries(),
+            _ => &[],
+        };
+        let tb = Tables {
+            rle,
+            t,
+            shade,
+            shade_grey: match p.shade.and_then(|s| s.grey_entries()) {
+                Some(g) if grey && shaded => g,
+                _ => &[],
+            },
+            t_grey: if grey {
+                t.iter().map(|e| [e[0], e[3]]).collect()
+            } else {
+                Vec::new()
+            },
+            max_opacity: p.max_opacity,
+            slice_samples: p.slice_samples,
+            // The pair runs stand for a transparent voxel by class 0: it must be empty.
+            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
+        };
+        // What `Tables::voxel` relies on to index without bounds checks.
+        assert!(
+            (rle.max_class() as usize) < t.len(),
+            "the view table has {} classes, the volume uses class {}",
+            t.len(),
+            rle.max_class()
+        );
+        // (The table read, `shade` or `shade_grey` when `grey && shaded`, has `shade_len`.)
+        assert!(
+            !shaded || (rle.max_normal() as usize) < shade_len,
+            "the shading table has {shade_len} entries, the volume uses normal {}",
+            rle.max_normal()
+        );
+        let dc = p.depth_cue;
+        return if p.max_opacity < 1.0 {
+            rle_dispatch::<true>(&tb, f, dc, shaded, near, grey)
+        } else {
+            rle_dispatch::<false>(&tb, f, dc, shaded, near, grey)
+        };
+    }
+    let mut img = accumulate_intensity(cv, f, t, p.mode, near);
+    for px in img.rgba_mut() {
+        *px = sample::finish_intensity(cv, p.mode, *px);
+    }
+    img
+}
+
+/// Picks the monomorphised compositing loop for the scene's configuration, once per frame.
+fn rle_dispatch<const EARLY: bool>(
+    tb: &Tables,
+    f: &Factorization,
+    dc: Option<DepthCue>,
+    shaded: bool,
+    near: bool,
+    grey: bool,
+) -> IntermediateImage {
+    let (w, h) = (f.inter_size[0], f.inter_size[1]);
+    let bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
+    let pixels = if grey {
+        Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near, bounds))
+    } else {
+        Pixels::Rgba(rle_pixels::<Rgba, EARLY>(tb, f, dc, shaded, near, bounds))
+    };
+    IntermediateImage {
+        width: w,
+        height: h,
+        pixels,
+        bounds,
+        sampling: (1, 0),
+    }
+}
+
+/// The shading × interpolation part of the dispatch, for one pixel type.
+fn rle_pixels<P: Px, const EARLY: bool>(
+    tb: &Tables,
+    f: &Factorization,
+    dc: Option<DepthCue>,
+    shaded: bool,
+    near: bool,
+    bounds: [usize; 4],
+) -> Vec<P> {
+    match (shaded, near) {
+        (false, false) => run_rle::<false, false, P, EARLY>(tb, f, dc, bounds),
+        (false, true) => run_rle::<false, true, P, EARLY>(tb, f, dc, bounds),
+        (true, false) => run_rle::<true, false, P, EARLY>(tb, f, dc, bounds),
+        (true, true) => run_rle::<true, true, P, EARLY>(tb, f, dc, bounds),
+    }
+}
+
+/// The box of intermediate pixels any non-transparent voxel can reach: each slice's box of
+/// non-transparent voxels, shifted by the slice's offset and widened by the one pixel a voxel
+/// reaches to its right and below.
+/// With slice interpolation (`beyond`), planes beyond the outer slices reach one pixel further.
+fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4] {
+    let [w, h] = f.inter_size;
+    let mut b = [usize::MAX, 0, usize::MAX, 0];
+    for k in f.slice_order() {
+        let [i0, i1, j0, j1] = rle.slice_box[k].map(|x| x as usize);
+        if i0 >= i1 {
+            continue;
+        }
+        let o = f.slice_offset(k);
+        let (u0, v0) = (o[0].floor() as usize, o[1].floor() as usize);
+        b = [
+            b[0].min(u0 + i0),
+            b[1].max(u0 + i1 + 1),
+            b[2].min(v0 + j0),
+            b[3].max(v0 + j1 + 1),
+        ];
+    }
+    if b[0] >= b[1] {
+        return [0, 0, 0, 0];
+    }
+    let e = usize::from(beyond);
+    [
+        b[0].saturating_sub(e),
+        (b[1] + e).min(w),
+        b[2].saturating_sub(e),
+        (b[3] + e).min(h),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Axis, NanPolicy, Renderer, Scene, TransferFunction, View};
+
+    /// Bit patterns of an intermediate image's pixels.
+    fn bits(img: &IntermediateImage) -> Vec<u32> {
+        match &img.pixels {
+            Pixels::Rgba(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
+            Pixels::Grey(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
+        }
+    }
+
+    #[test]
+    fn pair_runs_are_built_up_to_the_longest_scanline_their_16_bits_hold() {
+        // Scanlines of 65534 voxels (the longest whose n_i + 1 pixels fit 16 bits) get pair
+        // runs; 65535 do not, and composite from the spans. Runs reach the scanline's end.
+        let tf = TransferFunction::new(
+            vec![(0.0, 0.0), (20.0, 0.0), (200.0, 0.8)],
+            vec![(0.0, [1.0; 3])],
+        )
+        .unwrap();
+        for ni in [65534usize, 65535] {
+            let dims = [ni, 3, 3];
+            let mut data = vec![0u8; ni * 9];
+            for (idx, d) in data.iter_mut().enumerate() {
+                let (x, y, z) = (idx % ni, (idx / ni) % 3, idx / (3 * ni));
+                if x % 97 < 40 || x + 3 >= ni {
+                    *d = (60 + (x * 7 + y * 13 + z * 5) % 190) as u8;
+                }
+            }
+            let vol = crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data)).unwrap();
+            let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+            let v = View::builder()
+                .rotate(Axis::X, 10.0)
+                .size(64, 64)
+                .build()
+                .unwrap();
+            let f = r.factorize(&v).unwrap();
+            assert_eq!(f.axis, 2, "the view looks along z: scanlines along x");
+            let s = crate::settings::RenderSettings::default();
+            let table = r.classified().view_table(s.mode, f.sample_ratio);
+            let p = CompositeParams {
+                mode: s.mode,
+                interp: Interp::Bilinear,
+                table: &table,
+                shade: None,
+                depth_cue: None,
+                max_opacity: 0.95,
+                slice_samples: 1,
+            };
+            let rle = r.encodings().axis(r.classified(), 2);
+            assert_eq!(rle.has_pairs(), ni < 65535, "n_i {ni}");
+            if rle.has_pairs() {
+                let last = (0..=3)
+                    .flat_map(|b| (0..3).flat_map(move |k| rle.pair_runs(b, k).0.iter()))
+                    .map(|r| r.start as usize + r.len as usize)
+                    .max();
+                assert_eq!(last, Some(ni + 1), "a run ends at the last pixel");
+            }
+            let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
+            let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
+            let (a, b) = (bits(&a), bits(&b));
+            assert!(a == b, "n_i {ni}: pair runs and spans differ");
+            assert!(a.iter().filter(|&&x| x != 0).count() > 100_000);
+        }
+    }
+
+    #[test]
+    fn row_pair_runs_composite_exactly_what_the_spans_do() {
+        let sc = Scene::demo();
+        let (vol, shaded) = sc.renderer().unwrap();
+        // A colour scene without lights, for the RGBA loops.
+        let rgb = TransferFunction::new(
+            vec![(0.0, 0.0), (30.0, 0.0), (150.0, 0.7)],
+            vec![(0.0, [0.9, 0.3, 0.2]), (255.0, [0.2, 0.6, 0.9])],
+        )
+        .unwrap();
+        let plain = Renderer::new(&vol, &rgb, NanPolicy::Error).unwrap();
+        let base = sc.settings().unwrap();
+        // VolPack's view turned about y (principal axes x and z, both slice orders), and one
+        // looking down y.
+        let v0 = sc.view().unwrap();
+        let mut views: Vec<View> = (0..4)
+            .map(|i| v0.rotated(Axis::Y, 50.0 + 95.0 * i as f64))
+            .collect();
+        views.push(
+            View::builder()
+                .rotate(Axis::X, 80.0)
+                .size(200, 150)
+                .build()
+                .unwrap(),
+        );
+        let mut compared = 0;
+        let unlit = crate::settings::RenderSettings::default();
+        for (r, settings, max_opacity) in [
+            (&shaded, &base, 0.95),
+            (&shaded, &base, 1.0),
+            (&plain, &unlit, 0.9),
+            (&plain, &unlit, 1.0),
+        ] {
+            for v in &views {
+                let f = r.factorize(v).unwrap();
+                let s = crate::settings::RenderSettings {
+                    max_opacity,
+                    ..settings.clone()
+                };
+                let table = r.classified().view_table(s.mode, f.sample_ratio);
+                let shade = r.shade_table(&f, &s).unwrap();
+                let p = CompositeParams {
+                    mode: s.mode,
+                    interp: Interp::Bilinear,
+                    table: &table,
+                    shade: shade.as_ref(),
+                    depth_cue: s.depth_cue,
+                    max_opacity,
+                    slice_samples: 1,
+                };
+                let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
+                let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
+                assert_eq!(a.bounds, b.bounds);
+                let (a, b) = (bits(&a), bits(&b));
+                assert!(a == b, "pair runs and spans differ");
+                compared += a.iter().filter(|&&x| x != 0).count();
+            }
+        }
+        assert!(
+            compared > 10_000,
+            "too few non-zero pixels compared: {compared}"
+        );
+    }
+}

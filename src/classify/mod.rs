@@ -1,0 +1,516 @@
+//! Classification: each voxel becomes a class index, and each class has a colour and an
+//! opacity from the transfer function; with shading, each voxel also gets a normal index.
+//!
+//! Class 0 is always the empty (transparent) class: the padding around every slice, voxels at
+//! or under the minimum opacity, and NaN voxels under [`NanPolicy::Transparent`].
+//!
+//! - **Scalar classes** (used by MIP, MinIP and average, and by 1D transfer functions):
+//!   integer volumes whose value range has at most 65 535 distinct values get one class per
+//!   value (exact); wider ranges and float volumes are quantised into 65 535 equal bins over
+//!   their finite range.
+//! - **Composite classes** with a gradient-opacity ramp (2D classification): the opacity
+//!   `tf(v) · ramp(|∇f|)` is quantised to 8 bits, as VolPack does, and the colour to 256 levels
+//!   over the value range; a class is one (colour level, opacity) pair.
+//!
+//! Per view, [`ClassifiedVolume::view_table`] turns the classes into premultiplied RGBA with
+//! the opacity corrected for that view's sample distance. The compositor and the ray caster
+//! both sample that table, so they share classification exactly.
+
+mod blocks;
+mod build;
+mod scalar;
+mod voxels;
+
+pub use blocks::BLOCK;
+pub use voxels::{DenseVoxels, Voxels};
+
+use std::sync::{Arc, OnceLock};
+
+use rayon::prelude::*;
+
+use blocks::BlockStore;
+use scalar::Scalars;
+
+use crate::error::{Error, Result};
+use crate::transfer::{correct_opacity, TransferFunction};
+use crate::volume::{Samples, Volume};
+
+/// What to do with NaN and infinite voxels in float volumes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NanPolicy {
+    /// Refuse the volume with an error saying how many there are and where the first is.
+    #[default]
+    Error,
+    /// Treat them as empty space.
+    Transparent,
+    /// Treat them as the value 0.
+    Zero,
+}
+
+impl NanPolicy {
+    /// Parses `error`, `transparent` or `zero`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "error" => Ok(NanPolicy::Error),
+            "transparent" => Ok(NanPolicy::Transparent),
+            "zero" => Ok(NanPolicy::Zero),
+            _ => Err(Error::invalid(format!(
+                "unknown NaN policy '{s}' (error, transparent, zero)"
+            ))),
+        }
+    }
+}
+
+/// Options for classification.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ClassifyOptions {
+    /// Handling of non-finite float voxels.
+    pub nan: NanPolicy,
+    /// Compute a normal per voxel, so that views can be shaded.
+    pub shading: bool,
+}
+
+impl From<NanPolicy> for ClassifyOptions {
+    fn from(nan: NanPolicy) -> Self {
+        ClassifyOptions {
+            nan,
+            shading: false,
+        }
+    }
+}
+
+/// How the compositor combines samples along a ray.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// Front-to-back "over" compositing of premultiplied colour.
+    #[default]
+    Composite,
+    /// Maximum intensity projection of the scalar value.
+    Mip,
+    /// Minimum intensity projection of the scalar value.
+    Minip,
+    /// Mean of the scalar value along the ray.
+    Average,
+}
+
+impl Mode {
+    /// Parses `composite`, `mip`, `minip` or `average`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "composite" => Ok(Mode::Composite),
+            "mip" => Ok(Mode::Mip),
+            "minip" => Ok(Mode::Minip),
+            "average" | "mean" => Ok(Mode::Average),
+            _ => Err(Error::invalid(format!(
+                "unknown mode '{s}' (composite, mip, minip, average)"
+            ))),
+        }
+    }
+    /// True for the modes that project the scalar value (no opacity, no shading).
+    pub fn is_intensity(self) -> bool {
+        self != Mode::Composite
+    }
+}
+
+/// A volume classified against a transfer function.
+///
+/// It shares the volume's samples (no copy) and makes the per-voxel scalar class array from
+/// them on first use (the intensity modes, the ray caster and a 1D classification's RLE need
+/// it; a 2D classification's compositing does not). The 2D composite classes and the normals
+/// are kept only in the 8³ blocks that hold a non-transparent voxel.
+pub struct ClassifiedVolume {
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    samples: Arc<Samples>,
+    /// The scalar classes and what reclassification reuses.
+    scalars: Scalars,
+    /// True when the composite classes differ from the scalar ones (2D classification):
+    /// they are then in `store`.
+    two_d: bool,
+    /// The 2D composite classes and the normals of the occupied blocks.
+    store: BlockStore,
+    /// Every voxel's composite class and normal, made on first use (the ray caster's).
+    dense: OnceLock<[Vec<u16>; 2]>,
+    /// Uncorrected opacity and straight colour per composite class.
+    alpha: Vec<f64>,
+    rgb: Vec<[f64; 3]>,
+    /// Composite classes present in the volume with non-zero opacity.
+    used: Vec<u16>,
+    /// The largest composite class index present.
+    max_class: u16,
+    tf: TransferFunction,
+    scalar_axes: [OnceLock<AxisVolume>; 3],
+    opts: ClassifyOptions,
+    /// Per block of `scalars.blocks`, false when every voxel is transparent (for the RLE).
+    occupied: Vec<bool>,
+}
+
+/// Scalar class indices permuted so that axis `k` is the slice axis, with a one-voxel empty
+/// border around each slice (so a bilinear footprint never leaves the array): the dense
+/// slices the intensity modes composite (they have no transparency to skip and are never
+/// shaded).
+pub struct AxisVolume {
+    /// Slice dimensions (n_i, n_j) and slice count n_k.
+    pub n: [usize; 3],
+    /// Padded row length, n_i + 2.
+    pub row: usize,
+    /// Padded slice size, (n_i + 2)(n_j + 2).
+    pub slice: usize,
+    /// Class indices; voxel (i, j, k) is at `k·slice + (j+1)·row + (i+1)`.
+    pub class: Vec<u16>,
+}
+
+/// Per-view lookup table over classes: premultiplied, opacity-corrected RGBA for compositing,
+/// or `[value, 1, 0, 0]` for the intensity modes; class 0 is `[0; 4]`.
+pub struct ViewTable {
+    /// One entry per class.
+    pub entries: Vec<[f32; 4]>,
+}
+
+/// Colour levels of 2D composite classes.
+const COLOR_LEVELS: usize = 256;
+/// Opacity levels of 2D composite classes (8 bits, 0 = empty).
+const ALPHA_LEVELS: usize = 255;
+
+impl ClassifiedVolume {
+    /// Classifies `vol` with `tf`.
+    pub fn new(vol: &Volume, tf: &TransferFunction, opts: ClassifyOptions) -> Result<Self> {
+        Self::with_progress(vol, tf, opts, &|_| {})
+    }
+
+    /// Classifies `vol` with `tf`, reporting the fraction of slices done.
+    pub fn with_progress(
+        vol: &Volume,
+        tf: &TransferFunction,
+        opts: ClassifyOptions,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<Self> {
+        build::classify(vol, tf, opts, progress, None)
+    }
+
+    /// Classifies the same volume again for a new transfer function, reusing what does not
+    /// depend on it (the scalar classes, the value range, the per-block value ranges) and
+    /// visiting only the 8³ blocks that can be non-transparent under `tf`. The samples are
+    /// the ones kept from the volume it was classified from.
+    pub fn reclassify(&mut self, tf: &TransferFunction) -> Result<()> {
+        let kept = Volume::from_shared(self.dims, self.spacing, Arc::clone(&self.samples));
+        let scalars = std::mem::take(&mut self.scalars);
+        *self = build::classify(&kept, tf, self.opts, &|_| {}, Some(scalars))?;
+        Ok(())
+    }
+
+    /// Volume dimensions (x, y, z).
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    /// Voxel spacing (x, y, z).
+    pub fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+    /// The finite value range the scalar classes span.
+    pub fn range(&self) -> (f64, f64) {
+        (self.scalars.lo, self.scalars.hi)
+    }
+    /// The transfer function this volume was classified with.
+    pub fn transfer_function(&self) -> &TransferFunction {
+        &self.tf
+    }
+    /// True when normals were computed (views can be shaded).
+    pub fn has_normals(&self) -> bool {
+        self.opts.shading
+    }
+    /// Composite classes with non-zero opacity that occur in the volume.
+    pub fn used_classes(&self) -> &[u16] {
+        &self.used
+    }
+    /// The per-voxel scalar classes, x fastest (made from the samples on first use).
+    pub fn scalar_classes(&self) -> &[u16] {
+        self.scalars.classes(&self.samples)
+    }
+    /// Each voxel's class for `mode` and its normal index (0 without shading).
+    pub fn voxels(&self, mode: Mode) -> Voxels<'_> {
+        Voxels {
+            dims: self.dims,
+            nb: self.scalars.blocks.nb,
+            dense: (!self.two_d || mode.is_intensity()).then(|| self.scalar_classes()),
+            store: &self.store,
+            shaded: self.opts.shading,
+        }
+    }
+
+    /// Every voxel's class for `mode` and, with shading, its normal index, as dense arrays
+    /// (x fastest) made and kept on first use, 2 bytes a voxel each: quicker to read voxel
+    /// by voxel than [`ClassifiedVolume::voxels`] (the ray caster reads them).
+    pub fn dense_voxels(&self, mode: Mode) -> DenseVoxels<'_> {
+        if mode.is_intensity() || !(self.two_d || self.opts.shading) {
+            return DenseVoxels {
+                classes: self.scalar_classes(),
+                normals: &[],
+            };
+        }
+        let [class, normal] = self.dense.get_or_init(|| {
+            let all = self.voxels(Mode::Composite);
+            [
+                if self.two_d {
+                    all.classes()
+                } else {
+                    Vec::new()
+                },
+                if self.opts.shading {
+                    all.normals()
+                } else {
+                    Vec::new()
+                },
+            ]
+        });
+        DenseVoxels {
+            classes: if self.two_d {
+                class
+            } else {
+                self.scalar_classes()
+            },
+            normals: normal,
+        }
+    }
+
+    /// The scalar value a scalar class stands for.
+    pub fn class_value(&self, c: u16) -> f64 {
+        self.scalars.values[c as usize]
+    }
+    /// Uncorrected opacity of a composite class.
+    pub fn class_alpha(&self, c: u16) -> f64 {
+        self.alpha[c as usize]
+    }
+
+    /// The per-view table for `mode` and a sample distance of `ratio` unit distances.
+    pub fn view_table(&self, mode: Mode, ratio: f64) -> ViewTable {
+        if mode.is_intensity() {
+            let mut entries: Vec<[f32; 4]> = self
+                .scalars
+                .values
+                .iter()
+                .map(|&v| [v as f32, 1.0, 0.0, 0.0])
+                .collect();
+            entries[0] = [0.0; 4];
+            return ViewTable { entries };
+        }
+        let len = self.max_class as usize + 1;
+        let mut entries = vec![[0.0f32; 4]; len];
+        if self.two_d {
+            // 2D classes: the corrected opacity depends on the opacity level only.
+            let corr: Vec<f64> = (0..=ALPHA_LEVELS)
+                .map(|aq| correct_opacity(aq as f64 / ALPHA_LEVELS as f64, ratio))
+                .collect();
+            for &c in &self.used {
+                let aq = (c as usize - 1) % ALPHA_LEVELS + 1;
+                entries[c as usize] = premultiply(self.rgb[c as usize], corr[aq]);
+            }
+        } else {
+            for &c in &self.used {
+                let a = correct_opacity(self.alpha[c as usize], ratio);
+                entries[c as usize] = premultiply(self.rgb[c as usize], a);
+            }
+        }
+        ViewTable { entries }
+    }
+
+    /// The colour the transfer function gives value `v` (for the intensity modes' results).
+    pub fn intensity_color(&self, v: f64) -> [f32; 3] {
+        let c = self.tf.color(v);
+        [c[0] as f32, c[1] as f32, c[2] as f32]
+    }
+
+    /// The slice-ordered, padded copy of the scalar classes for principal axis `axis`
+    /// (0 = x, 1 = y, 2 = z), for the intensity modes; built on first use and cached.
+    pub fn axis(&self, axis: usize) -> &AxisVolume {
+        self.scalar_axes[axis].get_or_init(|| self.build_axis(axis))
+    }
+
+    /// Per composite class, whether it has non-zero opacity (what the run-length encoding
+    /// keeps).
+    pub(crate) fn opaque_classes(&self) -> Vec<bool> {
+        self.alpha.iter().map(|&a| a > 0.0).collect()
+    }
+
+    /// Per [`BLOCK`]³ block (x fastest), false only where every voxel is transparent.
+    pub(crate) fn occupied_blocks(&self) -> &[bool] {
+        &self.occupied
+    }
+
+    /// True when every class present has a grey colour (r = g = b), so that a grey light and
+    /// material give a grey image and one colour channel suffices.
+    pub fn is_grey(&self) -> bool {
+        self.used.iter().all(|&c| {
+            let [r, g, b] = self.rgb[c as usize];
+            r == g && g == b
+        })
+    }
+
+    /// Bytes held by the classified volume, including the axis copies built so far (not the
+    /// samples it shares with the volume).
+    pub fn memory_bytes(&self) -> usize {
+        let axes: usize = self
+            .scalar_axes
+            .iter()
+            .filter_map(|a| a.get())
+            .map(|a| a.class.len() * 2)
+            .sum();
+        let dense = self.dense.get().map_or(0, |[c, n]| 2 * (c.len() + n.len()));
+        axes + self.scalars.classes.get().map_or(0, |s| s.len() * 2) + self.store.bytes() + dense
+    }
+
+    fn build_axis(&self, axis: usize) -> AxisVolume {
+        let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
+        let n = [self.dims[ci], self.dims[cj], self.dims[axis]];
+        let row = n[0] + 2;
+        let slice = row * (n[1] + 2);
+        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
+        let copy = |src: &[u16]| {
+            let mut data = vec![0u16; slice * n[2]];
+            data.par_chunks_mut(slice).enumerate().for_each(|(k, out)| {
+                for j in 0..n[1] {
+                    let base = k * stride[axis] + j * stride[cj];
+                    let o = (j + 1) * row + 1;
+                    for (i, d) in out[o..o + n[0]].iter_mut().enumerate() {
+                        *d = src[base + i * stride[ci]];
+                    }
+                }
+            });
+            data
+        };
+        AxisVolume {
+            n,
+            row,
+            slice,
+            class: copy(self.scalar_classes()),
+        }
+    }
+}
+
+fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
+    [
+        (c[0] * a) as f32,
+        (c[1] * a) as f32,
+        (c[2] * a) as f32,
+        a as f32,
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Classes and normals with and without the block bounds, and how many blocks the
+    /// bounds skip that hold a voxel whose value alone is visible (so that only the gradient
+    /// bound can skip them).
+    fn with_and_without(vol: &Volume, tf: &TransferFunction, nan: NanPolicy) -> usize {
+        let opts = ClassifyOptions { nan, shading: true };
+        let fast = ClassifiedVolume::new(vol, tf, opts).unwrap();
+        // Every block classified, none ruled out by its bounds.
+        let scalars = Scalars::new(vol, nan).unwrap();
+        let plan = build::Plan::new(vol, tf, opts, &scalars);
+        let all = vec![true; scalars.blocks.min.len()];
+        let slow = build::assemble(vol, plan, scalars, all, &|_| {});
+        let (fv, sv) = (fast.voxels(Mode::Composite), slow.voxels(Mode::Composite));
+        assert!(fv.classes() == sv.classes());
+        assert!(fv.normals() == sv.normals());
+        assert!(fv.normals().iter().any(|&n| n != 0));
+        assert_eq!(fast.used_classes(), slow.used_classes());
+        assert!(!fast.used_classes().is_empty());
+        // Occupancy: false only where every voxel is transparent; exact in 2D.
+        let d = vol.dims();
+        let c = fv.classes();
+        let mut occupied = vec![false; fast.occupied.len()];
+        let mut visible_value = vec![false; fast.occupied.len()];
+        let alpha_lut = |c: u16| {
+            if c == 0 {
+                0.0
+            } else {
+                tf.opacity(fast.scalars.values[c as usize])
+            }
+        };
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    let i = x + d[0] * (y + d[1] * z);
+                    let b = fast.scalars.blocks.index(x, y, z);
+                    occupied[b] |= c[i] != 0;
+                    visible_value[b] |= alpha_lut(fast.scalar_classes()[i]) > tf.min_opacity();
+                }
+            }
+        }
+        assert_eq!(fast.occupied, occupied);
+        let mut skipped = 0;
+        for b in 0..occupied.len() {
+            skipped += (visible_value[b] && !occupied[b]) as usize;
+        }
+        skipped
+    }
+
+    #[test]
+    fn the_block_bounds_skip_only_transparent_blocks() {
+        // Flat plateaus (skipped by the gradient bound) meeting in a step at a block face
+        // (x = 15 | 16: voxel 15's gradient, 7, reads a value outside its own block) and a
+        // noisy band, on an anisotropic grid; the ramp lets gradients above 6 through, and
+        // the bound at the step, 0.5 · 20 · |(0.7, 1, 0.28)| = 12.5, is not twice that.
+        let d = [37, 29, 21];
+        let mut v = Vec::new();
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    let plateau = if x < 16 { 40.0 } else { 60.0 };
+                    let noise = if (8..12).contains(&y) {
+                        ((x * 7 + y * 13 + z * 5) % 11) as f32
+                    } else {
+                        0.0
+                    };
+                    v.push(plateau + noise + (z / 10) as f32 * 3.0);
+                }
+            }
+        }
+        let tf = TransferFunction::new(vec![(0.0, 0.0), (30.0, 1.0)], vec![(0.0, [1.0; 3])])
+            .unwrap()
+            .with_gradient_opacity(vec![(0.0, 0.0), (6.0, 0.0), (6.0, 0.5), (40.0, 1.0)])
+            .unwrap()
+            .with_min_opacity(0.01)
+            .unwrap();
+        let u8s = Volume::new(
+            d,
+            [1.0, 0.7, 2.5],
+            Samples::U8(v.iter().map(|&x| x as u8).collect()),
+        )
+        .unwrap();
+        assert!(with_and_without(&u8s, &tf, NanPolicy::Error) > 0);
+        // Floats (quantised classes) with NaN voxels treated as empty.
+        let mut f = v.clone();
+        f[5 + d[0] * (20 + d[1] * 3)] = f32::NAN;
+        f[30 + d[0] * (2 + d[1] * 17)] = f32::INFINITY;
+        // One huge value: classes 15 apart, so that the bound must allow for quantisation.
+        f[36 + d[0] * (28 + d[1] * 20)] = 1e6;
+        let floats = Volume::new(d, [1.0, 0.7, 2.5], Samples::F32(f)).unwrap();
+        assert!(with_and_without(&floats, &tf, NanPolicy::Transparent) > 0);
+        assert!(with_and_without(&floats, &tf, NanPolicy::Zero) > 0);
+        // A diagonal step 40 -> 60 (the plane x + y + z = 47.5) on an isotropic grid: next to
+        // it |∇f| = 10·√3, exactly the bound from the true range, 20. One huge value makes
+        // classes 16 apart, so that the two sides' classes are one class, 16, apart: without
+        // allowing for quantisation the bound (13.9) would skip voxels the ramp, open above
+        // 16, lets through.
+        let mut f: Vec<f32> = (0..d[0] * d[1] * d[2])
+            .map(|i| {
+                let (x, y, z) = (i % d[0], (i / d[0]) % d[1], i / (d[0] * d[1]));
+                if x + y + z >= 48 {
+                    60.0
+                } else {
+                    40.0
+                }
+            })
+            .collect();
+        f[0] = 40.0 + 16.0 * 65_534.0;
+        let tf = TransferFunction::new(vec![(0.0, 0.0), (30.0, 1.0)], vec![(0.0, [1.0; 3])])
+            .unwrap()
+            .with_gradient_opacity(vec![(0.0, 0.0), (16.0, 0.0), (16.0, 0.5), (40.0, 1.0)])
+            .unwrap();
+        let diagonal = Volume::new(d, [1.0; 3], Samples::F32(f)).unwrap();
+        with_and_without(&diagonal, &tf, NanPolicy::Error);
+    }
+}

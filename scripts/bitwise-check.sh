@@ -41,7 +41,8 @@ r vp-diag.png --scene "$scene" --rotate y:45 --rotate x:35.264389682754654
 r vp-noet.png --scene "$scene" --max-opacity 1 --bits 16
 r vp-nodc.png --scene "$scene" --no-depth-cue --size 300,200
 r vp-zoom.png --scene "$scene" --zoom 3.5 --rotate x:70
-r vp.exr --scene "$scene" --rotate z:20
+# (One thread: older builds compressed EXR blocks in parallel, in the order they finished.)
+RAYON_NUM_THREADS=1 r vp.exr --scene "$scene" --rotate z:20
 for m in mip minip average; do
   r "sl-$m.png" "$d/shepp-logan-64.nrrd" --mode $m --preset grey --rotate y:30 --bits 16
   r "sl-$m-ss.png" "$d/shepp-logan-64.nrrd" --mode $m --preset grey --rotate y:30 --supersample 3
@@ -61,4 +62,12 @@ if [ -n "$vols" ]; then
     --size 1024 --frames 3 --step-deg 40 --bits 16
 fi
 "$sw" render --scene "$scene" --write-scene "$out/scene.toml" >/dev/null
+# The volume writers, every format, from a phantom and from a file read back.
+for f in ml.nrrd ml.nhdr ml.mhd ml.mha ml.den ml.raw; do
+  "$sw" phantom marschner-lobb --size 19 -o "$out/$f" >/dev/null 2>&1 || echo "phantom failed: $f" >&2
+done
+"$sw" phantom shepp-logan --size 17 -o "$out/slz.nrrd" --compress >/dev/null 2>&1
+"$sw" phantom sphere --size 9 -o "$out/spz.mha" --compress >/dev/null 2>&1
+"$sw" phantom slab --size 8 --type i16 -o "$out/slab16.nhdr" --compress >/dev/null 2>&1
+"$sw" phantom sphere --size 8 --type f32 -o "$out/sphere32.mhd" >/dev/null 2>&1
 echo "wrote $(ls "$out" | wc -l) files to $out"

@@ -576,7 +576,7 @@ fn render(a: RenderArgs) -> Result<()> {
     };
     let sc = resolve_scene(&a.scene)?;
     if let Some(p) = &a.write_scene {
-        return shearwarp::output::write_atomic(p, sc.to_toml().as_bytes());
+        return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
     }
     let format = shearwarp::output::ImageFormat::from_path(&a.output)?;
     let mut settings = sc.settings()?;
@@ -628,7 +628,8 @@ fn render(a: RenderArgs) -> Result<()> {
     };
     // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
     // warp, no float image), and timed so, with or without --no-write.
-    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey, write_atomic};
+    use shearwarp::files::write_atomic;
+    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey};
     let png8 = format == shearwarp::output::ImageFormat::Png && bits == Bits::Eight;
     let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
     let mut times = Vec::with_capacity(frames);
@@ -790,7 +791,7 @@ fn diff(a: DiffArgs) -> Result<()> {
         let mut bytes = std::io::Cursor::new(Vec::new());
         s.write_to(&mut bytes, image::ImageFormat::Png)
             .map_err(|e| Error::invalid(format!("PNG encoding failed: {e}")))?;
-        shearwarp::output::write_atomic(out, bytes.get_ref())?;
+        shearwarp::files::write_atomic(out, bytes.get_ref())?;
     }
     Ok(())
 }
@@ -817,7 +818,7 @@ fn compare(a: CompareArgs) -> Result<()> {
     );
     out!("{}", report::table(&rows).trim_end());
     if let Some(p) = &a.csv {
-        shearwarp::output::write_atomic(p, report::to_csv(&rows).as_bytes())?;
+        shearwarp::files::write_atomic(p, report::to_csv(&rows).as_bytes())?;
     }
     if let Some(p) = &a.plot {
         let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
@@ -828,7 +829,7 @@ fn compare(a: CompareArgs) -> Result<()> {
                 "error against time, {} view, {}x{}x{}",
                 name, d[0], d[1], d[2]
             );
-            shearwarp::output::write_atomic(&out, report::plot_svg(&rv, &title).as_bytes())?;
+            shearwarp::files::write_atomic(&out, report::plot_svg(&rv, &title).as_bytes())?;
         }
     }
     Ok(())

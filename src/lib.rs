@@ -56,6 +56,7 @@ pub mod classify;
 pub mod composite;
 pub mod error;
 pub mod factor;
+pub mod files;
 pub mod loaders;
 pub mod metrics;
 pub mod output;

@@ -3,10 +3,10 @@
 //! Every file is written to a temporary file beside the target and renamed into place, so a
 //! failed write never leaves a half-written output behind.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::files::{write_atomic, write_atomic_with};
 use crate::warp::{FinalPixel, Image};
 
 /// PNG bit depth.
@@ -45,33 +45,6 @@ impl ImageFormat {
             ))),
         }
     }
-}
-
-fn temp_name(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |tmp| {
-        let mut f = std::fs::File::create(tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    })
-}
-
-fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
-    let tmp = temp_name(path);
-    let res = write(&tmp).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
 }
 
 /// Straight (un-premultiplied) RGBA of a premultiplied pixel, clamped to [0, 1].

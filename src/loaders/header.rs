@@ -1,0 +1,203 @@
+//! What the text-header formats (NRRD and MetaImage) share: the header's lines and
+//! `key SEP value` fields, list and size parsing, and the data after the header (attached or
+//! in a detached file, raw or compressed), checked against the sizes the header claims.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::volume::voxel_count;
+
+/// Splits off a text header: returns its lines and the offset where data starts. The header
+/// ends at the first empty line (or at `stop_after` returning true for a line) or at EOF.
+pub(super) fn header_lines(
+    bytes: &[u8],
+    path: &Path,
+    stop_after: impl Fn(&str) -> bool,
+) -> Result<(Vec<String>, usize)> {
+    let mut lines = Vec::new();
+    let mut pos = 0;
+    while pos < bytes.len() {
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map(|e| pos + e)
+            .unwrap_or(bytes.len());
+        let raw = &bytes[pos..end];
+        let next = (end + 1).min(bytes.len());
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| {
+                Error::format(path, format!("header line {} is not text", lines.len() + 1))
+            })?
+            .trim_end_matches('\r')
+            .to_string();
+        if line.len() > 64 * 1024 {
+            return Err(Error::format(path, "header line longer than 64 KiB"));
+        }
+        pos = next;
+        if line.trim().is_empty() {
+            return Ok((lines, pos));
+        }
+        let stop = stop_after(&line);
+        lines.push(line);
+        if stop {
+            return Ok((lines, pos));
+        }
+        if lines.len() > 10_000 {
+            return Err(Error::format(path, "header has more than 10000 lines"));
+        }
+    }
+    Ok((lines, pos))
+}
+
+/// A header's fields: each line `key SEP value` (lines for which `skip` is true left out),
+/// keys trimmed and lower-cased, values trimmed; a later line with the same key wins.
+/// `format` and `form` name the format and the line's form in errors.
+pub(super) fn fields(
+    lines: &[String],
+    sep: &str,
+    skip: impl Fn(&str) -> bool,
+    (format, form): (&str, &str),
+    path: &Path,
+) -> Result<HashMap<String, String>> {
+    let mut f = HashMap::new();
+    for line in lines {
+        if skip(line) {
+            continue;
+        }
+        let Some((k, v)) = line.split_once(sep) else {
+            return Err(Error::format(
+                path,
+                format!("{format} header line '{line}' is not '{form}'"),
+            ));
+        };
+        f.insert(k.trim().to_ascii_lowercase(), v.trim().to_string());
+    }
+    Ok(f)
+}
+
+pub(super) fn parse_list<T: std::str::FromStr>(v: &str, what: &str, path: &Path) -> Result<Vec<T>> {
+    v.split_whitespace()
+        .map(|t| {
+            t.parse::<T>()
+                .map_err(|_| Error::format(path, format!("{what}: '{t}' is not a number")))
+        })
+        .collect()
+}
+
+pub(super) fn three<T: Copy>(v: Vec<T>, what: &str, path: &Path) -> Result<[T; 3]> {
+    <[T; 3]>::try_from(v.as_slice()).map_err(|_| {
+        Error::format(
+            path,
+            format!("{what}: expected 3 values, found {}", v.len()),
+        )
+    })
+}
+
+pub(super) fn parse_dims(v: &str, what: &str, path: &Path) -> Result<[usize; 3]> {
+    let vals: Vec<i128> = parse_list(v, what, path)?;
+    let vals = three(vals, what, path)?;
+    let mut dims = [0usize; 3];
+    for (d, v) in dims.iter_mut().zip(vals) {
+        if v <= 0 {
+            return Err(Error::format(
+                path,
+                format!("{what}: dimensions must be positive, got {v}"),
+            ));
+        }
+        *d = usize::try_from(v)
+            .map_err(|_| Error::format(path, format!("{what}: dimension {v} is too large")))?;
+    }
+    voxel_count(dims).map_err(|e| Error::format(path, e.to_string()))?;
+    Ok(dims)
+}
+
+pub(super) fn parse_spacing(v: &[f64], what: &str, path: &Path) -> Result<[f64; 3]> {
+    let s = three(v.to_vec(), what, path)?;
+    if s.iter().any(|x| !x.is_finite() || *x <= 0.0) {
+        return Err(Error::format(
+            path,
+            format!("{what}: spacings must be positive and finite"),
+        ));
+    }
+    Ok(s)
+}
+
+/// Takes exactly `need` bytes of sample data from `data`, decompressing if asked, and
+/// refuses short data and (for gzip/zlib) streams that hold more than promised.
+pub(super) fn take_data(
+    data: &[u8],
+    need: usize,
+    comp: Compression,
+    path: &Path,
+) -> Result<Vec<u8>> {
+    match comp {
+        Compression::None => {
+            if data.len() < need {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "data is truncated: {need} bytes needed, {} present ({} short)",
+                        data.len(),
+                        need - data.len()
+                    ),
+                ));
+            }
+            Ok(data[..need].to_vec())
+        }
+        Compression::Gzip | Compression::Zlib => {
+            let mut out = Vec::with_capacity(need.min(1 << 30));
+            let limit = need as u64 + 1;
+            let res = if comp == Compression::Gzip {
+                flate2::read::MultiGzDecoder::new(data)
+                    .take(limit)
+                    .read_to_end(&mut out)
+            } else {
+                flate2::read::ZlibDecoder::new(data)
+                    .take(limit)
+                    .read_to_end(&mut out)
+            };
+            let name = if comp == Compression::Gzip {
+                "gzip"
+            } else {
+                "zlib"
+            };
+            res.map_err(|e| Error::format(path, format!("corrupt {name} data: {e}")))?;
+            if out.len() < need {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "{name} data decompresses to {} bytes, the header promises {need}",
+                        out.len()
+                    ),
+                ));
+            }
+            if out.len() > need {
+                return Err(Error::format(
+                    path,
+                    format!("{name} data holds more than the {need} bytes the header promises"),
+                ));
+            }
+            Ok(out)
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum Compression {
+    None,
+    Gzip,
+    Zlib,
+}
+
+pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u8>)> {
+    let p = header.parent().unwrap_or(Path::new(".")).join(name);
+    let bytes = std::fs::read(&p).map_err(|e| {
+        Error::format(
+            header,
+            format!("cannot read its data file {}: {e}", p.display()),
+        )
+    })?;
+    Ok((p, bytes))
+}

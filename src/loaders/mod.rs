@@ -1,0 +1,243 @@
+//! Reading and writing volume files: raw, VolPack `.den`, NRRD (`.nrrd`, `.nhdr`) and
+//! MetaImage (`.mhd`, `.mha`).
+//!
+//! [`load`] picks the format from explicit raw options, then the extension, then the
+//! content. Every size claimed by a header is checked against the bytes present before any
+//! sample is decoded, so a lying header gives an error, never a huge allocation or a panic.
+
+mod den;
+mod header;
+mod metaimage;
+mod nrrd;
+mod raw;
+mod samples;
+
+pub use raw::load_raw;
+pub use samples::{decode_samples, encode_samples};
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::volume::{voxel_count, SampleType, Volume};
+
+/// Byte order of multi-byte samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Endian {
+    /// Least significant byte first.
+    #[default]
+    Little,
+    /// Most significant byte first.
+    Big,
+}
+
+impl Endian {
+    /// Parses `little` or `big`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "little" | "le" => Ok(Endian::Little),
+            "big" | "be" => Ok(Endian::Big),
+            _ => Err(Error::invalid(format!(
+                "unknown endian '{s}' (expected little or big)"
+            ))),
+        }
+    }
+}
+
+/// How to read a headerless raw file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RawSpec {
+    /// Dimensions (x, y, z).
+    pub dims: [usize; 3],
+    /// Sample type.
+    pub sample_type: SampleType,
+    /// Byte order.
+    pub endian: Endian,
+    /// Bytes to skip before the samples.
+    pub header_bytes: u64,
+}
+
+/// Options for [`load`].
+#[derive(Clone, Debug, Default)]
+pub struct LoadOptions {
+    /// Read the file as raw with this layout, whatever its extension.
+    pub raw: Option<RawSpec>,
+    /// Override the file's voxel spacing.
+    pub spacing: Option<[f64; 3]>,
+}
+
+/// The file formats shearwarp reads and writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// Headerless samples (needs a [`RawSpec`] to read).
+    Raw,
+    /// VolPack's `.den` (8-bit only).
+    Den,
+    /// NRRD with the data attached (`.nrrd`).
+    Nrrd,
+    /// NRRD header with a detached data file (`.nhdr`).
+    Nhdr,
+    /// MetaImage header with a separate data file (`.mhd`).
+    Mhd,
+    /// MetaImage with the data attached (`.mha`).
+    Mha,
+}
+
+impl Format {
+    /// The format a path's extension names, if any.
+    pub fn from_path(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        Some(match ext.as_str() {
+            "raw" | "bin" | "vol" => Format::Raw,
+            "den" => Format::Den,
+            "nrrd" => Format::Nrrd,
+            "nhdr" => Format::Nhdr,
+            "mhd" => Format::Mhd,
+            "mha" => Format::Mha,
+            _ => return None,
+        })
+    }
+}
+
+/// Loads a volume from a file (format from `opts.raw`, the extension, or the content).
+pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
+    let mut vol = if let Some(spec) = &opts.raw {
+        load_raw(path, spec)?
+    } else {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let format = Format::from_path(path).or_else(|| sniff(&bytes));
+        match format {
+            Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
+            Some(f) => decode(&bytes, f, path)?,
+        }
+    };
+    if let Some(s) = opts.spacing {
+        vol.set_spacing(s)?;
+    }
+    Ok(vol)
+}
+
+/// Decodes a volume from bytes in memory in the given format (not raw). `path` names the
+/// source in errors and locates detached data files.
+pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
+    match format {
+        Format::Den => den::parse_den(bytes, path),
+        Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
+        Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
+        Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
+    }
+}
+
+fn sniff(bytes: &[u8]) -> Option<Format> {
+    if bytes.starts_with(b"NRRD") {
+        return Some(Format::Nrrd);
+    }
+    let head = String::from_utf8_lossy(&bytes[..bytes.len().min(256)]);
+    if head.contains("NDims") || head.starts_with("ObjectType") {
+        return Some(Format::Mha);
+    }
+    if bytes.len() >= 62 && (bytes[..2] == [1, 0] || bytes[..2] == [0, 1]) {
+        return Some(Format::Den);
+    }
+    None
+}
+
+pub(super) fn sample_bytes(dims: [usize; 3], t: SampleType, path: &Path) -> Result<usize> {
+    let n = voxel_count(dims).map_err(|e| Error::format(path, e.to_string()))?;
+    n.checked_mul(t.size()).ok_or_else(|| {
+        Error::format(
+            path,
+            format!(
+                "{}x{}x{} {} samples overflow the address space",
+                dims[0],
+                dims[1],
+                dims[2],
+                t.name()
+            ),
+        )
+    })
+}
+
+pub(super) fn check_dims(dims: [usize; 3], path: &Path) -> Result<()> {
+    if dims.contains(&0) {
+        return Err(Error::format(
+            path,
+            format!(
+                "dimensions must be positive, header says {}x{}x{}",
+                dims[0], dims[1], dims[2]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Options for [`save`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SaveOptions {
+    /// Byte order for multi-byte samples.
+    pub endian: Endian,
+    /// Gzip the data (NRRD) or zlib it (MetaImage).
+    pub compress: bool,
+}
+
+/// Writes a volume in the format its extension names. `.nhdr` and `.mhd` write their data
+/// beside the header as `<stem>.raw` (or `.raw.gz`). Every file is written to a temporary
+/// name and renamed into place.
+pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
+    let format = Format::from_path(path).ok_or_else(|| {
+        Error::invalid(format!(
+            "cannot tell the output format of {}: use .raw, .den, .nrrd, .nhdr, .mhd or .mha",
+            path.display()
+        ))
+    })?;
+    let data = || -> Result<Vec<u8>> {
+        let raw = encode_samples(vol.samples(), opts.endian);
+        if !opts.compress {
+            return Ok(raw);
+        }
+        use std::io::Write;
+        let res = if matches!(format, Format::Mhd | Format::Mha) {
+            let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+            e.write_all(&raw).and_then(|_| e.finish())
+        } else {
+            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+            e.write_all(&raw).and_then(|_| e.finish())
+        };
+        res.map_err(|e| Error::io(path, e))
+    };
+    let stem = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("volume")
+        .to_string();
+    let side_name = format!("{stem}.raw{}", if opts.compress { ".gz" } else { "" });
+    let side = path.with_file_name(&side_name);
+    let nrrd_header = || nrrd::header(vol, opts.endian, opts.compress);
+    let mhd_header = |file: &str| metaimage::header(vol, opts.endian, opts.compress, file);
+    let write = crate::files::write_atomic;
+    match format {
+        Format::Raw => write(path, &encode_samples(vol.samples(), opts.endian)),
+        Format::Den => write(path, &den::den_bytes(vol)?),
+        Format::Nrrd => {
+            let mut out = nrrd_header().into_bytes();
+            out.push(b'\n');
+            out.extend(data()?);
+            write(path, &out)
+        }
+        Format::Nhdr => {
+            write(&side, &data()?)?;
+            write(
+                path,
+                format!("{}data file: {side_name}\n", nrrd_header()).as_bytes(),
+            )
+        }
+        Format::Mhd => {
+            write(&side, &data()?)?;
+            write(path, mhd_header(&side_name).as_bytes())
+        }
+        Format::Mha => {
+            let mut out = mhd_header("LOCAL").into_bytes();
+            out.extend(data()?);
+            write(path, &out)
+        }
+    }
+}

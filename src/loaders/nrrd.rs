@@ -1,0 +1,197 @@
+//! NRRD (`.nrrd` with attached data, `.nhdr` with detached data), raw or gzip.
+
+use std::path::{Path, PathBuf};
+
+use super::header::{
+    fields, header_lines, parse_dims, parse_list, parse_spacing, read_detached, take_data,
+    Compression,
+};
+use super::samples::{decode_samples, from_nrrd, nrrd_name};
+use super::{sample_bytes, Endian};
+use crate::error::{Error, Result};
+use crate::volume::{SampleType, Volume};
+
+fn nrrd_type(t: &str, path: &Path) -> Result<SampleType> {
+    from_nrrd(t.trim()).ok_or_else(|| {
+        Error::format(
+            path,
+            format!(
+                "unsupported NRRD type '{}' (uchar, ushort, short and float are read)",
+                t.trim()
+            ),
+        )
+    })
+}
+
+pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
+    if !bytes.starts_with(b"NRRD000") {
+        return Err(Error::format(path, "not a NRRD file (no NRRD000x magic)"));
+    }
+    let (lines, data_start) = header_lines(bytes, path, |_| false)?;
+    // Comments, and `key:=value` pairs (whose key holds no ': '), are not fields.
+    let not_a_field = |line: &str| {
+        line.starts_with('#')
+            || line
+                .split_once(":=")
+                .is_some_and(|(k, _)| !k.contains(": "))
+    };
+    let f = fields(
+        lines.get(1..).unwrap_or(&[]),
+        ": ",
+        not_a_field,
+        ("NRRD", "field: value"),
+        path,
+    )?;
+    let get = |k: &str| f.get(k).map(String::as_str);
+    let dim: usize = get("dimension")
+        .ok_or_else(|| Error::format(path, "NRRD header has no 'dimension' field"))?
+        .parse()
+        .map_err(|_| Error::format(path, "NRRD 'dimension' is not a number"))?;
+    if dim != 3 {
+        return Err(Error::format(
+            path,
+            format!("NRRD dimension is {dim}; only 3D scalar volumes are read"),
+        ));
+    }
+    let t = nrrd_type(
+        get("type").ok_or_else(|| Error::format(path, "NRRD header has no 'type' field"))?,
+        path,
+    )?;
+    let dims = parse_dims(
+        get("sizes").ok_or_else(|| Error::format(path, "NRRD header has no 'sizes' field"))?,
+        "NRRD sizes",
+        path,
+    )?;
+    let endian = match get("endian") {
+        Some(e) => Endian::parse(e).map_err(|_| {
+            Error::format(path, format!("NRRD endian '{e}' is neither little nor big"))
+        })?,
+        None if t.size() > 1 => {
+            return Err(Error::format(
+                path,
+                "NRRD header has no 'endian' field for multi-byte samples",
+            ))
+        }
+        None => Endian::Little,
+    };
+    let comp = match get("encoding").map(|s| s.to_ascii_lowercase()) {
+        None => return Err(Error::format(path, "NRRD header has no 'encoding' field")),
+        Some(e) if e == "raw" => Compression::None,
+        Some(e) if e == "gzip" || e == "gz" => Compression::Gzip,
+        Some(e) => {
+            return Err(Error::format(
+                path,
+                format!("unsupported NRRD encoding '{e}' (raw and gzip are read)"),
+            ))
+        }
+    };
+    let mut spacing = [1.0; 3];
+    if let Some(s) = get("spacings") {
+        let v: Vec<f64> = parse_list(s, "NRRD spacings", path)?;
+        spacing = parse_spacing(&v, "NRRD spacings", path)?;
+    } else if let Some(sd) = get("space directions") {
+        spacing = space_directions(sd, path)?;
+    }
+    let need = sample_bytes(dims, t, path)?;
+    let detached = get("data file").or_else(|| get("datafile"));
+    let owned;
+    let (data_path, data): (PathBuf, &[u8]) = match detached {
+        Some(name) => {
+            if name.starts_with("LIST") || name.contains('%') {
+                return Err(Error::format(
+                    path,
+                    "NRRD multi-file data ('LIST' or a file pattern) is not supported",
+                ));
+            }
+            let (p, b) = read_detached(path, name)?;
+            owned = b;
+            (p, &owned[..])
+        }
+        None => (path.to_path_buf(), &bytes[data_start..]),
+    };
+    let skip: i64 = match get("byte skip").or_else(|| get("byteskip")) {
+        None => 0,
+        Some(s) => s
+            .parse()
+            .map_err(|_| Error::format(path, format!("NRRD byte skip '{s}' is not a number")))?,
+    };
+    let data = if skip == -1 && comp == Compression::None {
+        &data[data.len().saturating_sub(need)..]
+    } else if skip >= 0 {
+        let s = (skip as usize).min(data.len());
+        &data[s..]
+    } else {
+        return Err(Error::format(
+            path,
+            format!("NRRD byte skip {skip} is not valid"),
+        ));
+    };
+    let raw = take_data(data, need, comp, &data_path)?;
+    if comp == Compression::None && detached.is_none() && data.len() > need {
+        return Err(Error::format(
+            path,
+            format!(
+                "{} bytes follow the NRRD samples (the header promises {need})",
+                data.len() - need
+            ),
+        ));
+    }
+    Volume::new(dims, spacing, decode_samples(&raw, t, endian))
+}
+
+pub(super) fn space_directions(sd: &str, path: &Path) -> Result<[f64; 3]> {
+    let vecs: Vec<&str> = sd.split_whitespace().collect();
+    if vecs.len() != 3 {
+        return Err(Error::format(
+            path,
+            "NRRD space directions: expected three vectors",
+        ));
+    }
+    let mut spacing = [0.0; 3];
+    for (a, v) in vecs.iter().enumerate() {
+        let inner = v.trim_start_matches('(').trim_end_matches(')');
+        let comps: Vec<f64> = inner
+            .split(',')
+            .map(|c| {
+                c.trim().parse::<f64>().map_err(|_| {
+                    Error::format(
+                        path,
+                        format!("NRRD space directions: '{v}' is not a vector"),
+                    )
+                })
+            })
+            .collect::<Result<_>>()?;
+        if comps.len() != 3 {
+            return Err(Error::format(
+                path,
+                format!("NRRD space directions: '{v}' is not a 3-vector"),
+            ));
+        }
+        for (b, c) in comps.iter().enumerate() {
+            if b != a && *c != 0.0 {
+                return Err(Error::format(
+                    path,
+                    "NRRD space directions are not diagonal; only axis-aligned volumes are read",
+                ));
+            }
+        }
+        spacing[a] = comps[a].abs();
+    }
+    parse_spacing(&spacing, "NRRD space directions", path)
+}
+
+/// The header [`super::save`] writes (without the blank line or `data file` line that end
+/// it), its data gzip-compressed when `compress`.
+pub(super) fn header(vol: &Volume, endian: Endian, compress: bool) -> String {
+    let (d, sp) = (vol.dims(), vol.spacing());
+    let endian = if endian == Endian::Big {
+        "big"
+    } else {
+        "little"
+    };
+    format!(
+        "NRRD0004\n# written by shearwarp\ntype: {}\ndimension: 3\nsizes: {} {} {}\nspacings: {} {} {}\nendian: {endian}\nencoding: {}\n",
+        nrrd_name(vol.sample_type()),
+        d[0], d[1], d[2], sp[0], sp[1], sp[2], if compress { "gzip" } else { "raw" }
+    )
+}

@@ -1,0 +1,38 @@
+//! Headerless raw files: the dimensions, sample type and byte order are given.
+
+use std::path::Path;
+
+use super::samples::decode_samples;
+use super::RawSpec;
+use crate::error::{Error, Result};
+use crate::volume::{voxel_count, Volume};
+
+/// Loads a headerless raw file; its size must be exactly `header_bytes` plus the samples.
+pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
+    let n = voxel_count(spec.dims)?;
+    let need = (n as u128) * spec.sample_type.size() as u128 + spec.header_bytes as u128;
+    let have = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len() as u128;
+    if have != need {
+        let (word, diff) = if have < need {
+            ("short", need - have)
+        } else {
+            ("long", have - need)
+        };
+        return Err(Error::format(
+            path,
+            format!(
+                "raw file is {have} bytes but {}x{}x{} {} samples after {} header bytes need {need}: {diff} bytes too {word}",
+                spec.dims[0], spec.dims[1], spec.dims[2], spec.sample_type.name(), spec.header_bytes
+            ),
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let samples = decode_samples(
+        &bytes[spec.header_bytes as usize..],
+        spec.sample_type,
+        spec.endian,
+    );
+    Volume::new(spec.dims, [1.0; 3], samples)
+}

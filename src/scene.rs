@@ -118,6 +118,57 @@ fn white() -> [f64; 3] {
     [1.0; 3]
 }
 
+impl LightSpec {
+    /// Parses `DX,DY,DZ` (a white light) or `DX,DY,DZ,R,G,B`.
+    pub fn parse(s: &str) -> Result<LightSpec> {
+        match numbers(s)?.as_slice() {
+            [x, y, z] => Ok(LightSpec {
+                direction: [*x, *y, *z],
+                color: [1.0; 3],
+            }),
+            [x, y, z, r, g, b] => Ok(LightSpec {
+                direction: [*x, *y, *z],
+                color: [*r, *g, *b],
+            }),
+            _ => Err(Error::invalid("a light is DX,DY,DZ or DX,DY,DZ,R,G,B")),
+        }
+    }
+}
+
+impl MaterialSpec {
+    /// Parses `AMBIENT,DIFFUSE,SPECULAR,SHININESS` (grey coefficients).
+    pub fn parse(s: &str) -> Result<MaterialSpec> {
+        let [ambient, diffuse, specular, shininess] = <[f64; 4]>::try_from(numbers(s)?)
+            .map_err(|_| Error::invalid("a material is AMBIENT,DIFFUSE,SPECULAR,SHININESS"))?;
+        Ok(MaterialSpec {
+            ambient: [ambient; 3],
+            diffuse: [diffuse; 3],
+            specular: [specular; 3],
+            shininess,
+        })
+    }
+}
+
+impl DepthCueSpec {
+    /// Parses `FRONT,DENSITY`.
+    pub fn parse(s: &str) -> Result<DepthCueSpec> {
+        let [front, density] = <[f64; 2]>::try_from(numbers(s)?)
+            .map_err(|_| Error::invalid("depth cueing is FRONT,DENSITY"))?;
+        Ok(DepthCueSpec { front, density })
+    }
+}
+
+/// Comma-separated finite numbers.
+fn numbers(s: &str) -> Result<Vec<f64>> {
+    s.split(',')
+        .map(|t| match t.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => Err(Error::invalid(format!("'{t}' is not finite"))),
+            Err(_) => Err(Error::invalid(format!("'{t}' is not a number"))),
+        })
+        .collect()
+}
+
 /// Material coefficients (each a grey level or RGB).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

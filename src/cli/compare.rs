@@ -1,0 +1,66 @@
+//! `shearwarp compare`: error against run time, against the reference ray caster.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use shearwarp::Result;
+
+use super::scene_args::SceneArgs;
+
+/// The options of `compare`.
+#[derive(Args)]
+pub(super) struct CompareArgs {
+    #[command(flatten)]
+    pub(super) scene: SceneArgs,
+    /// Write one row per method and view to this CSV file.
+    #[arg(long, value_name = "FILE")]
+    pub(super) csv: Option<PathBuf>,
+    /// Write an SVG plot of error against time (one per view: NAME-VIEW.svg).
+    #[arg(long, value_name = "FILE.svg")]
+    pub(super) plot: Option<PathBuf>,
+    /// Timed repetitions per method and view (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    pub(super) reps: usize,
+}
+
+/// Runs `compare`.
+pub(super) fn compare(a: CompareArgs) -> Result<()> {
+    use shearwarp::report;
+    let sc = a.scene.scene()?;
+    let settings = sc.settings()?;
+    let views = report::standard_views(&sc.view()?)?;
+    let (vol, renderer) = sc.renderer()?;
+    let methods = report::Method::standard();
+    let bar = ProgressBar::new((views.len() * (1 + methods.len() * a.reps)) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} renders {elapsed}").expect("template"),
+    );
+    let rows = report::run(&renderer, &views, &settings, &methods, a.reps, &mut |p| {
+        bar.set_position(p.done)
+    })?;
+    bar.finish_and_clear();
+    let d = vol.dims();
+    out!(
+        "volume {}x{}x{} image {}x{}; error against the reference ray caster (trilinear, step 1/8, f64); median of {} runs",
+        d[0], d[1], d[2], sc.view.size[0], sc.view.size[1], a.reps
+    );
+    out!("{}", report::table(&rows).trim_end());
+    if let Some(p) = &a.csv {
+        shearwarp::files::write_atomic(p, report::to_csv(&rows).as_bytes())?;
+    }
+    if let Some(p) = &a.plot {
+        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
+        for (name, _) in &views {
+            let rv: Vec<_> = rows.iter().filter(|r| &r.view == name).cloned().collect();
+            let out = p.with_file_name(format!("{stem}-{name}.svg"));
+            let title = format!(
+                "error against time, {} view, {}x{}x{}",
+                name, d[0], d[1], d[2]
+            );
+            shearwarp::files::write_atomic(&out, report::plot_svg(&rv, &title).as_bytes())?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,208 @@
+//! `shearwarp render`: a volume (or the built-in demo) to PNG or EXR, one frame or a
+//! turntable, optionally timed.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use shearwarp::{save_image, Bits, Error, Renderer, Result};
+
+use super::scene_args::SceneArgs;
+
+/// The options of `render`.
+#[derive(Args)]
+pub(super) struct RenderArgs {
+    #[command(flatten)]
+    pub(super) scene: SceneArgs,
+    /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name.
+    #[arg(short, long, default_value = "render.png")]
+    pub(super) output: PathBuf,
+    /// PNG bits per channel: 8 or 16.
+    #[arg(long, default_value_t = 8)]
+    pub(super) bits: u8,
+    /// Print timings: per-frame render time (median, min, max) and the preprocessing time.
+    #[arg(long)]
+    pub(super) timing: bool,
+    /// Render without writing the frames (for timing).
+    #[arg(long)]
+    pub(super) no_write: bool,
+    /// Memory limit for one render's buffers, in MiB.
+    #[arg(long, default_value_t = 4096)]
+    pub(super) max_memory: u64,
+    /// Write the resolved scene (after the flags) to this TOML file and render nothing.
+    #[arg(long, value_name = "FILE")]
+    pub(super) write_scene: Option<PathBuf>,
+}
+
+/// Runs `render`.
+pub(super) fn render(a: RenderArgs) -> Result<()> {
+    // Validate every option before any work.
+    let bits = match a.bits {
+        8 => Bits::Eight,
+        16 => Bits::Sixteen,
+        b => return Err(Error::invalid(format!("--bits {b} must be 8 or 16"))),
+    };
+    let sc = a.scene.scene()?;
+    if let Some(p) = &a.write_scene {
+        return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
+    }
+    let format = shearwarp::output::ImageFormat::from_path(&a.output)?;
+    let mut settings = sc.settings()?;
+    settings.max_memory = a.max_memory.saturating_mul(1 << 20);
+    let views = sc.views()?;
+    let frames = views.len();
+    let (w, h) = (sc.view.size[0], sc.view.size[1]);
+    let opts = sc.classify_options()?;
+    if let Some(p) = &sc.volume.path {
+        for i in 0..frames {
+            if same_file(p, &frame_path(&a.output, i, frames)) {
+                return Err(Error::invalid(format!(
+                    "output {} is the input volume",
+                    a.output.display()
+                )));
+            }
+        }
+    }
+
+    let t_load = Instant::now();
+    let vol = sc.load_volume()?;
+    let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
+    let stats = vol.stats(1);
+    let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
+    let t_class = Instant::now();
+    let mut renderer = Renderer::new(&vol, &tf, opts)?;
+    let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
+    // A turntable is a stream of frames: keep the pool's threads awake between them.
+    renderer.set_thread_spin(shearwarp::render::warm::SPIN);
+    // Encode the principal axes the frames need up front, so that frame times are rendering
+    // only (otherwise the first frame on each axis pays for its encoding).
+    let t_rle = Instant::now();
+    let axes = if sc.render.mode == "composite" {
+        renderer.prepare(&views, &settings)?
+    } else {
+        Vec::new()
+    };
+    let rle_ms = t_rle.elapsed().as_secs_f64() * 1e3;
+
+    let bar = if frames > 1 && !a.timing {
+        let b = ProgressBar::new(frames as u64);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}")
+                .expect("template"),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
+    // warp, no float image), and timed so, with or without --no-write.
+    use shearwarp::files::write_atomic;
+    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey};
+    let png8 = format == shearwarp::output::ImageFormat::Png && bits == Bits::Eight;
+    let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
+    let mut times = Vec::with_capacity(frames);
+    for (i, v) in views.iter().enumerate() {
+        let out = frame_path(&a.output, i, frames);
+        let t = Instant::now();
+        match (png8, sc.render.grey) {
+            (true, true) => {
+                let img = renderer.render_as::<u8>(v, &settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &grey8_png_bytes(&img)?)?;
+                }
+            }
+            (true, false) => {
+                let img = renderer.render_as::<[u8; 4]>(v, &settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &rgba8_png_bytes(&img)?)?;
+                }
+            }
+            (false, grey) => {
+                let img = renderer.render(v, &settings)?;
+                times.push(ms(t));
+                if write && grey {
+                    save_grey(&img, &out, bits)?;
+                } else if write {
+                    save_image(&img, &out, bits)?;
+                }
+            }
+        }
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if a.timing {
+        let d = vol.dims();
+        times.sort_by(f64::total_cmp);
+        out!(
+            "ms_per_frame median {:.3} min {:.3} max {:.3}",
+            times[times.len() / 2],
+            times[0],
+            times[times.len() - 1]
+        );
+        out!(
+            "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
+            class_ms + rle_ms,
+            class_ms,
+            rle_ms,
+            axes,
+            renderer.memory_bytes(),
+            peak_rss_bytes(),
+            d[0],
+            d[1],
+            d[2],
+            w,
+            h,
+            frames,
+            load_ms
+        );
+    } else if a.no_write {
+        eprintln!("rendered {frames} frame(s), wrote nothing (--no-write)");
+    } else if frames > 1 {
+        eprintln!(
+            "wrote {} frames, {} .. {}",
+            frames,
+            frame_path(&a.output, 0, frames).display(),
+            frame_path(&a.output, frames - 1, frames).display()
+        );
+    } else {
+        eprintln!("wrote {}", a.output.display());
+    }
+    Ok(())
+}
+
+fn frame_path(out: &Path, i: usize, frames: usize) -> PathBuf {
+    if frames <= 1 {
+        return out.to_path_buf();
+    }
+    let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("frame");
+    let ext = out.extension().and_then(|s| s.to_str()).unwrap_or("png");
+    out.with_file_name(format!("{stem}_{i:04}.{ext}"))
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+/// Peak resident set size of this process (VmHWM from /proc/self/status; 0 where unknown).
+fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}

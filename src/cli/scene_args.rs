@@ -1,0 +1,356 @@
+//! The options that describe a scene (volume, transfer function, lights, view, render
+//! settings), shared by `render` and `compare`, and how they apply to a scene.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+
+use shearwarp::scene::{parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, VolumeSpec};
+use shearwarp::{
+    load, Endian, Error, LoadOptions, NanPolicy, Preset, RawSpec, Result, SampleType, Scene,
+    TransferFunction, Volume,
+};
+
+use super::triple;
+
+/// How to read a raw volume file.
+#[derive(Args, Clone)]
+pub(super) struct VolumeArgs {
+    /// Dimensions X,Y,Z of a raw file (reads the file as raw).
+    #[arg(long, value_name = "X,Y,Z")]
+    pub(super) dims: Option<String>,
+    /// Sample type of a raw file: u8, u16, i16, f32.
+    #[arg(long = "type", value_name = "TYPE")]
+    pub(super) sample_type: Option<String>,
+    /// Byte order of a raw file: little or big.
+    #[arg(long, default_value = "little")]
+    pub(super) endian: String,
+    /// Bytes to skip at the start of a raw file.
+    #[arg(long, default_value_t = 0)]
+    pub(super) header_bytes: u64,
+    /// Override the voxel spacing.
+    #[arg(long, value_name = "X,Y,Z")]
+    pub(super) spacing: Option<String>,
+}
+
+/// Everything that describes a scene, on the command line.
+#[derive(Args)]
+pub(super) struct SceneArgs {
+    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, or raw with --dims/--type); without one
+    /// (and without --scene) the built-in demo renders.
+    pub(super) volume: Option<PathBuf>,
+    /// Volume file, overriding the scene's (same as the positional VOLUME).
+    #[arg(long = "volume", value_name = "PATH", conflicts_with = "volume")]
+    pub(super) volume_flag: Option<PathBuf>,
+    /// TOML scene file holding every render parameter; the flags below override it.
+    #[arg(long)]
+    pub(super) scene: Option<PathBuf>,
+    #[command(flatten)]
+    pub(super) vol: VolumeArgs,
+    /// Opacity transfer function, VALUE:OPACITY,...
+    #[arg(long, value_name = "V:A,...")]
+    pub(super) opacity: Option<String>,
+    /// Colour transfer function, VALUE:R:G:B,... (components in [0, 1]).
+    #[arg(long, value_name = "V:R:G:B,...")]
+    pub(super) color: Option<String>,
+    /// Opacity factor over the gradient magnitude, MAG:FACTOR,... (2D classification).
+    #[arg(long, value_name = "G:A,...")]
+    pub(super) gradient_opacity: Option<String>,
+    /// Voxels at or under this opacity are empty.
+    #[arg(long)]
+    pub(super) min_opacity: Option<f64>,
+    /// Transfer-function preset: grey, ct-bone, mr.
+    #[arg(long)]
+    pub(super) preset: Option<String>,
+    /// A directional light DX,DY,DZ[,R,G,B] (eye space, toward the light); repeat for more
+    /// (up to 6). Replaces the scene's lights.
+    #[arg(long, value_name = "DX,DY,DZ[,R,G,B]", allow_hyphen_values = true)]
+    pub(super) light: Vec<String>,
+    /// No shading (drop every light).
+    #[arg(long)]
+    pub(super) no_shading: bool,
+    /// Material AMBIENT,DIFFUSE,SPECULAR,SHININESS (grey coefficients).
+    #[arg(long, value_name = "A,D,S,E")]
+    pub(super) material: Option<String>,
+    /// Two-sided lighting (|n·l|).
+    #[arg(long)]
+    pub(super) two_sided: bool,
+    /// Depth cueing FRONT,DENSITY: colour times FRONT·exp(−DENSITY·depth).
+    #[arg(long, value_name = "FRONT,DENSITY")]
+    pub(super) depth_cue: Option<String>,
+    /// No depth cueing.
+    #[arg(long)]
+    pub(super) no_depth_cue: bool,
+    /// Rotate the volume, AXIS:DEG; repeat, each applied after the ones before (replaces the
+    /// scene's rotations).
+    #[arg(long, value_name = "AXIS:DEG", allow_hyphen_values = true)]
+    pub(super) rotate: Vec<String>,
+    /// Image size, N or W,H.
+    #[arg(long)]
+    pub(super) size: Option<String>,
+    /// Zoom factor (1 = the volume's largest extent spans the image).
+    #[arg(long, allow_hyphen_values = true)]
+    pub(super) zoom: Option<f64>,
+    /// composite, mip, minip or average.
+    #[arg(long)]
+    pub(super) mode: Option<String>,
+    /// Sampling within a slice: bilinear or nearest.
+    #[arg(long)]
+    pub(super) interp: Option<String>,
+    /// Early ray termination at this opacity (1.0 = off).
+    #[arg(long, allow_hyphen_values = true)]
+    pub(super) max_opacity: Option<f32>,
+    /// Intermediate-image samples per voxel along each slice axis, 1 to 8 (1 = classic
+    /// shear-warp; s costs about s² times the compositing and keeps magnified views sharp).
+    #[arg(long)]
+    pub(super) supersample: Option<usize>,
+    /// Samples per slice spacing along the ray, 1 to 8 (composite mode; 1 = one per slice,
+    /// m adds m − 1 trilinearly blended planes between neighbouring slices).
+    #[arg(long)]
+    pub(super) slice_samples: Option<usize>,
+    /// Background R,G,B[,A] in [0, 1], or "transparent".
+    #[arg(long)]
+    pub(super) background: Option<String>,
+    /// Write a grey (luminance) image.
+    #[arg(long)]
+    pub(super) grey: bool,
+    /// Frames of a turntable about y.
+    #[arg(long)]
+    pub(super) frames: Option<usize>,
+    /// Degrees about y between turntable frames.
+    #[arg(long, allow_hyphen_values = true)]
+    pub(super) step_deg: Option<f64>,
+    /// NaN/Inf voxels: error, transparent or zero.
+    #[arg(long)]
+    pub(super) nan: Option<String>,
+}
+
+impl VolumeArgs {
+    /// Loads `path`, as raw when the dimensions and type are given.
+    pub(super) fn load(&self, path: &Path) -> Result<Volume> {
+        let a = self;
+        let raw = match (&a.dims, &a.sample_type) {
+            (Some(d), Some(t)) => {
+                let dims: [usize; 3] = triple(d, "--dims")?;
+                if dims.contains(&0) {
+                    return Err(Error::invalid("--dims must be positive"));
+                }
+                Some(RawSpec {
+                    dims,
+                    sample_type: SampleType::parse(t)?,
+                    endian: Endian::parse(&a.endian)?,
+                    header_bytes: a.header_bytes,
+                })
+            }
+            (None, None) => None,
+            _ => return Err(Error::invalid("a raw file needs both --dims and --type")),
+        };
+        let spacing = a
+            .spacing
+            .as_deref()
+            .map(|s| triple::<f64>(s, "--spacing"))
+            .transpose()?;
+        load(path, &LoadOptions { raw, spacing })
+    }
+}
+
+impl SceneArgs {
+    /// The scene to render: the --scene file, else the demo (no volume) or defaults for the
+    /// given volume, with every flag applied on top.
+    pub(super) fn scene(&self) -> Result<Scene> {
+        let a = self;
+        let volume = a.volume.clone().or_else(|| a.volume_flag.clone());
+        let mut sc = match (&a.scene, &volume) {
+            (Some(p), _) => Scene::load(p)?,
+            (None, None) => Scene::demo(),
+            (None, Some(_)) => Scene {
+                lights: vec![LightSpec {
+                    direction: [0.3, 0.3, 1.0],
+                    color: [1.0; 3],
+                }],
+                ..Scene::default()
+            },
+        };
+        if let Some(p) = volume {
+            sc.volume = VolumeSpec {
+                path: Some(p),
+                spacing: sc.volume.spacing,
+                nan: sc.volume.nan.clone(),
+                ..VolumeSpec::default()
+            };
+        }
+        let v = &a.vol;
+        match (&v.dims, &v.sample_type) {
+            (Some(d), Some(t)) => {
+                sc.volume.dims = Some(triple(d, "--dims")?);
+                SampleType::parse(t)?;
+                sc.volume.sample_type = Some(t.clone());
+                sc.volume.endian = Some(v.endian.clone());
+                sc.volume.header_bytes = Some(v.header_bytes);
+            }
+            (None, None) => {}
+            _ => return Err(Error::invalid("a raw file needs both --dims and --type")),
+        }
+        if let Some(s) = &v.spacing {
+            sc.volume.spacing = Some(triple(s, "--spacing")?);
+        }
+        if let Some(n) = &a.nan {
+            NanPolicy::parse(n)?;
+            sc.volume.nan = Some(n.clone());
+        }
+        let t = &mut sc.transfer;
+        if let Some(p) = &a.preset {
+            Preset::parse(p)?;
+            t.preset = Some(p.clone());
+            if a.scene.is_none() && a.volume.is_none() && a.volume_flag.is_none() {
+                // A preset asked for on the demo replaces its transfer function wholesale.
+                t.opacity = None;
+                t.color = None;
+                t.gradient_opacity = None;
+                t.min_opacity = None;
+            }
+        }
+        if let Some(o) = &a.opacity {
+            t.opacity = Some(
+                TransferFunction::parse_opacity(o)?
+                    .into_iter()
+                    .map(|(v, a)| [v, a])
+                    .collect(),
+            );
+        }
+        if let Some(c) = &a.color {
+            t.color = Some(
+                TransferFunction::parse_color(c)?
+                    .into_iter()
+                    .map(|(v, c)| [v, c[0], c[1], c[2]])
+                    .collect(),
+            );
+        }
+        if let Some(g) = &a.gradient_opacity {
+            t.gradient_opacity = Some(
+                TransferFunction::parse_opacity(g)?
+                    .into_iter()
+                    .map(|(v, a)| [v, a])
+                    .collect(),
+            );
+        }
+        if let Some(m) = a.min_opacity {
+            t.min_opacity = Some(m);
+        }
+        if !a.light.is_empty() {
+            sc.lights = a
+                .light
+                .iter()
+                .map(|l| LightSpec::parse(l).map_err(|e| flag("--light", e)))
+                .collect::<Result<_>>()?;
+        }
+        if a.no_shading {
+            sc.lights.clear();
+        }
+        if let Some(m) = &a.material {
+            sc.material = MaterialSpec::parse(m).map_err(|e| flag("--material", e))?;
+        }
+        if a.two_sided {
+            sc.two_sided = true;
+        }
+        if let Some(d) = &a.depth_cue {
+            sc.depth_cue = Some(DepthCueSpec::parse(d).map_err(|e| flag("--depth-cue", e))?);
+        }
+        if a.no_depth_cue {
+            sc.depth_cue = None;
+        }
+        if !a.rotate.is_empty() {
+            for r in &a.rotate {
+                parse_rotation(r)?;
+            }
+            sc.view.rotate = a.rotate.clone();
+        }
+        if let Some(s) = &a.size {
+            let (w, h) = parse_size(s)?;
+            sc.view.size = [w, h];
+        }
+        if let Some(z) = a.zoom {
+            sc.view.zoom = z;
+        }
+        if let Some(f) = a.frames {
+            sc.view.frames = f;
+        }
+        if let Some(d) = a.step_deg {
+            sc.view.step_deg = d;
+        }
+        let r = &mut sc.render;
+        if let Some(m) = &a.mode {
+            r.mode = m.clone();
+        }
+        if let Some(i) = &a.interp {
+            r.interp = i.clone();
+        }
+        if let Some(m) = a.max_opacity {
+            r.max_opacity = m;
+        }
+        if let Some(s) = a.supersample {
+            r.supersample = s;
+        }
+        if let Some(m) = a.slice_samples {
+            r.slice_samples = m;
+        }
+        if let Some(b) = &a.background {
+            r.background = parse_background(b)?;
+        }
+        if a.grey {
+            r.grey = true;
+        }
+        Ok(sc)
+    }
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let n = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .map_err(|_| Error::invalid(format!("--size: '{t}' is not a whole number")))
+    };
+    match parts.as_slice() {
+        [a] => Ok((n(a)?, n(a)?)),
+        [a, b] => Ok((n(a)?, n(b)?)),
+        _ => Err(Error::invalid("--size takes N or W,H")),
+    }
+}
+
+fn parse_background(s: &str) -> Result<[f32; 4]> {
+    // Straight RGBA (the scene premultiplies).
+    if s == "transparent" {
+        return Ok([0.0; 4]);
+    }
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f32>()
+                .map_err(|_| Error::invalid(format!("--background: '{t}' is not a number")))
+        })
+        .collect::<Result<_>>()?;
+    let (rgb, a) = match v.as_slice() {
+        [r, g, b] => ([*r, *g, *b], 1.0),
+        [r, g, b, a] => ([*r, *g, *b], *a),
+        _ => {
+            return Err(Error::invalid(
+                "--background takes R,G,B[,A] or transparent",
+            ))
+        }
+    };
+    if rgb
+        .iter()
+        .chain([a].iter())
+        .any(|c| !(0.0..=1.0).contains(c))
+    {
+        return Err(Error::invalid("--background components must be in [0, 1]"));
+    }
+    Ok([rgb[0], rgb[1], rgb[2], a])
+}
+
+/// A library error about an option's value, naming the option.
+fn flag(name: &str, e: Error) -> Error {
+    Error::invalid(format!("{name}: {e}"))
+}

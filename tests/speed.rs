@@ -166,8 +166,10 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                     for sp in rle.row(j, k) {
                         for q in 0..sp.len as usize {
                             let o = sp.offset as usize + q;
-                            dense[sp.start as usize + q] =
-                                Some((rle.class[o], rle.normal.get(o).copied().unwrap_or(0)));
+                            dense[sp.start as usize + q] = Some((
+                                rle.classes()[o],
+                                rle.normals().get(o).copied().unwrap_or(0),
+                            ));
                         }
                     }
                     for (i, got) in dense.iter().enumerate() {
@@ -258,7 +260,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
                         }
                     }
                 }
-                let b = rle.slice_box[k].map(|x| x as usize);
+                let b = rle.slice_box(k).map(|x| x as usize);
                 if bbox[0] == usize::MAX {
                     assert!(b[0] >= b[1], "axis {axis} slice {k}: empty, box {b:?}");
                 } else {
@@ -268,10 +270,10 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
             assert_eq!(rle.voxels(), count);
             assert!(count > 0 && count < classes.len());
             // The largest indices stored (what the compositor checks its tables against).
-            assert_eq!(Some(rle.max_class()), rle.class.iter().copied().max());
+            assert_eq!(Some(rle.max_class()), rle.classes().iter().copied().max());
             assert_eq!(
                 rle.max_normal(),
-                rle.normal.iter().copied().max().unwrap_or(0)
+                rle.normals().iter().copied().max().unwrap_or(0)
             );
             assert!(rle.max_class() > 0 && (rle.max_normal() > 0) == shading);
         }

@@ -28,10 +28,10 @@ pub(super) fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARL
     let zs = tb.slice_samples.max(1);
     let rle = tb.rle;
     let [w, h] = f.inter_size;
-    let [_, nj, _] = rle.n;
+    let [_, nj, _] = rle.n();
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
-    let planes = sample_planes(f, zs, rle.n);
+    let planes = sample_planes(f, zs, rle.n());
     let params = weigh_planes(&planes, f, rle, depth_cue, NEAREST);
     // Depth cueing's per-pixel fog factor is separable, `row(v)·column(u)`: the columns' factors
     // once per frame, over the content box only.

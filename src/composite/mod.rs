@@ -165,7 +165,7 @@ fn composite_with(
     if p.mode == Mode::Composite {
         let rle = enc.axis(cv, f.axis);
         let shade_len = p.shade.map_or(0, |s| s.len());
-        let shaded = shade_len > 0 && !rle.normal.is_empty();
+        let shaded = shade_len > 0 && !rle.normals().is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
         // A grey scene reads only the grey table's entries (see `ShadeTable::entries`).
         let shade: &[[[f32; 4]; 2]] = match p.shade {
@@ -267,7 +267,7 @@ fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4
     let [w, h] = f.inter_size;
     let mut b = [usize::MAX, 0, usize::MAX, 0];
     for k in f.slice_order() {
-        let [i0, i1, j0, j1] = rle.slice_box[k].map(|x| x as usize);
+        let [i0, i1, j0, j1] = rle.slice_box(k).map(|x| x as usize);
         if i0 >= i1 {
             continue;
         }

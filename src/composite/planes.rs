@@ -91,7 +91,7 @@ pub(super) fn weigh_planes(
             ];
             // The voxel rows holding anything, in this slice and the second one.
             let jb = |k: usize| {
-                let b = rle.slice_box[k];
+                let b = rle.slice_box(k);
                 (b[0] < b[1]).then_some((b[2] as usize, b[3] as usize))
             };
             // Nearest: a plane beyond the outer slice nearer the empty side than the slice is

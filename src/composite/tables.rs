@@ -33,9 +33,9 @@ impl Tables<'_> {
         // `normal` (the same length).
         let (c, n) = unsafe {
             (
-                *self.rle.class.get_unchecked(q),
+                *self.rle.classes().get_unchecked(q),
                 if SHADED {
-                    *self.rle.normal.get_unchecked(q)
+                    *self.rle.normals().get_unchecked(q)
                 } else {
                     0
                 },

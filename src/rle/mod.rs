@@ -1,0 +1,280 @@
+//! The run-length-encoded classified volume (Lacroute & Levoy 1994, §4.1), one per principal
+//! axis, built from a [`ClassifiedVolume`] on first use and kept in [`Encodings`] (which the
+//! renderer owns beside the classified volume).
+//!
+//! The volume is permuted so that k is the slice axis; each voxel scanline (fixed j, k) is
+//! stored as the spans of its non-transparent voxels (a voxel is transparent when its class
+//! has zero opacity). Only non-transparent voxels are kept, packed: their class index and, when
+//! shading, their normal index. The compositor walks the spans of the two scanlines that feed
+//! an intermediate scanline together and never touches transparent voxels.
+//!
+//! For the common case, one bilinear plane per slice, the pairs of neighbouring scanlines are
+//! also stored merged ([`RleVolume::pair_runs`]): the runs of intermediate pixels the pair
+//! feeds, each pointing at its pixels' right-hand voxels (class and normal, zero where
+//! transparent) in both scanlines' tap arrays ([`RleVolume::row_taps`]; a scanline's array
+//! covers the runs of both pairs it is in, so each voxel is stored once). Which pixels a pair
+//! feeds does not depend on the view, so this is built once with the encoding; the compositor
+//! then reads two 4-byte entries per pixel instead of keeping a cursor in each row's spans.
+//! Row taps rather than per-pair taps store every voxel once rather than twice, and a frame
+//! reads about as many bytes as they hold. Runs at most [`RUN_GAP`] pixels apart are joined,
+//! the pixels between with zero taps (a no-op to composite, and cheaper than entering another
+//! run). The measurements behind each choice are in `docs/performance.md`.
+
+mod pairs;
+mod spans;
+
+use std::sync::OnceLock;
+
+use crate::classify::{ClassifiedVolume, Mode};
+
+/// A row pair's pixel runs at most this many pixels apart are stored as one run, the pixels
+/// between with zero taps ([`RleVolume::pair_runs`]). Compositing such a pixel adds a zero
+/// sample, which leaves it bitwise as it was, and costs less than entering another run (the
+/// compositor's instructions fall up to a gap of about 8: `docs/performance.md`).
+pub const RUN_GAP: u32 = 8;
+
+/// The run-length encodings of one classified volume, one per principal axis, each built on
+/// first use: only the axes views actually use are ever encoded.
+#[derive(Debug, Default)]
+pub struct Encodings {
+    axes: [OnceLock<RleVolume>; 3],
+}
+
+impl Encodings {
+    /// No encoding built yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The encoding of `cv`'s composite classes (and normals) for principal axis `axis`
+    /// (0 = x, 1 = y, 2 = z), built on first use. Every call must pass the same classified
+    /// volume (after a reclassification, start from new `Encodings`).
+    pub fn axis(&self, cv: &ClassifiedVolume, axis: usize) -> &RleVolume {
+        self.axes[axis].get_or_init(|| {
+            RleVolume::build(
+                axis,
+                &cv.voxels(Mode::Composite),
+                &cv.opaque_classes(),
+                Some(cv.occupied_blocks()),
+            )
+        })
+    }
+
+    /// The principal axes whose encoding has been built.
+    pub fn built(&self) -> Vec<usize> {
+        (0..3).filter(|&a| self.axes[a].get().is_some()).collect()
+    }
+
+    /// Bytes held by the encodings built so far.
+    pub fn bytes(&self) -> usize {
+        self.axes
+            .iter()
+            .filter_map(|r| r.get())
+            .map(RleVolume::bytes)
+            .sum()
+    }
+}
+
+/// One run of non-transparent voxels in a scanline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Span {
+    /// First voxel (i) of the run.
+    pub start: u32,
+    /// Number of voxels.
+    pub len: u32,
+    /// Index of the run's first voxel in the packed arrays.
+    pub offset: u32,
+}
+
+/// A run of intermediate pixels that a pair of neighbouring voxel rows feeds (see
+/// [`RleVolume::pair_runs`]).
+///
+/// Eight bytes: a frame at 4x reads half a million of them per axis, so every field is 16-bit
+/// (the encoding builds pair runs only when n_i + 1 fits in 16 bits; see
+/// [`RleVolume::has_pairs`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PairRun {
+    /// First pixel: voxel i's pixel, i.e. the pixel whose right-hand taps are voxels `start`.
+    pub start: u16,
+    /// Number of pixels.
+    pub len: u16,
+    /// Index of the run's first pixel's tap in row b − 1's and in row b's tap array, from the
+    /// start of that row's taps (the bases [`RleVolume::pair_runs`] returns).
+    pub taps: [u16; 2],
+}
+
+/// A run-length-encoded classified volume for one principal axis.
+///
+/// Its fields are private, so that an `RleVolume` comes only from [`RleVolume::build`], whose
+/// spans all lie inside the packed arrays and whose largest indices are the ones stored: the
+/// compositor relies on both to index without bounds checks (see `composite::tables`).
+#[derive(Debug)]
+pub struct RleVolume {
+    /// Sizes (n_i, n_j, n_k).
+    n: [usize; 3],
+    /// `row_start[k·n_j + j] .. row_start[k·n_j + j + 1]` are the spans of scanline (j, k).
+    row_start: Vec<u32>,
+    /// All spans, scanline by scanline.
+    spans: Vec<Span>,
+    /// Class of each non-transparent voxel, packed.
+    class: Vec<u16>,
+    /// Normal index of each non-transparent voxel, packed (empty without shading).
+    normal: Vec<u16>,
+    /// Per slice k, the box `[i_lo, i_hi, j_lo, j_hi]` (half-open) holding its
+    /// non-transparent voxels; empty (`i_lo >= i_hi`) for an empty slice.
+    slice_box: Vec<[u32; 4]>,
+    /// The largest class and normal index stored (0 when none).
+    max_index: [u16; 2],
+    /// `pair_start[k·(n_j + 1) + b] ..` the next: the pixel runs of voxel rows (b − 1, b)
+    /// of slice k.
+    pair_start: Vec<u32>,
+    pair_runs: Vec<PairRun>,
+    /// `row_base[k·(n_j + 2) + j + 1]`: where row j's taps start in `row_taps`; rows −1 and
+    /// n_j (missing) start at the zeros in front.
+    row_base: Vec<u32>,
+    row_taps: Vec<[u16; 2]>,
+}
+
+/// `out` cut into consecutive pieces of the given lengths.
+pub(super) fn split_lengths<T>(
+    mut out: &mut [T],
+    lens: impl Iterator<Item = usize>,
+) -> Vec<&mut [T]> {
+    let mut pieces = Vec::new();
+    for l in lens {
+        let (a, b) = std::mem::take(&mut out).split_at_mut(l);
+        pieces.push(a);
+        out = b;
+    }
+    pieces
+}
+
+/// Merges two lists of half-open intervals (`iv` of each item), each sorted by start, where
+/// they overlap, touch or lie at most `gap` apart, and hands each merged interval `[lo, hi)`
+/// to `out`, in order.
+pub(super) fn merge_intervals<T>(
+    a: &[T],
+    b: &[T],
+    gap: u32,
+    iv: impl Fn(&T) -> (u32, u32),
+    mut out: impl FnMut(u32, u32),
+) {
+    let (mut x, mut y) = (0, 0);
+    let mut open: Option<(u32, u32)> = None;
+    loop {
+        let next = match (a.get(x), b.get(y)) {
+            (Some(p), Some(q)) if iv(p).0 <= iv(q).0 => {
+                x += 1;
+                iv(p)
+            }
+            (_, Some(q)) => {
+                y += 1;
+                iv(q)
+            }
+            (Some(p), None) => {
+                x += 1;
+                iv(p)
+            }
+            (None, None) => break,
+        };
+        open = match open {
+            Some((lo, hi)) if next.0 <= hi + gap => Some((lo, hi.max(next.1))),
+            Some(o) => {
+                out(o.0, o.1);
+                Some(next)
+            }
+            None => Some(next),
+        };
+    }
+    if let Some((lo, hi)) = open {
+        out(lo, hi);
+    }
+}
+
+impl RleVolume {
+    /// Sizes (n_i, n_j, n_k).
+    pub fn n(&self) -> [usize; 3] {
+        self.n
+    }
+
+    /// Class of each non-transparent voxel, packed (a span's voxels from its `offset` on).
+    #[inline]
+    pub fn classes(&self) -> &[u16] {
+        &self.class
+    }
+
+    /// Normal index of each non-transparent voxel, packed (empty without shading).
+    #[inline]
+    pub fn normals(&self) -> &[u16] {
+        &self.normal
+    }
+
+    /// The box `[i_lo, i_hi, j_lo, j_hi]` (half-open) holding slice k's non-transparent
+    /// voxels; empty (`i_lo >= i_hi`) for an empty slice.
+    pub fn slice_box(&self, k: usize) -> [u32; 4] {
+        self.slice_box[k]
+    }
+
+    /// Whether the pair runs were built (exactly when n_i + 1 < 2^16; else
+    /// [`RleVolume::pair_runs`] is empty and the compositor walks the rows' spans).
+    pub fn has_pairs(&self) -> bool {
+        !self.pair_start.is_empty()
+    }
+
+    /// The pixel runs of voxel rows (b − 1, b) of slice k, b = 0 ..= n_j (see [`PairRun`]),
+    /// and where the two rows' taps start in [`RleVolume::row_taps`]. Empty without
+    /// [`RleVolume::has_pairs`].
+    #[inline]
+    pub fn pair_runs(&self, b: usize, k: usize) -> (&[PairRun], [usize; 2]) {
+        if !self.has_pairs() {
+            return (&[], [0; 2]);
+        }
+        let r = k * (self.n[1] + 1) + b;
+        let q = k * (self.n[1] + 2) + b;
+        (
+            &self.pair_runs[self.pair_start[r] as usize..self.pair_start[r + 1] as usize],
+            [self.row_base[q] as usize, self.row_base[q + 1] as usize],
+        )
+    }
+
+    /// The right-hand taps of the pair runs' pixels, row by row: with `(runs, base) =
+    /// pair_runs(b, k)`, `row_taps()[base[r] + run.taps[r] + q]` is (class, normal) of voxel
+    /// `run.start + q` of the run's row r (0: b − 1, 1: b), zero for a transparent voxel or a
+    /// missing row (normals zero without shading).
+    pub fn row_taps(&self) -> &[[u16; 2]] {
+        &self.row_taps
+    }
+
+    /// The largest class index stored (0 when none).
+    pub fn max_class(&self) -> u16 {
+        self.max_index[0]
+    }
+
+    /// The largest normal index stored (0 when none).
+    pub fn max_normal(&self) -> u16 {
+        self.max_index[1]
+    }
+
+    /// The spans of scanline (j, k).
+    #[inline]
+    pub fn row(&self, j: usize, k: usize) -> &[Span] {
+        let r = k * self.n[1] + j;
+        &self.spans[self.row_start[r] as usize..self.row_start[r + 1] as usize]
+    }
+
+    /// Number of non-transparent voxels stored.
+    pub fn voxels(&self) -> usize {
+        self.class.len()
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.row_start.len() * 4
+            + self.spans.len() * std::mem::size_of::<Span>()
+            + (self.class.len() + self.normal.len()) * 2
+            + self.pair_start.len() * 4
+            + self.pair_runs.len() * std::mem::size_of::<PairRun>()
+            + self.row_base.len() * 4
+            + self.row_taps.len() * 4
+    }
+}

@@ -42,7 +42,7 @@ fn main() -> ExitCode {
             let n = |i: usize| p[i].parse::<usize>().expect("SW_VOLUME=PATH,NX,NY,NZ,SIZE");
             sc.volume.path = Some(p[0].into());
             sc.volume.dims = Some([n(1), n(2), n(3)]);
-            sc.volume.sample_type = Some("u8".into());
+            sc.volume.sample_type = Some(shearwarp::SampleType::U8);
             sc.view.size = [n(4), n(4)];
         }
         let vol = sc.load_volume()?;

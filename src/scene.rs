@@ -67,10 +67,10 @@ pub struct VolumeSpec {
     pub dims: Option<[usize; 3]>,
     /// Raw sample type: u8, u16, i16, f32.
     #[serde(rename = "type", skip_serializing_if = "Option::is_none")]
-    pub sample_type: Option<String>,
+    pub sample_type: Option<SampleType>,
     /// Raw byte order: little or big.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub endian: Option<String>,
+    pub endian: Option<Endian>,
     /// Raw header bytes to skip.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub header_bytes: Option<u64>,
@@ -79,7 +79,7 @@ pub struct VolumeSpec {
     pub spacing: Option<[f64; 3]>,
     /// NaN policy: error, transparent, zero.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub nan: Option<String>,
+    pub nan: Option<NanPolicy>,
 }
 
 /// Transfer functions.
@@ -88,7 +88,7 @@ pub struct VolumeSpec {
 pub struct TransferSpec {
     /// Base preset: grey, ct-bone, mr (default: ct-bone for i16 volumes, else mr).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub preset: Option<String>,
+    pub preset: Option<Preset>,
     /// Opacity points `[value, opacity]` (replace the preset's).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub opacity: Option<Vec<[f64; 2]>>,
@@ -238,9 +238,9 @@ impl Default for ViewSpec {
 #[serde(default, deny_unknown_fields)]
 pub struct RenderSpec {
     /// composite, mip, minip, average.
-    pub mode: String,
+    pub mode: Mode,
     /// bilinear or nearest.
-    pub interp: String,
+    pub interp: Interp,
     /// Early termination opacity (1 = off).
     pub max_opacity: f32,
     /// Background RGBA (straight alpha).
@@ -256,8 +256,8 @@ pub struct RenderSpec {
 impl Default for RenderSpec {
     fn default() -> Self {
         RenderSpec {
-            mode: "composite".into(),
-            interp: "bilinear".into(),
+            mode: Mode::Composite,
+            interp: Interp::Bilinear,
             max_opacity: 1.0,
             background: [0.0, 0.0, 0.0, 1.0],
             grey: false,
@@ -319,8 +319,8 @@ impl Scene {
                 let raw = match (&v.dims, &v.sample_type) {
                     (Some(dims), Some(t)) => Some(RawSpec {
                         dims: *dims,
-                        sample_type: SampleType::parse(t)?,
-                        endian: Endian::parse(v.endian.as_deref().unwrap_or("little"))?,
+                        sample_type: *t,
+                        endian: v.endian.unwrap_or_default(),
                         header_bytes: v.header_bytes.unwrap_or(0),
                     }),
                     (None, None) => None,
@@ -338,20 +338,16 @@ impl Scene {
     /// Classification options.
     pub fn classify_options(&self) -> Result<ClassifyOptions> {
         Ok(ClassifyOptions {
-            nan: NanPolicy::parse(self.volume.nan.as_deref().unwrap_or("error"))?,
-            shading: !self.lights.is_empty() && self.render_mode()? == Mode::Composite,
+            nan: self.volume.nan.unwrap_or_default(),
+            shading: !self.lights.is_empty() && self.render.mode == Mode::Composite,
         })
-    }
-
-    fn render_mode(&self) -> Result<Mode> {
-        Mode::parse(&self.render.mode)
     }
 
     /// The transfer function for a volume of the given type and value range.
     pub fn transfer_function(&self, t: SampleType, lo: f64, hi: f64) -> Result<TransferFunction> {
         let tr = &self.transfer;
         let preset = match &tr.preset {
-            Some(p) => Preset::parse(p)?,
+            Some(p) => *p,
             None if t == SampleType::I16 => Preset::CtBone,
             None => Preset::Mr,
         };
@@ -430,8 +426,8 @@ impl Scene {
             return Err(Error::invalid("background components must be in [0, 1]"));
         }
         let s = RenderSettings {
-            mode: self.render_mode()?,
-            interp: Interp::parse(&r.interp)?,
+            mode: r.mode,
+            interp: r.interp,
             max_opacity: r.max_opacity,
             background: [b[0] * b[3], b[1] * b[3], b[2] * b[3], b[3]],
             max_memory: crate::settings::DEFAULT_MAX_MEMORY,

@@ -7,12 +7,15 @@ use crate::factor::Factorization;
 use crate::shading::{DepthCue, Lighting, ShadeTable};
 
 /// Sampling within a slice.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Interp {
     /// Nearest voxel.
     Nearest,
-    /// Bilinear blend of the four neighbouring voxels.
+    /// Bilinear blend of the four neighbouring voxels (within a slice; `trilinear` also
+    /// names it).
     #[default]
+    #[serde(alias = "linear", alias = "trilinear")]
     Bilinear,
 }
 

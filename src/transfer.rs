@@ -20,13 +20,17 @@ pub struct TransferFunction {
 }
 
 /// Named transfer-function presets.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Opacity and grey level both ramp linearly from the minimum to the maximum value.
+    #[serde(alias = "gray")]
     Grey,
     /// CT bone in Hounsfield units: transparent below 150 HU, opaque ivory from 700 HU.
+    #[serde(alias = "bone")]
     CtBone,
     /// MR head: faint soft tissue, brighter and more opaque toward the top of the range.
+    #[serde(alias = "mri")]
     Mr,
 }
 

@@ -9,15 +9,20 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 
 /// The sample type of a volume.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SampleType {
     /// Unsigned 8-bit.
+    #[serde(alias = "uint8", alias = "uchar")]
     U8,
     /// Unsigned 16-bit.
+    #[serde(alias = "uint16", alias = "ushort")]
     U16,
     /// Signed 16-bit (CT in Hounsfield units, for example).
+    #[serde(alias = "int16", alias = "short")]
     I16,
     /// 32-bit IEEE float.
+    #[serde(alias = "float", alias = "float32")]
     F32,
 }
 

@@ -415,3 +415,53 @@ fn library_errors_get_the_flag_that_changes_them() {
     }
     assert_eq!(files(&d), ["mystery.dat", "nan.raw"], "nothing written");
 }
+
+#[test]
+fn a_bad_scene_value_is_reported_like_a_bad_key() {
+    let d = tmpdir("scene-values");
+    let cases = [
+        (
+            "key.toml",
+            "[render]\nmoda = \"composite\"\n",
+            "line 2, column 1",
+        ),
+        (
+            "mode.toml",
+            "[render]\nmode = \"compsite\"\n",
+            "line 2, column 8",
+        ),
+        (
+            "interp.toml",
+            "\n[render]\ninterp = \"cubic\"\n",
+            "line 3, column 10",
+        ),
+        (
+            "type.toml",
+            "[volume]\ntype = \"u12\"\n",
+            "line 2, column 8",
+        ),
+        (
+            "endian.toml",
+            "[volume]\nendian = \"middle\"\n",
+            "line 2, column 10",
+        ),
+        (
+            "nan.toml",
+            "[volume]\nnan = \"maybe\"\n",
+            "line 2, column 7",
+        ),
+        (
+            "preset.toml",
+            "[transfer]\npreset = \"ct-lung\"\n",
+            "line 2, column 10",
+        ),
+    ];
+    for (name, text, at) in cases {
+        std::fs::write(d.join(name), text).unwrap();
+        let o = run(&d, &["render", "--scene", name, "-o", "out.png"]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {e}");
+        assert!(e.contains(name) && e.contains(at), "{name}: {e}");
+    }
+    assert!(!d.join("out.png").exists());
+}

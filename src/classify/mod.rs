@@ -36,7 +36,8 @@ use crate::transfer::{correct_opacity, TransferFunction};
 use crate::volume::{Samples, Volume};
 
 /// What to do with NaN and infinite voxels in float volumes.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum NanPolicy {
     /// Refuse the volume with an error saying how many there are and where the first is.
     #[default]
@@ -80,7 +81,8 @@ impl From<NanPolicy> for ClassifyOptions {
 }
 
 /// How the compositor combines samples along a ray.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Mode {
     /// Front-to-back "over" compositing of premultiplied colour.
     #[default]
@@ -90,6 +92,7 @@ pub enum Mode {
     /// Minimum intensity projection of the scalar value.
     Minip,
     /// Mean of the scalar value along the ray.
+    #[serde(alias = "mean")]
     Average,
 }
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use shearwarp::{save_image, Bits, Error, Renderer, Result};
+use shearwarp::{save_image, Bits, Error, Mode, Renderer, Result};
 
 use super::scene_args::SceneArgs;
 
@@ -79,7 +79,7 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
     // Encode the principal axes the frames need up front, so that frame times are rendering
     // only (otherwise the first frame on each axis pays for its encoding).
     let t_rle = Instant::now();
-    let axes = if sc.render.mode == "composite" {
+    let axes = if sc.render.mode == Mode::Composite {
         renderer.prepare(&views, &settings)?
     } else {
         Vec::new()

@@ -7,8 +7,8 @@ use clap::Args;
 
 use shearwarp::scene::{parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, VolumeSpec};
 use shearwarp::{
-    load, Endian, Error, LoadOptions, NanPolicy, Preset, RawSpec, Result, SampleType, Scene,
-    TransferFunction, Volume,
+    load, Endian, Error, Interp, LoadOptions, Mode, NanPolicy, Preset, RawSpec, Result, SampleType,
+    Scene, TransferFunction, Volume,
 };
 
 use super::triple;
@@ -175,7 +175,7 @@ impl SceneArgs {
             sc.volume = VolumeSpec {
                 path: Some(p),
                 spacing: sc.volume.spacing,
-                nan: sc.volume.nan.clone(),
+                nan: sc.volume.nan,
                 ..VolumeSpec::default()
             };
         }
@@ -183,9 +183,8 @@ impl SceneArgs {
         match (&v.dims, &v.sample_type) {
             (Some(d), Some(t)) => {
                 sc.volume.dims = Some(triple(d, "--dims")?);
-                SampleType::parse(t)?;
-                sc.volume.sample_type = Some(t.clone());
-                sc.volume.endian = Some(v.endian.clone());
+                sc.volume.sample_type = Some(SampleType::parse(t)?);
+                sc.volume.endian = Some(Endian::parse(&v.endian)?);
                 sc.volume.header_bytes = Some(v.header_bytes);
             }
             (None, None) => {}
@@ -195,13 +194,11 @@ impl SceneArgs {
             sc.volume.spacing = Some(triple(s, "--spacing")?);
         }
         if let Some(n) = &a.nan {
-            NanPolicy::parse(n)?;
-            sc.volume.nan = Some(n.clone());
+            sc.volume.nan = Some(NanPolicy::parse(n)?);
         }
         let t = &mut sc.transfer;
         if let Some(p) = &a.preset {
-            Preset::parse(p)?;
-            t.preset = Some(p.clone());
+            t.preset = Some(Preset::parse(p)?);
             if a.scene.is_none() && a.volume.is_none() && a.volume_flag.is_none() {
                 // A preset asked for on the demo replaces its transfer function wholesale.
                 t.opacity = None;
@@ -280,10 +277,10 @@ impl SceneArgs {
         }
         let r = &mut sc.render;
         if let Some(m) = &a.mode {
-            r.mode = m.clone();
+            r.mode = Mode::parse(m)?;
         }
         if let Some(i) = &a.interp {
-            r.interp = i.clone();
+            r.interp = Interp::parse(i)?;
         }
         if let Some(m) = a.max_opacity {
             r.max_opacity = m;

@@ -21,7 +21,8 @@ use crate::error::{Error, Result};
 use crate::volume::{voxel_count, SampleType, Volume};
 
 /// Byte order of multi-byte samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Endian {
     /// Least significant byte first.
     #[default]

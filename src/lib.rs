@@ -3,20 +3,24 @@
 //! Fast orthographic volume rendering by the shear-warp factorisation of the viewing
 //! transformation (Lacroute & Levoy, SIGGRAPH '94).
 //!
-//! The pipeline, one module per stage, data flowing one way:
+//! The pipeline, one module (or folder of named steps) per stage, data flowing one way
+//! (no module imports one that uses it):
 //!
 //! | stage | module |
 //! |---|---|
-//! | volume and its loaders | [`volume`], [`loaders`], [`phantom`] |
-//! | transfer function and classification | [`transfer`], [`classify`] |
-//! | run-length-encoded classified volume, per principal axis | [`rle`] |
-//! | gradients, shading, depth cueing | [`shading`] |
-//! | factorisation of the view | [`factor`] |
-//! | slice compositing into the intermediate image | [`composite`] |
-//! | warp into the final image | [`warp`] |
-//! | reference ray caster (same classification and shading) | [`raycast`], [`sample`] |
-//! | error metrics and the error-against-time report | [`metrics`], [`report`] |
-//! | image output | [`output`] |
+//! | volume, its files and test volumes | [`volume`], [`loaders`], [`phantom`] |
+//! | transfer function | [`transfer`] |
+//! | gradients, normals, shading, depth cueing | [`shading`] |
+//! | classification: classes and normals per voxel, kept per occupied 8³ block | [`classify`] |
+//! | run-length encoding per principal axis (spans, row-pair runs) | `rle` |
+//! | factorisation of the view into shear and warp | [`factor`] |
+//! | render settings | [`settings`] |
+//! | slice compositing into the intermediate image | `composite` |
+//! | 2D warp into the final image | `warp` ([`Image`]) |
+//! | the renderer that runs them | [`render`] |
+//! | reference ray caster (same classification and shading) | [`raycast`] |
+//! | error metrics, the error-against-time report | [`metrics`], [`report`] |
+//! | image output, atomic file writes | [`output`], [`files`] |
 //! | scene files (every render parameter in TOML) | [`scene`] |
 //!
 //! [`Renderer`] ties them together:
@@ -51,8 +55,10 @@
 //! ```
 
 #![warn(missing_docs)]
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 pub mod classify;
+#[doc(hidden)]
 pub mod composite;
 pub mod error;
 pub mod factor;
@@ -64,17 +70,19 @@ pub mod phantom;
 pub mod raycast;
 pub mod render;
 pub mod report;
+#[doc(hidden)]
 pub mod rle;
-pub mod sample;
+mod sample;
 pub mod scene;
 pub mod settings;
 pub mod shading;
 pub mod transfer;
 pub mod volume;
+#[doc(hidden)]
 pub mod warp;
 
 pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
-pub use composite::IntermediateImage;
+pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
 pub use factor::{Axis, Factorization, View, ViewBuilder};
 pub use loaders::{load, save, Endian, Format, LoadOptions, RawSpec, SaveOptions};
@@ -82,7 +90,6 @@ pub use output::{save_image, Bits};
 pub use phantom::Phantom;
 pub use raycast::{Precision, RayCastSettings};
 pub use render::Renderer;
-pub use rle::Encodings;
 pub use scene::Scene;
 pub use settings::{Interp, Progress, RenderSettings};
 pub use shading::{DepthCue, Light, Lighting, Material};

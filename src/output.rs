@@ -72,6 +72,7 @@ pub fn unit_to_u8(x: f32) -> u8 {
     // `max` first: NaN becomes 0 (`clamp` would keep it, and NaN has no integer part).
     #[allow(clippy::manual_clamp)]
     let s = x.max(0.0).min(1.0) * 255.0;
+    debug_assert!((0.0..=255.0).contains(&s));
     // SAFETY: 0 <= s <= 255, finite, so its integer part fits an i32.
     let t = unsafe { s.to_int_unchecked::<i32>() };
     (t + i32::from(s - t as f32 >= 0.5)) as u8

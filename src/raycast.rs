@@ -1,6 +1,6 @@
 //! The reference ray caster: one orthographic ray per final pixel, on exactly the same
 //! classification, per-view tables, shading, opacity correction, depth cueing and
-//! accumulation as the shear-warp path ([`crate::sample`]), so that the difference between
+//! accumulation as the shear-warp path (the `sample` module), so that the difference between
 //! the two is the resampling alone.
 //!
 //! Rays run along view +z through each pixel centre, sampling every `step` unit distances (one

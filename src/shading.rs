@@ -373,6 +373,7 @@ fn entries<const C: usize>(i0: usize, vs: &ViewShading) -> [([f32; C], [f32; C])
 /// Per-view shading table: for each normal index, the diffuse-plus-ambient factor `D` and the
 /// specular term `S` per channel, as `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]`.
 #[derive(Clone, Debug)]
+#[doc(hidden)]
 pub struct ShadeTable {
     /// One entry per normal index; for a grey table made from `grey` when first asked for
     /// (a grey scene's compositor reads only `grey`: a frame does not write the 135 KB).
@@ -465,7 +466,7 @@ impl ShadeTable {
 /// VolPack (`vpScanlineNormals`): a volume that is dense up to its faces shows no surface
 /// there under gradient-based classification, and matches VolPack's images.
 #[inline]
-pub fn gradient_at(
+pub(crate) fn gradient_at(
     dims: [usize; 3],
     scale: [f32; 3],
     value: &impl Fn(usize) -> f32,
@@ -487,7 +488,7 @@ pub fn gradient_at(
 }
 
 /// Gradient component scales `d0 / spacing[c]`.
-pub fn gradient_scale(spacing: [f64; 3]) -> [f32; 3] {
+pub(crate) fn gradient_scale(spacing: [f64; 3]) -> [f32; 3] {
     let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
     [
         (d0 / spacing[0]) as f32,

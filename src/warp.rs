@@ -124,6 +124,7 @@ trait Tap: Copy {
     /// `i + iw + 1 < d.len()`.
     #[inline(always)]
     unsafe fn bilerp(d: &[Self], i: usize, iw: usize, fu: f32, fv: f32) -> [f32; 4] {
+        debug_assert!(i + iw + 1 < d.len());
         // SAFETY: the caller's bound covers all four taps.
         let (a, b, c, e) = unsafe {
             (
@@ -164,6 +165,7 @@ impl Tap for [f32; 2] {
     /// order, so the same bits.
     #[inline(always)]
     unsafe fn bilerp(d: &[Self], i: usize, iw: usize, fu: f32, fv: f32) -> [f32; 4] {
+        debug_assert!(i + iw + 1 < d.len());
         // SAFETY: taps i, i + 1 and i + iw, i + iw + 1 are in bounds (the caller's bound), and
         // each pair is adjacent in memory; `[f32; 4]` has the alignment of `[f32; 2]`.
         let (r0, r1) = unsafe {

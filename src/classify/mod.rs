@@ -22,7 +22,8 @@ mod scalar;
 mod voxels;
 
 pub use blocks::BLOCK;
-pub use voxels::{DenseVoxels, Voxels};
+pub(crate) use voxels::DenseVoxels;
+pub use voxels::Voxels;
 
 use std::sync::{Arc, OnceLock};
 
@@ -152,7 +153,7 @@ pub struct ClassifiedVolume {
 /// border around each slice (so a bilinear footprint never leaves the array): the dense
 /// slices the intensity modes composite (they have no transparency to skip and are never
 /// shaded).
-pub struct AxisVolume {
+pub(crate) struct AxisVolume {
     /// Slice dimensions (n_i, n_j) and slice count n_k.
     pub n: [usize; 3],
     /// Padded row length, n_i + 2.
@@ -165,6 +166,7 @@ pub struct AxisVolume {
 
 /// Per-view lookup table over classes: premultiplied, opacity-corrected RGBA for compositing,
 /// or `[value, 1, 0, 0]` for the intensity modes; class 0 is `[0; 4]`.
+#[doc(hidden)]
 pub struct ViewTable {
     /// One entry per class.
     pub entries: Vec<[f32; 4]>,
@@ -244,7 +246,7 @@ impl ClassifiedVolume {
     /// Every voxel's class for `mode` and, with shading, its normal index, as dense arrays
     /// (x fastest) made and kept on first use, 2 bytes a voxel each: quicker to read voxel
     /// by voxel than [`ClassifiedVolume::voxels`] (the ray caster reads them).
-    pub fn dense_voxels(&self, mode: Mode) -> DenseVoxels<'_> {
+    pub(crate) fn dense_voxels(&self, mode: Mode) -> DenseVoxels<'_> {
         if mode.is_intensity() || !(self.two_d || self.opts.shading) {
             return DenseVoxels {
                 classes: self.scalar_classes(),
@@ -286,6 +288,7 @@ impl ClassifiedVolume {
     }
 
     /// The per-view table for `mode` and a sample distance of `ratio` unit distances.
+    #[doc(hidden)]
     pub fn view_table(&self, mode: Mode, ratio: f64) -> ViewTable {
         if mode.is_intensity() {
             let mut entries: Vec<[f32; 4]> = self
@@ -318,14 +321,14 @@ impl ClassifiedVolume {
     }
 
     /// The colour the transfer function gives value `v` (for the intensity modes' results).
-    pub fn intensity_color(&self, v: f64) -> [f32; 3] {
+    pub(crate) fn intensity_color(&self, v: f64) -> [f32; 3] {
         let c = self.tf.color(v);
         [c[0] as f32, c[1] as f32, c[2] as f32]
     }
 
     /// The slice-ordered, padded copy of the scalar classes for principal axis `axis`
     /// (0 = x, 1 = y, 2 = z), for the intensity modes; built on first use and cached.
-    pub fn axis(&self, axis: usize) -> &AxisVolume {
+    pub(crate) fn axis(&self, axis: usize) -> &AxisVolume {
         self.scalar_axes[axis].get_or_init(|| self.build_axis(axis))
     }
 

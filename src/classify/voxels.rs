@@ -8,14 +8,14 @@ use super::blocks::{BlockStore, BLOCK, NONE};
 
 /// Every voxel's class for one mode and normal index, dense (from
 /// [`ClassifiedVolume::dense_voxels`]).
-pub struct DenseVoxels<'a> {
+pub(crate) struct DenseVoxels<'a> {
     /// The classes, x fastest.
     pub classes: &'a [u16],
     /// The normal indices, x fastest (empty without shading or for an intensity mode).
     pub normals: &'a [u16],
 }
 
-/// Each voxel's class (for one mode) and normal index, from [`ClassifiedVolume::voxels`].
+/// Each voxel's class (for one mode) and normal index, from [`ClassifiedVolume::voxels`](super::ClassifiedVolume::voxels).
 pub struct Voxels<'a> {
     pub(super) dims: [usize; 3],
     pub(super) nb: [usize; 3],

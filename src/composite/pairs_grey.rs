@@ -28,7 +28,11 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
         // SAFETY: `a` and `b` are row taps of the encoding, and `composite` checked that the
         // tables cover the largest class and normal index it stores (`t_grey` is as long as
         // `t`; `shade_grey`, read only when shading, has `shade_len` entries).
-        let look = |t: &[[f32; 2]], i: u16| unsafe { *t.get_unchecked(i as usize) };
+        let look = |t: &[[f32; 2]], i: u16| {
+            debug_assert!((i as usize) < t.len());
+            // SAFETY: as above.
+            unsafe { *t.get_unchecked(i as usize) }
+        };
         let e = [look(t_grey, a[0]), look(t_grey, b[0])];
         let s = if SHADED {
             [look(shade_grey, a[1]), look(shade_grey, b[1])]

@@ -28,6 +28,7 @@ impl Tables<'_> {
     /// channels 0 and 3.
     #[inline(always)]
     pub(super) fn voxel<const SHADED: bool, P: Px>(&self, q: usize) -> [f32; 4] {
+        debug_assert!(q < self.rle.classes().len() && (!SHADED || q < self.rle.normals().len()));
         // SAFETY: `q` is a voxel of a span of `self.rle`, built by `RleVolume::build` (its
         // only constructor), whose spans lie inside `class` and, when shading, inside
         // `normal` (the same length).
@@ -48,6 +49,7 @@ impl Tables<'_> {
     /// the encoding (grey scenes fill only channels 0 and 3).
     #[inline(always)]
     pub(super) fn decode<const SHADED: bool, P: Px>(&self, c: u16, n: u16) -> [f32; 4] {
+        debug_assert!((c as usize) < self.t.len());
         // SAFETY: `c` and `n` come from the encoding (its packed voxels or its row taps, zero
         // or stored values), and `composite` checked that `t` and the shading tables are
         // longer than the largest class and normal index stored.
@@ -55,10 +57,12 @@ impl Tables<'_> {
         if SHADED {
             let n = n as usize;
             if P::GREY {
+                debug_assert!(n < self.shade_grey.len());
                 // SAFETY: as above.
                 let s = unsafe { *self.shade_grey.get_unchecked(n) };
                 [e[0] * s[0] + e[3] * s[1], 0.0, 0.0, e[3]]
             } else {
+                debug_assert!(n < self.shade.len());
                 // SAFETY: as above.
                 let s = unsafe { self.shade.get_unchecked(n) };
                 sample::shade(e, s)

@@ -77,6 +77,7 @@ impl Renderer {
         self.spin = time;
     }
 
+    #[doc(hidden)]
     /// The run-length encodings built so far (per principal axis, on first use).
     pub fn encodings(&self) -> &Encodings {
         &self.enc
@@ -144,6 +145,7 @@ impl Renderer {
 
     /// The shading table for this view, if the settings light it (none for the intensity
     /// modes, which are never shaded).
+    #[doc(hidden)]
     pub fn shade_table(
         &self,
         f: &Factorization,

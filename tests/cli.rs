@@ -228,7 +228,7 @@ fn output_path_equal_to_input_is_refused() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["render", "info", "phantom", "diff"] {
+    for sub in ["render", "info", "phantom", "diff", "compare"] {
         let o = bin().args([sub, "--help"]).output().unwrap();
         assert!(o.status.success());
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));

@@ -257,16 +257,25 @@ mod fuzz {
     use super::*;
     use proptest::prelude::*;
 
-    fn valid_headers() -> Vec<(Format, Vec<u8>)> {
+    /// Valid files of each fuzzed format, as bytes, and the volume each holds (written once:
+    /// the tests that use them run in parallel).
+    fn valid_files() -> Vec<(Format, Vec<u8>, Volume)> {
+        static FILES: std::sync::OnceLock<Vec<(Format, Vec<u8>, Volume)>> =
+            std::sync::OnceLock::new();
+        FILES.get_or_init(write_valid_files).clone()
+    }
+
+    fn write_valid_files() -> Vec<(Format, Vec<u8>, Volume)> {
         let mut out = Vec::new();
-        let v = sample_volume(SampleType::U16);
         let dir = tmpdir("fuzz");
-        for (ext, f, compress) in [
-            ("nrrd", Format::Nrrd, false),
-            ("nrrd", Format::Nrrd, true),
-            ("mha", Format::Mha, false),
-            ("mha", Format::Mha, true),
+        for (ext, f, compress, t) in [
+            ("nrrd", Format::Nrrd, false, SampleType::U16),
+            ("nrrd", Format::Nrrd, true, SampleType::U16),
+            ("mha", Format::Mha, false, SampleType::U16),
+            ("mha", Format::Mha, true, SampleType::U16),
+            ("den", Format::Den, false, SampleType::U8),
         ] {
+            let v = sample_volume(t);
             let p = dir.join(format!("v{compress}.{ext}"));
             save(
                 &v,
@@ -277,12 +286,29 @@ mod fuzz {
                 },
             )
             .unwrap();
-            out.push((f, std::fs::read(&p).unwrap()));
+            out.push((f, std::fs::read(&p).unwrap(), v));
         }
-        let mut den = shearwarp::DEMO_DEN[..62].to_vec();
-        den.extend_from_slice(&[0; 64]);
-        out.push((Format::Den, den));
         out
+    }
+
+    fn valid_headers() -> Vec<(Format, Vec<u8>)> {
+        valid_files().into_iter().map(|(f, b, _)| (f, b)).collect()
+    }
+
+    /// The fuzzers' seeds are valid: unmutated, each decodes to the volume it was written
+    /// from (so that mutating them explores near-valid input, not garbage from the start).
+    #[test]
+    fn the_seeds_decode_to_their_volumes() {
+        for (format, bytes, v) in valid_files() {
+            let got = decode(&bytes, format, Path::new("seed"))
+                .unwrap_or_else(|e| panic!("{format:?}: {e}"));
+            assert_eq!(got.dims(), v.dims(), "{format:?}");
+            assert_eq!(got.samples(), v.samples(), "{format:?}");
+        }
+        let text = shearwarp::Scene::demo().to_toml();
+        let scene = shearwarp::Scene::from_toml(&text, Path::new(".")).unwrap();
+        assert_eq!(scene, shearwarp::Scene::demo());
+        scene.settings().unwrap();
     }
 
     proptest! {

@@ -1,4 +1,4 @@
-//! Numerical stability on stiff and extreme cases (issue 6): opacity correction, thin media,
+//! Numerical stability on stiff and extreme cases: opacity correction, thin media,
 //! views at and near the 45° axis switch, degenerate and anisotropic volumes, extreme zooms
 //! and sizes, non-finite float data.
 
@@ -15,11 +15,39 @@ fn grey(points: Vec<(f64, f64)>) -> TransferFunction {
     TransferFunction::new(points, vec![(0.0, [0.0; 3]), (255.0, [1.0; 3])]).unwrap()
 }
 
-fn finite_in_range(img: &Image) -> bool {
-    img.data.iter().all(|p| {
-        p.iter()
-            .all(|c| c.is_finite() && (-1e-6..=1.0 + 1e-6).contains(c))
-    })
+/// Every pixel of a final image finite. (The warp and the ray caster clamp every channel to
+/// [0, 1], so a range check there would be certain; NaN would pass the clamp.)
+fn finite(img: &Image) -> bool {
+    img.data.iter().all(|p| p.iter().all(|c| c.is_finite()))
+}
+
+/// Renders `v` after checking its intermediate image, before the warp's clamp: every pixel
+/// finite, its opacity in [0, 1] and its colour not negative nor above what its opacity allows;
+/// then checks that the final image is finite.
+fn render_checked(r: &Renderer, v: &View, s: &RenderSettings) -> Image {
+    let f = r.factorize(v).unwrap();
+    let inter = r.intermediate(&f, s).unwrap();
+    let composite = s.mode == shearwarp::Mode::Composite;
+    // The largest colour a pixel of opacity a may have: a (premultiplied) unshaded, times the
+    // fog's front factor when above 1; 1 in the intensity modes; none under shading.
+    let fog = s.depth_cue.map_or(1.0, |d| d.front.max(1.0) as f32);
+    let most = |a: f32| match (composite, s.lighting.is_some()) {
+        (true, false) => a * fog,
+        (true, true) => f32::INFINITY,
+        (false, _) => 1.0,
+    };
+    for y in 0..inter.height {
+        for x in 0..inter.width {
+            let p = inter.get(x, y);
+            let ok = p.iter().all(|c| c.is_finite() && *c >= -1e-6)
+                && p[3] <= 1.0 + 1e-6
+                && p[..3].iter().all(|&c| c <= most(p[3]) + 1e-5);
+            assert!(ok, "intermediate pixel ({x}, {y}) {p:?}");
+        }
+    }
+    let img = r.render(v, s).unwrap();
+    assert!(finite(&img));
+    img
 }
 
 #[test]
@@ -133,8 +161,7 @@ fn steep_transfer_functions_render_without_nan_or_overshoot() {
             .size(48, 48)
             .build()
             .unwrap();
-        let img = r.render(&v, &RenderSettings::default()).unwrap();
-        assert!(finite_in_range(&img));
+        render_checked(&r, &v, &RenderSettings::default());
         let rc = r
             .raycast(
                 &v,
@@ -142,7 +169,7 @@ fn steep_transfer_functions_render_without_nan_or_overshoot() {
                 &RayCastSettings::reference(),
             )
             .unwrap();
-        assert!(finite_in_range(&rc));
+        assert!(finite(&rc));
     }
 }
 
@@ -175,14 +202,13 @@ fn views_at_and_near_45_degrees_are_finite_and_continuous() {
     for eps in [1e-12f64, 1e-9, 1e-6, 1e-3] {
         let d = eps.to_degrees();
         let (a, b) = (
-            r.render(&view(45.0 - d), &s).unwrap(),
-            r.render(&view(45.0 + d), &s).unwrap(),
+            render_checked(&r, &view(45.0 - d), &s),
+            render_checked(&r, &view(45.0 + d), &s),
         );
         let (fa, fb) = (
             r.factorize(&view(45.0 - d)).unwrap(),
             r.factorize(&view(45.0 + d)).unwrap(),
         );
-        assert!(finite_in_range(&a) && finite_in_range(&b));
         let across = compare(&a, &b).unwrap().rmse;
         eprintln!(
             "ε {eps:e} rad: RMSE across the switch {across:.2e}, views 1° apart {one_degree:.2e}"
@@ -214,8 +240,7 @@ fn views_at_and_near_45_degrees_are_finite_and_continuous() {
             .unwrap()
     };
     for eps in [0.0, 1e-12, 1e-9, 1e-6, 1e-3, -1e-3] {
-        let img = r.render(&diag_at(eps), &s).unwrap();
-        assert!(finite_in_range(&img), "diagonal ε {eps}");
+        let img = render_checked(&r, &diag_at(eps), &s);
         let across = compare(&img, &r.render(&diag_at(-eps), &s).unwrap())
             .unwrap()
             .rmse;
@@ -259,8 +284,7 @@ fn negative_directions_and_half_turns_stay_finite() {
             .size(64, 64)
             .build()
             .unwrap();
-        let img = r.render(&v, &s).unwrap();
-        assert!(finite_in_range(&img));
+        let img = render_checked(&r, &v, &s);
         assert!(
             img.data.iter().any(|p| p[0] > 0.05),
             "{ax:?} {deg}: empty image"
@@ -292,8 +316,7 @@ fn degenerate_and_anisotropic_volumes_render() {
                 .size(32, 32)
                 .build()
                 .unwrap();
-            let img = r.render(&v, &RenderSettings::default()).unwrap();
-            assert!(finite_in_range(&img), "{dims:?}");
+            render_checked(&r, &v, &RenderSettings::default());
             let rc = r
                 .raycast(
                     &v,
@@ -301,7 +324,7 @@ fn degenerate_and_anisotropic_volumes_render() {
                     &RayCastSettings::reference(),
                 )
                 .unwrap();
-            assert!(finite_in_range(&rc), "{dims:?}");
+            assert!(finite(&rc), "{dims:?}");
         }
     }
     // Spacing 1:1000: the slice axis is the one most parallel to the view in voxel space.
@@ -316,9 +339,7 @@ fn degenerate_and_anisotropic_volumes_render() {
     let f = r.factorize(&v).unwrap();
     let d = f.direction.abs();
     assert_eq!(f.axis, if d.x >= d.z { 0 } else { 2 });
-    assert!(finite_in_range(
-        &r.render(&v, &RenderSettings::default()).unwrap()
-    ));
+    render_checked(&r, &v, &RenderSettings::default());
 }
 
 #[test]
@@ -387,9 +408,7 @@ fn extreme_zooms_and_sizes() {
             .zoom(zoom)
             .build()
             .unwrap();
-        assert!(finite_in_range(
-            &r.render(&v, &RenderSettings::default()).unwrap()
-        ));
+        render_checked(&r, &v, &RenderSettings::default());
     }
     for (w, h) in [(1, 1), (1, 300), (8192, 4), (3, 8192)] {
         let v = View::builder()
@@ -397,9 +416,8 @@ fn extreme_zooms_and_sizes() {
             .size(w, h)
             .build()
             .unwrap();
-        let img = r.render(&v, &RenderSettings::default()).unwrap();
+        let img = render_checked(&r, &v, &RenderSettings::default());
         assert_eq!((img.width, img.height), (w, h));
-        assert!(finite_in_range(&img));
     }
     // An encoding over the memory limit is refused before it is built.
     let big = volume_u8([64, 64, 64], |_, _, _| 200);
@@ -470,9 +488,7 @@ fn an_8192_square_image() {
         .size(8192, 8192)
         .build()
         .unwrap();
-    assert!(finite_in_range(
-        &r.render(&v, &RenderSettings::default()).unwrap()
-    ));
+    render_checked(&r, &v, &RenderSettings::default());
 }
 
 fn float_volume(vals: Vec<f32>, dims: [usize; 3]) -> Volume {
@@ -507,9 +523,7 @@ fn non_finite_float_voxels() {
             .size(32, 32)
             .build()
             .unwrap();
-        assert!(finite_in_range(
-            &r.render(&v, &RenderSettings::default()).unwrap()
-        ));
+        render_checked(&r, &v, &RenderSettings::default());
     }
 }
 
@@ -529,17 +543,15 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
         .with_color(vec![(-1e38, [0.0; 3]), (1e38, [1.0; 3])])
         .unwrap();
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
-    let img = r
-        .render(
-            &View::builder()
-                .rotate(Axis::X, 15.0)
-                .size(24, 24)
-                .build()
-                .unwrap(),
-            &RenderSettings::default(),
-        )
-        .unwrap();
-    assert!(finite_in_range(&img));
+    render_checked(
+        &r,
+        &View::builder()
+            .rotate(Axis::X, 15.0)
+            .size(24, 24)
+            .build()
+            .unwrap(),
+        &RenderSettings::default(),
+    );
     // A CT in Hounsfield units: every value −1024..3071 keeps its own class.
     let hu: Vec<i16> = (0..16 * 16 * 16)
         .map(|i| (i % 4096) as i16 - 1024)
@@ -560,13 +572,11 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
         NanPolicy::Error,
     )
     .unwrap();
-    assert!(finite_in_range(
-        &r.render(
-            &View::builder().size(16, 16).build().unwrap(),
-            &RenderSettings::default()
-        )
-        .unwrap()
-    ));
+    render_checked(
+        &r,
+        &View::builder().size(16, 16).build().unwrap(),
+        &RenderSettings::default(),
+    );
 }
 
 mod random_scenes {
@@ -574,7 +584,7 @@ mod random_scenes {
     use proptest::prelude::*;
 
     /// Renders one random scene with both renderers; returns shear-warp's RMSE against the
-    /// reference after checking that every pixel of both is finite and in [0, 1].
+    /// reference after checking both (shear-warp's intermediate image before the warp's clamp).
     #[allow(clippy::too_many_arguments)]
     fn check(
         dims: [usize; 3],
@@ -613,10 +623,9 @@ mod random_scenes {
             slice_samples: 1 + (seed / 3) % 3,
             ..Default::default()
         };
-        let img = r.render(&v, &s).unwrap();
-        assert!(finite_in_range(&img));
+        let img = render_checked(&r, &v, &s);
         let reference = r.raycast(&v, &s, &RayCastSettings::reference()).unwrap();
-        assert!(finite_in_range(&reference));
+        assert!(finite(&reference));
         compare(&img, &reference).unwrap().rmse
     }
 
@@ -627,10 +636,23 @@ mod random_scenes {
         }
     }
 
-    /// The stated bound: shear-warp within RMSE 0.25 of the reference on any scene (the worst
-    /// seen in 2000-case runs: about 0.21, for MIP and MinIP of volumes one to four voxels
-    /// thick, magnified, with or without supersampling).
-    const BOUND: f64 = 0.25;
+    /// The stated bounds, per mode (composite, MIP, MinIP, average): shear-warp within this
+    /// RMSE of the reference on any scene, set at 1.3 to 1.6 times the worst seen in 2000-case
+    /// runs of both strategies below (`measure_random_scene_errors`; the figures are in
+    /// docs/numerics.md).
+    const BOUND: [f64; 4] = [BOUND_COMPOSITE, BOUND_MIP, BOUND_MINIP, BOUND_AVERAGE];
+
+    const BOUND_COMPOSITE: f64 = 0.25;
+    const BOUND_MIP: f64 = 0.30;
+    const BOUND_MINIP: f64 = 0.32;
+    const BOUND_AVERAGE: f64 = 0.18;
+
+    /// The typical-error test's mean RMSE bounds per mode, about 1.5 times what the fixed
+    /// scenes give (`measure_random_scene_errors`; docs/numerics.md).
+    const MEAN_BOUND: [f64; 4] = [0.04, 0.045, 0.04, 0.015];
+
+    /// Scenes in the typical-error test.
+    const TYPICAL_CASES: u32 = 400;
 
     /// Random scenes: volume size below `dim`, spacing in `sp`, any view, image side below
     /// `side`, zoom in `zoom`, a two-point transfer function, a mode and a data seed.
@@ -672,7 +694,7 @@ mod random_scenes {
             (dims, sp, rot, size, zoom, tf, mode, seed) in scene(20, 0.2..3.0, 40, 0.3..3.0)
         ) {
             let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
-            prop_assert!(e < BOUND, "RMSE {}", e);
+            prop_assert!(e < BOUND[mode], "mode {} RMSE {}", mode, e);
         }
     }
 
@@ -684,7 +706,98 @@ mod random_scenes {
             (dims, sp, rot, size, zoom, tf, mode, seed) in scene(48, 0.05..20.0, 96, 0.05..8.0)
         ) {
             let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
-            prop_assert!(e < BOUND, "RMSE {}", e);
+            prop_assert!(e < BOUND[mode], "mode {} RMSE {}", mode, e);
+        }
+    }
+
+    /// Shear-warp's RMSE against the reference, with the scene's mode, on `cases` scenes of
+    /// `strategy`; from a fixed seed when `fixed` (the same scenes every run).
+    fn errors<S>(strategy: S, cases: u32, fixed: bool) -> Vec<(usize, f64)>
+    where
+        S: Strategy<
+            Value = (
+                [usize; 3],
+                [f64; 3],
+                [f64; 3],
+                [usize; 2],
+                f64,
+                [f64; 4],
+                usize,
+                usize,
+            ),
+        >,
+    {
+        use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+        use std::sync::Mutex;
+        let config = Config {
+            cases,
+            failure_persistence: None,
+            ..Config::default()
+        };
+        let mut runner = if fixed {
+            TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha))
+        } else {
+            TestRunner::new(config)
+        };
+        let out = Mutex::new(Vec::new());
+        runner
+            .run(&strategy, |(dims, sp, rot, size, zoom, tf, mode, seed)| {
+                let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
+                out.lock().unwrap().push((mode, e));
+                Ok(())
+            })
+            .unwrap();
+        out.into_inner().unwrap()
+    }
+
+    /// Per mode: the largest and the mean of `errors`.
+    fn worst_and_mean(errors: &[(usize, f64)]) -> [(f64, f64); 4] {
+        std::array::from_fn(|m| {
+            let e: Vec<f64> = errors.iter().filter(|x| x.0 == m).map(|x| x.1).collect();
+            let worst = e.iter().copied().fold(0.0, f64::max);
+            (worst, e.iter().sum::<f64>() / e.len().max(1) as f64)
+        })
+    }
+
+    /// The typical error per mode, on a fixed set of scenes (the same every run): the mean
+    /// RMSE of each mode within [`MEAN_BOUND`], so that a regression of the common case fails
+    /// even where the per-scene bound, set by the rare worst case, would let it pass.
+    #[test]
+    fn typical_errors_per_mode_stay_at_their_measured_level() {
+        let e = errors(scene(20, 0.2..3.0, 40, 0.3..3.0), TYPICAL_CASES, true);
+        for (m, (worst, mean)) in worst_and_mean(&e).into_iter().enumerate() {
+            assert!(worst < BOUND[m], "mode {m}: worst RMSE {worst}");
+            assert!(mean < MEAN_BOUND[m], "mode {m}: mean RMSE {mean}");
+        }
+    }
+
+    /// The worst and mean RMSE per mode: 2000 random scenes of each strategy, and the fixed
+    /// scenes of the typical-error test (what the bounds are set from): `cargo test
+    /// --release --test stability -- --ignored measure_random_scene_errors --nocapture`.
+    #[test]
+    #[ignore = "measurement: prints the worst and mean error per mode"]
+    fn measure_random_scene_errors() {
+        let runs = [
+            (
+                "ci, 2000 random",
+                errors(scene(20, 0.2..3.0, 40, 0.3..3.0), 2000, false),
+            ),
+            (
+                "long, 2000 random",
+                errors(scene(48, 0.05..20.0, 96, 0.05..8.0), 2000, false),
+            ),
+            (
+                "ci, fixed",
+                errors(scene(20, 0.2..3.0, 40, 0.3..3.0), TYPICAL_CASES, true),
+            ),
+        ];
+        for (name, e) in runs {
+            let w = worst_and_mean(&e);
+            let names = ["composite", "mip", "minip", "average"];
+            let cells: Vec<String> = (0..4)
+                .map(|m| format!("{} worst {:.4} mean {:.4}", names[m], w[m].0, w[m].1))
+                .collect();
+            println!("{name}: {}", cells.join("; "));
         }
     }
 }

@@ -237,8 +237,37 @@ pub(super) struct SlabOut {
     normal: Vec<u16>,
 }
 
-/// Classifies the active blocks of slab `bz`: each voxel's scalar class, its gradient (for
-/// the ramp and the normal), its 2D class and its normal.
+/// What classifying a block reads: the plan, the samples and their scalar map, and the
+/// volume's strides.
+struct BlockContext<'a> {
+    plan: &'a Plan<'a>,
+    map: &'a ScalarMap,
+    samples: &'a Samples,
+    /// Voxels per slice (n_x · n_y).
+    slice: usize,
+}
+
+impl BlockContext<'_> {
+    /// Sample `i` as a finite value for gradients (non-finite as the plan's stand-in).
+    #[inline(always)]
+    fn value(&self, i: usize) -> f32 {
+        // One match per call on the sample type; the u8 case (the common one) first.
+        let v = match self.samples {
+            Samples::U8(s) => return s[i] as f32,
+            Samples::U16(s) => return s[i] as f32,
+            Samples::I16(s) => return s[i] as f32,
+            Samples::F32(s) => s[i],
+        };
+        if v.is_finite() {
+            v
+        } else {
+            self.plan.sub
+        }
+    }
+}
+
+/// Classifies the active blocks of slab `bz`, keeping the classes and normals of those that
+/// hold a visible voxel.
 fn classify_slab(
     plan: &Plan,
     map: &ScalarMap,
@@ -248,33 +277,17 @@ fn classify_slab(
 ) -> SlabOut {
     const B3: usize = BLOCK * BLOCK * BLOCK;
     let dims = plan.dims;
-    let slice = dims[0] * dims[1];
     let nb = dims.map(|d| d.div_ceil(BLOCK));
     let plane = nb[0] * nb[1];
-    let (two_d, min, tf, gscale) = (plan.two_d, plan.min, plan.tf, plan.gscale);
-    let (alpha_lut, level_of, ramp) = (&plan.alpha_lut, &plan.levels.level_of, &plan.ramp);
-    // The ramp is 0 up to its low end: a voxel there is empty (a = base · 0 ≤ min).
-    let closed_below = two_d && ramp.lo.1 == 0.0 && min >= 0.0;
-    let st = [1, dims[0], slice];
-    let sub = plan.sub;
-    // Finite sample values for gradients (non-finite as `sub`).
-    let value = |i: usize| -> f32 {
-        // One match per call on the sample type; the u8 case (the common one) first.
-        let v = match samples {
-            Samples::U8(s) => return s[i] as f32,
-            Samples::U16(s) => return s[i] as f32,
-            Samples::I16(s) => return s[i] as f32,
-            Samples::F32(s) => s[i],
-        };
-        if v.is_finite() {
-            v
-        } else {
-            sub
-        }
+    let ctx = BlockContext {
+        plan,
+        map,
+        samples,
+        slice: dims[0] * dims[1],
     };
     let mut out = SlabOut {
         occupied: vec![false; plane],
-        present: vec![false; if two_d { plan.classes_2d() } else { 0 }],
+        present: vec![false; if plan.two_d { plan.classes_2d() } else { 0 }],
         slot: vec![NONE; plane],
         class: Vec::new(),
         normal: Vec::new(),
@@ -282,94 +295,19 @@ fn classify_slab(
     // One block's classes and normals while it is classified.
     let (mut comp, mut norm) = ([0u16; B3], [0u16; B3]);
     let mut stored = 0u32;
-    let (z0, z1) = (bz * BLOCK, ((bz + 1) * BLOCK).min(dims[2]));
     for by in 0..nb[1] {
         for bx in 0..nb[0] {
             let b = bx + nb[0] * by;
             if !active[bz * plane + b] {
                 continue;
             }
-            let (x0, x1) = (bx * BLOCK, ((bx + 1) * BLOCK).min(dims[0]));
-            let (y0, y1) = (by * BLOCK, ((by + 1) * BLOCK).min(dims[1]));
-            // Central differences of the block read only voxels inside the volume.
-            let interior =
-                x0 > 0 && y0 > 0 && z0 > 0 && x1 < dims[0] && y1 < dims[1] && z1 < dims[2];
-            let mut any = false;
-            for z in z0..z1 {
-                for y in y0..y1 {
-                    let row = z * slice + y * dims[0];
-                    let local = BLOCK * (y - y0) + BLOCK * BLOCK * (z - z0);
-                    // Integer samples in an interior block: the row's central differences at
-                    // once, straight from the samples (the common case: vectorised, without
-                    // the per-sample type dispatch).
-                    let grads = match samples {
-                        Samples::U8(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
-                        Samples::U16(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
-                        Samples::I16(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
-                        _ => None,
-                    };
-                    // Their squared magnitudes (2D), as each voxel's below computes them; a row
-                    // whose every one lies in a closed leading end of the ramp (factor 0) is
-                    // empty, whatever its values.
-                    let g2row: Option<[f32; BLOCK]> = match &grads {
-                        Some(r) if two_d => Some(std::array::from_fn(|q| {
-                            r[0][q] * r[0][q] + r[1][q] * r[1][q] + r[2][q] * r[2][q]
-                        })),
-                        _ => None,
-                    };
-                    if let (true, Some(g2)) = (closed_below, &g2row) {
-                        if g2.iter().all(|&v| v as f64 <= ramp.lo.0) {
-                            continue;
-                        }
-                    }
-                    // The row's scalar classes, straight from the samples.
-                    let w = (x1 - x0).min(BLOCK);
-                    let mut row_classes = [0u16; BLOCK];
-                    map.row(samples, row + x0, &mut row_classes[..w]);
-                    for q in 0..w {
-                        let x = x0 + q;
-                        let sc = row_classes[q];
-                        let base = alpha_lut[sc as usize];
-                        // The gradient factor is at most 1, so a voxel whose value alone is at
-                        // or under the minimum opacity stays empty in 2D.
-                        if base <= min || sc == 0 {
-                            continue; // empty: no normal needed
-                        }
-                        let l = local + q;
-                        let g = match &grads {
-                            Some(r) => [r[0][q], r[1][q], r[2][q]],
-                            None => gradient_at(dims, gscale, &value, x, y, z),
-                        };
-                        if two_d {
-                            let g2 = match &g2row {
-                                Some(g2) => g2[q],
-                                None => g[0] * g[0] + g[1] * g[1] + g[2] * g[2],
-                            } as f64;
-                            let a = base * ramp.factor(tf, g2);
-                            if a <= min {
-                                continue;
-                            }
-                            // a ∈ (min, 1]: round half up by truncation.
-                            let aq = ((a * ALPHA_LEVELS as f64 + 0.5) as i32)
-                                .clamp(1, ALPHA_LEVELS as i32)
-                                as usize;
-                            let c = 1 + level_of[sc as usize] as usize * ALPHA_LEVELS + aq - 1;
-                            comp[l] = c as u16;
-                            out.present[c] = true;
-                        }
-                        any = true;
-                        if plan.opts.shading {
-                            norm[l] = normal_index(g);
-                        }
-                    }
-                }
-            }
+            let any = classify_block(&ctx, [bx, by, bz], &mut comp, &mut norm, &mut out.present);
             out.occupied[b] = any;
             if any {
                 out.slot[b] = stored;
                 stored += 1;
                 // (Only a stored block wrote: the buffers are zero again for the next.)
-                if two_d {
+                if plan.two_d {
                     out.class.extend_from_slice(&comp);
                     comp.fill(0);
                 }
@@ -381,6 +319,103 @@ fn classify_slab(
         }
     }
     out
+}
+
+/// Classifies block `[bx, by, bz]`: each voxel's scalar class, its gradient (for the ramp and
+/// the normal), its 2D class into `comp` (and `present`) and its normal into `norm`, at the
+/// voxel's place in the block. Returns whether any voxel is visible (only then did it write).
+#[inline(always)]
+fn classify_block(
+    ctx: &BlockContext,
+    [bx, by, bz]: [usize; 3],
+    comp: &mut [u16; BLOCK * BLOCK * BLOCK],
+    norm: &mut [u16; BLOCK * BLOCK * BLOCK],
+    present: &mut [bool],
+) -> bool {
+    let (plan, map, samples, slice) = (ctx.plan, ctx.map, ctx.samples, ctx.slice);
+    let dims = plan.dims;
+    let (two_d, min, tf, gscale) = (plan.two_d, plan.min, plan.tf, plan.gscale);
+    let (alpha_lut, level_of, ramp) = (&plan.alpha_lut, &plan.levels.level_of, &plan.ramp);
+    let shading = plan.opts.shading;
+    // The ramp is 0 up to its low end: a voxel there is empty (a = base · 0 ≤ min).
+    let closed_below = two_d && ramp.lo.1 == 0.0 && min >= 0.0;
+    let st = [1, dims[0], slice];
+    let value = |i: usize| ctx.value(i);
+    let (z0, z1) = (bz * BLOCK, ((bz + 1) * BLOCK).min(dims[2]));
+    let (x0, x1) = (bx * BLOCK, ((bx + 1) * BLOCK).min(dims[0]));
+    let (y0, y1) = (by * BLOCK, ((by + 1) * BLOCK).min(dims[1]));
+    // Central differences of the block read only voxels inside the volume.
+    let interior = x0 > 0 && y0 > 0 && z0 > 0 && x1 < dims[0] && y1 < dims[1] && z1 < dims[2];
+    let mut any = false;
+    for z in z0..z1 {
+        for y in y0..y1 {
+            let row = z * slice + y * dims[0];
+            let local = BLOCK * (y - y0) + BLOCK * BLOCK * (z - z0);
+            // Integer samples in an interior block: the row's central differences at
+            // once, straight from the samples (the common case: vectorised, without
+            // the per-sample type dispatch).
+            let grads = match samples {
+                Samples::U8(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
+                Samples::U16(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
+                Samples::I16(s) if interior => Some(row_gradients(s, row + x0, st, gscale)),
+                _ => None,
+            };
+            // Their squared magnitudes (2D), as each voxel's below computes them; a row
+            // whose every one lies in a closed leading end of the ramp (factor 0) is
+            // empty, whatever its values.
+            let g2row: Option<[f32; BLOCK]> = match &grads {
+                Some(r) if two_d => Some(std::array::from_fn(|q| {
+                    r[0][q] * r[0][q] + r[1][q] * r[1][q] + r[2][q] * r[2][q]
+                })),
+                _ => None,
+            };
+            if let (true, Some(g2)) = (closed_below, &g2row) {
+                if g2.iter().all(|&v| v as f64 <= ramp.lo.0) {
+                    continue;
+                }
+            }
+            // The row's scalar classes, straight from the samples.
+            let w = (x1 - x0).min(BLOCK);
+            let mut row_classes = [0u16; BLOCK];
+            map.row(samples, row + x0, &mut row_classes[..w]);
+            for q in 0..w {
+                let x = x0 + q;
+                let sc = row_classes[q];
+                let base = alpha_lut[sc as usize];
+                // The gradient factor is at most 1, so a voxel whose value alone is at
+                // or under the minimum opacity stays empty in 2D.
+                if base <= min || sc == 0 {
+                    continue; // empty: no normal needed
+                }
+                let l = local + q;
+                let g = match &grads {
+                    Some(r) => [r[0][q], r[1][q], r[2][q]],
+                    None => gradient_at(dims, gscale, &value, x, y, z),
+                };
+                if two_d {
+                    let g2 = match &g2row {
+                        Some(g2) => g2[q],
+                        None => g[0] * g[0] + g[1] * g[1] + g[2] * g[2],
+                    } as f64;
+                    let a = base * ramp.factor(tf, g2);
+                    if a <= min {
+                        continue;
+                    }
+                    // a ∈ (min, 1]: round half up by truncation.
+                    let aq = ((a * ALPHA_LEVELS as f64 + 0.5) as i32).clamp(1, ALPHA_LEVELS as i32)
+                        as usize;
+                    let c = 1 + level_of[sc as usize] as usize * ALPHA_LEVELS + aq - 1;
+                    comp[l] = c as u16;
+                    present[c] = true;
+                }
+                any = true;
+                if shading {
+                    norm[l] = normal_index(g);
+                }
+            }
+        }
+    }
+    any
 }
 
 /// The gradients of the `BLOCK` interior voxels from `i` on, one row of a block, of integer

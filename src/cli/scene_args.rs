@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 
-use shearwarp::scene::{parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, VolumeSpec};
+use shearwarp::scene::{
+    parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, TransferSpec, VolumeSpec,
+};
 use shearwarp::{
     load, Endian, Error, Interp, LoadOptions, Mode, NanPolicy, Preset, RawSpec, Result, SampleType,
     Scene, TransferFunction, Volume,
@@ -128,8 +130,7 @@ pub(super) struct SceneArgs {
 impl VolumeArgs {
     /// Loads `path`, as raw when the dimensions and type are given.
     pub(super) fn load(&self, path: &Path) -> Result<Volume> {
-        let a = self;
-        let raw = match (&a.dims, &a.sample_type) {
+        let raw = match (&self.dims, &self.sample_type) {
             (Some(d), Some(t)) => {
                 let dims: [usize; 3] = triple(d, "--dims")?;
                 if dims.contains(&0) {
@@ -138,14 +139,14 @@ impl VolumeArgs {
                 Some(RawSpec {
                     dims,
                     sample_type: SampleType::parse(t)?,
-                    endian: Endian::parse(&a.endian)?,
-                    header_bytes: a.header_bytes,
+                    endian: Endian::parse(&self.endian)?,
+                    header_bytes: self.header_bytes,
                 })
             }
             (None, None) => None,
             _ => return Err(Error::invalid("a raw file needs both --dims and --type")),
         };
-        let spacing = a
+        let spacing = self
             .spacing
             .as_deref()
             .map(|s| triple::<f64>(s, "--spacing"))
@@ -158,9 +159,25 @@ impl SceneArgs {
     /// The scene to render: the --scene file, else the demo (no volume) or defaults for the
     /// given volume, with every flag applied on top.
     pub(super) fn scene(&self) -> Result<Scene> {
-        let a = self;
-        let volume = a.volume.clone().or_else(|| a.volume_flag.clone());
-        let mut sc = match (&a.scene, &volume) {
+        let mut sc = self.base_scene()?;
+        self.apply_volume(&mut sc)?;
+        self.apply_transfer(&mut sc.transfer)?;
+        self.apply_lighting(&mut sc)?;
+        self.apply_view(&mut sc)?;
+        self.apply_render(&mut sc)?;
+        Ok(sc)
+    }
+
+    /// The volume file named, positionally or by `--volume`.
+    fn volume_path(&self) -> Option<PathBuf> {
+        self.volume.clone().or_else(|| self.volume_flag.clone())
+    }
+
+    /// The --scene file, else the demo (no volume) or defaults for the given volume: one
+    /// light, the preset by sample type.
+    fn base_scene(&self) -> Result<Scene> {
+        let volume = self.volume_path();
+        let mut sc = match (&self.scene, &volume) {
             (Some(p), _) => Scene::load(p)?,
             (None, None) => Scene::demo(),
             (None, Some(_)) => Scene {
@@ -179,7 +196,12 @@ impl SceneArgs {
                 ..VolumeSpec::default()
             };
         }
-        let v = &a.vol;
+        Ok(sc)
+    }
+
+    /// The raw layout, spacing and NaN policy.
+    fn apply_volume(&self, sc: &mut Scene) -> Result<()> {
+        let v = &self.vol;
         match (&v.dims, &v.sample_type) {
             (Some(d), Some(t)) => {
                 sc.volume.dims = Some(triple(d, "--dims")?);
@@ -193,13 +215,17 @@ impl SceneArgs {
         if let Some(s) = &v.spacing {
             sc.volume.spacing = Some(triple(s, "--spacing")?);
         }
-        if let Some(n) = &a.nan {
+        if let Some(n) = &self.nan {
             sc.volume.nan = Some(NanPolicy::parse(n)?);
         }
-        let t = &mut sc.transfer;
-        if let Some(p) = &a.preset {
+        Ok(())
+    }
+
+    /// The transfer function's preset and points.
+    fn apply_transfer(&self, t: &mut TransferSpec) -> Result<()> {
+        if let Some(p) = &self.preset {
             t.preset = Some(Preset::parse(p)?);
-            if a.scene.is_none() && a.volume.is_none() && a.volume_flag.is_none() {
+            if self.scene.is_none() && self.volume.is_none() && self.volume_flag.is_none() {
                 // A preset asked for on the demo replaces its transfer function wholesale.
                 t.opacity = None;
                 t.color = None;
@@ -207,7 +233,7 @@ impl SceneArgs {
                 t.min_opacity = None;
             }
         }
-        if let Some(o) = &a.opacity {
+        if let Some(o) = &self.opacity {
             t.opacity = Some(
                 TransferFunction::parse_opacity(o)?
                     .into_iter()
@@ -215,7 +241,7 @@ impl SceneArgs {
                     .collect(),
             );
         }
-        if let Some(c) = &a.color {
+        if let Some(c) = &self.color {
             t.color = Some(
                 TransferFunction::parse_color(c)?
                     .into_iter()
@@ -223,7 +249,7 @@ impl SceneArgs {
                     .collect(),
             );
         }
-        if let Some(g) = &a.gradient_opacity {
+        if let Some(g) = &self.gradient_opacity {
             t.gradient_opacity = Some(
                 TransferFunction::parse_opacity(g)?
                     .into_iter()
@@ -231,73 +257,88 @@ impl SceneArgs {
                     .collect(),
             );
         }
-        if let Some(m) = a.min_opacity {
+        if let Some(m) = self.min_opacity {
             t.min_opacity = Some(m);
         }
-        if !a.light.is_empty() {
-            sc.lights = a
+        Ok(())
+    }
+
+    /// Lights, material and depth cueing.
+    fn apply_lighting(&self, sc: &mut Scene) -> Result<()> {
+        if !self.light.is_empty() {
+            sc.lights = self
                 .light
                 .iter()
                 .map(|l| LightSpec::parse(l).map_err(|e| flag("--light", e)))
                 .collect::<Result<_>>()?;
         }
-        if a.no_shading {
+        if self.no_shading {
             sc.lights.clear();
         }
-        if let Some(m) = &a.material {
+        if let Some(m) = &self.material {
             sc.material = MaterialSpec::parse(m).map_err(|e| flag("--material", e))?;
         }
-        if a.two_sided {
+        if self.two_sided {
             sc.two_sided = true;
         }
-        if let Some(d) = &a.depth_cue {
+        if let Some(d) = &self.depth_cue {
             sc.depth_cue = Some(DepthCueSpec::parse(d).map_err(|e| flag("--depth-cue", e))?);
         }
-        if a.no_depth_cue {
+        if self.no_depth_cue {
             sc.depth_cue = None;
         }
-        if !a.rotate.is_empty() {
-            for r in &a.rotate {
+        Ok(())
+    }
+
+    /// Rotations, size, zoom and the turntable.
+    fn apply_view(&self, sc: &mut Scene) -> Result<()> {
+        if !self.rotate.is_empty() {
+            for r in &self.rotate {
                 parse_rotation(r)?;
             }
-            sc.view.rotate = a.rotate.clone();
+            sc.view.rotate = self.rotate.clone();
         }
-        if let Some(s) = &a.size {
+        if let Some(s) = &self.size {
             let (w, h) = parse_size(s)?;
             sc.view.size = [w, h];
         }
-        if let Some(z) = a.zoom {
+        if let Some(z) = self.zoom {
             sc.view.zoom = z;
         }
-        if let Some(f) = a.frames {
+        if let Some(f) = self.frames {
             sc.view.frames = f;
         }
-        if let Some(d) = a.step_deg {
+        if let Some(d) = self.step_deg {
             sc.view.step_deg = d;
         }
+        Ok(())
+    }
+
+    /// Mode, sampling, early termination, background and grey output.
+    fn apply_render(&self, sc: &mut Scene) -> Result<()> {
         let r = &mut sc.render;
-        if let Some(m) = &a.mode {
+        if let Some(m) = &self.mode {
             r.mode = Mode::parse(m)?;
         }
-        if let Some(i) = &a.interp {
+        if let Some(i) = &self.interp {
             r.interp = Interp::parse(i)?;
         }
-        if let Some(m) = a.max_opacity {
+        if let Some(m) = self.max_opacity {
             r.max_opacity = m;
         }
-        if let Some(s) = a.supersample {
+        if let Some(s) = self.supersample {
             r.supersample = s;
         }
-        if let Some(m) = a.slice_samples {
+        if let Some(m) = self.slice_samples {
             r.slice_samples = m;
         }
-        if let Some(b) = &a.background {
+        if let Some(b) = &self.background {
             r.background = parse_background(b)?;
         }
-        if a.grey {
+        if self.grey {
             r.grey = true;
         }
-        Ok(sc)
+        Ok(())
     }
 }
 

@@ -7,7 +7,10 @@ use std::time::Instant;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use shearwarp::{save_image, Bits, Error, Mode, Renderer, Result};
+use shearwarp::output::ImageFormat;
+use shearwarp::{
+    save_image, Bits, Error, Mode, RenderSettings, Renderer, Result, Scene, View, Volume,
+};
 
 use super::scene_args::SceneArgs;
 
@@ -48,13 +51,13 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
     if let Some(p) = &a.write_scene {
         return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
     }
-    let format = shearwarp::output::ImageFormat::from_path(&a.output)?;
+    let format = ImageFormat::from_path(&a.output)?;
     let mut settings = sc.settings()?;
     settings.max_memory = a.max_memory.saturating_mul(1 << 20);
     let views = sc.views()?;
     let frames = views.len();
     let (w, h) = (sc.view.size[0], sc.view.size[1]);
-    let opts = sc.classify_options()?;
+    sc.classify_options()?;
     if let Some(p) = &sc.volume.path {
         for i in 0..frames {
             if same_file(p, &frame_path(&a.output, i, frames)) {
@@ -66,103 +69,10 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         }
     }
 
-    let t_load = Instant::now();
-    let vol = sc.load_volume()?;
-    let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
-    let stats = vol.stats(1);
-    let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
-    let t_class = Instant::now();
-    let mut renderer = Renderer::new(&vol, &tf, opts)?;
-    let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
-    // A turntable is a stream of frames: keep the pool's threads awake between them.
-    renderer.set_thread_spin(shearwarp::render::warm::SPIN);
-    // Encode the principal axes the frames need up front, so that frame times are rendering
-    // only (otherwise the first frame on each axis pays for its encoding).
-    let t_rle = Instant::now();
-    let axes = if sc.render.mode == Mode::Composite {
-        renderer.prepare(&views, &settings)?
-    } else {
-        Vec::new()
-    };
-    let rle_ms = t_rle.elapsed().as_secs_f64() * 1e3;
-
-    let bar = if frames > 1 && !a.timing {
-        let b = ProgressBar::new(frames as u64);
-        b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}")
-                .expect("template"),
-        );
-        Some(b)
-    } else {
-        None
-    };
-    // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
-    // warp, no float image), and timed so, with or without --no-write.
-    use shearwarp::files::write_atomic;
-    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey};
-    let png8 = format == shearwarp::output::ImageFormat::Png && bits == Bits::Eight;
-    let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
-    let mut times = Vec::with_capacity(frames);
-    for (i, v) in views.iter().enumerate() {
-        let out = frame_path(&a.output, i, frames);
-        let t = Instant::now();
-        match (png8, sc.render.grey) {
-            (true, true) => {
-                let img = renderer.render_as::<u8>(v, &settings)?;
-                times.push(ms(t));
-                if write {
-                    write_atomic(&out, &grey8_png_bytes(&img)?)?;
-                }
-            }
-            (true, false) => {
-                let img = renderer.render_as::<[u8; 4]>(v, &settings)?;
-                times.push(ms(t));
-                if write {
-                    write_atomic(&out, &rgba8_png_bytes(&img)?)?;
-                }
-            }
-            (false, grey) => {
-                let img = renderer.render(v, &settings)?;
-                times.push(ms(t));
-                if write && grey {
-                    save_grey(&img, &out, bits)?;
-                } else if write {
-                    save_image(&img, &out, bits)?;
-                }
-            }
-        }
-        if let Some(b) = &bar {
-            b.inc(1);
-        }
-    }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    let (vol, renderer, t) = preprocess(&sc, &views, &settings)?;
+    let times = render_frames(&a, &sc, &renderer, &views, &settings, format, bits)?;
     if a.timing {
-        let d = vol.dims();
-        times.sort_by(f64::total_cmp);
-        out!(
-            "ms_per_frame median {:.3} min {:.3} max {:.3}",
-            times[times.len() / 2],
-            times[0],
-            times[times.len() - 1]
-        );
-        out!(
-            "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
-            class_ms + rle_ms,
-            class_ms,
-            rle_ms,
-            axes,
-            renderer.memory_bytes(),
-            peak_rss_bytes(),
-            d[0],
-            d[1],
-            d[2],
-            w,
-            h,
-            frames,
-            load_ms
-        );
+        print_timing(&times, &t, &renderer, vol.dims(), (w, h))?;
     } else if a.no_write {
         eprintln!("rendered {frames} frame(s), wrote nothing (--no-write)");
     } else if frames > 1 {
@@ -178,6 +88,155 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// Preprocessing's timings, in ms, and the principal axes encoded.
+struct Prep {
+    load_ms: f64,
+    class_ms: f64,
+    rle_ms: f64,
+    axes: Vec<usize>,
+}
+
+/// Loads and classifies the scene's volume and encodes the principal axes the views need,
+/// each step timed.
+fn preprocess(
+    sc: &Scene,
+    views: &[View],
+    settings: &RenderSettings,
+) -> Result<(Volume, Renderer, Prep)> {
+    let opts = sc.classify_options()?;
+    let t_load = Instant::now();
+    let vol = sc.load_volume()?;
+    let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
+    let stats = vol.stats(1);
+    let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
+    let t_class = Instant::now();
+    let mut renderer = Renderer::new(&vol, &tf, opts)?;
+    let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
+    // A turntable is a stream of frames: keep the pool's threads awake between them.
+    renderer.set_thread_spin(shearwarp::render::warm::SPIN);
+    // Encode the principal axes the frames need up front, so that frame times are rendering
+    // only (otherwise the first frame on each axis pays for its encoding).
+    let t_rle = Instant::now();
+    let axes = if sc.render.mode == Mode::Composite {
+        renderer.prepare(views, settings)?
+    } else {
+        Vec::new()
+    };
+    let rle_ms = t_rle.elapsed().as_secs_f64() * 1e3;
+
+    Ok((
+        vol,
+        renderer,
+        Prep {
+            load_ms,
+            class_ms,
+            rle_ms,
+            axes,
+        },
+    ))
+}
+
+/// Renders (and, unless `--no-write`, writes) every frame; returns each frame's render time
+/// in ms.
+fn render_frames(
+    a: &RenderArgs,
+    sc: &Scene,
+    renderer: &Renderer,
+    views: &[View],
+    settings: &RenderSettings,
+    format: ImageFormat,
+    bits: Bits,
+) -> Result<Vec<f64>> {
+    let frames = views.len();
+    let bar = if frames > 1 && !a.timing {
+        let b = ProgressBar::new(frames as u64);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}")
+                .expect("template"),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
+    // warp, no float image), and timed so, with or without --no-write.
+    use shearwarp::files::write_atomic;
+    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey};
+    let png8 = format == ImageFormat::Png && bits == Bits::Eight;
+    let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
+    let mut times = Vec::with_capacity(frames);
+    for (i, v) in views.iter().enumerate() {
+        let out = frame_path(&a.output, i, frames);
+        let t = Instant::now();
+        match (png8, sc.render.grey) {
+            (true, true) => {
+                let img = renderer.render_as::<u8>(v, settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &grey8_png_bytes(&img)?)?;
+                }
+            }
+            (true, false) => {
+                let img = renderer.render_as::<[u8; 4]>(v, settings)?;
+                times.push(ms(t));
+                if write {
+                    write_atomic(&out, &rgba8_png_bytes(&img)?)?;
+                }
+            }
+            (false, grey) => {
+                let img = renderer.render(v, settings)?;
+                times.push(ms(t));
+                if write && grey {
+                    save_grey(&img, &out, bits)?;
+                } else if write {
+                    save_image(&img, &out, bits)?;
+                }
+            }
+        }
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    Ok(times)
+}
+
+/// Prints `--timing`'s two lines: frame times, then preprocessing, memory and sizes.
+fn print_timing(
+    times: &[f64],
+    t: &Prep,
+    renderer: &Renderer,
+    d: [usize; 3],
+    (w, h): (usize, usize),
+) -> Result<()> {
+    let mut times = times.to_vec();
+    times.sort_by(f64::total_cmp);
+    out!(
+        "ms_per_frame median {:.3} min {:.3} max {:.3}",
+        times[times.len() / 2],
+        times[0],
+        times[times.len() - 1]
+    );
+    out!(
+        "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
+        t.class_ms + t.rle_ms,
+        t.class_ms,
+        t.rle_ms,
+        t.axes,
+        renderer.memory_bytes(),
+        peak_rss_bytes(),
+        d[0],
+        d[1],
+        d[2],
+        w,
+        h,
+        times.len(),
+        t.load_ms
+    );
+    Ok(())
+}
 fn frame_path(out: &Path, i: usize, frames: usize) -> PathBuf {
     if frames <= 1 {
         return out.to_path_buf();

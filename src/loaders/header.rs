@@ -201,3 +201,76 @@ pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u
     })?;
     Ok((p, bytes))
 }
+
+/// Where a header's samples are: after the header in the same file, or in a file beside it.
+pub(super) enum Data<'a> {
+    /// The bytes after the header.
+    Attached(&'a [u8]),
+    /// The name of the data file, relative to the header's folder.
+    Detached(&'a str),
+}
+
+/// How a text-header format names things in its errors: the format, and its field that
+/// skips bytes before the samples.
+pub(super) struct Names {
+    pub(super) format: &'static str,
+    pub(super) skip: &'static str,
+}
+
+/// The sample bytes a text header at `path` describes: from `data`, after skipping `skip`
+/// bytes (−1: the last `need` bytes, uncompressed data only), exactly `need` bytes once
+/// decompressed. Bytes after uncompressed samples are refused, except in a detached file
+/// when `detached_may_trail` (NRRD's data files may hold more).
+pub(super) fn samples(
+    path: &Path,
+    data: Data,
+    skip: i64,
+    (need, comp): (usize, Compression),
+    names: &Names,
+    detached_may_trail: bool,
+) -> Result<Vec<u8>> {
+    let owned;
+    let (data_path, bytes, detached): (PathBuf, &[u8], bool) = match data {
+        Data::Attached(b) => (path.to_path_buf(), b, false),
+        Data::Detached(name) => {
+            let (p, b) = read_detached(path, name)?;
+            owned = b;
+            (p, &owned[..], true)
+        }
+    };
+    let bytes = if skip == -1 && comp == Compression::None {
+        &bytes[bytes.len().saturating_sub(need)..]
+    } else if skip >= 0 {
+        &bytes[(skip as usize).min(bytes.len())..]
+    } else {
+        return Err(Error::format(
+            path,
+            format!("{} {} {skip} is not valid", names.format, names.skip),
+        ));
+    };
+    let raw = take_data(bytes, need, comp, &data_path)?;
+    if comp == Compression::None && bytes.len() > need && !(detached && detached_may_trail) {
+        return Err(Error::format(
+            &data_path,
+            format!(
+                "{} bytes follow the {} samples (the header promises {need})",
+                bytes.len() - need,
+                names.format
+            ),
+        ));
+    }
+    Ok(raw)
+}
+
+/// A header field that skips bytes: absent is 0.
+pub(super) fn skip_field(v: Option<&str>, names: &Names, path: &Path) -> Result<i64> {
+    match v {
+        None => Ok(0),
+        Some(s) => s.parse().map_err(|_| {
+            Error::format(
+                path,
+                format!("{} {} '{s}' is not a number", names.format, names.skip),
+            )
+        }),
+    }
+}

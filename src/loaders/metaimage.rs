@@ -1,10 +1,10 @@
 //! MetaImage (`.mhd` with detached data, `.mha` with attached data), raw or zlib.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::header::{
-    fields, header_lines, parse_dims, parse_list, parse_spacing, read_detached, take_data,
-    Compression,
+    fields, header_lines, parse_dims, parse_list, parse_spacing, samples, skip_field, Compression,
+    Data, Names,
 };
 use super::samples::{decode_samples, from_met, met_name};
 use super::{sample_bytes, Endian};
@@ -77,48 +77,24 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path) -> Result<Volume> {
         }
     };
     let need = sample_bytes(dims, t, path)?;
+    let names = Names {
+        format: "MetaImage",
+        skip: "HeaderSize",
+    };
     let file = get("elementdatafile")
         .ok_or_else(|| Error::format(path, "MetaImage header has no ElementDataFile"))?;
-    let owned;
-    let (data_path, data): (PathBuf, &[u8]) = if file.eq_ignore_ascii_case("LOCAL") {
-        (path.to_path_buf(), &bytes[data_start..])
-    } else {
-        if file.eq_ignore_ascii_case("LIST") || file.contains('%') {
-            return Err(Error::format(
-                path,
-                "MetaImage multi-file data (LIST or a pattern) is not supported",
-            ));
-        }
-        let (p, b) = read_detached(path, file)?;
-        owned = b;
-        (p, &owned[..])
-    };
-    let hs: i64 = match get("headersize") {
-        None => 0,
-        Some(s) => s.parse().map_err(|_| {
-            Error::format(path, format!("MetaImage HeaderSize '{s}' is not a number"))
-        })?,
-    };
-    let data = if hs == -1 && comp == Compression::None {
-        &data[data.len().saturating_sub(need)..]
-    } else if hs >= 0 {
-        &data[(hs as usize).min(data.len())..]
-    } else {
+    let data = if file.eq_ignore_ascii_case("LOCAL") {
+        Data::Attached(&bytes[data_start..])
+    } else if file.eq_ignore_ascii_case("LIST") || file.contains('%') {
         return Err(Error::format(
             path,
-            format!("MetaImage HeaderSize {hs} is not valid"),
+            "MetaImage multi-file data (LIST or a pattern) is not supported",
         ));
+    } else {
+        Data::Detached(file)
     };
-    let raw = take_data(data, need, comp, &data_path)?;
-    if comp == Compression::None && data.len() > need {
-        return Err(Error::format(
-            &data_path,
-            format!(
-                "{} bytes follow the samples (the header promises {need})",
-                data.len() - need
-            ),
-        ));
-    }
+    let skip = skip_field(get("headersize"), &names, path)?;
+    let raw = samples(path, data, skip, (need, comp), &names, false)?;
     Volume::new(dims, spacing, decode_samples(&raw, t, endian))
 }
 

@@ -1,10 +1,10 @@
 //! NRRD (`.nrrd` with attached data, `.nhdr` with detached data), raw or gzip.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::header::{
-    fields, header_lines, parse_dims, parse_list, parse_spacing, read_detached, take_data,
-    Compression,
+    fields, header_lines, parse_dims, parse_list, parse_spacing, samples, skip_field, Compression,
+    Data, Names,
 };
 use super::samples::{decode_samples, from_nrrd, nrrd_name};
 use super::{sample_bytes, Endian};
@@ -93,49 +93,22 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
         spacing = space_directions(sd, path)?;
     }
     let need = sample_bytes(dims, t, path)?;
-    let detached = get("data file").or_else(|| get("datafile"));
-    let owned;
-    let (data_path, data): (PathBuf, &[u8]) = match detached {
-        Some(name) => {
-            if name.starts_with("LIST") || name.contains('%') {
-                return Err(Error::format(
-                    path,
-                    "NRRD multi-file data ('LIST' or a file pattern) is not supported",
-                ));
-            }
-            let (p, b) = read_detached(path, name)?;
-            owned = b;
-            (p, &owned[..])
+    let names = Names {
+        format: "NRRD",
+        skip: "byte skip",
+    };
+    let data = match get("data file").or_else(|| get("datafile")) {
+        Some(name) if name.starts_with("LIST") || name.contains('%') => {
+            return Err(Error::format(
+                path,
+                "NRRD multi-file data ('LIST' or a file pattern) is not supported",
+            ))
         }
-        None => (path.to_path_buf(), &bytes[data_start..]),
+        Some(name) => Data::Detached(name),
+        None => Data::Attached(&bytes[data_start..]),
     };
-    let skip: i64 = match get("byte skip").or_else(|| get("byteskip")) {
-        None => 0,
-        Some(s) => s
-            .parse()
-            .map_err(|_| Error::format(path, format!("NRRD byte skip '{s}' is not a number")))?,
-    };
-    let data = if skip == -1 && comp == Compression::None {
-        &data[data.len().saturating_sub(need)..]
-    } else if skip >= 0 {
-        let s = (skip as usize).min(data.len());
-        &data[s..]
-    } else {
-        return Err(Error::format(
-            path,
-            format!("NRRD byte skip {skip} is not valid"),
-        ));
-    };
-    let raw = take_data(data, need, comp, &data_path)?;
-    if comp == Compression::None && detached.is_none() && data.len() > need {
-        return Err(Error::format(
-            path,
-            format!(
-                "{} bytes follow the NRRD samples (the header promises {need})",
-                data.len() - need
-            ),
-        ));
-    }
+    let skip = skip_field(get("byte skip").or_else(|| get("byteskip")), &names, path)?;
+    let raw = samples(path, data, skip, (need, comp), &names, true)?;
     Volume::new(dims, spacing, decode_samples(&raw, t, endian))
 }
 

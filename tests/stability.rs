@@ -654,6 +654,29 @@ mod random_scenes {
     /// Scenes in the typical-error test.
     const TYPICAL_CASES: u32 = 400;
 
+    /// A random scene: dims, spacing, rotations, image size, zoom, transfer function points,
+    /// mode and data seed.
+    type Params = (
+        [usize; 3],
+        [f64; 3],
+        [f64; 3],
+        [usize; 2],
+        f64,
+        [f64; 4],
+        usize,
+        usize,
+    );
+
+    /// The scenes CI tests: small volumes and images.
+    fn ci_scenes() -> impl Strategy<Value = Params> {
+        scene(20, 0.2..3.0, 40, 0.3..3.0)
+    }
+
+    /// The long run's scenes: larger, stiffer and more anisotropic.
+    fn long_scenes() -> impl Strategy<Value = Params> {
+        scene(48, 0.05..20.0, 96, 0.05..8.0)
+    }
+
     /// Random scenes: volume size below `dim`, spacing in `sp`, any view, image side below
     /// `side`, zoom in `zoom`, a two-point transfer function, a mode and a data seed.
     #[allow(clippy::type_complexity)]
@@ -662,18 +685,7 @@ mod random_scenes {
         sp: std::ops::Range<f64>,
         side: usize,
         zoom: std::ops::Range<f64>,
-    ) -> impl Strategy<
-        Value = (
-            [usize; 3],
-            [f64; 3],
-            [f64; 3],
-            [usize; 2],
-            f64,
-            [f64; 4],
-            usize,
-            usize,
-        ),
-    > {
+    ) -> impl Strategy<Value = Params> {
         (
             proptest::array::uniform3(1usize..dim),
             proptest::array::uniform3(sp),
@@ -691,7 +703,7 @@ mod random_scenes {
         #![proptest_config(scenes(48))]
         #[test]
         fn random_scenes_are_finite_bounded_and_near_the_reference(
-            (dims, sp, rot, size, zoom, tf, mode, seed) in scene(20, 0.2..3.0, 40, 0.3..3.0)
+            (dims, sp, rot, size, zoom, tf, mode, seed) in ci_scenes()
         ) {
             let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
             prop_assert!(e < BOUND[mode], "mode {} RMSE {}", mode, e);
@@ -703,7 +715,7 @@ mod random_scenes {
         #[test]
         #[ignore = "long run: cargo test --release --test stability -- --ignored long_random"]
         fn long_random_scenes(
-            (dims, sp, rot, size, zoom, tf, mode, seed) in scene(48, 0.05..20.0, 96, 0.05..8.0)
+            (dims, sp, rot, size, zoom, tf, mode, seed) in long_scenes()
         ) {
             let e = check(dims, sp, rot, size, zoom, tf, mode, seed);
             prop_assert!(e < BOUND[mode], "mode {} RMSE {}", mode, e);
@@ -714,18 +726,7 @@ mod random_scenes {
     /// `strategy`; from a fixed seed when `fixed` (the same scenes every run).
     fn errors<S>(strategy: S, cases: u32, fixed: bool) -> Vec<(usize, f64)>
     where
-        S: Strategy<
-            Value = (
-                [usize; 3],
-                [f64; 3],
-                [f64; 3],
-                [usize; 2],
-                f64,
-                [f64; 4],
-                usize,
-                usize,
-            ),
-        >,
+        S: Strategy<Value = Params>,
     {
         use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
         use std::sync::Mutex;
@@ -764,7 +765,7 @@ mod random_scenes {
     /// even where the per-scene bound, set by the rare worst case, would let it pass.
     #[test]
     fn typical_errors_per_mode_stay_at_their_measured_level() {
-        let e = errors(scene(20, 0.2..3.0, 40, 0.3..3.0), TYPICAL_CASES, true);
+        let e = errors(ci_scenes(), TYPICAL_CASES, true);
         for (m, (worst, mean)) in worst_and_mean(&e).into_iter().enumerate() {
             assert!(worst < BOUND[m], "mode {m}: worst RMSE {worst}");
             assert!(mean < MEAN_BOUND[m], "mode {m}: mean RMSE {mean}");
@@ -778,18 +779,9 @@ mod random_scenes {
     #[ignore = "measurement: prints the worst and mean error per mode"]
     fn measure_random_scene_errors() {
         let runs = [
-            (
-                "ci, 2000 random",
-                errors(scene(20, 0.2..3.0, 40, 0.3..3.0), 2000, false),
-            ),
-            (
-                "long, 2000 random",
-                errors(scene(48, 0.05..20.0, 96, 0.05..8.0), 2000, false),
-            ),
-            (
-                "ci, fixed",
-                errors(scene(20, 0.2..3.0, 40, 0.3..3.0), TYPICAL_CASES, true),
-            ),
+            ("ci, 2000 random", errors(ci_scenes(), 2000, false)),
+            ("long, 2000 random", errors(long_scenes(), 2000, false)),
+            ("ci, fixed", errors(ci_scenes(), TYPICAL_CASES, true)),
         ];
         for (name, e) in runs {
             let w = worst_and_mean(&e);

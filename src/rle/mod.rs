@@ -198,25 +198,27 @@ impl RleVolume {
     }
 
     /// Class of each non-transparent voxel, packed (a span's voxels from its `offset` on).
-    #[inline]
+    #[inline(always)]
     pub fn classes(&self) -> &[u16] {
         &self.class
     }
 
     /// Normal index of each non-transparent voxel, packed (empty without shading).
-    #[inline]
+    #[inline(always)]
     pub fn normals(&self) -> &[u16] {
         &self.normal
     }
 
     /// The box `[i_lo, i_hi, j_lo, j_hi]` (half-open) holding slice k's non-transparent
     /// voxels; empty (`i_lo >= i_hi`) for an empty slice.
+    #[inline(always)]
     pub fn slice_box(&self, k: usize) -> [u32; 4] {
         self.slice_box[k]
     }
 
     /// Whether the pair runs were built (exactly when n_i + 1 < 2^16; else
     /// [`RleVolume::pair_runs`] is empty and the compositor walks the rows' spans).
+    #[inline(always)]
     pub fn has_pairs(&self) -> bool {
         !self.pair_start.is_empty()
     }
@@ -224,7 +226,7 @@ impl RleVolume {
     /// The pixel runs of voxel rows (b − 1, b) of slice k, b = 0 ..= n_j (see [`PairRun`]),
     /// and where the two rows' taps start in [`RleVolume::row_taps`]. Empty without
     /// [`RleVolume::has_pairs`].
-    #[inline]
+    #[inline(always)]
     pub fn pair_runs(&self, b: usize, k: usize) -> (&[PairRun], [usize; 2]) {
         if !self.has_pairs() {
             return (&[], [0; 2]);
@@ -241,6 +243,7 @@ impl RleVolume {
     /// pair_runs(b, k)`, `row_taps()[base[r] + run.taps[r] + q]` is (class, normal) of voxel
     /// `run.start + q` of the run's row r (0: b − 1, 1: b), zero for a transparent voxel or a
     /// missing row (normals zero without shading).
+    #[inline(always)]
     pub fn row_taps(&self) -> &[[u16; 2]] {
         &self.row_taps
     }
@@ -256,7 +259,7 @@ impl RleVolume {
     }
 
     /// The spans of scanline (j, k).
-    #[inline]
+    #[inline(always)]
     pub fn row(&self, j: usize, k: usize) -> &[Span] {
         let r = k * self.n[1] + j;
         &self.spans[self.row_start[r] as usize..self.row_start[r + 1] as usize]

@@ -465,3 +465,64 @@ fn a_bad_scene_value_is_reported_like_a_bad_key() {
     }
     assert!(!d.join("out.png").exists());
 }
+
+#[test]
+fn a_nifti_file_renders_as_its_samples_given_raw() {
+    let d = tmpdir("nifti");
+    // i16 samples (CT-like), anisotropic spacing, written as .nii.gz and as raw.
+    let o = run(
+        &d,
+        &[
+            "phantom",
+            "shepp-logan",
+            "--size",
+            "24",
+            "--type",
+            "i16",
+            "-o",
+            "sl.nii.gz",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(
+        &d,
+        &[
+            "phantom",
+            "shepp-logan",
+            "--size",
+            "24",
+            "--type",
+            "i16",
+            "-o",
+            "sl.raw",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let common = [
+        "--rotate", "y:30", "--rotate", "x:-20", "--size", "64", "--preset", "grey",
+    ];
+    let o = run(
+        &d,
+        &[&["render", "sl.nii.gz", "-o", "a.png"][..], &common].concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let raw = ["--dims", "24,24,24", "--type", "i16", "--spacing", "1,1,1"];
+    let o = run(
+        &d,
+        &[&["render", "sl.raw", "-o", "b.png"][..], &raw, &common].concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (
+        std::fs::read(d.join("a.png")).unwrap(),
+        std::fs::read(d.join("b.png")).unwrap(),
+    );
+    assert!(a == b, "the NIfTI render differs from the raw one");
+    let img = image::open(d.join("a.png")).unwrap().to_luma8();
+    assert!(img.pixels().any(|p| p[0] > 30), "an empty picture");
+    let o = run(&d, &["info", "sl.nii.gz"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && out.contains("24 x 24 x 24") && out.contains("i16"),
+        "{out}"
+    );
+}

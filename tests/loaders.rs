@@ -42,7 +42,7 @@ fn headered_formats_round_trip_every_type_and_byte_order() {
     let dir = tmpdir("roundtrip");
     for t in TYPES {
         let v = sample_volume(t);
-        for ext in ["nrrd", "nhdr", "mhd", "mha"] {
+        for ext in ["nrrd", "nhdr", "mhd", "mha", "nii"] {
             for endian in [Endian::Little, Endian::Big] {
                 for compress in [false, true] {
                     let p = dir.join(format!("v-{}-{endian:?}-{compress}.{ext}", t.name()));
@@ -54,6 +54,284 @@ fn headered_formats_round_trip_every_type_and_byte_order() {
             }
         }
     }
+}
+
+/// A NIfTI file written here, field by field from the specification (a second route to the
+/// format, independent of the library's writer): NIfTI-1 or -2, either byte order, the given
+/// datatype, `dims` (4D when the fourth is above 1), pixdim, scl_slope and scl_inter, and the
+/// samples' bytes (in that byte order). A pair returns the header and the data apart.
+#[allow(clippy::too_many_arguments)]
+fn nifti_file(
+    v2: bool,
+    little: bool,
+    (datatype, bitpix): (i16, i16),
+    dims: [i64; 4],
+    pixdim: [f64; 3],
+    (slope, inter): (f64, f64),
+    data: &[u8],
+    pair: bool,
+) -> (Vec<u8>, Vec<u8>) {
+    let size = if v2 { 540 } else { 348 };
+    let offset = if pair {
+        0
+    } else if v2 {
+        544
+    } else {
+        352
+    };
+    let mut h = vec![0u8; if pair { size } else { offset }];
+    let mut put = |o: usize, mut b: Vec<u8>| {
+        if !little {
+            b.reverse();
+        }
+        h[o..o + b.len()].copy_from_slice(&b);
+    };
+    let ndim = if dims[3] > 1 { 4 } else { 3 };
+    put(0, (size as i32).to_le_bytes().to_vec());
+    let dim = [ndim, dims[0], dims[1], dims[2], dims[3], 1, 1, 1];
+    let pix = [1.0, pixdim[0], pixdim[1], pixdim[2], 1.0, 1.0, 1.0, 1.0];
+    if v2 {
+        put(12, datatype.to_le_bytes().to_vec());
+        put(14, bitpix.to_le_bytes().to_vec());
+        for i in 0..8 {
+            put(16 + 8 * i, dim[i].to_le_bytes().to_vec());
+            put(104 + 8 * i, pix[i].to_le_bytes().to_vec());
+        }
+        put(168, (offset as i64).to_le_bytes().to_vec());
+        put(176, slope.to_le_bytes().to_vec());
+        put(184, inter.to_le_bytes().to_vec());
+    } else {
+        for i in 0..8 {
+            put(40 + 2 * i, (dim[i] as i16).to_le_bytes().to_vec());
+            put(76 + 4 * i, (pix[i] as f32).to_le_bytes().to_vec());
+        }
+        put(70, datatype.to_le_bytes().to_vec());
+        put(72, bitpix.to_le_bytes().to_vec());
+        put(108, (offset as f32).to_le_bytes().to_vec());
+        put(112, (slope as f32).to_le_bytes().to_vec());
+        put(116, (inter as f32).to_le_bytes().to_vec());
+    }
+    let magic: &[u8] = match (v2, pair) {
+        (false, false) => b"n+1\0",
+        (false, true) => b"ni1\0",
+        (true, false) => b"n+2\0",
+        (true, true) => b"ni2\0",
+    };
+    let at = if v2 { 4 } else { 344 };
+    h[at..at + magic.len()].copy_from_slice(magic);
+    if pair {
+        (h, data.to_vec())
+    } else {
+        h.extend_from_slice(data);
+        (h, Vec::new())
+    }
+}
+
+#[test]
+fn nifti_files_read_as_their_samples_say() {
+    let dir = tmpdir("nifti");
+    let dims = [4i64, 3, 2];
+    let n = 24;
+    // (datatype, bitpix, bytes of value i in little-endian order, the value read)
+    type Case = (i16, i16, fn(i64) -> Vec<u8>, fn(i64) -> f64);
+    let cases: [Case; 8] = [
+        (2, 8, |i| vec![(i * 10) as u8], |i| (i * 10) as f64),
+        (
+            256,
+            8,
+            |i| vec![(i * 5 - 60) as i8 as u8],
+            |i| (i * 5 - 60) as f64,
+        ),
+        (
+            512,
+            16,
+            |i| ((i * 2000) as u16).to_le_bytes().to_vec(),
+            |i| (i * 2000) as f64,
+        ),
+        (
+            4,
+            16,
+            |i| ((i * 97 - 1024) as i16).to_le_bytes().to_vec(),
+            |i| (i * 97 - 1024) as f64,
+        ),
+        (
+            768,
+            32,
+            |i| ((i * 3) as u32).to_le_bytes().to_vec(),
+            |i| (i * 3) as f64,
+        ),
+        (
+            8,
+            32,
+            |i| ((i * 100_000 - 7) as i32).to_le_bytes().to_vec(),
+            |i| (i * 100_000 - 7) as f64,
+        ),
+        (
+            16,
+            32,
+            |i| (i as f32 * 0.25 - 2.0).to_le_bytes().to_vec(),
+            |i| i as f64 * 0.25 - 2.0,
+        ),
+        (
+            64,
+            64,
+            |i| (i as f64 * 1e-3).to_le_bytes().to_vec(),
+            |i| (i as f64 * 1e-3) as f32 as f64,
+        ),
+    ];
+    let value = |s: &Samples, i: usize| -> f64 {
+        match s {
+            Samples::U8(v) => v[i] as f64,
+            Samples::U16(v) => v[i] as f64,
+            Samples::I16(v) => v[i] as f64,
+            Samples::F32(v) => v[i] as f64,
+        }
+    };
+    let mut checked = 0;
+    for (dt, bits, enc, val) in cases {
+        for v2 in [false, true] {
+            for little in [true, false] {
+                for pair in [false, true] {
+                    // Two volumes (4D): only the first is read.
+                    let mut data = Vec::new();
+                    for i in 0..2 * n {
+                        let mut b = enc(i as i64);
+                        if !little {
+                            b.reverse();
+                        }
+                        data.extend(b);
+                    }
+                    let (h, img) = nifti_file(
+                        v2,
+                        little,
+                        (dt, bits),
+                        [dims[0], dims[1], dims[2], 2],
+                        [0.8, 1.0, 2.5],
+                        (0.0, 0.0),
+                        &data,
+                        pair,
+                    );
+                    let name = format!("d{dt}-{v2}-{little}-{pair}");
+                    let p = if pair {
+                        std::fs::write(dir.join(format!("{name}.img")), &img).unwrap();
+                        dir.join(format!("{name}.hdr"))
+                    } else {
+                        dir.join(format!("{name}.nii"))
+                    };
+                    std::fs::write(&p, &h).unwrap();
+                    let v =
+                        load(&p, &LoadOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+                    assert_eq!(v.dims(), [4, 3, 2], "{name}");
+                    // NIfTI-1 stores pixdim as f32, NIfTI-2 as f64.
+                    let want = if v2 { 0.8 } else { 0.8f32 as f64 };
+                    assert_eq!(v.spacing(), [want, 1.0, 2.5], "{name}");
+                    for i in 0..n {
+                        assert_eq!(value(v.samples(), i), val(i as i64), "{name} voxel {i}");
+                    }
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(checked, 64);
+    // Types the renderer does not store become i16 or u16 when every value fits, else f32.
+    let read = |dt: i16, bits: i16, data: Vec<u8>, scl: (f64, f64)| {
+        let (h, _) = nifti_file(
+            false,
+            true,
+            (dt, bits),
+            [2, 2, 1, 1],
+            [1.0; 3],
+            scl,
+            &data,
+            false,
+        );
+        shearwarp::loaders::decode(&h, Format::Nifti, Path::new("t.nii")).unwrap()
+    };
+    let i32s = |v: [i32; 4]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    assert_eq!(
+        read(8, 32, i32s([-5, 0, 7, 32767]), (0.0, 0.0)).sample_type(),
+        SampleType::I16
+    );
+    assert_eq!(
+        read(8, 32, i32s([0, 1, 2, 65535]), (0.0, 0.0)).sample_type(),
+        SampleType::U16
+    );
+    assert_eq!(
+        read(8, 32, i32s([-5, 0, 7, 70000]), (0.0, 0.0)).sample_type(),
+        SampleType::F32
+    );
+    // scl_slope and scl_inter: a CT's u16 values with inter −1024 become HU in i16.
+    let u16s: Vec<u8> = [0u16, 1024, 2000, 4095]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let ct = read(512, 16, u16s.clone(), (1.0, -1024.0));
+    assert_eq!(ct.samples(), &Samples::I16(vec![-1024, 0, 976, 3071]));
+    let half = read(512, 16, u16s, (0.5, 0.25));
+    assert_eq!(
+        half.samples(),
+        &Samples::F32(vec![0.25, 512.25, 1000.25, 2047.75])
+    );
+}
+
+#[test]
+fn gzip_nifti_and_lying_headers() {
+    let dir = tmpdir("nifti-gz");
+    let v = sample_volume(SampleType::F32);
+    let p = dir.join("v.nii.gz");
+    save(&v, &p, SaveOptions::default()).unwrap();
+    assert_eq!(
+        &std::fs::read(&p).unwrap()[..2],
+        &[0x1f, 0x8b],
+        "gzip-compressed"
+    );
+    assert_eq!(load(&p, &LoadOptions::default()).unwrap(), v);
+    // Recognised by content under another name.
+    let q = dir.join("v.volume");
+    std::fs::copy(&p, &q).unwrap();
+    assert_eq!(load(&q, &LoadOptions::default()).unwrap(), v);
+    // Lies: sizes past the data, a bad datatype, a header cut short.
+    let (good, _) = nifti_file(
+        false,
+        true,
+        (2, 8),
+        [4, 4, 4, 1],
+        [1.0; 3],
+        (0.0, 0.0),
+        &[7; 64],
+        false,
+    );
+    let bad = |edit: &dyn Fn(&mut Vec<u8>), what: &str| {
+        let mut b = good.clone();
+        edit(&mut b);
+        let e = shearwarp::loaders::decode(&b, Format::Nifti, Path::new("t.nii"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(what), "{what}: {e}");
+    };
+    bad(
+        &|b| b[42..44].copy_from_slice(&30000i16.to_le_bytes()),
+        "truncated",
+    );
+    bad(
+        &|b| b[70..72].copy_from_slice(&32i16.to_le_bytes()),
+        "datatype 32",
+    );
+    bad(
+        &|b| b[72..74].copy_from_slice(&16i16.to_le_bytes()),
+        "bitpix",
+    );
+    bad(
+        &|b| b[40..42].copy_from_slice(&9i16.to_le_bytes()),
+        "dim[0]",
+    );
+    bad(
+        &|b| b[108..112].copy_from_slice(&100f32.to_le_bytes()),
+        "vox_offset",
+    );
+    bad(&|b| b.truncate(200), "header is 348 bytes");
+    bad(&|b| b[344..348].copy_from_slice(b"abc\0"), "magic");
 }
 
 #[test]
@@ -274,6 +552,8 @@ mod fuzz {
             ("mha", Format::Mha, false, SampleType::U16),
             ("mha", Format::Mha, true, SampleType::U16),
             ("den", Format::Den, false, SampleType::U8),
+            ("nii", Format::Nifti, false, SampleType::I16),
+            ("nii", Format::Nifti, true, SampleType::F32),
         ] {
             let v = sample_volume(t);
             let p = dir.join(format!("v{compress}.{ext}"));
@@ -314,8 +594,8 @@ mod fuzz {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
         #[test]
-        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..3) {
-            let format = [Format::Nrrd, Format::Mha, Format::Den][f];
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..4) {
+            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti][f];
             let _ = decode(&bytes, format, Path::new("fuzz"));
         }
 
@@ -336,7 +616,7 @@ mod fuzz {
         }
 
         #[test]
-        fn mutated_valid_files_never_panic(which in 0usize..5, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
+        fn mutated_valid_files_never_panic(which in 0usize..7, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
             let (format, mut bytes) = valid_headers().swap_remove(which);
             for (pos, bit) in flips {
                 let i = pos % bytes.len();

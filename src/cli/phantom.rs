@@ -17,7 +17,7 @@ pub(super) struct PhantomArgs {
     /// Sample type: u8, u16, i16, f32.
     #[arg(long = "type", default_value = "u8")]
     pub(super) sample_type: String,
-    /// Output file (.nrrd, .nhdr, .mhd, .mha, .den, .raw).
+    /// Output file (.nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .den, .raw).
     #[arg(short, long)]
     pub(super) output: PathBuf,
     /// Compress the data (gzip for NRRD, zlib for MetaImage).

@@ -38,8 +38,8 @@ pub(super) struct VolumeArgs {
 /// Everything that describes a scene, on the command line.
 #[derive(Args)]
 pub(super) struct SceneArgs {
-    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, or raw with --dims/--type); without one
-    /// (and without --scene) the built-in demo renders.
+    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, or raw with
+    /// --dims/--type); without one (and without --scene) the built-in demo renders.
     pub(super) volume: Option<PathBuf>,
     /// Volume file, overriding the scene's (same as the positional VOLUME).
     #[arg(long = "volume", value_name = "PATH", conflicts_with = "volume")]

@@ -8,6 +8,7 @@
 mod den;
 mod header;
 mod metaimage;
+mod nifti;
 mod nrrd;
 mod raw;
 mod samples;
@@ -81,11 +82,18 @@ pub enum Format {
     Mhd,
     /// MetaImage with the data attached (`.mha`).
     Mha,
+    /// NIfTI-1 or NIfTI-2: one file (`.nii`, `.nii.gz`) or a header (`.hdr`) beside its
+    /// data (`.img`). Written as NIfTI-1, one file.
+    Nifti,
 }
 
 impl Format {
     /// The format a path's extension names, if any.
     pub fn from_path(path: &Path) -> Option<Format> {
+        let name = path.file_name()?.to_str()?.to_ascii_lowercase();
+        if name.ends_with(".nii.gz") {
+            return Some(Format::Nifti);
+        }
         let ext = path.extension()?.to_str()?.to_ascii_lowercase();
         Some(match ext.as_str() {
             "raw" | "bin" | "vol" => Format::Raw,
@@ -94,6 +102,7 @@ impl Format {
             "nhdr" => Format::Nhdr,
             "mhd" => Format::Mhd,
             "mha" => Format::Mha,
+            "nii" | "hdr" => Format::Nifti,
             _ => return None,
         })
     }
@@ -124,6 +133,7 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
         Format::Den => den::parse_den(bytes, path),
         Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
         Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
+        Format::Nifti => nifti::parse_nifti(bytes, path),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }
 }
@@ -131,6 +141,9 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
 fn sniff(bytes: &[u8]) -> Option<Format> {
     if bytes.starts_with(b"NRRD") {
         return Some(Format::Nrrd);
+    }
+    if nifti::looks_like(&nifti::probe(bytes)) {
+        return Some(Format::Nifti);
     }
     let head = String::from_utf8_lossy(&bytes[..bytes.len().min(256)]);
     if head.contains("NDims") || head.starts_with("ObjectType") {
@@ -186,7 +199,7 @@ pub struct SaveOptions {
 pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
     let format = Format::from_path(path).ok_or_else(|| {
         Error::invalid(format!(
-            "cannot tell the output format of {}: use .raw, .den, .nrrd, .nhdr, .mhd or .mha",
+            "cannot tell the output format of {}: use .raw, .den, .nrrd, .nhdr, .mhd, .mha, .nii or .nii.gz",
             path.display()
         ))
     })?;
@@ -239,6 +252,26 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
             let mut out = mhd_header("LOCAL").into_bytes();
             out.extend(data()?);
             write(path, &out)
+        }
+        Format::Nifti => {
+            let bytes = nifti::nifti_bytes(vol);
+            let name = path.to_string_lossy().to_ascii_lowercase();
+            if name.ends_with(".hdr") {
+                return Err(Error::invalid(
+                    "NIfTI is written as one file: use a .nii or .nii.gz name",
+                ));
+            }
+            if name.ends_with(".gz") || opts.compress {
+                use std::io::Write;
+                let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+                let gz = e
+                    .write_all(&bytes)
+                    .and_then(|_| e.finish())
+                    .map_err(|e| Error::io(path, e))?;
+                write(path, &gz)
+            } else {
+                write(path, &bytes)
+            }
         }
     }
 }

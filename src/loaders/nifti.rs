@@ -1,0 +1,480 @@
+//! NIfTI-1 and NIfTI-2 (`.nii`, `.nii.gz`, and the `.hdr`/`.img` pair), either byte order.
+//!
+//! A reader of our own rather than the `nifti` crate: the format is a fixed binary header
+//! (348 bytes in NIfTI-1, 540 in NIfTI-2), and reading it here keeps every size the header
+//! claims checked against the bytes present before anything is allocated, with errors that
+//! name the field, without the crate's `ndarray` dependency tree.
+//!
+//! The first volume of a 4D file is read. Sample types the renderer does not store are
+//! converted: i8 to i16; i32 and u32 to i16 or u16 when every value fits, else f32; f64 to
+//! f32. A non-identity `scl_slope`/`scl_inter` is applied, to i16 when every scaled value is
+//! an integer that fits, else to f32. The spacing is `pixdim[1..=3]` in the units of
+//! `xyzt_units`; the orientation (qform, sform) is not used: volumes render in stored voxel
+//! order.
+
+use std::io::Read;
+use std::path::Path;
+
+use super::header::{take_data, Compression};
+use super::{check_dims, sample_bytes};
+use crate::error::{Error, Result};
+use crate::volume::{SampleType, Samples, Volume};
+
+/// The fields of a NIfTI header the reader uses, from either version.
+struct Header {
+    little: bool,
+    /// `dim[1..=3]`, and the volumes in the file (`dim[4..]`'s product).
+    dims: [usize; 3],
+    datatype: i16,
+    bitpix: i16,
+    pixdim: [f64; 3],
+    vox_offset: u64,
+    slope: f64,
+    inter: f64,
+    /// Data in a separate `.img` file (magic `ni1` / `ni2`).
+    pair: bool,
+}
+
+/// NIfTI-1's and NIfTI-2's header sizes.
+const SIZE_1: usize = 348;
+const SIZE_2: usize = 540;
+
+/// Bytes a header of either version needs to be told apart (the larger one).
+const PROBE: usize = SIZE_2;
+
+/// Whether `head` (a file's first bytes, decompressed) starts a NIfTI header.
+pub(super) fn looks_like(head: &[u8]) -> bool {
+    let size = |b: [u8; 4]| (i32::from_le_bytes(b), i32::from_be_bytes(b));
+    let Some(first) = head.get(..4) else {
+        return false;
+    };
+    let (le, be) = size(first.try_into().expect("4 bytes"));
+    let v1 = (le == SIZE_1 as i32 || be == SIZE_1 as i32)
+        && matches!(head.get(344..348), Some(b"n+1\0") | Some(b"ni1\0"));
+    let v2 = (le == SIZE_2 as i32 || be == SIZE_2 as i32)
+        && matches!(head.get(4..8), Some(b"n+2\0") | Some(b"ni2\0"));
+    v1 || v2
+}
+
+/// The first bytes of a file, decompressed when it is gzip.
+pub(super) fn probe(bytes: &[u8]) -> Vec<u8> {
+    if is_gzip(bytes) {
+        let mut out = Vec::with_capacity(PROBE);
+        let _ = flate2::read::MultiGzDecoder::new(bytes)
+            .take(PROBE as u64)
+            .read_to_end(&mut out);
+        out
+    } else {
+        bytes[..bytes.len().min(PROBE)].to_vec()
+    }
+}
+
+fn is_gzip(bytes: &[u8]) -> bool {
+    bytes.starts_with(&[0x1f, 0x8b])
+}
+
+/// Reads a NIfTI file (`bytes`, possibly gzip-compressed) at `path`.
+pub(super) fn parse_nifti(bytes: &[u8], path: &Path) -> Result<Volume> {
+    let head = probe(bytes);
+    let h = header(&head, path)?;
+    let t = stored_type(h.datatype, h.bitpix, path)?;
+    // As many bytes as the renderer's type of the same width would need.
+    let need = sample_bytes(h.dims, SampleType::U8, path)?
+        .checked_mul(width(h.datatype))
+        .ok_or_else(|| Error::format(path, "NIfTI dimensions overflow the address space"))?;
+    let raw = if h.pair {
+        let img = pair_data_file(path)?;
+        let data = std::fs::read(&img).map_err(|e| Error::io(&img, e))?;
+        samples_at(&data, h.vox_offset, need, &img)?
+    } else {
+        samples_at(bytes, h.vox_offset, need, path)?
+    };
+    let samples = convert(&raw, t, h.little, (h.slope, h.inter));
+    let spacing = h.pixdim.map(|p| {
+        if p.is_finite() && p != 0.0 {
+            p.abs()
+        } else {
+            1.0
+        }
+    });
+    Volume::new(h.dims, spacing, samples)
+}
+
+/// `need` sample bytes from `vox_offset` on in a file's bytes (decompressed on the way when
+/// the file is gzip: only as far as the samples reach).
+fn samples_at(file: &[u8], vox_offset: u64, need: usize, path: &Path) -> Result<Vec<u8>> {
+    let start = usize::try_from(vox_offset)
+        .map_err(|_| Error::format(path, format!("NIfTI vox_offset {vox_offset} is too large")))?;
+    if is_gzip(file) {
+        let end = start
+            .checked_add(need)
+            .ok_or_else(|| Error::format(path, "NIfTI vox_offset plus the samples overflow"))?;
+        let mut out = Vec::with_capacity(end.min(1 << 30));
+        flate2::read::MultiGzDecoder::new(file)
+            .take(end as u64)
+            .read_to_end(&mut out)
+            .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+        if out.len() < end {
+            return Err(Error::format(
+                path,
+                format!(
+                    "gzip data decompresses to {} bytes, the header promises samples up to byte {end}",
+                    out.len()
+                ),
+            ));
+        }
+        out.drain(..start);
+        Ok(out)
+    } else {
+        let data = file.get(start..).ok_or_else(|| {
+            Error::format(
+                path,
+                format!(
+                    "NIfTI vox_offset {start} is past the end of the file ({} bytes)",
+                    file.len()
+                ),
+            )
+        })?;
+        // (A 4D file holds more volumes after the first.)
+        take_data(&data[..data.len().min(need)], need, Compression::None, path)
+    }
+}
+
+/// The `.img` (or `.img.gz`) beside a `.hdr`.
+fn pair_data_file(path: &Path) -> Result<std::path::PathBuf> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let stem = name
+        .strip_suffix(".hdr")
+        .or_else(|| name.strip_suffix(".HDR"))
+        .unwrap_or(name);
+    for ext in ["img", "img.gz", "IMG"] {
+        let p = path.with_file_name(format!("{stem}.{ext}"));
+        if p.exists() {
+            return Ok(p);
+        }
+    }
+    Err(Error::format(
+        path,
+        format!("NIfTI header names a separate data file, but {stem}.img is missing"),
+    ))
+}
+
+/// Parses the header at the start of `b` (decompressed).
+fn header(b: &[u8], path: &Path) -> Result<Header> {
+    if b.len() < 4 {
+        return Err(Error::format(path, "file too short for a NIfTI header"));
+    }
+    let first: [u8; 4] = b[..4].try_into().expect("4 bytes");
+    let (le, be) = (i32::from_le_bytes(first), i32::from_be_bytes(first));
+    let (version, little) = match (le, be) {
+        (348, _) => (1, true),
+        (_, 348) => (1, false),
+        (540, _) => (2, true),
+        (_, 540) => (2, false),
+        _ => {
+            return Err(Error::format(
+                path,
+                format!("NIfTI sizeof_hdr is {le}, expected 348 (NIfTI-1) or 540 (NIfTI-2)"),
+            ))
+        }
+    };
+    let size = if version == 1 { SIZE_1 } else { SIZE_2 };
+    if b.len() < size {
+        return Err(Error::format(
+            path,
+            format!(
+                "NIfTI-{version} header is {size} bytes, the file has only {}",
+                b.len()
+            ),
+        ));
+    }
+    let r = Fields { b, little };
+    let (magic, dim, datatype, bitpix, pixdim, vox_offset, slope, inter) = if version == 1 {
+        (
+            &b[344..348],
+            std::array::from_fn::<i64, 8, _>(|i| r.i16(40 + 2 * i) as i64),
+            r.i16(70),
+            r.i16(72),
+            std::array::from_fn::<f64, 3, _>(|i| r.f32(80 + 4 * i) as f64),
+            r.f32(108) as f64,
+            r.f32(112) as f64,
+            r.f32(116) as f64,
+        )
+    } else {
+        (
+            &b[4..8],
+            std::array::from_fn(|i| r.i64(16 + 8 * i)),
+            r.i16(12),
+            r.i16(14),
+            std::array::from_fn(|i| r.f64(112 + 8 * i)),
+            r.i64(168) as f64,
+            r.f64(176),
+            r.f64(184),
+        )
+    };
+    let pair = match (version, magic) {
+        (1, b"n+1\0") | (2, b"n+2\0") => false,
+        (1, b"ni1\0") | (2, b"ni2\0") => true,
+        _ => {
+            return Err(Error::format(
+                path,
+                format!("NIfTI-{version} magic is {magic:?}, expected n+{version} or ni{version}"),
+            ))
+        }
+    };
+    let ndim = dim[0];
+    if !(1..=7).contains(&ndim) {
+        return Err(Error::format(
+            path,
+            format!("NIfTI dim[0] is {ndim}, expected 1 to 7"),
+        ));
+    }
+    let mut dims = [1usize; 3];
+    for (i, d) in dim.iter().enumerate().skip(1).take(ndim as usize) {
+        if *d < 1 {
+            return Err(Error::format(
+                path,
+                format!("NIfTI dim[{i}] is {d}, not positive"),
+            ));
+        }
+        if i <= 3 {
+            dims[i - 1] = usize::try_from(*d)
+                .map_err(|_| Error::format(path, format!("NIfTI dim[{i}] {d} is too large")))?;
+        }
+    }
+    check_dims(dims, path)?;
+    if !(vox_offset.is_finite() && vox_offset >= 0.0) {
+        return Err(Error::format(
+            path,
+            format!("NIfTI vox_offset {vox_offset} is not a non-negative number"),
+        ));
+    }
+    let vox_offset = vox_offset as u64;
+    if !pair && vox_offset < size as u64 {
+        return Err(Error::format(
+            path,
+            format!("NIfTI vox_offset {vox_offset} lies inside the {size}-byte header"),
+        ));
+    }
+    let identity = slope == 0.0 || !slope.is_finite() || (slope == 1.0 && inter == 0.0);
+    let (slope, inter) = if identity {
+        (1.0, 0.0)
+    } else if inter.is_finite() {
+        (slope, inter)
+    } else {
+        return Err(Error::format(
+            path,
+            format!("NIfTI scl_inter {inter} is not finite"),
+        ));
+    };
+    Ok(Header {
+        little,
+        dims,
+        datatype,
+        bitpix,
+        pixdim,
+        vox_offset,
+        slope,
+        inter,
+        pair,
+    })
+}
+
+/// Little- or big-endian reads of a header's fields (the offsets are inside the header,
+/// whose length was checked).
+struct Fields<'a> {
+    b: &'a [u8],
+    little: bool,
+}
+
+impl Fields<'_> {
+    fn bytes<const N: usize>(&self, o: usize) -> [u8; N] {
+        let mut a: [u8; N] = self.b[o..o + N]
+            .try_into()
+            .expect("field inside the header");
+        if !self.little {
+            a.reverse();
+        }
+        a
+    }
+    fn i16(&self, o: usize) -> i16 {
+        i16::from_le_bytes(self.bytes(o))
+    }
+    fn i64(&self, o: usize) -> i64 {
+        i64::from_le_bytes(self.bytes(o))
+    }
+    fn f32(&self, o: usize) -> f32 {
+        f32::from_le_bytes(self.bytes(o))
+    }
+    fn f64(&self, o: usize) -> f64 {
+        f64::from_le_bytes(self.bytes(o))
+    }
+}
+
+/// A NIfTI datatype as stored: its code, and the renderer's type of the same byte size that
+/// the bytes are first read as (the conversion follows in [`convert`]).
+type Stored = (SampleType, i16);
+
+/// The datatypes read: u8, i8, u16, i16, u32, i32, f32, f64.
+fn stored_type(datatype: i16, bitpix: i16, path: &Path) -> Result<Stored> {
+    let (t, bits) = match datatype {
+        2 | 256 => (SampleType::U8, 8),
+        4 | 512 => (SampleType::I16, 16),
+        8 | 16 | 768 => (SampleType::F32, 32),
+        64 => (SampleType::F32, 64),
+        other => {
+            return Err(Error::format(
+                path,
+                format!(
+                    "unsupported NIfTI datatype {other} (u8, i8, u16, i16, u32, i32, f32 and \
+                     f64 are read)"
+                ),
+            ))
+        }
+    };
+    if bitpix != bits {
+        return Err(Error::format(
+            path,
+            format!("NIfTI bitpix {bitpix} does not match datatype {datatype} ({bits} bits)"),
+        ));
+    }
+    Ok((t, datatype))
+}
+
+/// Bytes per sample of a datatype read by [`stored_type`].
+fn width(datatype: i16) -> usize {
+    match datatype {
+        2 | 256 => 1,
+        4 | 512 => 2,
+        64 => 8,
+        _ => 4,
+    }
+}
+
+/// The samples of `raw` (`datatype`'s values in the file's byte order) in a type the renderer
+/// stores, scaled by `slope` and `inter` when they are not the identity.
+fn convert(raw: &[u8], (_, datatype): Stored, little: bool, (slope, inter): (f64, f64)) -> Samples {
+    let scaled = slope != 1.0 || inter != 0.0;
+    let endian = if little {
+        super::Endian::Little
+    } else {
+        super::Endian::Big
+    };
+    let native = match datatype {
+        2 => Some(SampleType::U8),
+        4 => Some(SampleType::I16),
+        512 => Some(SampleType::U16),
+        16 => Some(SampleType::F32),
+        _ => None,
+    };
+    if let (Some(t), false) = (native, scaled) {
+        return super::samples::decode_samples(raw, t, endian);
+    }
+    let w = width(datatype);
+    let word = |c: &[u8]| -> [u8; 8] {
+        let mut a = [0u8; 8];
+        a[..w].copy_from_slice(c);
+        if !little {
+            a[..w].reverse();
+        }
+        a
+    };
+    let values: Vec<f64> = raw
+        .chunks_exact(w)
+        .map(|c| {
+            let a = word(c);
+            match datatype {
+                2 => a[0] as f64,
+                256 => a[0] as i8 as f64,
+                4 => i16::from_le_bytes([a[0], a[1]]) as f64,
+                512 => u16::from_le_bytes([a[0], a[1]]) as f64,
+                8 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+                768 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+                16 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+                _ => f64::from_le_bytes(a),
+            }
+        })
+        .collect();
+    let integer = matches!(datatype, 2 | 256 | 4 | 512 | 8 | 768);
+    let v: Vec<f64> = if scaled {
+        values.iter().map(|&x| x * slope + inter).collect()
+    } else {
+        values
+    };
+    let whole = (integer || scaled) && v.iter().all(|x| x.fract() == 0.0);
+    let fits = |lo: f64, hi: f64| whole && v.iter().all(|x| (lo..=hi).contains(x));
+    if fits(i16::MIN as f64, i16::MAX as f64) {
+        Samples::I16(v.iter().map(|&x| x as i16).collect())
+    } else if fits(0.0, u16::MAX as f64) {
+        Samples::U16(v.iter().map(|&x| x as u16).collect())
+    } else {
+        Samples::F32(v.iter().map(|&x| x as f32).collect())
+    }
+}
+
+/// A NIfTI-1 single file (`n+1`, little endian, data at byte 352) holding `vol`: its sample
+/// type, dimensions and spacing (in millimetres), no orientation (qform and sform codes 0).
+pub(super) fn nifti_bytes(vol: &Volume) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    let put = |h: &mut Vec<u8>, o: usize, b: &[u8]| h[o..o + b.len()].copy_from_slice(b);
+    put(&mut h, 0, &(SIZE_1 as i32).to_le_bytes());
+    let d = vol.dims();
+    let dim: [i16; 8] = [3, d[0] as i16, d[1] as i16, d[2] as i16, 1, 1, 1, 1];
+    for (i, v) in dim.iter().enumerate() {
+        put(&mut h, 40 + 2 * i, &v.to_le_bytes());
+    }
+    let (code, bits): (i16, i16) = match vol.sample_type() {
+        SampleType::U8 => (2, 8),
+        SampleType::U16 => (512, 16),
+        SampleType::I16 => (4, 16),
+        SampleType::F32 => (16, 32),
+    };
+    put(&mut h, 70, &code.to_le_bytes());
+    put(&mut h, 72, &bits.to_le_bytes());
+    let s = vol.spacing();
+    let pixdim: [f32; 8] = [
+        1.0,
+        s[0] as f32,
+        s[1] as f32,
+        s[2] as f32,
+        1.0,
+        1.0,
+        1.0,
+        1.0,
+    ];
+    for (i, v) in pixdim.iter().enumerate() {
+        put(&mut h, 76 + 4 * i, &v.to_le_bytes());
+    }
+    put(&mut h, 108, &352f32.to_le_bytes());
+    put(&mut h, 112, &1f32.to_le_bytes());
+    h[123] = 2; // xyzt_units: millimetres
+    put(&mut h, 148, b"written by shearwarp");
+    put(&mut h, 344, b"n+1\0");
+    h.extend(super::samples::encode_samples(
+        vol.samples(),
+        super::Endian::Little,
+    ));
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_written_file_reads_back_and_looks_like_nifti() {
+        let vol = Volume::new(
+            [3, 2, 2],
+            [0.5, 1.0, 2.5],
+            Samples::I16((0..12).map(|i| i * 300 - 1500).collect()),
+        )
+        .unwrap();
+        let bytes = nifti_bytes(&vol);
+        assert!(looks_like(&probe(&bytes)));
+        let back = parse_nifti(&bytes, Path::new("t.nii")).unwrap();
+        assert_eq!(back.samples(), vol.samples());
+        assert_eq!(back.spacing(), vol.spacing());
+        let h = header(&bytes, Path::new("t.nii")).unwrap();
+        assert_eq!((h.little, h.pair, h.vox_offset), (true, false, 352));
+    }
+}

@@ -80,6 +80,9 @@ pub struct VolumeSpec {
     /// NaN policy: error, transparent, zero.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub nan: Option<NanPolicy>,
+    /// The point-data array of a `.vti` file that holds several.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub array: Option<String>,
 }
 
 /// Transfer functions.
@@ -326,7 +329,14 @@ impl Scene {
                     (None, None) => None,
                     _ => return Err(Error::invalid("a raw volume needs both dims and type")),
                 };
-                load(p, &LoadOptions { raw, spacing: None })?
+                load(
+                    p,
+                    &LoadOptions {
+                        raw,
+                        array: v.array.clone(),
+                        ..LoadOptions::default()
+                    },
+                )?
             }
         };
         if let Some(s) = v.spacing {

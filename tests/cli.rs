@@ -467,7 +467,7 @@ fn a_bad_scene_value_is_reported_like_a_bad_key() {
 }
 
 #[test]
-fn a_nifti_file_renders_as_its_samples_given_raw() {
+fn nifti_and_vti_files_render_as_their_samples_given_raw() {
     let d = tmpdir("nifti");
     // i16 samples (CT-like), anisotropic spacing, written as .nii.gz and as raw.
     let o = run(

@@ -42,7 +42,7 @@ fn headered_formats_round_trip_every_type_and_byte_order() {
     let dir = tmpdir("roundtrip");
     for t in TYPES {
         let v = sample_volume(t);
-        for ext in ["nrrd", "nhdr", "mhd", "mha", "nii"] {
+        for ext in ["nrrd", "nhdr", "mhd", "mha", "nii", "vti"] {
             for endian in [Endian::Little, Endian::Big] {
                 for compress in [false, true] {
                     let p = dir.join(format!("v-{}-{endian:?}-{compress}.{ext}", t.name()));
@@ -334,6 +334,253 @@ fn gzip_nifti_and_lying_headers() {
     bad(&|b| b[344..348].copy_from_slice(b"abc\0"), "magic");
 }
 
+/// A `.vti` file written here from the format's description (a second route, independent of
+/// the library's writer): `values` (each as little-endian bytes of `ty`'s width) in the given
+/// encoding, with a second array `other` beside it, and `Scalars` naming `scalars` if given.
+fn vti_file(
+    ty: &str,
+    values: &[Vec<u8>],
+    encoding: &str,
+    (header64, zlib, big): (bool, bool, bool),
+    scalars: Option<&str>,
+) -> Vec<u8> {
+    use base64::Engine;
+    let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
+    let int = |v: u64| -> Vec<u8> {
+        let mut b = if header64 {
+            v.to_le_bytes().to_vec()
+        } else {
+            (v as u32).to_le_bytes().to_vec()
+        };
+        if big {
+            b.reverse();
+        }
+        b
+    };
+    let data: Vec<u8> = values
+        .iter()
+        .flat_map(|v| {
+            let mut v = v.clone();
+            if big {
+                v.reverse();
+            }
+            v
+        })
+        .collect();
+    // Header and body of one array (zlib: two blocks of at most half the data).
+    let (header, body) = if zlib {
+        let half = data.len().div_ceil(2);
+        let parts: Vec<&[u8]> = data.chunks(half).collect();
+        let z: Vec<Vec<u8>> = parts
+            .iter()
+            .map(|p| {
+                use std::io::Write;
+                let mut e =
+                    flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+                e.write_all(p).unwrap();
+                e.finish().unwrap()
+            })
+            .collect();
+        let mut h = int(parts.len() as u64);
+        h.extend(int(half as u64));
+        h.extend(int(parts.last().unwrap().len() as u64));
+        for c in &z {
+            h.extend(int(c.len() as u64));
+        }
+        (h, z.concat())
+    } else {
+        (int(data.len() as u64), data.clone())
+    };
+    let other = "<DataArray type=\"UInt8\" Name=\"other\" format=\"ascii\">".to_string()
+        + &"9 ".repeat(values.len())
+        + "</DataArray>";
+    let (array, appended) = match encoding {
+        "ascii" => {
+            let nums: Vec<String> = values
+                .iter()
+                .map(|v| match (ty, v.len()) {
+                    ("Float32", _) => f32::from_le_bytes(v[..].try_into().unwrap()).to_string(),
+                    ("Float64", _) => f64::from_le_bytes(v[..].try_into().unwrap()).to_string(),
+                    ("Int8", _) => (v[0] as i8).to_string(),
+                    ("Int16", _) => i16::from_le_bytes(v[..].try_into().unwrap()).to_string(),
+                    (_, 1) => v[0].to_string(),
+                    _ => u16::from_le_bytes(v[..].try_into().unwrap()).to_string(),
+                })
+                .collect();
+            (
+                format!("format=\"ascii\">{}</DataArray>", nums.join(" ")),
+                String::new(),
+            )
+        }
+        "binary" => (
+            format!(
+                "format=\"binary\">\n  {}{}\n</DataArray>",
+                b64(&header),
+                b64(&body)
+            ),
+            String::new(),
+        ),
+        "base64" => (
+            "format=\"appended\" offset=\"0\"/>".to_string(),
+            format!(
+                "<AppendedData encoding=\"base64\">_{}{}</AppendedData>",
+                b64(&header),
+                b64(&body)
+            ),
+        ),
+        _ => (
+            "format=\"appended\" offset=\"0\"/>".to_string(),
+            String::new(),
+        ),
+    };
+    let mut out = format!(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"{}\" header_type=\"{}\"{}>\n<ImageData WholeExtent=\"0 2 0 1 0 1\" Origin=\"0 0 0\" Spacing=\"0.5 1 2\">\n<Piece Extent=\"0 2 0 1 0 1\">\n<PointData{}>\n{other}\n<DataArray type=\"{ty}\" Name=\"scalars\" {array}\n</PointData>\n</Piece>\n</ImageData>\n{appended}",
+        if big { "BigEndian" } else { "LittleEndian" },
+        if header64 { "UInt64" } else { "UInt32" },
+        if zlib { " compressor=\"vtkZLibDataCompressor\"" } else { "" },
+        scalars.map(|s| format!(" Scalars=\"{s}\"")).unwrap_or_default(),
+    )
+    .into_bytes();
+    if encoding == "raw" {
+        out.extend(b"<AppendedData encoding=\"raw\">\n _");
+        out.extend(&header);
+        out.extend(&body);
+        out.extend(b"\n</AppendedData>");
+    }
+    out.extend(b"\n</VTKFile>\n");
+    out
+}
+
+#[test]
+fn vti_files_read_as_their_samples_say() {
+    let n = 12; // extent 0..2 x 0..1 x 0..1
+    type Case = (&'static str, fn(usize) -> Vec<u8>, Samples);
+    let idx = || 0..n;
+    let cases: [Case; 6] = [
+        (
+            "UInt8",
+            |i| vec![(i * 20) as u8],
+            Samples::U8(idx().map(|i| (i * 20) as u8).collect()),
+        ),
+        (
+            "Int8",
+            |i| vec![(i as i8 * 9 - 50) as u8],
+            Samples::I16(idx().map(|i| i as i16 * 9 - 50).collect()),
+        ),
+        (
+            "UInt16",
+            |i| ((i * 5000) as u16).to_le_bytes().to_vec(),
+            Samples::U16(idx().map(|i| (i * 5000) as u16).collect()),
+        ),
+        (
+            "Int16",
+            |i| ((i as i16) * 300 - 1024).to_le_bytes().to_vec(),
+            Samples::I16(idx().map(|i| i as i16 * 300 - 1024).collect()),
+        ),
+        (
+            "Float32",
+            |i| (i as f32 * 0.5 - 1.0).to_le_bytes().to_vec(),
+            Samples::F32(idx().map(|i| i as f32 * 0.5 - 1.0).collect()),
+        ),
+        (
+            "Float64",
+            |i| (i as f64 * 0.25).to_le_bytes().to_vec(),
+            Samples::F32(idx().map(|i| i as f32 * 0.25).collect()),
+        ),
+    ];
+    let mut checked = 0;
+    for (ty, enc, want) in &cases {
+        let values: Vec<Vec<u8>> = (0..n).map(enc).collect();
+        for encoding in ["ascii", "binary", "raw", "base64"] {
+            for header64 in [false, true] {
+                for zlib in [false, true] {
+                    for big in [false, true] {
+                        if encoding == "ascii" && (zlib || big || header64) {
+                            continue;
+                        }
+                        let f = vti_file(
+                            ty,
+                            &values,
+                            encoding,
+                            (header64, zlib, big),
+                            Some("scalars"),
+                        );
+                        let name =
+                            format!("{ty} {encoding} header64 {header64} zlib {zlib} big {big}");
+                        let v = decode(&f, Format::Vti, Path::new("t.vti"))
+                            .unwrap_or_else(|e| panic!("{name}: {e}"));
+                        assert_eq!(v.dims(), [3, 2, 2], "{name}");
+                        assert_eq!(v.spacing(), [0.5, 1.0, 2.0], "{name}");
+                        assert_eq!(v.samples(), want, "{name}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(checked, 6 * (1 + 3 * 8));
+    // The array: the one named, else the Scalars attribute's, else the first.
+    let values: Vec<Vec<u8>> = (0..n).map(|i| vec![i as u8]).collect();
+    let dir = tmpdir("vti");
+    let p = dir.join("two.vti");
+    std::fs::write(
+        &p,
+        vti_file("UInt8", &values, "raw", (false, false, false), None),
+    )
+    .unwrap();
+    let first = load(&p, &LoadOptions::default()).unwrap();
+    assert_eq!(first.samples(), &Samples::U8(vec![9; n]), "the first array");
+    let named = LoadOptions {
+        array: Some("scalars".into()),
+        ..LoadOptions::default()
+    };
+    assert_eq!(
+        load(&p, &named).unwrap().samples(),
+        &Samples::U8((0..n as u8).collect())
+    );
+    let missing = LoadOptions {
+        array: Some("density".into()),
+        ..LoadOptions::default()
+    };
+    let e = load(&p, &missing).unwrap_err().to_string();
+    assert!(
+        e.contains("'density'") && e.contains("other, scalars"),
+        "{e}"
+    );
+    // Lies: a header claiming more bytes than the extent needs, a truncated block.
+    let mut f = vti_file(
+        "UInt16",
+        &(0..n)
+            .map(|i| (i as u16).to_le_bytes().to_vec())
+            .collect::<Vec<_>>(),
+        "raw",
+        (false, false, false),
+        Some("scalars"),
+    );
+    let tag = f.windows(13).position(|w| w == b"<AppendedData").unwrap();
+    let at = tag + f[tag..].iter().position(|&b| b == b'_').unwrap();
+    assert_eq!(f[at + 1], 24, "the raw header: 12 samples of 2 bytes");
+    f[at + 1] = 26;
+    let e = decode(&f, Format::Vti, Path::new("t.vti"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("holds 26 bytes"), "{e}");
+    let z = vti_file(
+        "UInt8",
+        &values,
+        "raw",
+        (false, true, false),
+        Some("scalars"),
+    );
+    let e = decode(&z[..z.len() - 30], Format::Vti, Path::new("t.vti"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("past the data") || e.contains("zlib") || e.contains("XML"),
+        "{e}"
+    );
+}
+
 #[test]
 fn raw_and_den_round_trip() {
     let dir = tmpdir("raw");
@@ -361,6 +608,7 @@ fn raw_and_den_round_trip() {
                 &LoadOptions {
                     raw: Some(spec),
                     spacing: Some(v.spacing()),
+                    array: None,
                 },
             )
             .unwrap();
@@ -425,6 +673,7 @@ fn spacing_override_and_nrrd_space_directions() {
         &LoadOptions {
             raw: None,
             spacing: Some([1.0, 2.0, 3.0]),
+            array: None,
         },
     )
     .unwrap();
@@ -554,6 +803,8 @@ mod fuzz {
             ("den", Format::Den, false, SampleType::U8),
             ("nii", Format::Nifti, false, SampleType::I16),
             ("nii", Format::Nifti, true, SampleType::F32),
+            ("vti", Format::Vti, false, SampleType::U16),
+            ("vti", Format::Vti, true, SampleType::I16),
         ] {
             let v = sample_volume(t);
             let p = dir.join(format!("v{compress}.{ext}"));
@@ -594,8 +845,8 @@ mod fuzz {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
         #[test]
-        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..4) {
-            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti][f];
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..5) {
+            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti, Format::Vti][f];
             let _ = decode(&bytes, format, Path::new("fuzz"));
         }
 
@@ -616,7 +867,7 @@ mod fuzz {
         }
 
         #[test]
-        fn mutated_valid_files_never_panic(which in 0usize..7, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
+        fn mutated_valid_files_never_panic(which in 0usize..9, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
             let (format, mut bytes) = valid_headers().swap_remove(which);
             for (pos, bit) in flips {
                 let i = pos % bytes.len();

@@ -33,6 +33,9 @@ pub(super) struct VolumeArgs {
     /// Override the voxel spacing.
     #[arg(long, value_name = "X,Y,Z")]
     pub(super) spacing: Option<String>,
+    /// The point-data array to read from a .vti file that holds several.
+    #[arg(long, value_name = "NAME")]
+    pub(super) array: Option<String>,
 }
 
 /// Everything that describes a scene, on the command line.
@@ -151,7 +154,14 @@ impl VolumeArgs {
             .as_deref()
             .map(|s| triple::<f64>(s, "--spacing"))
             .transpose()?;
-        load(path, &LoadOptions { raw, spacing })
+        load(
+            path,
+            &LoadOptions {
+                raw,
+                spacing,
+                array: self.array.clone(),
+            },
+        )
     }
 }
 
@@ -214,6 +224,9 @@ impl SceneArgs {
         }
         if let Some(s) = &v.spacing {
             sc.volume.spacing = Some(triple(s, "--spacing")?);
+        }
+        if let Some(a) = &v.array {
+            sc.volume.array = Some(a.clone());
         }
         if let Some(n) = &self.nan {
             sc.volume.nan = Some(NanPolicy::parse(n)?);

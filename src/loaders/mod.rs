@@ -12,6 +12,7 @@ mod nifti;
 mod nrrd;
 mod raw;
 mod samples;
+mod vti;
 
 pub use raw::load_raw;
 pub use samples::{decode_samples, encode_samples};
@@ -65,6 +66,9 @@ pub struct LoadOptions {
     pub raw: Option<RawSpec>,
     /// Override the file's voxel spacing.
     pub spacing: Option<[f64; 3]>,
+    /// The point-data array to read from a `.vti` file that holds several (default: its
+    /// `Scalars` attribute's, else the first).
+    pub array: Option<String>,
 }
 
 /// The file formats shearwarp reads and writes.
@@ -85,6 +89,8 @@ pub enum Format {
     /// NIfTI-1 or NIfTI-2: one file (`.nii`, `.nii.gz`) or a header (`.hdr`) beside its
     /// data (`.img`). Written as NIfTI-1, one file.
     Nifti,
+    /// VTK XML image data (`.vti`).
+    Vti,
 }
 
 impl Format {
@@ -103,6 +109,7 @@ impl Format {
             "mhd" => Format::Mhd,
             "mha" => Format::Mha,
             "nii" | "hdr" => Format::Nifti,
+            "vti" => Format::Vti,
             _ => return None,
         })
     }
@@ -117,6 +124,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
         let format = Format::from_path(path).or_else(|| sniff(&bytes));
         match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
+            Some(Format::Vti) => vti::parse_vti(&bytes, path, opts.array.as_deref())?,
             Some(f) => decode(&bytes, f, path)?,
         }
     };
@@ -134,6 +142,7 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
         Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
         Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
         Format::Nifti => nifti::parse_nifti(bytes, path),
+        Format::Vti => vti::parse_vti(bytes, path, None),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }
 }
@@ -144,6 +153,9 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
     }
     if nifti::looks_like(&nifti::probe(bytes)) {
         return Some(Format::Nifti);
+    }
+    if vti::looks_like(bytes) {
+        return Some(Format::Vti);
     }
     let head = String::from_utf8_lossy(&bytes[..bytes.len().min(256)]);
     if head.contains("NDims") || head.starts_with("ObjectType") {
@@ -199,7 +211,7 @@ pub struct SaveOptions {
 pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
     let format = Format::from_path(path).ok_or_else(|| {
         Error::invalid(format!(
-            "cannot tell the output format of {}: use .raw, .den, .nrrd, .nhdr, .mhd, .mha, .nii or .nii.gz",
+            "cannot tell the output format of {}: use .raw, .den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz or .vti",
             path.display()
         ))
     })?;
@@ -253,6 +265,7 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
             out.extend(data()?);
             write(path, &out)
         }
+        Format::Vti => write(path, &vti::vti_bytes(vol, opts.compress)?),
         Format::Nifti => {
             let bytes = nifti::nifti_bytes(vol);
             let name = path.to_string_lossy().to_ascii_lowercase();

@@ -1,0 +1,471 @@
+//! VTK XML image data (`.vti`), as ParaView and PyVista write it: one piece, one point-data
+//! array of one component, in ascii, inline base64 binary, or appended (raw or base64) data,
+//! optionally zlib-compressed; UInt8, Int8, UInt16, Int16, Float32 and Float64 (Int8 is read
+//! as i16, Float64 as f32). The spacing and extent come from the `ImageData` element; with
+//! several point-data arrays, the one named (`LoadOptions::array`), else the `Scalars`
+//! attribute's, else the first.
+//!
+//! The XML before `<AppendedData` is parsed as XML (raw appended data is not text); the
+//! appended bytes are read from after its `_` marker. Every size a block header claims is
+//! checked against the bytes present before anything is decompressed or allocated.
+
+use std::io::Read;
+use std::path::Path;
+
+use base64::Engine;
+
+use super::samples::decode_samples;
+use super::{check_dims, sample_bytes, Endian};
+use crate::error::{Error, Result};
+use crate::volume::{SampleType, Samples, Volume};
+
+/// Whether a file's first bytes start a VTK XML image-data file.
+pub(super) fn looks_like(bytes: &[u8]) -> bool {
+    let head = String::from_utf8_lossy(&bytes[..bytes.len().min(512)]);
+    head.contains("<VTKFile") && head.contains("ImageData")
+}
+
+/// Reads a `.vti` file; `array` names the point-data array to read.
+pub(super) fn parse_vti(bytes: &[u8], path: &Path, array: Option<&str>) -> Result<Volume> {
+    let err = |m: String| Error::format(path, m);
+    // The XML part: up to the appended data, whose raw bytes are not text.
+    let (xml_end, appended) = match find(bytes, b"<AppendedData") {
+        Some(i) => {
+            let open_end = find(&bytes[i..], b">")
+                .map(|e| i + e + 1)
+                .ok_or_else(|| err("VTK AppendedData element is not closed".into()))?;
+            let tag = String::from_utf8_lossy(&bytes[i..open_end]).into_owned();
+            let mark = find(&bytes[open_end..], b"_")
+                .ok_or_else(|| err("VTK AppendedData has no '_' marker".into()))?;
+            (i, Some((tag, &bytes[open_end + mark + 1..])))
+        }
+        None => (bytes.len(), None),
+    };
+    let text = std::str::from_utf8(&bytes[..xml_end])
+        .map_err(|_| err("VTK XML is not UTF-8 text".into()))?;
+    let mut text = text.trim_end().to_string();
+    if appended.is_some() {
+        text.push_str("</VTKFile>");
+    }
+    let doc = roxmltree::Document::parse(&text)
+        .map_err(|e| err(format!("VTK XML does not parse: {e}")))?;
+    let root = doc.root_element();
+    if root.tag_name().name() != "VTKFile" || root.attribute("type") != Some("ImageData") {
+        return Err(err(
+            "not a VTK ImageData file (VTKFile type=\"ImageData\")".into()
+        ));
+    }
+    let endian = match root.attribute("byte_order") {
+        None | Some("LittleEndian") => Endian::Little,
+        Some("BigEndian") => Endian::Big,
+        Some(o) => {
+            return Err(err(format!(
+                "VTK byte_order '{o}' is neither LittleEndian nor BigEndian"
+            )))
+        }
+    };
+    let header64 = match root.attribute("header_type") {
+        None | Some("UInt32") => false,
+        Some("UInt64") => true,
+        Some(o) => {
+            return Err(err(format!(
+                "VTK header_type '{o}' is neither UInt32 nor UInt64"
+            )))
+        }
+    };
+    let zlib = match root.attribute("compressor") {
+        None | Some("") => false,
+        Some("vtkZLibDataCompressor") => true,
+        Some(o) => {
+            return Err(err(format!(
+                "VTK compressor '{o}' is not supported (vtkZLibDataCompressor is read)"
+            )))
+        }
+    };
+    let image = child(root, "ImageData").ok_or_else(|| err("VTK file has no ImageData".into()))?;
+    let pieces: Vec<_> = image
+        .children()
+        .filter(|n| n.has_tag_name("Piece"))
+        .collect();
+    let piece = match pieces.as_slice() {
+        [p] => *p,
+        [] => return Err(err("VTK ImageData has no Piece".into())),
+        _ => {
+            return Err(err(format!(
+                "VTK ImageData has {} pieces; one is read",
+                pieces.len()
+            )))
+        }
+    };
+    let extent = piece
+        .attribute("Extent")
+        .or_else(|| image.attribute("WholeExtent"))
+        .ok_or_else(|| err("VTK Piece has no Extent".into()))?;
+    let e: Vec<i64> = numbers(extent, "Extent", path)?;
+    let dims = match e.as_slice() {
+        [x0, x1, y0, y1, z0, z1] if x1 >= x0 && y1 >= y0 && z1 >= z0 => {
+            [x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1].map(|d| d as usize)
+        }
+        _ => {
+            return Err(err(format!(
+                "VTK Extent '{extent}' is not six ordered bounds"
+            )))
+        }
+    };
+    check_dims(dims, path)?;
+    let spacing = match image.attribute("Spacing") {
+        None => [1.0; 3],
+        Some(s) => {
+            let v: Vec<f64> = numbers(s, "Spacing", path)?;
+            <[f64; 3]>::try_from(v)
+                .map_err(|_| err(format!("VTK Spacing '{s}' is not three numbers")))?
+                .map(|x| {
+                    if x.is_finite() && x != 0.0 {
+                        x.abs()
+                    } else {
+                        1.0
+                    }
+                })
+        }
+    };
+    let point_data = child(piece, "PointData")
+        .ok_or_else(|| err("VTK Piece has no PointData (cell data is not read)".into()))?;
+    let arrays: Vec<_> = point_data
+        .children()
+        .filter(|n| n.has_tag_name("DataArray"))
+        .collect();
+    let names: Vec<&str> = arrays
+        .iter()
+        .map(|a| a.attribute("Name").unwrap_or(""))
+        .collect();
+    let wanted = array.or_else(|| point_data.attribute("Scalars"));
+    let node = match wanted {
+        Some(w) => arrays
+            .iter()
+            .find(|a| a.attribute("Name") == Some(w))
+            .ok_or_else(|| {
+                err(format!(
+                    "VTK point data has no array '{w}' (it has: {})",
+                    names.join(", ")
+                ))
+            })?,
+        None => arrays
+            .first()
+            .ok_or_else(|| err("VTK PointData has no DataArray".into()))?,
+    };
+    let name = node.attribute("Name").unwrap_or("");
+    let comps = node.attribute("NumberOfComponents").unwrap_or("1");
+    if comps != "1" {
+        return Err(err(format!(
+            "VTK array '{name}' has {comps} components; only scalar arrays are read"
+        )));
+    }
+    let ty = node.attribute("type").unwrap_or("");
+    let (stored, width) = match ty {
+        "UInt8" => (SampleType::U8, 1),
+        "Int8" => (SampleType::U8, 1),
+        "UInt16" => (SampleType::U16, 2),
+        "Int16" => (SampleType::I16, 2),
+        "Float32" => (SampleType::F32, 4),
+        "Float64" => (SampleType::F32, 8),
+        o => {
+            return Err(err(format!(
+                "unsupported VTK array type '{o}' (UInt8, Int8, UInt16, Int16, Float32 and \
+                 Float64 are read)"
+            )))
+        }
+    };
+    let need = sample_bytes(dims, SampleType::U8, path)?
+        .checked_mul(width)
+        .ok_or_else(|| err("VTK extent overflows the address space".into()))?;
+    let blocks = Blocks {
+        header64,
+        endian,
+        zlib,
+        path,
+    };
+    let raw = match node.attribute("format").unwrap_or("ascii") {
+        "ascii" => {
+            return ascii(
+                node.text().unwrap_or(""),
+                ty,
+                dims,
+                spacing,
+                need / width,
+                path,
+            )
+        }
+        "binary" => blocks.base64(node.text().unwrap_or(""), need)?,
+        "appended" => {
+            let (tag, data) = appended.ok_or_else(|| {
+                err(format!(
+                    "VTK array '{name}' is appended, but the file has no AppendedData"
+                ))
+            })?;
+            let offset: usize = node
+                .attribute("offset")
+                .unwrap_or("0")
+                .trim()
+                .parse()
+                .map_err(|_| err(format!("VTK array '{name}' has no valid offset")))?;
+            if tag.contains("encoding=\"base64\"") {
+                let text = String::from_utf8_lossy(data);
+                let text = text.split('<').next().unwrap_or("");
+                let rest = text.get(offset..).ok_or_else(|| {
+                    err(format!(
+                        "VTK array offset {offset} is past the appended data"
+                    ))
+                })?;
+                blocks.base64(rest, need)?
+            } else {
+                let rest = data.get(offset..).ok_or_else(|| {
+                    err(format!(
+                        "VTK array offset {offset} is past the appended data"
+                    ))
+                })?;
+                blocks.raw(rest, need)?
+            }
+        }
+        o => {
+            return Err(err(format!(
+                "VTK array format '{o}' is not ascii, binary or appended"
+            )))
+        }
+    };
+    let samples = match ty {
+        "Int8" => Samples::I16(raw.iter().map(|&b| b as i8 as i16).collect()),
+        "Float64" => Samples::F32(
+            raw.chunks_exact(8)
+                .map(|c| {
+                    let mut a: [u8; 8] = c.try_into().expect("8 bytes");
+                    if endian == Endian::Big {
+                        a.reverse();
+                    }
+                    f64::from_le_bytes(a) as f32
+                })
+                .collect(),
+        ),
+        _ => decode_samples(&raw, stored, endian),
+    };
+    Volume::new(dims, spacing, samples)
+}
+
+/// How a file's binary blocks are laid out: its header integers' width and byte order, and
+/// whether the data are zlib-compressed.
+struct Blocks<'a> {
+    header64: bool,
+    endian: Endian,
+    zlib: bool,
+    path: &'a Path,
+}
+
+impl Blocks<'_> {
+    fn err(&self, m: impl Into<String>) -> Error {
+        Error::format(self.path, m.into())
+    }
+
+    /// The header integer at `i` of `b`.
+    fn int(&self, b: &[u8], i: usize) -> Option<u64> {
+        let w = if self.header64 { 8 } else { 4 };
+        let mut a = [0u8; 8];
+        a[..w].copy_from_slice(b.get(i * w..(i + 1) * w)?);
+        if self.endian == Endian::Big {
+            a[..w].reverse();
+        }
+        Some(u64::from_le_bytes(a))
+    }
+
+    /// How many header integers precede the data: 1 (its byte count), or with compression
+    /// 3 + the block count (the block count, the block size, the last block's size and each
+    /// block's compressed size). `first` holds the header's first integer.
+    fn header_ints(&self, first: u64) -> Result<usize> {
+        if !self.zlib {
+            return Ok(1);
+        }
+        usize::try_from(first)
+            .ok()
+            .and_then(|n| n.checked_add(3))
+            .filter(|&n| n < 1 << 28)
+            .ok_or_else(|| self.err(format!("VTK block count {first} is not plausible")))
+    }
+
+    /// Inline or appended base64: the header and the data, each encoded on its own.
+    fn base64(&self, text: &str, need: usize) -> Result<Vec<u8>> {
+        let clean: String = text.chars().filter(|c| !c.is_whitespace()).collect();
+        let w: usize = if self.header64 { 8 } else { 4 };
+        let dec = |s: &str| {
+            base64::engine::general_purpose::STANDARD
+                .decode(s)
+                .map_err(|e| self.err(format!("VTK base64 data does not decode: {e}")))
+        };
+        // The first integer, from the first base64 group(s) that hold it.
+        let first_chars = w.div_ceil(3) * 4;
+        let first = dec(clean
+            .get(..first_chars)
+            .ok_or_else(|| self.err("VTK binary data is empty"))?)?;
+        let n = self.header_ints(
+            self.int(&first, 0)
+                .ok_or_else(|| self.err("VTK header is short"))?,
+        )?;
+        let header_chars = (n * w).div_ceil(3) * 4;
+        let header = dec(clean
+            .get(..header_chars)
+            .ok_or_else(|| self.err("VTK block header is truncated"))?)?;
+        let body = dec(&clean[header_chars..])?;
+        self.blocks(&header, &body, need)
+    }
+
+    /// Appended raw: the header, then the data.
+    fn raw(&self, data: &[u8], need: usize) -> Result<Vec<u8>> {
+        let w = if self.header64 { 8 } else { 4 };
+        let first = self
+            .int(data, 0)
+            .ok_or_else(|| self.err("VTK appended data is truncated"))?;
+        let n = self.header_ints(first)?;
+        let header = data
+            .get(..n * w)
+            .ok_or_else(|| self.err("VTK block header is truncated"))?;
+        self.blocks(header, &data[n * w..], need)
+    }
+
+    /// The samples from a header and the bytes after it: `need` bytes, uncompressed or the
+    /// zlib blocks decompressed, each checked against the sizes the header gives.
+    fn blocks(&self, header: &[u8], body: &[u8], need: usize) -> Result<Vec<u8>> {
+        let int = |i: usize| {
+            self.int(header, i)
+                .ok_or_else(|| self.err("VTK block header is truncated"))
+        };
+        if !self.zlib {
+            let n = int(0)?;
+            if n != need as u64 {
+                return Err(self.err(format!(
+                    "VTK array holds {n} bytes, its extent and type need {need}"
+                )));
+            }
+            return body.get(..need).map(<[u8]>::to_vec).ok_or_else(|| {
+                self.err(format!(
+                    "VTK data is truncated: {need} bytes needed, {} present",
+                    body.len()
+                ))
+            });
+        }
+        let (count, size, last) = (int(0)? as usize, int(1)?, int(2)?);
+        let last = if last == 0 { size } else { last };
+        let total = (count as u64)
+            .saturating_sub(1)
+            .saturating_mul(size)
+            .saturating_add(if count > 0 { last } else { 0 });
+        if total != need as u64 {
+            return Err(self.err(format!(
+                "VTK compressed blocks hold {total} bytes, the extent and type need {need}"
+            )));
+        }
+        let mut out = Vec::with_capacity(need);
+        let mut at = 0usize;
+        for b in 0..count {
+            let c =
+                usize::try_from(int(3 + b)?).map_err(|_| self.err("VTK block size overflows"))?;
+            let end = at
+                .checked_add(c)
+                .filter(|&e| e <= body.len())
+                .ok_or_else(|| self.err(format!("VTK compressed block {b} runs past the data")))?;
+            let want = if b + 1 == count { last } else { size };
+            let before = out.len();
+            flate2::read::ZlibDecoder::new(&body[at..end])
+                .take(want + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| self.err(format!("corrupt zlib block {b}: {e}")))?;
+            if (out.len() - before) as u64 != want {
+                return Err(self.err(format!(
+                    "VTK block {b} decompresses to {} bytes, the header says {want}",
+                    out.len() - before
+                )));
+            }
+            at = end;
+        }
+        Ok(out)
+    }
+}
+
+/// An ascii array: whitespace-separated numbers.
+fn ascii(
+    text: &str,
+    ty: &str,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    n: usize,
+    path: &Path,
+) -> Result<Volume> {
+    let v: Vec<f64> = numbers(text, "ascii DataArray", path)?;
+    if v.len() != n {
+        return Err(Error::format(
+            path,
+            format!(
+                "VTK ascii array holds {} values, its extent needs {n}",
+                v.len()
+            ),
+        ));
+    }
+    let samples = match ty {
+        "UInt8" => Samples::U8(v.iter().map(|&x| x as u8).collect()),
+        "Int8" | "Int16" => Samples::I16(v.iter().map(|&x| x as i16).collect()),
+        "UInt16" => Samples::U16(v.iter().map(|&x| x as u16).collect()),
+        _ => Samples::F32(v.iter().map(|&x| x as f32).collect()),
+    };
+    Volume::new(dims, spacing, samples)
+}
+
+fn numbers<T: std::str::FromStr>(s: &str, what: &str, path: &Path) -> Result<Vec<T>> {
+    s.split_whitespace()
+        .map(|t| {
+            t.parse()
+                .map_err(|_| Error::format(path, format!("VTK {what}: '{t}' is not a number")))
+        })
+        .collect()
+}
+
+fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
+    n.children().find(|c| c.has_tag_name(name))
+}
+
+fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
+    hay.windows(needle.len()).position(|w| w == needle)
+}
+
+/// A `.vti` file holding `vol`: one point-data array `scalars`, appended raw (little endian,
+/// UInt64 headers), as one zlib block when `compress`.
+pub(super) fn vti_bytes(vol: &Volume, compress: bool) -> Result<Vec<u8>> {
+    let d = vol.dims();
+    let s = vol.spacing();
+    let ty = match vol.sample_type() {
+        SampleType::U8 => "UInt8",
+        SampleType::U16 => "UInt16",
+        SampleType::I16 => "Int16",
+        SampleType::F32 => "Float32",
+    };
+    let data = super::samples::encode_samples(vol.samples(), Endian::Little);
+    let extent = format!("0 {} 0 {} 0 {}", d[0] - 1, d[1] - 1, d[2] - 1);
+    let mut out = format!(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"{}>\n  <ImageData WholeExtent=\"{extent}\" Origin=\"0 0 0\" Spacing=\"{} {} {}\">\n    <Piece Extent=\"{extent}\">\n      <PointData Scalars=\"scalars\">\n        <DataArray type=\"{ty}\" Name=\"scalars\" format=\"appended\" offset=\"0\"/>\n      </PointData>\n    </Piece>\n  </ImageData>\n  <AppendedData encoding=\"raw\">\n   _",
+        if compress { " compressor=\"vtkZLibDataCompressor\"" } else { "" },
+        s[0], s[1], s[2]
+    )
+    .into_bytes();
+    if compress {
+        use std::io::Write;
+        let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+        let z = e
+            .write_all(&data)
+            .and_then(|_| e.finish())
+            .map_err(|e| Error::invalid(format!("zlib compression failed: {e}")))?;
+        for v in [1, data.len() as u64, data.len() as u64, z.len() as u64] {
+            out.extend(v.to_le_bytes());
+        }
+        out.extend(z);
+    } else {
+        out.extend((data.len() as u64).to_le_bytes());
+        out.extend(data);
+    }
+    out.extend(b"\n  </AppendedData>\n</VTKFile>\n");
+    Ok(out)
+}

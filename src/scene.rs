@@ -83,6 +83,9 @@ pub struct VolumeSpec {
     /// The point-data array of a `.vti` file that holds several.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub array: Option<String>,
+    /// The volume of a 4D NIfTI file (default 0, the first).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<usize>,
 }
 
 /// Transfer functions.
@@ -334,6 +337,7 @@ impl Scene {
                     &LoadOptions {
                         raw,
                         array: v.array.clone(),
+                        frame: v.frame,
                         ..LoadOptions::default()
                     },
                 )?

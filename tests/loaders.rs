@@ -135,18 +135,18 @@ fn nifti_files_read_as_their_samples_say() {
     // (datatype, bitpix, bytes of value i in little-endian order, the value read)
     type Case = (i16, i16, fn(i64) -> Vec<u8>, fn(i64) -> f64);
     let cases: [Case; 8] = [
-        (2, 8, |i| vec![(i * 10) as u8], |i| (i * 10) as f64),
+        (2, 8, |i| vec![(i * 5) as u8], |i| (i * 5) as f64),
         (
             256,
             8,
-            |i| vec![(i * 5 - 60) as i8 as u8],
-            |i| (i * 5 - 60) as f64,
+            |i| vec![(i * 2 - 60) as i8 as u8],
+            |i| (i * 2 - 60) as f64,
         ),
         (
             512,
             16,
-            |i| ((i * 2000) as u16).to_le_bytes().to_vec(),
-            |i| (i * 2000) as f64,
+            |i| ((i * 1300) as u16).to_le_bytes().to_vec(),
+            |i| (i * 1300) as f64,
         ),
         (
             4,
@@ -228,6 +228,18 @@ fn nifti_files_read_as_their_samples_say() {
                     for i in 0..n {
                         assert_eq!(value(v.samples(), i), val(i as i64), "{name} voxel {i}");
                     }
+                    // The second volume of the 4D file, and one past the last.
+                    let frame = |t| LoadOptions {
+                        frame: Some(t),
+                        ..LoadOptions::default()
+                    };
+                    let second = load(&p, &frame(1)).unwrap_or_else(|e| panic!("{name}: {e}"));
+                    for i in 0..n {
+                        let want = val((n + i) as i64);
+                        assert_eq!(value(second.samples(), i), want, "{name} frame 1 voxel {i}");
+                    }
+                    let e = load(&p, &frame(2)).unwrap_err().to_string();
+                    assert!(e.contains("holds 2 volume(s)"), "{name}: {e}");
                     checked += 1;
                 }
             }
@@ -609,6 +621,7 @@ fn raw_and_den_round_trip() {
                     raw: Some(spec),
                     spacing: Some(v.spacing()),
                     array: None,
+                    frame: None,
                 },
             )
             .unwrap();
@@ -674,6 +687,7 @@ fn spacing_override_and_nrrd_space_directions() {
             raw: None,
             spacing: Some([1.0, 2.0, 3.0]),
             array: None,
+            frame: None,
         },
     )
     .unwrap();

@@ -36,6 +36,9 @@ pub(super) struct VolumeArgs {
     /// The point-data array to read from a .vti file that holds several.
     #[arg(long, value_name = "NAME")]
     pub(super) array: Option<String>,
+    /// The volume to read from a 4D NIfTI file (0 is the first).
+    #[arg(long, value_name = "T")]
+    pub(super) frame: Option<usize>,
 }
 
 /// Everything that describes a scene, on the command line.
@@ -160,6 +163,7 @@ impl VolumeArgs {
                 raw,
                 spacing,
                 array: self.array.clone(),
+                frame: self.frame,
             },
         )
     }
@@ -227,6 +231,9 @@ impl SceneArgs {
         }
         if let Some(a) = &v.array {
             sc.volume.array = Some(a.clone());
+        }
+        if let Some(t) = v.frame {
+            sc.volume.frame = Some(t);
         }
         if let Some(n) = &self.nan {
             sc.volume.nan = Some(NanPolicy::parse(n)?);

@@ -69,6 +69,8 @@ pub struct LoadOptions {
     /// The point-data array to read from a `.vti` file that holds several (default: its
     /// `Scalars` attribute's, else the first).
     pub array: Option<String>,
+    /// The volume to read from a 4D NIfTI file (default: the first, 0).
+    pub frame: Option<usize>,
 }
 
 /// The file formats shearwarp reads and writes.
@@ -125,6 +127,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
         match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
             Some(Format::Vti) => vti::parse_vti(&bytes, path, opts.array.as_deref())?,
+            Some(Format::Nifti) => nifti::parse_nifti(&bytes, path, opts.frame)?,
             Some(f) => decode(&bytes, f, path)?,
         }
     };
@@ -141,7 +144,7 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
         Format::Den => den::parse_den(bytes, path),
         Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
         Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
-        Format::Nifti => nifti::parse_nifti(bytes, path),
+        Format::Nifti => nifti::parse_nifti(bytes, path, None),
         Format::Vti => vti::parse_vti(bytes, path, None),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }

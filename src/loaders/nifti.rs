@@ -5,7 +5,7 @@
 //! claims checked against the bytes present before anything is allocated, with errors that
 //! name the field, without the crate's `ndarray` dependency tree.
 //!
-//! The first volume of a 4D file is read. Sample types the renderer does not store are
+//! The first volume of a 4D file is read, or the one `LoadOptions::frame` names. Sample types the renderer does not store are
 //! converted: i8 to i16; i32 and u32 to i16 or u16 when every value fits, else f32; f64 to
 //! f32. A non-identity `scl_slope`/`scl_inter` is applied, to i16 when every scaled value is
 //! an integer that fits, else to f32. The spacing is `pixdim[1..=3]` in the units of
@@ -23,8 +23,10 @@ use crate::volume::{SampleType, Samples, Volume};
 /// The fields of a NIfTI header the reader uses, from either version.
 struct Header {
     little: bool,
-    /// `dim[1..=3]`, and the volumes in the file (`dim[4..]`'s product).
+    /// `dim[1..=3]`.
     dims: [usize; 3],
+    /// The volumes in the file: `dim[4..]`'s product.
+    frames: u64,
     datatype: i16,
     bitpix: i16,
     pixdim: [f64; 3],
@@ -73,8 +75,9 @@ fn is_gzip(bytes: &[u8]) -> bool {
     bytes.starts_with(&[0x1f, 0x8b])
 }
 
-/// Reads a NIfTI file (`bytes`, possibly gzip-compressed) at `path`.
-pub(super) fn parse_nifti(bytes: &[u8], path: &Path) -> Result<Volume> {
+/// Reads volume `frame` (the first when `None`) of a NIfTI file (`bytes`, possibly
+/// gzip-compressed) at `path`.
+pub(super) fn parse_nifti(bytes: &[u8], path: &Path, frame: Option<usize>) -> Result<Volume> {
     let head = probe(bytes);
     let h = header(&head, path)?;
     let t = stored_type(h.datatype, h.bitpix, path)?;
@@ -82,12 +85,25 @@ pub(super) fn parse_nifti(bytes: &[u8], path: &Path) -> Result<Volume> {
     let need = sample_bytes(h.dims, SampleType::U8, path)?
         .checked_mul(width(h.datatype))
         .ok_or_else(|| Error::format(path, "NIfTI dimensions overflow the address space"))?;
+    let t_index = frame.unwrap_or(0) as u64;
+    if t_index >= h.frames {
+        return Err(Error::invalid(format!(
+            "{}: frame {t_index} asked for, the file holds {} volume(s) (0 to {})",
+            path.display(),
+            h.frames,
+            h.frames - 1
+        )));
+    }
+    let offset = (need as u64)
+        .checked_mul(t_index)
+        .and_then(|o| o.checked_add(h.vox_offset))
+        .ok_or_else(|| Error::format(path, "NIfTI frame offset overflows"))?;
     let raw = if h.pair {
         let img = pair_data_file(path)?;
         let data = std::fs::read(&img).map_err(|e| Error::io(&img, e))?;
-        samples_at(&data, h.vox_offset, need, &img)?
+        samples_at(&data, offset, need, &img)?
     } else {
-        samples_at(bytes, h.vox_offset, need, path)?
+        samples_at(bytes, offset, need, path)?
     };
     let samples = convert(&raw, t, h.little, (h.slope, h.inter));
     let spacing = h.pixdim.map(|p| {
@@ -230,6 +246,7 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
         ));
     }
     let mut dims = [1usize; 3];
+    let mut frames = 1u64;
     for (i, d) in dim.iter().enumerate().skip(1).take(ndim as usize) {
         if *d < 1 {
             return Err(Error::format(
@@ -240,6 +257,8 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
         if i <= 3 {
             dims[i - 1] = usize::try_from(*d)
                 .map_err(|_| Error::format(path, format!("NIfTI dim[{i}] {d} is too large")))?;
+        } else {
+            frames = frames.saturating_mul(*d as u64);
         }
     }
     check_dims(dims, path)?;
@@ -270,6 +289,7 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
     Ok(Header {
         little,
         dims,
+        frames,
         datatype,
         bitpix,
         pixdim,
@@ -471,7 +491,7 @@ mod tests {
         .unwrap();
         let bytes = nifti_bytes(&vol);
         assert!(looks_like(&probe(&bytes)));
-        let back = parse_nifti(&bytes, Path::new("t.nii")).unwrap();
+        let back = parse_nifti(&bytes, Path::new("t.nii"), None).unwrap();
         assert_eq!(back.samples(), vol.samples());
         assert_eq!(back.spacing(), vol.spacing());
         let h = header(&bytes, Path::new("t.nii")).unwrap();

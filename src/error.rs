@@ -44,7 +44,7 @@ pub enum Error {
         limit: u64,
     },
     /// A file whose format neither its name nor its content tells.
-    #[error("{path}: cannot tell the format (neither a .den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr or .vti name nor a known signature); read it as raw, with its dimensions and sample type")]
+    #[error("{path}: cannot tell the format (neither a .den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, .vti or .tif name nor a known signature); read it as raw, with its dimensions and sample type")]
     UnknownFormat {
         /// The file.
         path: PathBuf,

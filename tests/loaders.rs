@@ -593,6 +593,126 @@ fn vti_files_read_as_their_samples_say() {
     );
 }
 
+/// A multi-page TIFF of `pages` slices of `w` x `h` grey samples (the test's fixture, written
+/// by the tiff crate's encoder), page 0 with ImageJ's description and resolution tags.
+fn tiff_stack<C: tiff::encoder::colortype::ColorType>(
+    w: u32,
+    h: u32,
+    pages: &[Vec<C::Inner>],
+    pixels_per_unit: u32,
+    z_spacing: f64,
+) -> Vec<u8>
+where
+    [C::Inner]: tiff::encoder::TiffValue,
+{
+    use tiff::encoder::{Rational, TiffEncoder};
+    use tiff::tags::{ResolutionUnit, Tag};
+    let mut out = std::io::Cursor::new(Vec::new());
+    let mut enc = TiffEncoder::new(&mut out).unwrap();
+    for (k, p) in pages.iter().enumerate() {
+        let mut img = enc.new_image::<C>(w, h).unwrap();
+        if k == 0 {
+            let desc = format!(
+                "ImageJ=1.54f\nimages={}\nslices={}\nunit=micron\nspacing={z_spacing}\n",
+                pages.len(),
+                pages.len()
+            );
+            img.encoder()
+                .write_tag(Tag::ImageDescription, desc.as_str())
+                .unwrap();
+            img.resolution(
+                ResolutionUnit::None,
+                Rational {
+                    n: pixels_per_unit,
+                    d: 1,
+                },
+            );
+        }
+        img.write_data(p).unwrap();
+    }
+    out.into_inner()
+}
+
+#[test]
+fn tiff_stacks_read_as_their_samples_say() {
+    use tiff::encoder::colortype::{Gray16, Gray32Float, Gray8};
+    let dir = tmpdir("tiff");
+    let (w, h, n) = (5u32, 3u32, 4usize);
+    let px = (w * h) as usize;
+    // 8-bit, 16-bit and float pages; spacing 0.5 x 0.5 from 2 pixels per micron, 2.5 in z.
+    let u8s: Vec<Vec<u8>> = (0..n)
+        .map(|k| (0..px).map(|i| (i * 7 + k * 50) as u8).collect())
+        .collect();
+    let f = tiff_stack::<Gray8>(w, h, &u8s, 2, 2.5);
+    let v = decode(&f, Format::Tiff, Path::new("s.tif")).unwrap();
+    assert_eq!(v.dims(), [5, 3, 4]);
+    assert_eq!(v.spacing(), [0.5, 0.5, 2.5]);
+    assert_eq!(v.samples(), &Samples::U8(u8s.concat()));
+    let u16s: Vec<Vec<u16>> = (0..n)
+        .map(|k| (0..px).map(|i| (i * 3000 + k) as u16).collect())
+        .collect();
+    let f = tiff_stack::<Gray16>(w, h, &u16s, 4, 1.0);
+    let p = dir.join("s16.tiff");
+    std::fs::write(&p, &f).unwrap();
+    let v = load(&p, &LoadOptions::default()).unwrap();
+    assert_eq!(
+        (v.samples(), v.spacing()),
+        (&Samples::U16(u16s.concat()), [0.25, 0.25, 1.0])
+    );
+    let f32s: Vec<Vec<f32>> = (0..n)
+        .map(|k| (0..px).map(|i| i as f32 * 0.5 - k as f32).collect())
+        .collect();
+    let f = tiff_stack::<Gray32Float>(w, h, &f32s, 1, 1.0);
+    let q = dir.join("stack.data");
+    std::fs::write(&q, &f).unwrap();
+    let v = load(&q, &LoadOptions::default()).unwrap();
+    assert_eq!(
+        v.samples(),
+        &Samples::F32(f32s.concat()),
+        "recognised by content"
+    );
+    // A page of another size is named.
+    let mut odd = std::io::Cursor::new(Vec::new());
+    let mut enc = tiff::encoder::TiffEncoder::new(&mut odd).unwrap();
+    for (k, pg) in u8s.iter().enumerate() {
+        let rows = if k == 2 { h - 1 } else { h };
+        enc.write_image::<Gray8>(w, rows, &pg[..(w * rows) as usize])
+            .unwrap();
+    }
+    let e = decode(odd.get_ref(), Format::Tiff, Path::new("odd.tif"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("slice 2 is 5x2"), "{e}");
+    // A folder of numbered slices, TIFF and PNG mixed, in natural order (slice2 before
+    // slice10): the same volume as the multi-page file.
+    let slices = dir.join("slices");
+    std::fs::create_dir_all(&slices).unwrap();
+    for (k, pg) in u8s.iter().enumerate() {
+        let num = [2, 10, 11, 100][k];
+        if k % 2 == 0 {
+            let one = tiff_stack::<Gray8>(w, h, std::slice::from_ref(pg), 2, 1.0);
+            std::fs::write(slices.join(format!("slice{num}.tif")), one).unwrap();
+        } else {
+            image::GrayImage::from_raw(w, h, pg.clone())
+                .unwrap()
+                .save(slices.join(format!("slice{num}.png")))
+                .unwrap();
+        }
+    }
+    std::fs::write(slices.join("notes.txt"), "not a slice").unwrap();
+    let v = load(&slices, &LoadOptions::default()).unwrap();
+    assert_eq!(v.samples(), &Samples::U8(u8s.concat()));
+    assert_eq!(v.spacing(), [0.5, 0.5, 1.0]);
+    // A slice of another size is named with its number in the stack.
+    image::GrayImage::new(w + 1, h)
+        .save(slices.join("slice1000.png"))
+        .unwrap();
+    let e = load(&slices, &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("slice 4 is 6x3"), "{e}");
+}
+
 #[test]
 fn raw_and_den_round_trip() {
     let dir = tmpdir("raw");
@@ -833,6 +953,13 @@ mod fuzz {
             .unwrap();
             out.push((f, std::fs::read(&p).unwrap(), v));
         }
+        // A TIFF stack (read only: written by the test's encoder).
+        let pages: Vec<Vec<u16>> = (0..3)
+            .map(|k| (0..20).map(|i| (i * 100 + k) as u16).collect())
+            .collect();
+        let tif = tiff_stack::<tiff::encoder::colortype::Gray16>(5, 4, &pages, 1, 1.0);
+        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(pages.concat())).unwrap();
+        out.push((Format::Tiff, tif, v));
         out
     }
 
@@ -859,8 +986,8 @@ mod fuzz {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
         #[test]
-        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..5) {
-            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti, Format::Vti][f];
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..6) {
+            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti, Format::Vti, Format::Tiff][f];
             let _ = decode(&bytes, format, Path::new("fuzz"));
         }
 
@@ -881,7 +1008,7 @@ mod fuzz {
         }
 
         #[test]
-        fn mutated_valid_files_never_panic(which in 0usize..9, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
+        fn mutated_valid_files_never_panic(which in 0usize..10, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
             let (format, mut bytes) = valid_headers().swap_remove(which);
             for (pos, bit) in flips {
                 let i = pos % bytes.len();

@@ -12,6 +12,7 @@ mod nifti;
 mod nrrd;
 mod raw;
 mod samples;
+mod tiff_stack;
 mod vti;
 
 pub use raw::load_raw;
@@ -93,6 +94,9 @@ pub enum Format {
     Nifti,
     /// VTK XML image data (`.vti`).
     Vti,
+    /// A multi-page TIFF, one page a slice (`.tif`, `.tiff`); a folder of numbered TIFF or
+    /// PNG slices reads as a stack too. Read only.
+    Tiff,
 }
 
 impl Format {
@@ -112,6 +116,7 @@ impl Format {
             "mha" => Format::Mha,
             "nii" | "hdr" => Format::Nifti,
             "vti" => Format::Vti,
+            "tif" | "tiff" => Format::Tiff,
             _ => return None,
         })
     }
@@ -121,6 +126,8 @@ impl Format {
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
     let mut vol = if let Some(spec) = &opts.raw {
         load_raw(path, spec)?
+    } else if path.is_dir() {
+        tiff_stack::parse_folder(path)?
     } else {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let format = Format::from_path(path).or_else(|| sniff(&bytes));
@@ -146,6 +153,7 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
         Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
         Format::Nifti => nifti::parse_nifti(bytes, path, None),
         Format::Vti => vti::parse_vti(bytes, path, None),
+        Format::Tiff => tiff_stack::parse_tiff(bytes, path),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }
 }
@@ -159,6 +167,9 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
     }
     if vti::looks_like(bytes) {
         return Some(Format::Vti);
+    }
+    if tiff_stack::looks_like(bytes) {
+        return Some(Format::Tiff);
     }
     let head = String::from_utf8_lossy(&bytes[..bytes.len().min(256)]);
     if head.contains("NDims") || head.starts_with("ObjectType") {
@@ -269,6 +280,9 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
             write(path, &out)
         }
         Format::Vti => write(path, &vti::vti_bytes(vol, opts.compress)?),
+        Format::Tiff => Err(Error::invalid(
+            "TIFF stacks are read, not written: save as .nii, .nrrd, .mha or .vti",
+        )),
         Format::Nifti => {
             let bytes = nifti::nifti_bytes(vol);
             let name = path.to_string_lossy().to_ascii_lowercase();

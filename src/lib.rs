@@ -85,7 +85,9 @@ pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
 pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
 pub use factor::{Axis, Factorization, View, ViewBuilder};
-pub use loaders::{load, save, Endian, Format, LoadOptions, RawSpec, SaveOptions};
+pub use loaders::{
+    load, load_with_info, save, Endian, FileInfo, Format, LoadOptions, RawSpec, SaveOptions,
+};
 pub use output::{save_image, Bits};
 pub use phantom::Phantom;
 pub use raycast::{Precision, RayCastSettings};

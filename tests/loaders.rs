@@ -228,6 +228,31 @@ fn nifti_files_read_as_their_samples_say() {
                     for i in 0..n {
                         assert_eq!(value(v.samples(), i), val(i as i64), "{name} voxel {i}");
                     }
+                    // What `info` prints: the format, the conversion, the frame.
+                    let (_, info) = shearwarp::load_with_info(&p, &LoadOptions::default()).unwrap();
+                    assert_eq!(info.format, Some(Format::Nifti), "{name}");
+                    let notes = info.notes.join("; ");
+                    let stored = match dt {
+                        2 => "u8",
+                        256 => "i8",
+                        512 => "u16",
+                        4 => "i16",
+                        768 => "u32",
+                        8 => "i32",
+                        16 => "f32",
+                        _ => "f64",
+                    };
+                    let read = v.sample_type().name();
+                    assert_eq!(
+                        notes.contains(&format!("stored as {stored}, read as {read}")),
+                        stored != read,
+                        "{name}: {notes}"
+                    );
+                    assert!(
+                        notes.contains(&format!("NIfTI-{}", if v2 { 2 } else { 1 })),
+                        "{notes}"
+                    );
+                    assert!(notes.contains("volume 0 of 2"), "{name}: {notes}");
                     // The second volume of the 4D file, and one past the last.
                     let frame = |t| LoadOptions {
                         frame: Some(t),

@@ -19,11 +19,17 @@ pub(super) struct InfoArgs {
 
 /// Runs `info`.
 pub(super) fn info(a: InfoArgs) -> Result<()> {
-    let vol = a.vol.load(&a.volume)?;
+    let (vol, file) = a.vol.load_with_info(&a.volume)?;
     let d = vol.dims();
     let s = vol.spacing();
     let st = vol.stats(16);
     out!("file      {}", a.volume.display());
+    if let Some(f) = file.format {
+        out!("format    {f:?}");
+    }
+    for n in &file.notes {
+        out!("          {n}");
+    }
     out!("dims      {} x {} x {}", d[0], d[1], d[2]);
     out!("type      {}", vol.sample_type().name());
     out!("spacing   {} x {} x {}", s[0], s[1], s[2]);

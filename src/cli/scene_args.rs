@@ -9,8 +9,8 @@ use shearwarp::scene::{
     parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, TransferSpec, VolumeSpec,
 };
 use shearwarp::{
-    load, Endian, Error, Interp, LoadOptions, Mode, NanPolicy, Preset, RawSpec, Result, SampleType,
-    Scene, TransferFunction, Volume,
+    load_with_info, Endian, Error, FileInfo, Interp, LoadOptions, Mode, NanPolicy, Preset, RawSpec,
+    Result, SampleType, Scene, TransferFunction, Volume,
 };
 
 use super::triple;
@@ -134,8 +134,9 @@ pub(super) struct SceneArgs {
 }
 
 impl VolumeArgs {
-    /// Loads `path`, as raw when the dimensions and type are given.
-    pub(super) fn load(&self, path: &Path) -> Result<Volume> {
+    /// Loads `path`, as raw when the dimensions and type are given, telling what the file
+    /// held and how it was read.
+    pub(super) fn load_with_info(&self, path: &Path) -> Result<(Volume, FileInfo)> {
         let raw = match (&self.dims, &self.sample_type) {
             (Some(d), Some(t)) => {
                 let dims: [usize; 3] = triple(d, "--dims")?;
@@ -157,7 +158,7 @@ impl VolumeArgs {
             .as_deref()
             .map(|s| triple::<f64>(s, "--spacing"))
             .transpose()?;
-        load(
+        load_with_info(
             path,
             &LoadOptions {
                 raw,

@@ -122,26 +122,50 @@ impl Format {
     }
 }
 
-/// Loads a volume from a file (format from `opts.raw`, the extension, or the content).
+/// What a file held and how it was read (what `shearwarp info` prints).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FileInfo {
+    /// The format read.
+    pub format: Option<Format>,
+    /// How it was read: the format's version and layout, conversions of the stored sample
+    /// type, scaling, and the frame, array or slices picked.
+    pub notes: Vec<String>,
+}
+
+/// Loads a volume from a file (format from `opts.raw`, the extension, or the content); a
+/// folder reads as a stack of numbered slices.
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
-    let mut vol = if let Some(spec) = &opts.raw {
-        load_raw(path, spec)?
+    load_with_info(path, opts).map(|(v, _)| v)
+}
+
+/// [`load`], also telling what the file held and how it was read.
+pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileInfo)> {
+    let mut notes = Vec::new();
+    let (mut vol, format) = if let Some(spec) = &opts.raw {
+        (load_raw(path, spec)?, Format::Raw)
     } else if path.is_dir() {
-        tiff_stack::parse_folder(path)?
+        (tiff_stack::parse_folder(path, &mut notes)?, Format::Tiff)
     } else {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let format = Format::from_path(path).or_else(|| sniff(&bytes));
-        match format {
+        let vol = match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
-            Some(Format::Vti) => vti::parse_vti(&bytes, path, opts.array.as_deref())?,
-            Some(Format::Nifti) => nifti::parse_nifti(&bytes, path, opts.frame)?,
+            Some(Format::Vti) => vti::parse_vti(&bytes, path, opts.array.as_deref(), &mut notes)?,
+            Some(Format::Nifti) => nifti::parse_nifti(&bytes, path, opts.frame, &mut notes)?,
+            Some(Format::Tiff) => tiff_stack::parse_tiff(&bytes, path, &mut notes)?,
             Some(f) => decode(&bytes, f, path)?,
-        }
+        };
+        (vol, format.expect("a format"))
     };
     if let Some(s) = opts.spacing {
         vol.set_spacing(s)?;
+        notes.push("spacing given, the file's replaced".into());
     }
-    Ok(vol)
+    let info = FileInfo {
+        format: Some(format),
+        notes,
+    };
+    Ok((vol, info))
 }
 
 /// Decodes a volume from bytes in memory in the given format (not raw). `path` names the
@@ -151,9 +175,9 @@ pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
         Format::Den => den::parse_den(bytes, path),
         Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
         Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
-        Format::Nifti => nifti::parse_nifti(bytes, path, None),
-        Format::Vti => vti::parse_vti(bytes, path, None),
-        Format::Tiff => tiff_stack::parse_tiff(bytes, path),
+        Format::Nifti => nifti::parse_nifti(bytes, path, None, &mut Vec::new()),
+        Format::Vti => vti::parse_vti(bytes, path, None, &mut Vec::new()),
+        Format::Tiff => tiff_stack::parse_tiff(bytes, path, &mut Vec::new()),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }
 }

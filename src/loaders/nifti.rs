@@ -22,6 +22,8 @@ use crate::volume::{SampleType, Samples, Volume};
 
 /// The fields of a NIfTI header the reader uses, from either version.
 struct Header {
+    /// 1 or 2.
+    version: u8,
     little: bool,
     /// `dim[1..=3]`.
     dims: [usize; 3],
@@ -77,7 +79,13 @@ fn is_gzip(bytes: &[u8]) -> bool {
 
 /// Reads volume `frame` (the first when `None`) of a NIfTI file (`bytes`, possibly
 /// gzip-compressed) at `path`.
-pub(super) fn parse_nifti(bytes: &[u8], path: &Path, frame: Option<usize>) -> Result<Volume> {
+/// How it was read goes to `notes`.
+pub(super) fn parse_nifti(
+    bytes: &[u8],
+    path: &Path,
+    frame: Option<usize>,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
     let head = probe(bytes);
     let h = header(&head, path)?;
     let t = stored_type(h.datatype, h.bitpix, path)?;
@@ -113,7 +121,39 @@ pub(super) fn parse_nifti(bytes: &[u8], path: &Path, frame: Option<usize>) -> Re
             1.0
         }
     });
-    Volume::new(h.dims, spacing, samples)
+    let vol = Volume::new(h.dims, spacing, samples)?;
+    notes.push(format!(
+        "NIfTI-{}, {}, {} endian{}",
+        h.version,
+        if h.pair {
+            "a .hdr/.img pair"
+        } else {
+            "one file"
+        },
+        if h.little { "little" } else { "big" },
+        if is_gzip(bytes) { ", gzip" } else { "" }
+    ));
+    let stored = datatype_name(h.datatype);
+    if stored != vol.sample_type().name() {
+        notes.push(format!(
+            "stored as {stored}, read as {}",
+            vol.sample_type().name()
+        ));
+    }
+    if h.slope != 1.0 || h.inter != 0.0 {
+        notes.push(format!(
+            "scl_slope {} and scl_inter {} applied",
+            h.slope, h.inter
+        ));
+    }
+    if h.frames > 1 {
+        notes.push(format!(
+            "volume {t_index} of {} (0 to {})",
+            h.frames,
+            h.frames - 1
+        ));
+    }
+    Ok(vol)
 }
 
 /// `need` sample bytes from `vox_offset` on in a file's bytes (decompressed on the way when
@@ -287,6 +327,7 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
         ));
     };
     Ok(Header {
+        version,
         little,
         dims,
         frames,
@@ -359,6 +400,20 @@ fn stored_type(datatype: i16, bitpix: i16, path: &Path) -> Result<Stored> {
         ));
     }
     Ok((t, datatype))
+}
+
+/// The name of a datatype read by [`stored_type`].
+fn datatype_name(datatype: i16) -> &'static str {
+    match datatype {
+        2 => "u8",
+        256 => "i8",
+        4 => "i16",
+        512 => "u16",
+        8 => "i32",
+        768 => "u32",
+        16 => "f32",
+        _ => "f64",
+    }
 }
 
 /// Bytes per sample of a datatype read by [`stored_type`].
@@ -491,7 +546,7 @@ mod tests {
         .unwrap();
         let bytes = nifti_bytes(&vol);
         assert!(looks_like(&probe(&bytes)));
-        let back = parse_nifti(&bytes, Path::new("t.nii"), None).unwrap();
+        let back = parse_nifti(&bytes, Path::new("t.nii"), None, &mut Vec::new()).unwrap();
         assert_eq!(back.samples(), vol.samples());
         assert_eq!(back.spacing(), vol.spacing());
         let h = header(&bytes, Path::new("t.nii")).unwrap();

@@ -32,8 +32,8 @@ struct Slice {
     samples: Samples,
 }
 
-/// Reads a multi-page TIFF: one page a slice.
-pub(super) fn parse_tiff(bytes: &[u8], path: &Path) -> Result<Volume> {
+/// Reads a multi-page TIFF: one page a slice. How it was read goes to `notes`.
+pub(super) fn parse_tiff(bytes: &[u8], path: &Path, notes: &mut Vec<String>) -> Result<Volume> {
     let err = |m: String| Error::format(path, m);
     let mut d = decoder(bytes, path)?;
     let mut slices = Vec::new();
@@ -51,11 +51,14 @@ pub(super) fn parse_tiff(bytes: &[u8], path: &Path) -> Result<Volume> {
             .map_err(|e| err(format!("TIFF page {}: {e}", slices.len())))?;
     }
     let spacing = [xy.0.unwrap_or(1.0), xy.1.unwrap_or(1.0), z.unwrap_or(1.0)];
+    notes.push(format!("TIFF, {} page(s), one a slice", slices.len()));
+    notes.push(spacing_note(xy, z));
     stack(slices, spacing, path)
 }
 
-/// Reads a folder of numbered 2D slices, TIFF or PNG, in natural order of their names.
-pub(super) fn parse_folder(dir: &Path) -> Result<Volume> {
+/// Reads a folder of numbered 2D slices, TIFF or PNG, in natural order of their names. How
+/// it was read goes to `notes`.
+pub(super) fn parse_folder(dir: &Path, notes: &mut Vec<String>) -> Result<Volume> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<PathBuf> = Vec::new();
     for e in entries {
@@ -90,7 +93,27 @@ pub(super) fn parse_folder(dir: &Path) -> Result<Volume> {
         };
         slices.push(s);
     }
+    notes.push(format!(
+        "a folder of {} slices, {} .. {}",
+        files.len(),
+        name(&files[0]),
+        name(&files[files.len() - 1])
+    ));
+    notes.push(spacing_note(xy, None));
     stack(slices, [xy.0.unwrap_or(1.0), xy.1.unwrap_or(1.0), 1.0], dir)
+}
+
+/// Where the spacing came from.
+fn spacing_note(xy: (Option<f64>, Option<f64>), z: Option<f64>) -> String {
+    let from = |v: Option<f64>, src: &str| match v {
+        Some(_) => src.to_string(),
+        None => "1 (not given)".to_string(),
+    };
+    format!(
+        "spacing: x and y {}, z {}",
+        from(xy.0.and(xy.1), "from the resolution tags"),
+        from(z, "from ImageJ's spacing=")
+    )
 }
 
 fn name(p: &Path) -> String {

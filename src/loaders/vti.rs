@@ -25,8 +25,14 @@ pub(super) fn looks_like(bytes: &[u8]) -> bool {
     head.contains("<VTKFile") && head.contains("ImageData")
 }
 
-/// Reads a `.vti` file; `array` names the point-data array to read.
-pub(super) fn parse_vti(bytes: &[u8], path: &Path, array: Option<&str>) -> Result<Volume> {
+/// Reads a `.vti` file; `array` names the point-data array to read. How it was read goes to
+/// `notes`.
+pub(super) fn parse_vti(
+    bytes: &[u8],
+    path: &Path,
+    array: Option<&str>,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
     let err = |m: String| Error::format(path, m);
     // The XML part: up to the appended data, whose raw bytes are not text.
     let (xml_end, appended) = match find(bytes, b"<AppendedData") {
@@ -178,13 +184,28 @@ pub(super) fn parse_vti(bytes: &[u8], path: &Path, array: Option<&str>) -> Resul
     let need = sample_bytes(dims, SampleType::U8, path)?
         .checked_mul(width)
         .ok_or_else(|| err("VTK extent overflows the address space".into()))?;
+    let format = node.attribute("format").unwrap_or("ascii");
+    notes.push(format!(
+        "VTK ImageData, array '{name}' (point data: {}), {format}{}",
+        names.join(", "),
+        if zlib && format != "ascii" {
+            ", zlib"
+        } else {
+            ""
+        }
+    ));
+    match ty {
+        "Int8" => notes.push("stored as Int8, read as i16".into()),
+        "Float64" => notes.push("stored as Float64, read as f32".into()),
+        _ => {}
+    }
     let blocks = Blocks {
         header64,
         endian,
         zlib,
         path,
     };
-    let raw = match node.attribute("format").unwrap_or("ascii") {
+    let raw = match format {
         "ascii" => {
             return ascii(
                 node.text().unwrap_or(""),

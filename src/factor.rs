@@ -17,6 +17,7 @@
 use glam::{DMat3, DMat4, DVec3, DVec4};
 
 use crate::error::{Error, Result};
+use crate::volume::Direction;
 
 /// A rotation axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -40,6 +41,76 @@ impl Axis {
                 "unknown rotation axis '{s}' (x, y, z)"
             ))),
         }
+    }
+}
+
+/// A view from one side of the patient: the named side faces the viewer, the head up (for
+/// the superior and inferior views, the front up), the patient's left on the image's right
+/// as radiology shows it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AnatomicalView {
+    /// From the front.
+    Anterior,
+    /// From behind.
+    Posterior,
+    /// From the patient's left.
+    Left,
+    /// From the patient's right.
+    Right,
+    /// From above the head.
+    Superior,
+    /// From below the feet.
+    Inferior,
+}
+
+impl AnatomicalView {
+    /// Parses `anterior`, `posterior`, `left`, `right`, `superior` or `inferior`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "anterior" => AnatomicalView::Anterior,
+            "posterior" => AnatomicalView::Posterior,
+            "left" => AnatomicalView::Left,
+            "right" => AnatomicalView::Right,
+            "superior" => AnatomicalView::Superior,
+            "inferior" => AnatomicalView::Inferior,
+            _ => {
+                return Err(Error::invalid(format!(
+                    "unknown view '{s}' (anterior, posterior, left, right, superior, inferior)"
+                )))
+            }
+        })
+    }
+
+    /// The object rotation that shows this side, for a volume whose voxel axes point along
+    /// `direction` in patient space (none: the stored axes are taken as RAS).
+    pub fn rotation(self, direction: Option<Direction>) -> DMat3 {
+        use AnatomicalView::*;
+        // Into the screen, and up the image, in RAS.
+        let (into, up) = match self {
+            Anterior => (DVec3::NEG_Y, DVec3::Z),
+            Posterior => (DVec3::Y, DVec3::Z),
+            Left => (DVec3::X, DVec3::Z),
+            Right => (DVec3::NEG_X, DVec3::Z),
+            Superior => (DVec3::NEG_Z, DVec3::Y),
+            Inferior => (DVec3::Z, DVec3::Y),
+        };
+        let d = direction.map_or(DMat3::IDENTITY, |d| {
+            DMat3::from_cols(d[0].into(), d[1].into(), d[2].into())
+        });
+        // Object directions of patient ones (patient = D · object); a singular matrix keeps
+        // the stored axes.
+        let inv = if d.determinant().abs() > 1e-9 {
+            d.inverse()
+        } else {
+            DMat3::IDENTITY
+        };
+        let z = (inv * into).normalize();
+        let y = (inv * -up).normalize();
+        // Orthogonal to the view direction, for a direction matrix with shear.
+        let y = (y - z * y.dot(z)).normalize();
+        let x = y.cross(z);
+        DMat3::from_cols(x, y, z).transpose()
     }
 }
 
@@ -394,4 +465,44 @@ pub fn view_matrix(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> DMat4 {
         DVec4::new(view.width as f64 / 2.0, view.height as f64 / 2.0, 0.0, 1.0),
     );
     window * rot * scale * centre
+}
+
+#[cfg(test)]
+mod anatomical_tests {
+    use super::*;
+
+    #[test]
+    fn each_named_side_faces_the_viewer_head_up() {
+        use AnatomicalView::*;
+        let lps: Direction = [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]];
+        // A tilted orientation: 30° about x.
+        let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+        let tilted: Direction = [[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]];
+        for dir in [None, Some(lps), Some(tilted)] {
+            let d = dir.map_or(DMat3::IDENTITY, |d| {
+                DMat3::from_cols(d[0].into(), d[1].into(), d[2].into())
+            });
+            for (v, into, up) in [
+                (Anterior, DVec3::NEG_Y, DVec3::Z),
+                (Posterior, DVec3::Y, DVec3::Z),
+                (Left, DVec3::X, DVec3::Z),
+                (Right, DVec3::NEG_X, DVec3::Z),
+                (Superior, DVec3::NEG_Z, DVec3::Y),
+                (Inferior, DVec3::Z, DVec3::Y),
+            ] {
+                let r = v.rotation(dir);
+                // Patient directions, as object ones, land where the view needs them.
+                let to_view = |p: DVec3| r * (d.inverse() * p);
+                assert!((to_view(into) - DVec3::Z).length() < 1e-12, "{v:?} {dir:?}");
+                assert!(
+                    (to_view(up) - DVec3::NEG_Y).length() < 1e-12,
+                    "{v:?} {dir:?}"
+                );
+                assert!((r.determinant() - 1.0).abs() < 1e-12, "{v:?}: a rotation");
+            }
+        }
+        // From the front, the patient's left is on the image's right (x).
+        let r = Anterior.rotation(None);
+        assert!((r * DVec3::NEG_X - DVec3::X).length() < 1e-12);
+    }
 }

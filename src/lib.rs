@@ -84,7 +84,7 @@ pub mod warp;
 pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
 pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
-pub use factor::{Axis, Factorization, View, ViewBuilder};
+pub use factor::{AnatomicalView, Axis, Factorization, View, ViewBuilder};
 pub use loaders::{
     load, load_with_info, save, Endian, FileInfo, Format, LoadOptions, RawSpec, SaveOptions,
 };
@@ -96,7 +96,7 @@ pub use scene::Scene;
 pub use settings::{Interp, Progress, RenderSettings};
 pub use shading::{DepthCue, Light, Lighting, Material};
 pub use transfer::{Preset, TransferFunction};
-pub use volume::{SampleType, Samples, Volume};
+pub use volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
 pub use warp::{FinalPixel, Image};
 
 /// The built-in demo volume: VolPack's `brainsmall.den` (128 × 128 × 84 MRI head), embedded.

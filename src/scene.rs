@@ -24,12 +24,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::classify::{ClassifyOptions, Mode, NanPolicy};
 use crate::error::{Error, Result};
-use crate::factor::{Axis, View};
+use crate::factor::{AnatomicalView, Axis, View};
 use crate::loaders::{load, Endian, LoadOptions, RawSpec};
 use crate::settings::{Interp, RenderSettings};
 use crate::shading::{DepthCue, Light, Lighting, Material};
 use crate::transfer::{Preset, TransferFunction};
-use crate::volume::{SampleType, Volume};
+use crate::volume::{Direction, SampleType, Volume};
 
 /// A complete render description.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -215,6 +215,10 @@ pub struct DepthCueSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ViewSpec {
+    /// A view from one side of the patient (`anterior`, `posterior`, `left`, `right`,
+    /// `superior`, `inferior`), before the rotations.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub anatomical: Option<AnatomicalView>,
     /// Rotations `AXIS:DEGREES`, each applied after the ones before.
     pub rotate: Vec<String>,
     /// Image size `[width, height]`.
@@ -230,6 +234,7 @@ pub struct ViewSpec {
 impl Default for ViewSpec {
     fn default() -> Self {
         ViewSpec {
+            anatomical: None,
             rotate: Vec::new(),
             size: [256, 256],
             zoom: 1.0,
@@ -408,8 +413,17 @@ impl Scene {
 
     /// The first view of the turntable.
     pub fn view(&self) -> Result<View> {
+        self.view_for(None)
+    }
+
+    /// The first view of the turntable for a volume whose voxel axes point along `direction`
+    /// (what an anatomical view needs; none: the stored axes are taken as RAS).
+    pub fn view_for(&self, direction: Option<Direction>) -> Result<View> {
         let v = &self.view;
         let mut b = View::builder().size(v.size[0], v.size[1]).zoom(v.zoom);
+        if let Some(a) = v.anatomical {
+            b = b.rotation(a.rotation(direction));
+        }
         for r in &v.rotate {
             let (ax, deg) = parse_rotation(r)?;
             b = b.rotate(ax, deg);
@@ -420,13 +434,18 @@ impl Scene {
     /// All views of the turntable: frame `i` is the first view rotated `i · step_deg` more
     /// about y.
     pub fn views(&self) -> Result<Vec<View>> {
+        self.views_for(None)
+    }
+
+    /// [`Scene::views`] for a volume whose voxel axes point along `direction`.
+    pub fn views_for(&self, direction: Option<Direction>) -> Result<Vec<View>> {
         if self.view.frames == 0 {
             return Err(Error::invalid("frames must be at least 1"));
         }
         if !self.view.step_deg.is_finite() {
             return Err(Error::invalid("step_deg must be a finite number"));
         }
-        let v0 = self.view()?;
+        let v0 = self.view_for(direction)?;
         Ok((0..self.view.frames)
             .map(|i| v0.rotated(Axis::Y, self.view.step_deg * i as f64))
             .collect())

@@ -115,6 +115,34 @@ pub struct Volume {
     spacing: [f64; 3],
     /// Shared, so that a classified volume can keep them without a copy.
     samples: Arc<Samples>,
+    /// Where the voxel axes point, when the file says (see [`Volume::direction`]).
+    direction: Option<Direction>,
+}
+
+/// The patient-space directions of a volume's voxel axes: column `c` (`d[c]`) is the unit
+/// vector of axis `c` in RAS coordinates (x increasing to the patient's right, y to
+/// anterior, z to superior). A volume whose file gives no orientation has none, and its
+/// stored axes are taken as RAS (the identity).
+pub type Direction = [[f64; 3]; 3];
+
+/// The nearest anatomical letter of each voxel axis (where it points), e.g. `RAS` for the
+/// identity, `LPS` for DICOM's usual layout.
+pub fn anatomical_letters(d: &Direction) -> String {
+    d.iter()
+        .map(|v| {
+            let (i, c) = v
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .expect("three components");
+            let (pos, neg) = [('R', 'L'), ('A', 'P'), ('S', 'I')][i];
+            if *c >= 0.0 {
+                pos
+            } else {
+                neg
+            }
+        })
+        .collect()
 }
 
 /// The range and a coarse histogram of a volume's finite values.
@@ -152,6 +180,7 @@ impl Volume {
         }
         check_spacing(spacing)?;
         Ok(Volume {
+            direction: None,
             dims,
             spacing,
             samples: Arc::new(samples),
@@ -161,6 +190,7 @@ impl Volume {
     pub(crate) fn from_shared(dims: [usize; 3], spacing: [f64; 3], samples: Arc<Samples>) -> Self {
         debug_assert_eq!(voxel_count(dims).ok(), Some(samples.len()));
         Volume {
+            direction: None,
             dims,
             spacing,
             samples,
@@ -174,6 +204,22 @@ impl Volume {
     pub fn spacing(&self) -> [f64; 3] {
         self.spacing
     }
+    /// Where the voxel axes point in patient space, when the file says.
+    pub fn direction(&self) -> Option<Direction> {
+        self.direction
+    }
+
+    /// Sets where the voxel axes point (each column normalised; an axis of zero length, or a
+    /// non-finite one, leaves the volume without orientation).
+    pub fn set_direction(&mut self, d: Option<Direction>) {
+        self.direction = d.and_then(|d| {
+            let n = d.map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
+            n.iter()
+                .all(|x| x.is_finite() && *x > 0.0)
+                .then(|| std::array::from_fn(|c| d[c].map(|x| x / n[c])))
+        });
+    }
+
     /// Replaces the voxel spacing (for `--spacing`).
     pub fn set_spacing(&mut self, spacing: [f64; 3]) -> Result<()> {
         check_spacing(spacing)?;

@@ -526,3 +526,74 @@ fn nifti_and_vti_files_render_as_their_samples_given_raw() {
         "{out}"
     );
 }
+
+#[test]
+fn the_named_side_faces_the_viewer() {
+    // A 16³ volume stored as RAS: value 200 in the anterior slab (y ≥ 12), 100 in the
+    // posterior one (y < 4), and between them 150 in the superior one (z ≥ 12) and 250 in
+    // the inferior one (z < 4); red, green, blue and yellow.
+    let d = tmpdir("views");
+    let mut v = vec![0u8; 16 * 16 * 16];
+    for z in 0..16 {
+        for y in 0..16 {
+            for x in 4..12 {
+                let i = x + 16 * (y + 16 * z);
+                if y >= 12 {
+                    v[i] = 200;
+                } else if y < 4 {
+                    v[i] = 100;
+                } else if z >= 12 {
+                    v[i] = 150;
+                } else if z < 4 {
+                    v[i] = 250;
+                }
+            }
+        }
+    }
+    std::fs::write(d.join("v.raw"), &v).unwrap();
+    let tf = [
+        "--opacity",
+        "0:0,90:0,91:1,255:1",
+        "--color",
+        "100:0:1:0,150:0:0:1,200:1:0:0,255:1:0:0",
+        "--no-shading",
+        "--size",
+        "32",
+    ];
+    let raw = ["v.raw", "--dims", "16,16,16", "--type", "u8"];
+    let mean = |side: &str| -> [f64; 3] {
+        let out = format!("{side}.png");
+        let args = [&["render"][..], &raw, &tf, &["--view", side, "-o", &out]].concat();
+        let o = run(&d, &args);
+        assert!(o.status.success(), "{side}: {}", stderr(&o));
+        let img = image::open(d.join(&out)).unwrap().to_rgb8();
+        let mut s = [0.0; 3];
+        for p in img.pixels() {
+            for c in 0..3 {
+                s[c] += p[c] as f64;
+            }
+        }
+        s.map(|x| x / img.len() as f64 * 3.0)
+    };
+    let front = mean("anterior");
+    assert!(
+        front[0] > 4.0 * front[1].max(front[2]),
+        "anterior: red in front, {front:?}"
+    );
+    let back = mean("posterior");
+    assert!(
+        back[1] > 4.0 * back[0].max(back[2]),
+        "posterior: green in front, {back:?}"
+    );
+    let top = mean("superior");
+    // From above, the superior slab's blue between the red and green slabs' tops.
+    assert!(
+        top[2] > 1.5 * top[0].max(top[1]),
+        "superior: blue on top, {top:?}"
+    );
+    let bottom = mean("inferior");
+    assert!(bottom[2] < 0.1 * top[2], "inferior: no blue, {bottom:?}");
+    let o = run(&d, &[&["render"][..], &raw, &["--view", "front"]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("anterior, posterior"), "{}", stderr(&o));
+}

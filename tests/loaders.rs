@@ -313,6 +313,52 @@ fn nifti_files_read_as_their_samples_say() {
 }
 
 #[test]
+fn nifti_orientation_from_the_sform_or_the_qform() {
+    let (base, _) = nifti_file(
+        false,
+        true,
+        (2, 8),
+        [2, 2, 2, 1],
+        [1.0; 3],
+        (0.0, 0.0),
+        &[5; 8],
+        false,
+    );
+    let put = |b: &mut Vec<u8>, o: usize, v: &[u8]| b[o..o + v.len()].copy_from_slice(v);
+    let f32s = |v: [f32; 4]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let letters = |b: &[u8]| {
+        let v = decode(b, Format::Nifti, Path::new("o.nii")).unwrap();
+        v.direction().map(|d| shearwarp::anatomical_letters(&d))
+    };
+    assert_eq!(letters(&base), None, "no orientation");
+    // sform: x and y flipped (LPS), with a spacing of 2 in the matrix.
+    let mut s = base.clone();
+    put(&mut s, 254, &1i16.to_le_bytes());
+    put(&mut s, 280, &f32s([-2.0, 0.0, 0.0, 10.0]));
+    put(&mut s, 296, &f32s([0.0, -2.0, 0.0, 0.0]));
+    put(&mut s, 312, &f32s([0.0, 0.0, 2.0, 0.0]));
+    assert_eq!(letters(&s).as_deref(), Some("LPS"));
+    let v = decode(&s, Format::Nifti, Path::new("o.nii")).unwrap();
+    assert_eq!(
+        v.direction().unwrap()[0],
+        [-1.0, 0.0, 0.0],
+        "normalised columns"
+    );
+    // qform: 90° about z (voxel x to anterior, y to the patient's left); qfac −1 flips z.
+    let mut q = base.clone();
+    put(&mut q, 252, &1i16.to_le_bytes());
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    put(&mut q, 256, &f32s([0.0, 0.0, h, 0.0])[..12]);
+    assert_eq!(letters(&q).as_deref(), Some("ALS"));
+    put(&mut q, 76, &(-1f32).to_le_bytes());
+    assert_eq!(letters(&q).as_deref(), Some("ALI"));
+    // The sform wins over the qform.
+    put(&mut s, 252, &1i16.to_le_bytes());
+    put(&mut s, 256, &f32s([0.0, 0.0, h, 0.0])[..12]);
+    assert_eq!(letters(&s).as_deref(), Some("LPS"));
+}
+
+#[test]
 fn gzip_nifti_and_lying_headers() {
     let dir = tmpdir("nifti-gz");
     let v = sample_volume(SampleType::F32);

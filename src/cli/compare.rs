@@ -30,8 +30,9 @@ pub(super) fn compare(a: CompareArgs) -> Result<()> {
     use shearwarp::report;
     let sc = a.scene.scene()?;
     let settings = sc.settings()?;
-    let views = report::standard_views(&sc.view()?)?;
+    sc.view()?; // (checked before the volume is read)
     let (vol, renderer) = sc.renderer()?;
+    let views = report::standard_views(&sc.view_for(vol.direction())?)?;
     let methods = report::Method::standard();
     let bar = ProgressBar::new((views.len() * (1 + methods.len() * a.reps)) as u64);
     bar.set_style(

@@ -54,8 +54,8 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
     let format = ImageFormat::from_path(&a.output)?;
     let mut settings = sc.settings()?;
     settings.max_memory = a.max_memory.saturating_mul(1 << 20);
-    let views = sc.views()?;
-    let frames = views.len();
+    // (Validated now; made again for the volume's orientation once it is loaded.)
+    let frames = sc.views()?.len();
     let (w, h) = (sc.view.size[0], sc.view.size[1]);
     sc.classify_options()?;
     if let Some(p) = &sc.volume.path {
@@ -69,7 +69,7 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         }
     }
 
-    let (vol, renderer, t) = preprocess(&sc, &views, &settings)?;
+    let (vol, renderer, views, t) = preprocess(&sc, &settings)?;
     let times = render_frames(&a, &sc, &renderer, &views, &settings, format, bits)?;
     if a.timing {
         print_timing(&times, &t, &renderer, vol.dims(), (w, h))?;
@@ -100,13 +100,13 @@ struct Prep {
 /// each step timed.
 fn preprocess(
     sc: &Scene,
-    views: &[View],
     settings: &RenderSettings,
-) -> Result<(Volume, Renderer, Prep)> {
+) -> Result<(Volume, Renderer, Vec<View>, Prep)> {
     let opts = sc.classify_options()?;
     let t_load = Instant::now();
     let vol = sc.load_volume()?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
+    let views = sc.views_for(vol.direction())?;
     let stats = vol.stats(1);
     let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
     let t_class = Instant::now();
@@ -118,7 +118,7 @@ fn preprocess(
     // only (otherwise the first frame on each axis pays for its encoding).
     let t_rle = Instant::now();
     let axes = if sc.render.mode == Mode::Composite {
-        renderer.prepare(views, settings)?
+        renderer.prepare(&views, settings)?
     } else {
         Vec::new()
     };
@@ -127,6 +127,7 @@ fn preprocess(
     Ok((
         vol,
         renderer,
+        views,
         Prep {
             load_ms,
             class_ms,

@@ -9,8 +9,8 @@ use shearwarp::scene::{
     parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, TransferSpec, VolumeSpec,
 };
 use shearwarp::{
-    load_with_info, Endian, Error, FileInfo, Interp, LoadOptions, Mode, NanPolicy, Preset, RawSpec,
-    Result, SampleType, Scene, TransferFunction, Volume,
+    load_with_info, AnatomicalView, Endian, Error, FileInfo, Interp, LoadOptions, Mode, NanPolicy,
+    Preset, RawSpec, Result, SampleType, Scene, TransferFunction, Volume,
 };
 
 use super::triple;
@@ -89,6 +89,11 @@ pub(super) struct SceneArgs {
     /// No depth cueing.
     #[arg(long)]
     pub(super) no_depth_cue: bool,
+    /// A view from one side of the patient: anterior, posterior, left, right, superior or
+    /// inferior (the file's orientation applied; without one the stored axes are RAS); any
+    /// --rotate follows it.
+    #[arg(long = "view", value_name = "SIDE")]
+    pub(super) anatomical: Option<String>,
     /// Rotate the volume, AXIS:DEG; repeat, each applied after the ones before (replaces the
     /// scene's rotations).
     #[arg(long, value_name = "AXIS:DEG", allow_hyphen_values = true)]
@@ -313,6 +318,9 @@ impl SceneArgs {
 
     /// Rotations, size, zoom and the turntable.
     fn apply_view(&self, sc: &mut Scene) -> Result<()> {
+        if let Some(a) = &self.anatomical {
+            sc.view.anatomical = Some(AnatomicalView::parse(a)?);
+        }
         if !self.rotate.is_empty() {
             for r in &self.rotate {
                 parse_rotation(r)?;

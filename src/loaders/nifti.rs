@@ -18,7 +18,7 @@ use std::path::Path;
 use super::header::{take_data, Compression};
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
-use crate::volume::{SampleType, Samples, Volume};
+use crate::volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
 
 /// The fields of a NIfTI header the reader uses, from either version.
 struct Header {
@@ -37,6 +37,8 @@ struct Header {
     inter: f64,
     /// Data in a separate `.img` file (magic `ni1` / `ni2`).
     pair: bool,
+    /// The voxel axes' directions in RAS, from the sform (preferred) or the qform, and which.
+    direction: Option<(Direction, &'static str)>,
 }
 
 /// NIfTI-1's and NIfTI-2's header sizes.
@@ -121,7 +123,16 @@ pub(super) fn parse_nifti(
             1.0
         }
     });
-    let vol = Volume::new(h.dims, spacing, samples)?;
+    let mut vol = Volume::new(h.dims, spacing, samples)?;
+    if let Some((d, from)) = h.direction {
+        vol.set_direction(Some(d));
+        if let Some(d) = vol.direction() {
+            notes.push(format!(
+                "orientation {} (from the {from})",
+                anatomical_letters(&d)
+            ));
+        }
+    }
     notes.push(format!(
         "NIfTI-{}, {}, {} endian{}",
         h.version,
@@ -315,6 +326,61 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
             format!("NIfTI vox_offset {vox_offset} lies inside the {size}-byte header"),
         ));
     }
+    // Orientation: the sform's matrix, else the qform's quaternion (with pixdim[0] as qfac).
+    let (qcode, scode, quat, srow, qfac) = if version == 1 {
+        (
+            r.i16(252) as i32,
+            r.i16(254) as i32,
+            [256, 260, 264].map(|o| r.f32(o) as f64),
+            [280, 296, 312].map(|o| [0, 4, 8].map(|c| r.f32(o + c) as f64)),
+            r.f32(76) as f64,
+        )
+    } else {
+        (
+            r.i32(344),
+            r.i32(348),
+            [352, 360, 368].map(|o| r.f64(o)),
+            [400, 432, 464].map(|o| [0, 8, 16].map(|c| r.f64(o + c))),
+            r.f64(104),
+        )
+    };
+    let direction = if scode > 0 {
+        // Column c of the sform's 3x3 is where voxel axis c goes.
+        Some((
+            std::array::from_fn(|c| [srow[0][c], srow[1][c], srow[2][c]]),
+            "sform",
+        ))
+    } else if qcode > 0 {
+        let [b, c, d] = quat;
+        let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
+        let q = if qfac < 0.0 { -1.0 } else { 1.0 };
+        let m = [
+            [
+                a * a + b * b - c * c - d * d,
+                2.0 * (b * c - a * d),
+                2.0 * (b * d + a * c),
+            ],
+            [
+                2.0 * (b * c + a * d),
+                a * a + c * c - b * b - d * d,
+                2.0 * (c * d - a * b),
+            ],
+            [
+                2.0 * (b * d - a * c),
+                2.0 * (c * d + a * b),
+                a * a + d * d - c * c - b * b,
+            ],
+        ];
+        Some((
+            std::array::from_fn(|col| {
+                let s = if col == 2 { q } else { 1.0 };
+                [m[0][col] * s, m[1][col] * s, m[2][col] * s]
+            }),
+            "qform",
+        ))
+    } else {
+        None
+    };
     let identity = slope == 0.0 || !slope.is_finite() || (slope == 1.0 && inter == 0.0);
     let (slope, inter) = if identity {
         (1.0, 0.0)
@@ -338,6 +404,7 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
         slope,
         inter,
         pair,
+        direction,
     })
 }
 
@@ -360,6 +427,9 @@ impl Fields<'_> {
     }
     fn i16(&self, o: usize) -> i16 {
         i16::from_le_bytes(self.bytes(o))
+    }
+    fn i32(&self, o: usize) -> i32 {
+        i32::from_le_bytes(self.bytes(o))
     }
     fn i64(&self, o: usize) -> i64 {
         i64::from_le_bytes(self.bytes(o))

@@ -17,7 +17,7 @@ use base64::Engine;
 use super::samples::decode_samples;
 use super::{check_dims, sample_bytes, Endian};
 use crate::error::{Error, Result};
-use crate::volume::{SampleType, Samples, Volume};
+use crate::volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
 
 /// Whether a file's first bytes start a VTK XML image-data file.
 pub(super) fn looks_like(bytes: &[u8]) -> bool {
@@ -132,6 +132,18 @@ pub(super) fn parse_vti(
                         1.0
                     }
                 })
+        }
+    };
+    // Index to world: Direction (row-major) times the spacing; its columns are where the
+    // voxel axes point. VTK's world axes are taken as RAS.
+    let direction = match image.attribute("Direction") {
+        None => None,
+        Some(s) => {
+            let m: Vec<f64> = numbers(s, "Direction", path)?;
+            let m = <[f64; 9]>::try_from(m)
+                .map_err(|_| err(format!("VTK Direction '{s}' is not nine numbers")))?;
+            let d: Direction = std::array::from_fn(|c| [m[c], m[3 + c], m[6 + c]]);
+            (d != [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).then_some(d)
         }
     };
     let point_data = child(piece, "PointData")
@@ -268,7 +280,15 @@ pub(super) fn parse_vti(
         ),
         _ => decode_samples(&raw, stored, endian),
     };
-    Volume::new(dims, spacing, samples)
+    let mut vol = Volume::new(dims, spacing, samples)?;
+    vol.set_direction(direction);
+    if let Some(d) = vol.direction() {
+        notes.push(format!(
+            "orientation {} (from Direction)",
+            anatomical_letters(&d)
+        ));
+    }
+    Ok(vol)
 }
 
 /// How a file's binary blocks are laid out: its header integers' width and byte order, and

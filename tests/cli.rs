@@ -469,10 +469,13 @@ fn a_bad_scene_value_is_reported_like_a_bad_key() {
 #[test]
 fn nifti_and_vti_files_render_as_their_samples_given_raw() {
     let d = tmpdir("nifti");
-    // i16 samples (CT-like), anisotropic spacing, written as .nii.gz and as raw.
-    let o = run(
-        &d,
-        &[
+    // The same i16 samples (CT-like) as .nii.gz, as zlib-compressed .vti, and raw.
+    for (out, extra) in [
+        ("sl.nii.gz", None),
+        ("sl.vti", Some("--compress")),
+        ("sl.raw", None),
+    ] {
+        let mut args = vec![
             "phantom",
             "shepp-logan",
             "--size",
@@ -480,51 +483,40 @@ fn nifti_and_vti_files_render_as_their_samples_given_raw() {
             "--type",
             "i16",
             "-o",
-            "sl.nii.gz",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(
-        &d,
-        &[
-            "phantom",
-            "shepp-logan",
-            "--size",
-            "24",
-            "--type",
-            "i16",
-            "-o",
-            "sl.raw",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+            out,
+        ];
+        args.extend(extra);
+        let o = run(&d, &args);
+        assert!(o.status.success(), "{out}: {}", stderr(&o));
+    }
     let common = [
         "--rotate", "y:30", "--rotate", "x:-20", "--size", "64", "--preset", "grey",
     ];
-    let o = run(
-        &d,
-        &[&["render", "sl.nii.gz", "-o", "a.png"][..], &common].concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
     let raw = ["--dims", "24,24,24", "--type", "i16", "--spacing", "1,1,1"];
-    let o = run(
-        &d,
-        &[&["render", "sl.raw", "-o", "b.png"][..], &raw, &common].concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let (a, b) = (
-        std::fs::read(d.join("a.png")).unwrap(),
-        std::fs::read(d.join("b.png")).unwrap(),
-    );
-    assert!(a == b, "the NIfTI render differs from the raw one");
-    let img = image::open(d.join("a.png")).unwrap().to_luma8();
-    assert!(img.pixels().any(|p| p[0] > 30), "an empty picture");
-    let o = run(&d, &["info", "sl.nii.gz"]);
-    let out = String::from_utf8_lossy(&o.stdout);
+    let render = |file: &str, extra: &[&str]| -> Vec<u8> {
+        let args = [&["render", file, "-o", "out.png"][..], extra, &common].concat();
+        let o = run(&d, &args);
+        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        std::fs::read(d.join("out.png")).unwrap()
+    };
+    let reference = render("sl.raw", &raw);
     assert!(
-        o.status.success() && out.contains("24 x 24 x 24") && out.contains("i16"),
-        "{out}"
+        render("sl.nii.gz", &[]) == reference,
+        "the NIfTI render differs from the raw one"
     );
+    assert!(
+        render("sl.vti", &[]) == reference,
+        "the .vti render differs from the raw one"
+    );
+    let img = image::load_from_memory(&reference).unwrap().to_luma8();
+    assert!(img.pixels().any(|p| p[0] > 30), "an empty picture");
+    for (file, format) in [("sl.nii.gz", "Nifti"), ("sl.vti", "Vti")] {
+        let o = run(&d, &["info", file]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        assert!(out.contains("24 x 24 x 24") && out.contains("i16"), "{out}");
+        assert!(out.contains(&format!("format    {format}")), "{out}");
+    }
 }
 
 #[test]
@@ -555,7 +547,7 @@ fn the_named_side_faces_the_viewer() {
         "--opacity",
         "0:0,90:0,91:1,255:1",
         "--color",
-        "100:0:1:0,150:0:0:1,200:1:0:0,255:1:0:0",
+        "100:0:1:0,150:0:0:1,200:1:0:0,250:1:1:0,255:1:1:0",
         "--no-shading",
         "--size",
         "32",

@@ -589,3 +589,67 @@ fn the_named_side_faces_the_viewer() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("anterior, posterior"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_tiff_stack_and_a_folder_of_slices_render_as_their_samples_given_raw() {
+    use tiff::encoder::{colortype::Gray16, TiffEncoder};
+    let d = tmpdir("tiff");
+    // 20 slices of 24 x 16 u16 samples: a ball of bright voxels in a dim box.
+    let (w, h, n) = (24u32, 16u32, 20usize);
+    let value = |x: u32, y: u32, z: usize| -> u16 {
+        let (dx, dy, dz) = (x as f64 - 12.0, y as f64 - 8.0, z as f64 - 10.0);
+        if dx * dx + dy * dy + dz * dz < 36.0 {
+            4000
+        } else {
+            300
+        }
+    };
+    let pages: Vec<Vec<u16>> = (0..n)
+        .map(|z| {
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| value(x, y, z)))
+                .collect()
+        })
+        .collect();
+    let mut f = std::io::Cursor::new(Vec::new());
+    let mut enc = TiffEncoder::new(&mut f).unwrap();
+    for p in &pages {
+        enc.write_image::<Gray16>(w, h, p).unwrap();
+    }
+    std::fs::write(d.join("stack.tif"), f.into_inner()).unwrap();
+    std::fs::create_dir_all(d.join("slices")).unwrap();
+    for (k, p) in pages.iter().enumerate() {
+        let mut f = std::io::Cursor::new(Vec::new());
+        TiffEncoder::new(&mut f)
+            .unwrap()
+            .write_image::<Gray16>(w, h, p)
+            .unwrap();
+        std::fs::write(d.join(format!("slices/z{k}.tif")), f.into_inner()).unwrap();
+    }
+    let raw: Vec<u8> = pages
+        .concat()
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    std::fs::write(d.join("stack.raw"), raw).unwrap();
+    let common = ["--rotate", "y:40", "--rotate", "x:-25", "--size", "48"];
+    let render = |args: &[&str]| -> Vec<u8> {
+        let o = run(
+            &d,
+            &[&["render"][..], args, &common, &["-o", "out.png"]].concat(),
+        );
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        std::fs::read(d.join("out.png")).unwrap()
+    };
+    let reference = render(&["stack.raw", "--dims", "24,16,20", "--type", "u16"]);
+    assert!(
+        render(&["stack.tif"]) == reference,
+        "the TIFF render differs from the raw one"
+    );
+    assert!(
+        render(&["slices"]) == reference,
+        "the folder's render differs from the raw one"
+    );
+    let img = image::load_from_memory(&reference).unwrap().to_luma8();
+    assert!(img.pixels().any(|p| p[0] > 30), "an empty picture");
+}

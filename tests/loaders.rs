@@ -872,6 +872,26 @@ fn spacing_override_and_nrrd_space_directions() {
     drop(f);
     let v = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(v.spacing(), [0.5, 0.7, 3.0]);
+    // In LPS: axis x to the patient's left, y (negative posterior) to anterior, z superior.
+    assert_eq!(
+        v.direction()
+            .map(|d| shearwarp::anatomical_letters(&d))
+            .as_deref(),
+        Some("LAS")
+    );
+    // Oblique directions, spaces inside the vectors: the lengths are the spacing.
+    let q = dir.join("oblique.nrrd");
+    let mut f = std::fs::File::create(&q).unwrap();
+    write!(
+        f,
+        "NRRD0005\ntype: uint8\ndimension: 3\nsizes: 2 2 2\nspace: RAS\nspace directions: (0.6, 0.8, 0) (-0.8, 0.6, 0) (0, 0, 2)\nencoding: raw\n\n"
+    )
+    .unwrap();
+    f.write_all(&[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+    drop(f);
+    let o = load(&q, &LoadOptions::default()).unwrap();
+    assert_eq!(o.spacing(), [1.0, 1.0, 2.0]);
+    assert_eq!(o.direction().unwrap()[1], [-0.8, 0.6, 0.0]);
     let v = load(
         &p,
         &LoadOptions {
@@ -924,7 +944,7 @@ fn malformed_cases() -> Vec<(&'static str, Format, Vec<u8>, &'static str)> {
         ("nrrd-gzip-too-long", Format::Nrrd, nrrd("type: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: gzip\n", &gz(&[7; 4096])), "more than"),
         ("nrrd-gzip-short", Format::Nrrd, nrrd("type: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: gzip\n", &gz(&[7; 3])), "promises"),
         ("nrrd-missing-file", Format::Nhdr, b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: nowhere.raw\n".to_vec(), "nowhere.raw"),
-        ("nrrd-not-diagonal", Format::Nrrd, nrrd("type: uchar\ndimension: 3\nsizes: 2 2 2\nspace directions: (1,1,0) (0,1,0) (0,0,1)\nencoding: raw\n", &[0; 8]), "diagonal"),
+        ("nrrd-dependent-directions", Format::Nrrd, nrrd("type: uchar\ndimension: 3\nsizes: 2 2 2\nspace directions: (1,1,0) (2,2,0) (0,0,1)\nencoding: raw\n", &[0; 8]), "not independent"),
         ("nrrd-bad-line", Format::Nrrd, nrrd("type uchar\n", &[]), "field: value"),
         ("nrrd-magic", Format::Nrrd, b"NRRX0004\n".to_vec(), "magic"),
         ("mha-no-dims", Format::Mha, mha("NDims = 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n", &[0; 8]), "DimSize"),

@@ -161,6 +161,12 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
         vol.set_spacing(s)?;
         notes.push("spacing given, the file's replaced".into());
     }
+    if let (Some(d), Format::Nrrd | Format::Nhdr) = (vol.direction(), format) {
+        notes.push(format!(
+            "orientation {} (from space and space directions)",
+            crate::volume::anatomical_letters(&d)
+        ));
+    }
     let info = FileInfo {
         format: Some(format),
         notes,

@@ -9,7 +9,7 @@ use super::header::{
 use super::samples::{decode_samples, from_nrrd, nrrd_name};
 use super::{sample_bytes, Endian};
 use crate::error::{Error, Result};
-use crate::volume::{SampleType, Volume};
+use crate::volume::{Direction, SampleType, Volume};
 
 fn nrrd_type(t: &str, path: &Path) -> Result<SampleType> {
     from_nrrd(t.trim()).ok_or_else(|| {
@@ -86,11 +86,12 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
         }
     };
     let mut spacing = [1.0; 3];
+    let mut direction = None;
     if let Some(s) = get("spacings") {
         let v: Vec<f64> = parse_list(s, "NRRD spacings", path)?;
         spacing = parse_spacing(&v, "NRRD spacings", path)?;
     } else if let Some(sd) = get("space directions") {
-        spacing = space_directions(sd, path)?;
+        (spacing, direction) = space_directions(sd, get("space"), path)?;
     }
     let need = sample_bytes(dims, t, path)?;
     let names = Names {
@@ -109,48 +110,59 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
     };
     let skip = skip_field(get("byte skip").or_else(|| get("byteskip")), &names, path)?;
     let raw = samples(path, data, skip, (need, comp), &names, true)?;
-    Volume::new(dims, spacing, decode_samples(&raw, t, endian))
+    let mut vol = Volume::new(dims, spacing, decode_samples(&raw, t, endian))?;
+    vol.set_direction(direction);
+    Ok(vol)
 }
 
-pub(super) fn space_directions(sd: &str, path: &Path) -> Result<[f64; 3]> {
-    let vecs: Vec<&str> = sd.split_whitespace().collect();
+/// The spacing (each vector's length) and the directions (each normalised, in RAS when
+/// `space` names an anatomical space) of `space directions: (..) (..) (..)`.
+pub(super) fn space_directions(
+    sd: &str,
+    space: Option<&str>,
+    path: &Path,
+) -> Result<([f64; 3], Option<Direction>)> {
+    let err = |m: String| Error::format(path, format!("NRRD space directions: {m}"));
+    let vecs: Vec<&str> = sd
+        .split(')')
+        .map(str::trim)
+        .filter(|v| !v.is_empty())
+        .collect();
     if vecs.len() != 3 {
-        return Err(Error::format(
-            path,
-            "NRRD space directions: expected three vectors",
-        ));
+        return Err(err("expected three vectors".into()));
     }
-    let mut spacing = [0.0; 3];
+    let mut m = [[0.0; 3]; 3];
     for (a, v) in vecs.iter().enumerate() {
-        let inner = v.trim_start_matches('(').trim_end_matches(')');
+        let inner = v.trim_start_matches('(');
         let comps: Vec<f64> = inner
             .split(',')
             .map(|c| {
-                c.trim().parse::<f64>().map_err(|_| {
-                    Error::format(
-                        path,
-                        format!("NRRD space directions: '{v}' is not a vector"),
-                    )
-                })
+                c.trim()
+                    .parse::<f64>()
+                    .map_err(|_| err(format!("'{v})' is not a vector")))
             })
             .collect::<Result<_>>()?;
-        if comps.len() != 3 {
-            return Err(Error::format(
-                path,
-                format!("NRRD space directions: '{v}' is not a 3-vector"),
-            ));
-        }
-        for (b, c) in comps.iter().enumerate() {
-            if b != a && *c != 0.0 {
-                return Err(Error::format(
-                    path,
-                    "NRRD space directions are not diagonal; only axis-aligned volumes are read",
-                ));
-            }
-        }
-        spacing[a] = comps[a].abs();
+        m[a] = <[f64; 3]>::try_from(comps).map_err(|_| err(format!("'{v})' is not a 3-vector")))?;
     }
-    parse_spacing(&spacing, "NRRD space directions", path)
+    let norm = m.map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
+    let spacing = parse_spacing(&norm, "NRRD space directions", path)?;
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    // (The lengths are finite and positive, so the determinant is finite.)
+    if det.abs() <= 1e-12 * norm.iter().product::<f64>() {
+        return Err(err("the three vectors are not independent".into()));
+    }
+    // Signs that take the space's axes to RAS.
+    let to_ras = match space.map(|s| s.trim().to_ascii_lowercase()).as_deref() {
+        Some("right-anterior-superior" | "ras") => Some([1.0, 1.0, 1.0]),
+        Some("left-anterior-superior" | "las") => Some([-1.0, 1.0, 1.0]),
+        Some("left-posterior-superior" | "lps") => Some([-1.0, -1.0, 1.0]),
+        _ => None,
+    };
+    let direction =
+        to_ras.map(|f| std::array::from_fn(|a| std::array::from_fn(|c| m[a][c] * f[c])));
+    Ok((spacing, direction))
 }
 
 /// The header [`super::save`] writes (without the blank line or `data file` line that end

@@ -191,6 +191,23 @@ pub(super) enum Compression {
     Zlib,
 }
 
+/// `bytes` compressed as `comp` says, at the fast level every writer uses.
+pub(super) fn compress(bytes: &[u8], comp: Compression) -> std::io::Result<Vec<u8>> {
+    use std::io::Write;
+    let level = flate2::Compression::fast();
+    match comp {
+        Compression::None => Ok(bytes.to_vec()),
+        Compression::Gzip => {
+            let mut e = flate2::write::GzEncoder::new(Vec::new(), level);
+            e.write_all(bytes).and_then(|_| e.finish())
+        }
+        Compression::Zlib => {
+            let mut e = flate2::write::ZlibEncoder::new(Vec::new(), level);
+            e.write_all(bytes).and_then(|_| e.finish())
+        }
+    }
+}
+
 pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u8>)> {
     let p = header.parent().unwrap_or(Path::new(".")).join(name);
     let bytes = std::fs::read(&p).map_err(|e| {

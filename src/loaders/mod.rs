@@ -16,6 +16,8 @@ mod tiff_stack;
 mod vti;
 
 pub use raw::load_raw;
+
+use header::{compress, Compression};
 pub use samples::{decode_samples, encode_samples};
 
 use std::path::Path;
@@ -161,9 +163,9 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
         vol.set_spacing(s)?;
         notes.push("spacing given, the file's replaced".into());
     }
-    if let (Some(d), Format::Nrrd | Format::Nhdr) = (vol.direction(), format) {
+    if let Some(d) = vol.direction() {
         notes.push(format!(
-            "orientation {} (from space and space directions)",
+            "orientation {}",
             crate::volume::anatomical_letters(&d)
         ));
     }
@@ -261,18 +263,12 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
     })?;
     let data = || -> Result<Vec<u8>> {
         let raw = encode_samples(vol.samples(), opts.endian);
-        if !opts.compress {
-            return Ok(raw);
-        }
-        use std::io::Write;
-        let res = if matches!(format, Format::Mhd | Format::Mha) {
-            let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
-            e.write_all(&raw).and_then(|_| e.finish())
-        } else {
-            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-            e.write_all(&raw).and_then(|_| e.finish())
+        let comp = match (opts.compress, format) {
+            (false, _) => return Ok(raw),
+            (true, Format::Mhd | Format::Mha) => Compression::Zlib,
+            (true, _) => Compression::Gzip,
         };
-        res.map_err(|e| Error::io(path, e))
+        compress(&raw, comp).map_err(|e| Error::io(path, e))
     };
     let stem = path
         .file_stem()
@@ -314,21 +310,18 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
             "TIFF stacks are read, not written: save as .nii, .nrrd, .mha or .vti",
         )),
         Format::Nifti => {
-            let bytes = nifti::nifti_bytes(vol);
             let name = path.to_string_lossy().to_ascii_lowercase();
             if name.ends_with(".hdr") {
                 return Err(Error::invalid(
                     "NIfTI is written as one file: use a .nii or .nii.gz name",
                 ));
             }
+            let bytes = nifti::nifti_bytes(vol);
             if name.ends_with(".gz") || opts.compress {
-                use std::io::Write;
-                let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-                let gz = e
-                    .write_all(&bytes)
-                    .and_then(|_| e.finish())
-                    .map_err(|e| Error::io(path, e))?;
-                write(path, &gz)
+                write(
+                    path,
+                    &compress(&bytes, Compression::Gzip).map_err(|e| Error::io(path, e))?,
+                )
             } else {
                 write(path, &bytes)
             }

@@ -9,8 +9,8 @@
 //! converted: i8 to i16; i32 and u32 to i16 or u16 when every value fits, else f32; f64 to
 //! f32. A non-identity `scl_slope`/`scl_inter` is applied, to i16 when every scaled value is
 //! an integer that fits, else to f32. The spacing is `pixdim[1..=3]` in the units of
-//! `xyzt_units`; the orientation (qform, sform) is not used: volumes render in stored voxel
-//! order.
+//! `xyzt_units`; the orientation is the sform's, else the qform's (volumes render in stored
+//! voxel order unless a named view asks for a side).
 
 use std::io::Read;
 use std::path::Path;
@@ -18,7 +18,7 @@ use std::path::Path;
 use super::header::{take_data, Compression};
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
-use crate::volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
+use crate::volume::{Direction, SampleType, Samples, Volume};
 
 /// The fields of a NIfTI header the reader uses, from either version.
 struct Header {
@@ -124,17 +124,9 @@ pub(super) fn parse_nifti(
         }
     });
     let mut vol = Volume::new(h.dims, spacing, samples)?;
-    if let Some((d, from)) = h.direction {
-        vol.set_direction(Some(d));
-        if let Some(d) = vol.direction() {
-            notes.push(format!(
-                "orientation {} (from the {from})",
-                anatomical_letters(&d)
-            ));
-        }
-    }
+    vol.set_direction(h.direction.map(|(d, _)| d));
     notes.push(format!(
-        "NIfTI-{}, {}, {} endian{}",
+        "NIfTI-{}, {}, {} endian{}{}",
         h.version,
         if h.pair {
             "a .hdr/.img pair"
@@ -142,7 +134,10 @@ pub(super) fn parse_nifti(
             "one file"
         },
         if h.little { "little" } else { "big" },
-        if is_gzip(bytes) { ", gzip" } else { "" }
+        if is_gzip(bytes) { ", gzip" } else { "" },
+        h.direction.map_or(String::new(), |(_, from)| format!(
+            ", orientation from the {from}"
+        ))
     ));
     let stored = datatype_name(h.datatype);
     if stored != vol.sample_type().name() {

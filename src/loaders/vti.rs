@@ -14,10 +14,11 @@ use std::path::Path;
 
 use base64::Engine;
 
+use super::header::{parse_list, Compression};
 use super::samples::decode_samples;
 use super::{check_dims, sample_bytes, Endian};
 use crate::error::{Error, Result};
-use crate::volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
+use crate::volume::{Direction, SampleType, Samples, Volume};
 
 /// Whether a file's first bytes start a VTK XML image-data file.
 pub(super) fn looks_like(bytes: &[u8]) -> bool {
@@ -282,12 +283,6 @@ pub(super) fn parse_vti(
     };
     let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
-    if let Some(d) = vol.direction() {
-        notes.push(format!(
-            "orientation {} (from Direction)",
-            anatomical_letters(&d)
-        ));
-    }
     Ok(vol)
 }
 
@@ -456,13 +451,9 @@ fn ascii(
     Volume::new(dims, spacing, samples)
 }
 
+/// Whitespace-separated numbers of a field, errors naming it.
 fn numbers<T: std::str::FromStr>(s: &str, what: &str, path: &Path) -> Result<Vec<T>> {
-    s.split_whitespace()
-        .map(|t| {
-            t.parse()
-                .map_err(|_| Error::format(path, format!("VTK {what}: '{t}' is not a number")))
-        })
-        .collect()
+    parse_list(s, &format!("VTK {what}"), path)
 }
 
 fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
@@ -493,11 +484,7 @@ pub(super) fn vti_bytes(vol: &Volume, compress: bool) -> Result<Vec<u8>> {
     )
     .into_bytes();
     if compress {
-        use std::io::Write;
-        let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
-        let z = e
-            .write_all(&data)
-            .and_then(|_| e.finish())
+        let z = super::header::compress(&data, Compression::Zlib)
             .map_err(|e| Error::invalid(format!("zlib compression failed: {e}")))?;
         for v in [1, data.len() as u64, data.len() as u64, z.len() as u64] {
             out.extend(v.to_le_bytes());

@@ -90,7 +90,7 @@ pub(super) fn parse_nifti(
 ) -> Result<Volume> {
     let head = probe(bytes);
     let h = header(&head, path)?;
-    let t = stored_type(h.datatype, h.bitpix, path)?;
+    check_datatype(h.datatype, h.bitpix, path)?;
     // As many bytes as the renderer's type of the same width would need.
     let need = sample_bytes(h.dims, SampleType::U8, path)?
         .checked_mul(width(h.datatype))
@@ -115,7 +115,7 @@ pub(super) fn parse_nifti(
     } else {
         samples_at(bytes, offset, need, path)?
     };
-    let samples = convert(&raw, t, h.little, (h.slope, h.inter));
+    let samples = convert(&raw, h.datatype, h.little, (h.slope, h.inter));
     let spacing = h.pixdim.map(|p| {
         if p.is_finite() && p != 0.0 {
             p.abs()
@@ -437,17 +437,14 @@ impl Fields<'_> {
     }
 }
 
-/// A NIfTI datatype as stored: its code, and the renderer's type of the same byte size that
-/// the bytes are first read as (the conversion follows in [`convert`]).
-type Stored = (SampleType, i16);
-
-/// The datatypes read: u8, i8, u16, i16, u32, i32, f32, f64.
-fn stored_type(datatype: i16, bitpix: i16, path: &Path) -> Result<Stored> {
-    let (t, bits) = match datatype {
-        2 | 256 => (SampleType::U8, 8),
-        4 | 512 => (SampleType::I16, 16),
-        8 | 16 | 768 => (SampleType::F32, 32),
-        64 => (SampleType::F32, 64),
+/// Checks that `datatype` is one read (u8, i8, u16, i16, u32, i32, f32, f64) and that
+/// `bitpix` agrees with it.
+fn check_datatype(datatype: i16, bitpix: i16, path: &Path) -> Result<()> {
+    let bits = match datatype {
+        2 | 256 => 8,
+        4 | 512 => 16,
+        8 | 16 | 768 => 32,
+        64 => 64,
         other => {
             return Err(Error::format(
                 path,
@@ -464,10 +461,10 @@ fn stored_type(datatype: i16, bitpix: i16, path: &Path) -> Result<Stored> {
             format!("NIfTI bitpix {bitpix} does not match datatype {datatype} ({bits} bits)"),
         ));
     }
-    Ok((t, datatype))
+    Ok(())
 }
 
-/// The name of a datatype read by [`stored_type`].
+/// The name of a datatype [`check_datatype`] accepts.
 fn datatype_name(datatype: i16) -> &'static str {
     match datatype {
         2 => "u8",
@@ -481,7 +478,7 @@ fn datatype_name(datatype: i16) -> &'static str {
     }
 }
 
-/// Bytes per sample of a datatype read by [`stored_type`].
+/// Bytes per sample of a datatype [`check_datatype`] accepts.
 fn width(datatype: i16) -> usize {
     match datatype {
         2 | 256 => 1,
@@ -493,7 +490,7 @@ fn width(datatype: i16) -> usize {
 
 /// The samples of `raw` (`datatype`'s values in the file's byte order) in a type the renderer
 /// stores, scaled by `slope` and `inter` when they are not the identity.
-fn convert(raw: &[u8], (_, datatype): Stored, little: bool, (slope, inter): (f64, f64)) -> Samples {
+fn convert(raw: &[u8], datatype: i16, little: bool, (slope, inter): (f64, f64)) -> Samples {
     let scaled = slope != 1.0 || inter != 0.0;
     let endian = if little {
         super::Endian::Little

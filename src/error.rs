@@ -44,10 +44,18 @@ pub enum Error {
         limit: u64,
     },
     /// A file whose format neither its name nor its content tells.
-    #[error("{path}: cannot tell the format (neither a .den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, .vti or .tif name nor a known signature); read it as raw, with its dimensions and sample type")]
+    #[error("{path}: cannot tell the format (neither a .den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, .vti, .tif or .dcm name nor a known signature); read it as raw, with its dimensions and sample type")]
     UnknownFormat {
         /// The file.
         path: PathBuf,
+    },
+    /// A folder holds several DICOM series and none (or an absent one) was picked.
+    #[error("{path}: {msg}")]
+    SeveralSeries {
+        /// The folder.
+        path: PathBuf,
+        /// The series found, one a line.
+        msg: String,
     },
     /// A nonsensical option or argument (a usage error).
     #[error("{0}")]

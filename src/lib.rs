@@ -86,7 +86,8 @@ pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
 pub use factor::{AnatomicalView, Axis, Factorization, View, ViewBuilder};
 pub use loaders::{
-    load, load_with_info, save, Endian, FileInfo, Format, LoadOptions, RawSpec, SaveOptions,
+    load, load_files_with_info, load_with_info, save, Endian, FileInfo, Format, LoadOptions,
+    RawSpec, SaveOptions,
 };
 pub use output::{save_image, Bits};
 pub use phantom::Phantom;

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::classify::{ClassifyOptions, Mode, NanPolicy};
 use crate::error::{Error, Result};
 use crate::factor::{AnatomicalView, Axis, View};
-use crate::loaders::{load, Endian, LoadOptions, RawSpec};
+use crate::loaders::{Endian, LoadOptions, RawSpec};
 use crate::settings::{Interp, RenderSettings};
 use crate::shading::{DepthCue, Light, Lighting, Material};
 use crate::transfer::{Preset, TransferFunction};
@@ -86,6 +86,13 @@ pub struct VolumeSpec {
     /// The volume of a 4D NIfTI file (default 0, the first).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub frame: Option<usize>,
+    /// The DICOM series (its SeriesInstanceUID) of a folder that holds several.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub series: Option<String>,
+    /// With `path`, further DICOM files of its series: a series given file by file (relative
+    /// to the scene file).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub files: Vec<PathBuf>,
 }
 
 /// Transfer functions.
@@ -293,6 +300,11 @@ impl Scene {
                 s.volume.path = Some(base.join(p));
             }
         }
+        for p in &mut s.volume.files {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
         Ok(s)
     }
 
@@ -323,6 +335,12 @@ impl Scene {
 
     /// Loads the volume the scene names (the demo volume when it names none).
     pub fn load_volume(&self) -> Result<Volume> {
+        self.load_volume_within(None)
+    }
+
+    /// [`Scene::load_volume`], refusing a file whose samples would need more than
+    /// `max_memory` bytes before they are read.
+    pub fn load_volume_within(&self, max_memory: Option<u64>) -> Result<Volume> {
         let v = &self.volume;
         let mut vol = match &v.path {
             None => crate::demo_volume()?,
@@ -337,15 +355,17 @@ impl Scene {
                     (None, None) => None,
                     _ => return Err(Error::invalid("a raw volume needs both dims and type")),
                 };
-                load(
-                    p,
-                    &LoadOptions {
-                        raw,
-                        array: v.array.clone(),
-                        frame: v.frame,
-                        ..LoadOptions::default()
-                    },
-                )?
+                let opts = LoadOptions {
+                    raw,
+                    array: v.array.clone(),
+                    frame: v.frame,
+                    series: v.series.clone(),
+                    max_memory,
+                    ..LoadOptions::default()
+                };
+                let mut paths = vec![p.clone()];
+                paths.extend(v.files.iter().cloned());
+                crate::loaders::load_files_with_info(&paths, &opts)?.0
             }
         };
         if let Some(s) = v.spacing {

@@ -56,6 +56,130 @@ fn headered_formats_round_trip_every_type_and_byte_order() {
     }
 }
 
+/// An oblique orientation survives every writer that stores one: the directions read back
+/// as written (to f32 precision in NIfTI), and with them the anatomical letters.
+#[test]
+fn orientation_round_trips_through_every_writer() {
+    let dir = tmpdir("orient");
+    let mut v = sample_volume(SampleType::I16);
+    let (c, s) = (0.8f64, 0.6f64);
+    // x to the left and a little anterior, y anterior, z inferior: LAI.
+    v.set_direction(Some([[-c, s, 0.0], [s, c, 0.0], [0.0, 0.0, -1.0]]));
+    let want = v.direction().unwrap();
+    for ext in ["nrrd", "nhdr", "mhd", "mha", "nii", "vti"] {
+        let p = dir.join(format!("o.{ext}"));
+        save(&v, &p, SaveOptions::default()).unwrap();
+        let (back, info) = shearwarp::load_with_info(&p, &LoadOptions::default()).unwrap();
+        let got = back
+            .direction()
+            .unwrap_or_else(|| panic!("{ext}: no orientation read back"));
+        for a in 0..3 {
+            for r in 0..3 {
+                assert!(
+                    (got[a][r] - want[a][r]).abs() < 1e-6,
+                    "{ext}: {got:?} vs {want:?}"
+                );
+            }
+        }
+        for a in 0..3 {
+            assert!((back.spacing()[a] - v.spacing()[a]).abs() < 1e-6, "{ext}");
+        }
+        assert_eq!(back.samples(), v.samples(), "{ext}");
+        assert!(
+            info.notes.iter().any(|n| n.contains("LAI")),
+            "{ext}: {:?}",
+            info.notes
+        );
+    }
+    // MetaImage's TransformMatrix is LPS: ITK's identity is an LPS volume.
+    let mha = b"ObjectType = Image\nNDims = 3\nDimSize = 1 1 1\nTransformMatrix = 1 0 0 0 1 0 0 0 1\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n\x07";
+    let m = decode(mha, Format::Mha, Path::new("i.mha")).unwrap();
+    assert_eq!(
+        shearwarp::anatomical_letters(&m.direction().unwrap()),
+        "LPS"
+    );
+    let bad = b"ObjectType = Image\nNDims = 3\nDimSize = 1 1 1\nTransformMatrix = 1 0 0 1 0 0 0 0 1\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n\x07";
+    let e = decode(bad, Format::Mha, Path::new("b.mha"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not independent"), "{e}");
+}
+
+/// The spacing's unit, from NIfTI's xyzt_units, is reported.
+#[test]
+fn nifti_spacing_units_are_reported() {
+    let v = sample_volume(SampleType::U8);
+    let dir = tmpdir("units");
+    let p = dir.join("u.nii");
+    save(&v, &p, SaveOptions::default()).unwrap();
+    let mut bytes = std::fs::read(&p).unwrap();
+    for (code, word) in [
+        (2u8, "millimetres"),
+        (3, "microns"),
+        (1, "metres"),
+        (0, "does not give"),
+    ] {
+        bytes[123] = code | 0x08; // the time unit (seconds) must not disturb the spatial one
+        std::fs::write(&p, &bytes).unwrap();
+        let (_, info) = shearwarp::load_with_info(&p, &LoadOptions::default()).unwrap();
+        assert!(
+            info.notes.iter().any(|n| n.contains(word)),
+            "{code}: {:?}",
+            info.notes
+        );
+    }
+}
+
+/// A file whose header claims more sample bytes than the memory limit is refused from the
+/// header, with the sizes named, before its (compressed) data is decoded; under the limit it
+/// reads.
+#[test]
+fn the_memory_limit_refuses_from_the_header() {
+    let dir = tmpdir("limit");
+    let v = sample_volume(SampleType::U16); // 120 sample bytes
+    let limited = |n: u64| LoadOptions {
+        max_memory: Some(n),
+        ..LoadOptions::default()
+    };
+    for ext in ["nrrd", "mha", "nii.gz", "vti"] {
+        let p = dir.join(format!("v.{ext}"));
+        save(
+            &v,
+            &p,
+            SaveOptions {
+                endian: Endian::Little,
+                compress: true,
+            },
+        )
+        .unwrap();
+        let e = load(&p, &limited(119)).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::TooLarge {
+                    need: 120,
+                    limit: 119,
+                    ..
+                }
+            ),
+            "{ext}: {e}"
+        );
+        assert_eq!(load(&p, &limited(120)).unwrap(), v, "{ext}");
+    }
+    // A gzip NRRD that claims 2^40 samples is refused at once, not decompressed.
+    let mut f =
+        b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 1048576 1048576 1\nencoding: gzip\n\n"
+            .to_vec();
+    f.extend(gz(&[0u8; 64]));
+    let p = dir.join("huge.nrrd");
+    std::fs::write(&p, f).unwrap();
+    let e = load(&p, &limited(1 << 30)).unwrap_err();
+    assert!(
+        matches!(e, Error::TooLarge { need, .. } if need == 1 << 40),
+        "{e}"
+    );
+}
+
 /// A NIfTI file written here, field by field from the specification (a second route to the
 /// format, independent of the library's writer): NIfTI-1 or -2, either byte order, the given
 /// datatype, `dims` (4D when the fourth is above 1), pixdim, scl_slope and scl_inter, and the
@@ -742,6 +866,22 @@ fn tiff_stacks_read_as_their_samples_say() {
         &Samples::F32(f32s.concat()),
         "recognised by content"
     );
+    // 32-bit integer pages read as f32, and info says so; ImageJ's unit is reported.
+    let u32s: Vec<Vec<u32>> = (0..n)
+        .map(|k| (0..px).map(|i| (i * 100_000 + k) as u32).collect())
+        .collect();
+    let f = tiff_stack::<tiff::encoder::colortype::Gray32>(w, h, &u32s, 2, 2.5);
+    let q = dir.join("s32.tif");
+    std::fs::write(&q, &f).unwrap();
+    let (v, info) = shearwarp::load_with_info(&q, &LoadOptions::default()).unwrap();
+    let want: Vec<f32> = u32s.concat().iter().map(|&x| x as f32).collect();
+    assert_eq!(v.samples(), &Samples::F32(want));
+    let notes = info.notes.join("; ");
+    assert!(notes.contains("stored as u32, read as f32"), "{notes}");
+    assert!(
+        notes.contains("spacing in micron (ImageJ's unit=)"),
+        "{notes}"
+    );
     // A page of another size is named.
     let mut odd = std::io::Cursor::new(Vec::new());
     let mut enc = tiff::encoder::TiffEncoder::new(&mut odd).unwrap();
@@ -811,8 +951,7 @@ fn raw_and_den_round_trip() {
                 &LoadOptions {
                     raw: Some(spec),
                     spacing: Some(v.spacing()),
-                    array: None,
-                    frame: None,
+                    ..LoadOptions::default()
                 },
             )
             .unwrap();
@@ -897,8 +1036,7 @@ fn spacing_override_and_nrrd_space_directions() {
         &LoadOptions {
             raw: None,
             spacing: Some([1.0, 2.0, 3.0]),
-            array: None,
-            frame: None,
+            ..LoadOptions::default()
         },
     )
     .unwrap();
@@ -1051,7 +1189,53 @@ mod fuzz {
         let tif = tiff_stack::<tiff::encoder::colortype::Gray16>(5, 4, &pages, 1, 1.0);
         let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(pages.concat())).unwrap();
         out.push((Format::Tiff, tif, v));
+        #[cfg(feature = "dicom")]
+        out.push(dicom_seed());
         out
+    }
+
+    /// A multi-frame DICOM file, 5 x 4 x 3 u16 (explicit VR little endian), written with
+    /// dicom-rs.
+    #[cfg(feature = "dicom")]
+    fn dicom_seed() -> (Format, Vec<u8>, Volume) {
+        use dicom_core::{DataElement, PrimitiveValue, VR};
+        use dicom_dictionary_std::{tags, uids};
+        use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+        let values: Vec<u16> = (0..60).map(|i| i * 1000 + 7).collect();
+        let us = |v: u16| PrimitiveValue::from(v);
+        let obj = InMemDicomObject::from_element_iter([
+            DataElement::new(tags::MODALITY, VR::CS, PrimitiveValue::from("MR")),
+            DataElement::new(tags::SAMPLES_PER_PIXEL, VR::US, us(1)),
+            DataElement::new(
+                tags::PHOTOMETRIC_INTERPRETATION,
+                VR::CS,
+                PrimitiveValue::from("MONOCHROME2"),
+            ),
+            DataElement::new(tags::NUMBER_OF_FRAMES, VR::IS, PrimitiveValue::from("3")),
+            DataElement::new(tags::ROWS, VR::US, us(4)),
+            DataElement::new(tags::COLUMNS, VR::US, us(5)),
+            DataElement::new(tags::BITS_ALLOCATED, VR::US, us(16)),
+            DataElement::new(tags::BITS_STORED, VR::US, us(16)),
+            DataElement::new(tags::HIGH_BIT, VR::US, us(15)),
+            DataElement::new(tags::PIXEL_REPRESENTATION, VR::US, us(0)),
+            DataElement::new(
+                tags::PIXEL_DATA,
+                VR::OW,
+                PrimitiveValue::U16(values.clone().into()),
+            ),
+        ]);
+        let file = obj
+            .with_meta(
+                FileMetaTableBuilder::new()
+                    .transfer_syntax(uids::EXPLICIT_VR_LITTLE_ENDIAN)
+                    .media_storage_sop_class_uid(uids::MR_IMAGE_STORAGE)
+                    .media_storage_sop_instance_uid("1.2.3"),
+            )
+            .unwrap();
+        let mut bytes = Vec::new();
+        file.write_all(&mut bytes).unwrap();
+        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(values)).unwrap();
+        (Format::Dicom, bytes, v)
     }
 
     fn valid_headers() -> Vec<(Format, Vec<u8>)> {
@@ -1077,8 +1261,8 @@ mod fuzz {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
         #[test]
-        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..6) {
-            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti, Format::Vti, Format::Tiff][f];
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400), f in 0usize..7) {
+            let format = [Format::Nrrd, Format::Mha, Format::Den, Format::Nifti, Format::Vti, Format::Tiff, Format::Dicom][f];
             let _ = decode(&bytes, format, Path::new("fuzz"));
         }
 
@@ -1099,8 +1283,9 @@ mod fuzz {
         }
 
         #[test]
-        fn mutated_valid_files_never_panic(which in 0usize..10, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
-            let (format, mut bytes) = valid_headers().swap_remove(which);
+        fn mutated_valid_files_never_panic(which in 0usize..1100, cut in 0usize..400, flips in proptest::collection::vec((0usize..400, 0u8..8), 0..6)) {
+            let mut all = valid_headers();
+            let (format, mut bytes) = all.swap_remove(which % all.len());
             for (pos, bit) in flips {
                 let i = pos % bytes.len();
                 bytes[i] ^= 1 << bit;

@@ -11,8 +11,9 @@ use super::scene_args::VolumeArgs;
 /// The options of `info`.
 #[derive(Args)]
 pub(super) struct InfoArgs {
-    /// Volume file.
-    pub(super) volume: PathBuf,
+    /// Volume file, folder, or the DICOM files of one series.
+    #[arg(required = true)]
+    pub(super) volume: Vec<PathBuf>,
     #[command(flatten)]
     pub(super) vol: VolumeArgs,
 }
@@ -23,7 +24,16 @@ pub(super) fn info(a: InfoArgs) -> Result<()> {
     let d = vol.dims();
     let s = vol.spacing();
     let st = vol.stats(16);
-    out!("file      {}", a.volume.display());
+    match a.volume.as_slice() {
+        [one] => out!("file      {}", one.display()),
+        [first, .., last] => out!(
+            "files     {} .. {} ({})",
+            first.display(),
+            last.display(),
+            a.volume.len()
+        ),
+        [] => {}
+    }
     if let Some(f) = file.format {
         out!("format    {f:?}");
     }
@@ -33,6 +43,22 @@ pub(super) fn info(a: InfoArgs) -> Result<()> {
     out!("dims      {} x {} x {}", d[0], d[1], d[2]);
     out!("type      {}", vol.sample_type().name());
     out!("spacing   {} x {} x {}", s[0], s[1], s[2]);
+    if let Some(m) = vol.direction() {
+        let axis = |a: usize| {
+            // (+ 0.0: a negated zero prints as 0, not -0.)
+            let c = m[a].map(|x| x + 0.0);
+            format!("({:.4}, {:.4}, {:.4})", c[0], c[1], c[2])
+        };
+        out!(
+            "axes      x {}, y {}, z {} in RAS: {}",
+            axis(0),
+            axis(1),
+            axis(2),
+            shearwarp::anatomical_letters(&m)
+        );
+    } else {
+        out!("axes      no orientation in the file: the stored axes are taken as RAS");
+    }
     out!("range     {} .. {}", st.min, st.max);
     if st.non_finite > 0 {
         out!("non-finite {}", st.non_finite);

@@ -90,6 +90,7 @@ fn hint(e: &Error) -> Option<&'static str> {
         Error::NonFinite { .. } => Some("--nan transparent|zero renders it anyway"),
         Error::TooLarge { .. } => Some("raise the limit with --max-memory, in MiB"),
         Error::UnknownFormat { .. } => Some("give --dims X,Y,Z and --type for a raw file"),
+        Error::SeveralSeries { .. } => Some("pick one with --series UID"),
         _ => None,
     }
 }

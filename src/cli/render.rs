@@ -104,7 +104,7 @@ fn preprocess(
 ) -> Result<(Volume, Renderer, Vec<View>, Prep)> {
     let opts = sc.classify_options()?;
     let t_load = Instant::now();
-    let vol = sc.load_volume()?;
+    let vol = sc.load_volume_within(Some(settings.max_memory))?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let views = sc.views_for(vol.direction())?;
     let stats = vol.stats(1);

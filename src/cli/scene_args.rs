@@ -1,7 +1,7 @@
 //! The options that describe a scene (volume, transfer function, lights, view, render
 //! settings), shared by `render` and `compare`, and how they apply to a scene.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Args;
 
@@ -9,8 +9,8 @@ use shearwarp::scene::{
     parse_rotation, DepthCueSpec, LightSpec, MaterialSpec, TransferSpec, VolumeSpec,
 };
 use shearwarp::{
-    load_with_info, AnatomicalView, Endian, Error, FileInfo, Interp, LoadOptions, Mode, NanPolicy,
-    Preset, RawSpec, Result, SampleType, Scene, TransferFunction, Volume,
+    load_files_with_info, AnatomicalView, Endian, Error, FileInfo, Interp, LoadOptions, Mode,
+    NanPolicy, Preset, RawSpec, Result, SampleType, Scene, TransferFunction, Volume,
 };
 
 use super::triple;
@@ -39,14 +39,19 @@ pub(super) struct VolumeArgs {
     /// The volume to read from a 4D NIfTI file (0 is the first).
     #[arg(long, value_name = "T")]
     pub(super) frame: Option<usize>,
+    /// The DICOM series to read (its SeriesInstanceUID) from a folder that holds several.
+    #[arg(long, value_name = "UID")]
+    pub(super) series: Option<String>,
 }
 
 /// Everything that describes a scene, on the command line.
 #[derive(Args)]
 pub(super) struct SceneArgs {
-    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, or raw with
-    /// --dims/--type); without one (and without --scene) the built-in demo renders.
-    pub(super) volume: Option<PathBuf>,
+    /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, .vti, .tif, .dcm,
+    /// or raw with --dims/--type), a folder (a DICOM series or numbered slices), or the
+    /// DICOM files of one series; without one (and without --scene) the built-in demo
+    /// renders.
+    pub(super) volume: Vec<PathBuf>,
     /// Volume file, overriding the scene's (same as the positional VOLUME).
     #[arg(long = "volume", value_name = "PATH", conflicts_with = "volume")]
     pub(super) volume_flag: Option<PathBuf>,
@@ -141,7 +146,7 @@ pub(super) struct SceneArgs {
 impl VolumeArgs {
     /// Loads `path`, as raw when the dimensions and type are given, telling what the file
     /// held and how it was read.
-    pub(super) fn load_with_info(&self, path: &Path) -> Result<(Volume, FileInfo)> {
+    pub(super) fn load_with_info(&self, paths: &[PathBuf]) -> Result<(Volume, FileInfo)> {
         let raw = match (&self.dims, &self.sample_type) {
             (Some(d), Some(t)) => {
                 let dims: [usize; 3] = triple(d, "--dims")?;
@@ -163,13 +168,15 @@ impl VolumeArgs {
             .as_deref()
             .map(|s| triple::<f64>(s, "--spacing"))
             .transpose()?;
-        load_with_info(
-            path,
+        load_files_with_info(
+            paths,
             &LoadOptions {
                 raw,
                 spacing,
                 array: self.array.clone(),
                 frame: self.frame,
+                series: self.series.clone(),
+                max_memory: None,
             },
         )
     }
@@ -190,7 +197,10 @@ impl SceneArgs {
 
     /// The volume file named, positionally or by `--volume`.
     fn volume_path(&self) -> Option<PathBuf> {
-        self.volume.clone().or_else(|| self.volume_flag.clone())
+        self.volume
+            .first()
+            .cloned()
+            .or_else(|| self.volume_flag.clone())
     }
 
     /// The --scene file, else the demo (no volume) or defaults for the given volume: one
@@ -211,6 +221,7 @@ impl SceneArgs {
         if let Some(p) = volume {
             sc.volume = VolumeSpec {
                 path: Some(p),
+                files: self.volume.iter().skip(1).cloned().collect(),
                 spacing: sc.volume.spacing,
                 nan: sc.volume.nan,
                 ..VolumeSpec::default()
@@ -241,6 +252,9 @@ impl SceneArgs {
         if let Some(t) = v.frame {
             sc.volume.frame = Some(t);
         }
+        if let Some(s) = &v.series {
+            sc.volume.series = Some(s.clone());
+        }
         if let Some(n) = &self.nan {
             sc.volume.nan = Some(NanPolicy::parse(n)?);
         }
@@ -251,7 +265,7 @@ impl SceneArgs {
     fn apply_transfer(&self, t: &mut TransferSpec) -> Result<()> {
         if let Some(p) = &self.preset {
             t.preset = Some(Preset::parse(p)?);
-            if self.scene.is_none() && self.volume.is_none() && self.volume_flag.is_none() {
+            if self.scene.is_none() && self.volume.is_empty() && self.volume_flag.is_none() {
                 // A preset asked for on the demo replaces its transfer function wholesale.
                 t.opacity = None;
                 t.color = None;

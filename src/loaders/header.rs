@@ -291,3 +291,24 @@ pub(super) fn skip_field(v: Option<&str>, names: &Names, path: &Path) -> Result<
         }),
     }
 }
+
+/// Refuses three axis vectors that are not finite, have zero length, or do not span space.
+pub(super) fn independent(m: &[[f64; 3]; 3], what: &str, path: &Path) -> Result<()> {
+    let norm = m.map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
+    if norm.iter().any(|n| !n.is_finite() || *n <= 0.0) {
+        return Err(Error::format(
+            path,
+            format!("{what}: an axis of zero or non-finite length"),
+        ));
+    }
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    if det.abs() <= 1e-12 * norm.iter().product::<f64>() {
+        return Err(Error::format(
+            path,
+            format!("{what}: the three vectors are not independent"),
+        ));
+    }
+    Ok(())
+}

@@ -1,17 +1,22 @@
 //! MetaImage (`.mhd` with detached data, `.mha` with attached data), raw or zlib.
+//!
+//! The orientation is `TransformMatrix` (also spelled `Rotation` or `Orientation`): nine
+//! numbers, each three one voxel axis's direction in ITK's patient space, LPS. ITK writes it
+//! into every file it makes, so a MetaImage from ITK carries an orientation even when it is
+//! the identity.
 
 use std::path::Path;
 
 use super::header::{
-    fields, header_lines, parse_dims, parse_list, parse_spacing, samples, skip_field, Compression,
-    Data, Names,
+    fields, header_lines, independent, parse_dims, parse_list, parse_spacing, samples, skip_field,
+    Compression, Data, Names,
 };
 use super::samples::{decode_samples, from_met, met_name};
-use super::{sample_bytes, Endian};
+use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
-use crate::volume::Volume;
+use crate::volume::{Direction, Volume};
 
-pub(super) fn parse_mhd(bytes: &[u8], path: &Path) -> Result<Volume> {
+pub(super) fn parse_mhd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result<Volume> {
     let (lines, data_start) = header_lines(bytes, path, |l| {
         l.trim_start()
             .to_ascii_lowercase()
@@ -53,6 +58,13 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path) -> Result<Volume> {
         let v: Vec<f64> = parse_list(s, "MetaImage ElementSpacing", path)?;
         spacing = parse_spacing(&v, "MetaImage ElementSpacing", path)?;
     }
+    let direction = match get("transformmatrix")
+        .or_else(|| get("rotation"))
+        .or_else(|| get("orientation"))
+    {
+        Some(m) => Some(transform_matrix(m, path)?),
+        None => None,
+    };
     let msb = get("binarydatabyteordermsb").or_else(|| get("elementbyteordermsb"));
     let endian = match msb.map(|s| s.to_ascii_lowercase()) {
         None => Endian::Little,
@@ -77,6 +89,7 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path) -> Result<Volume> {
         }
     };
     let need = sample_bytes(dims, t, path)?;
+    within(need, limit, path)?;
     let names = Names {
         format: "MetaImage",
         skip: "HeaderSize",
@@ -95,15 +108,33 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path) -> Result<Volume> {
     };
     let skip = skip_field(get("headersize"), &names, path)?;
     let raw = samples(path, data, skip, (need, comp), &names, false)?;
-    Volume::new(dims, spacing, decode_samples(&raw, t, endian))
+    let mut vol = Volume::new(dims, spacing, decode_samples(&raw, t, endian))?;
+    vol.set_direction(direction);
+    Ok(vol)
+}
+
+/// `TransformMatrix`'s nine numbers (three axis directions in LPS) as a direction in RAS.
+fn transform_matrix(m: &str, path: &Path) -> Result<Direction> {
+    let v: Vec<f64> = parse_list(m, "MetaImage TransformMatrix", path)?;
+    let v = <[f64; 9]>::try_from(v)
+        .map_err(|_| Error::format(path, "MetaImage TransformMatrix needs nine numbers"))?;
+    let axes: Direction = std::array::from_fn(|a| [-v[3 * a], -v[3 * a + 1], v[3 * a + 2]]);
+    independent(&axes, "MetaImage TransformMatrix", path)?;
+    Ok(axes)
 }
 
 /// The header [`super::save`] writes, its data in `file` (`LOCAL`: after the header),
 /// zlib-compressed when `compress`.
 pub(super) fn header(vol: &Volume, endian: Endian, compress: bool, file: &str) -> String {
     let (d, sp) = (vol.dims(), vol.spacing());
+    // The orientation, in ITK's LPS, when the volume has one.
+    let matrix = vol.direction().map_or(String::new(), |m| {
+        let lps = m.map(|a| [-a[0], -a[1], a[2]]);
+        let n: Vec<String> = lps.iter().flatten().map(|x| x.to_string()).collect();
+        format!("TransformMatrix = {}\n", n.join(" "))
+    });
     format!(
-        "ObjectType = Image\nNDims = 3\nDimSize = {} {} {}\nElementSpacing = {} {} {}\nElementType = {}\nBinaryDataByteOrderMSB = {}\nCompressedData = {}\nElementDataFile = {file}\n",
+        "ObjectType = Image\nNDims = 3\nDimSize = {} {} {}\nElementSpacing = {} {} {}\n{matrix}ElementType = {}\nBinaryDataByteOrderMSB = {}\nCompressedData = {}\nElementDataFile = {file}\n",
         d[0], d[1], d[2], sp[0], sp[1], sp[2],
         met_name(vol.sample_type()),
         if endian == Endian::Big { "True" } else { "False" },

@@ -1,11 +1,14 @@
-//! Reading and writing volume files: raw, VolPack `.den`, NRRD (`.nrrd`, `.nhdr`) and
-//! MetaImage (`.mhd`, `.mha`).
+//! Reading and writing volume files: raw, VolPack `.den`, NRRD (`.nrrd`, `.nhdr`),
+//! MetaImage (`.mhd`, `.mha`), NIfTI, VTK image data (`.vti`), TIFF stacks and DICOM.
 //!
 //! [`load`] picks the format from explicit raw options, then the extension, then the
-//! content. Every size claimed by a header is checked against the bytes present before any
+//! content; a folder reads as a DICOM series when it holds DICOM files, else as a stack of
+//! numbered TIFF or PNG slices. Every size claimed by a header is checked against the bytes present before any
 //! sample is decoded, so a lying header gives an error, never a huge allocation or a panic.
 
 mod den;
+#[cfg(feature = "dicom")]
+mod dicom;
 mod header;
 mod metaimage;
 mod nifti;
@@ -20,7 +23,7 @@ pub use raw::load_raw;
 use header::{compress, Compression};
 pub use samples::{decode_samples, encode_samples};
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, SampleType, Volume};
@@ -74,6 +77,11 @@ pub struct LoadOptions {
     pub array: Option<String>,
     /// The volume to read from a 4D NIfTI file (default: the first, 0).
     pub frame: Option<usize>,
+    /// The DICOM series to read (its SeriesInstanceUID) from a folder that holds several.
+    pub series: Option<String>,
+    /// Refuse a file whose samples would need more bytes than this, from its header, before
+    /// they are read or decompressed (default: no limit beyond the bytes present).
+    pub max_memory: Option<u64>,
 }
 
 /// The file formats shearwarp reads and writes.
@@ -99,6 +107,9 @@ pub enum Format {
     /// A multi-page TIFF, one page a slice (`.tif`, `.tiff`); a folder of numbered TIFF or
     /// PNG slices reads as a stack too. Read only.
     Tiff,
+    /// DICOM: a series of single-frame slices (a folder or a list of files) or one
+    /// multi-frame file (`.dcm`, or any name with the `DICM` magic). Read only.
+    Dicom,
 }
 
 impl Format {
@@ -119,6 +130,7 @@ impl Format {
             "nii" | "hdr" => Format::Nifti,
             "vti" => Format::Vti,
             "tif" | "tiff" => Format::Tiff,
+            "dcm" | "dicom" => Format::Dicom,
             _ => return None,
         })
     }
@@ -143,22 +155,65 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
 /// [`load`], also telling what the file held and how it was read.
 pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileInfo)> {
     let mut notes = Vec::new();
-    let (mut vol, format) = if let Some(spec) = &opts.raw {
+    let (vol, format) = if let Some(spec) = &opts.raw {
         (load_raw(path, spec)?, Format::Raw)
+    } else if path.is_dir() && folder_has_dicom(path) {
+        let files = [path.to_path_buf()];
+        (dicom_series(&files, path, opts, &mut notes)?, Format::Dicom)
     } else if path.is_dir() {
-        (tiff_stack::parse_folder(path, &mut notes)?, Format::Tiff)
+        (
+            tiff_stack::parse_folder(path, opts.max_memory, &mut notes)?,
+            Format::Tiff,
+        )
     } else {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let format = Format::from_path(path).or_else(|| sniff(&bytes));
         let vol = match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
-            Some(Format::Vti) => vti::parse_vti(&bytes, path, opts.array.as_deref(), &mut notes)?,
-            Some(Format::Nifti) => nifti::parse_nifti(&bytes, path, opts.frame, &mut notes)?,
-            Some(Format::Tiff) => tiff_stack::parse_tiff(&bytes, path, &mut notes)?,
-            Some(f) => decode(&bytes, f, path)?,
+            Some(Format::Vti) => vti::parse_vti(
+                &bytes,
+                path,
+                opts.array.as_deref(),
+                opts.max_memory,
+                &mut notes,
+            )?,
+            Some(Format::Nifti) => {
+                nifti::parse_nifti(&bytes, path, opts.frame, opts.max_memory, &mut notes)?
+            }
+            Some(Format::Tiff) => {
+                tiff_stack::parse_tiff(&bytes, path, opts.max_memory, &mut notes)?
+            }
+            Some(Format::Dicom) => dicom_file(&bytes, path, opts.max_memory, &mut notes)?,
+            Some(f) => decode_within(&bytes, f, path, opts.max_memory)?,
         };
         (vol, format.expect("a format"))
     };
+    finish(vol, format, opts, notes)
+}
+
+/// Loads one DICOM series from the files given (folders among them are searched), with
+/// what was read. The slices are ordered by their positions, not by the order given.
+pub fn load_files_with_info(paths: &[PathBuf], opts: &LoadOptions) -> Result<(Volume, FileInfo)> {
+    let origin = match paths {
+        [] => return Err(Error::invalid("no files given")),
+        [one] => one.clone(),
+        [first, ..] => first.parent().unwrap_or(Path::new(".")).to_path_buf(),
+    };
+    if let [one] = paths {
+        return load_with_info(one, opts);
+    }
+    let mut notes = Vec::new();
+    let vol = dicom_series(paths, &origin, opts, &mut notes)?;
+    finish(vol, Format::Dicom, opts, notes)
+}
+
+/// The spacing override and the orientation note, for every format.
+fn finish(
+    mut vol: Volume,
+    format: Format,
+    opts: &LoadOptions,
+    mut notes: Vec<String>,
+) -> Result<(Volume, FileInfo)> {
     if let Some(s) = opts.spacing {
         vol.set_spacing(s)?;
         notes.push("spacing given, the file's replaced".into());
@@ -179,15 +234,79 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
 /// Decodes a volume from bytes in memory in the given format (not raw). `path` names the
 /// source in errors and locates detached data files.
 pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
+    decode_within(bytes, format, path, None)
+}
+
+fn decode_within(bytes: &[u8], format: Format, path: &Path, limit: Option<u64>) -> Result<Volume> {
+    let notes = &mut Vec::new();
     match format {
         Format::Den => den::parse_den(bytes, path),
-        Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path),
-        Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path),
-        Format::Nifti => nifti::parse_nifti(bytes, path, None, &mut Vec::new()),
-        Format::Vti => vti::parse_vti(bytes, path, None, &mut Vec::new()),
-        Format::Tiff => tiff_stack::parse_tiff(bytes, path, &mut Vec::new()),
+        Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path, limit),
+        Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path, limit),
+        Format::Nifti => nifti::parse_nifti(bytes, path, None, limit, notes),
+        Format::Vti => vti::parse_vti(bytes, path, None, limit, notes),
+        Format::Tiff => tiff_stack::parse_tiff(bytes, path, limit, notes),
+        Format::Dicom => dicom_file(bytes, path, limit, notes),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),
     }
+}
+
+#[cfg(feature = "dicom")]
+fn folder_has_dicom(dir: &Path) -> bool {
+    dicom::folder_has_dicom(dir)
+}
+
+#[cfg(not(feature = "dicom"))]
+fn folder_has_dicom(_dir: &Path) -> bool {
+    false
+}
+
+#[cfg(feature = "dicom")]
+fn dicom_file(
+    bytes: &[u8],
+    path: &Path,
+    limit: Option<u64>,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
+    dicom::parse_dicom(bytes, path, limit, notes)
+}
+
+#[cfg(feature = "dicom")]
+fn dicom_series(
+    paths: &[PathBuf],
+    origin: &Path,
+    opts: &LoadOptions,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
+    dicom::parse_series(paths, origin, opts, notes)
+}
+
+#[cfg(not(feature = "dicom"))]
+fn dicom_file(
+    _bytes: &[u8],
+    path: &Path,
+    _limit: Option<u64>,
+    _notes: &mut Vec<String>,
+) -> Result<Volume> {
+    Err(no_dicom(path))
+}
+
+#[cfg(not(feature = "dicom"))]
+fn dicom_series(
+    _paths: &[PathBuf],
+    origin: &Path,
+    _opts: &LoadOptions,
+    _notes: &mut Vec<String>,
+) -> Result<Volume> {
+    Err(no_dicom(origin))
+}
+
+#[cfg(not(feature = "dicom"))]
+fn no_dicom(path: &Path) -> Error {
+    Error::format(
+        path,
+        "DICOM is not read by this build (shearwarp built without its `dicom` feature)",
+    )
 }
 
 fn sniff(bytes: &[u8]) -> Option<Format> {
@@ -203,6 +322,9 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
     if tiff_stack::looks_like(bytes) {
         return Some(Format::Tiff);
     }
+    if bytes.get(128..132) == Some(b"DICM") {
+        return Some(Format::Dicom);
+    }
     let head = String::from_utf8_lossy(&bytes[..bytes.len().min(256)]);
     if head.contains("NDims") || head.starts_with("ObjectType") {
         return Some(Format::Mha);
@@ -211,6 +333,18 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
         return Some(Format::Den);
     }
     None
+}
+
+/// Refuses samples that would need more than `limit` bytes, before they are allocated.
+pub(super) fn within(need: usize, limit: Option<u64>, path: &Path) -> Result<()> {
+    match limit {
+        Some(limit) if need as u64 > limit => Err(Error::TooLarge {
+            what: format!("the samples of {}", path.display()),
+            need: need as u64,
+            limit,
+        }),
+        _ => Ok(()),
+    }
 }
 
 pub(super) fn sample_bytes(dims: [usize; 3], t: SampleType, path: &Path) -> Result<usize> {
@@ -306,8 +440,8 @@ pub fn save(vol: &Volume, path: &Path, opts: SaveOptions) -> Result<()> {
             write(path, &out)
         }
         Format::Vti => write(path, &vti::vti_bytes(vol, opts.compress)?),
-        Format::Tiff => Err(Error::invalid(
-            "TIFF stacks are read, not written: save as .nii, .nrrd, .mha or .vti",
+        Format::Tiff | Format::Dicom => Err(Error::invalid(
+            "TIFF stacks and DICOM are read, not written: save as .nii, .nrrd, .mha or .vti",
         )),
         Format::Nifti => {
             let name = path.to_string_lossy().to_ascii_lowercase();

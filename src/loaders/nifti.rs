@@ -39,6 +39,8 @@ struct Header {
     pair: bool,
     /// The voxel axes' directions in RAS, from the sform (preferred) or the qform, and which.
     direction: Option<(Direction, &'static str)>,
+    /// `xyzt_units`' spatial part: 0 unknown, 1 metre, 2 millimetre, 3 micron.
+    units: u8,
 }
 
 /// NIfTI-1's and NIfTI-2's header sizes.
@@ -86,6 +88,7 @@ pub(super) fn parse_nifti(
     bytes: &[u8],
     path: &Path,
     frame: Option<usize>,
+    limit: Option<u64>,
     notes: &mut Vec<String>,
 ) -> Result<Volume> {
     let head = probe(bytes);
@@ -95,6 +98,7 @@ pub(super) fn parse_nifti(
     let need = sample_bytes(h.dims, SampleType::U8, path)?
         .checked_mul(width(h.datatype))
         .ok_or_else(|| Error::format(path, "NIfTI dimensions overflow the address space"))?;
+    super::within(need, limit, path)?;
     let t_index = frame.unwrap_or(0) as u64;
     if t_index >= h.frames {
         return Err(Error::invalid(format!(
@@ -139,6 +143,15 @@ pub(super) fn parse_nifti(
             ", orientation from the {from}"
         ))
     ));
+    notes.push(
+        match h.units {
+            1 => "spacing in metres (xyzt_units)",
+            2 => "spacing in millimetres (xyzt_units)",
+            3 => "spacing in microns (xyzt_units)",
+            _ => "spacing in units the file does not give (xyzt_units 0)",
+        }
+        .to_string(),
+    );
     let stored = datatype_name(h.datatype);
     if stored != vol.sample_type().name() {
         notes.push(format!(
@@ -387,7 +400,13 @@ fn header(b: &[u8], path: &Path) -> Result<Header> {
             format!("NIfTI scl_inter {inter} is not finite"),
         ));
     };
+    let units = if version == 1 {
+        b[123] & 7
+    } else {
+        (r.i32(500) & 7) as u8
+    };
     Ok(Header {
+        units,
         version,
         little,
         dims,
@@ -585,6 +604,16 @@ pub(super) fn nifti_bytes(vol: &Volume) -> Vec<u8> {
     put(&mut h, 108, &352f32.to_le_bytes());
     put(&mut h, 112, &1f32.to_le_bytes());
     h[123] = 2; // xyzt_units: millimetres
+    if let Some(m) = vol.direction() {
+        // sform_code 1 (scanner anatomical); srow_x, srow_y, srow_z: the index-to-RAS map.
+        put(&mut h, 254, &1i16.to_le_bytes());
+        for (c, axis) in m.iter().enumerate() {
+            for (r, x) in axis.iter().enumerate() {
+                let v = (x * s[c]) as f32;
+                put(&mut h, 280 + 16 * r + 4 * c, &v.to_le_bytes());
+            }
+        }
+    }
     put(&mut h, 148, b"written by shearwarp");
     put(&mut h, 344, b"n+1\0");
     h.extend(super::samples::encode_samples(
@@ -608,7 +637,7 @@ mod tests {
         .unwrap();
         let bytes = nifti_bytes(&vol);
         assert!(looks_like(&probe(&bytes)));
-        let back = parse_nifti(&bytes, Path::new("t.nii"), None, &mut Vec::new()).unwrap();
+        let back = parse_nifti(&bytes, Path::new("t.nii"), None, None, &mut Vec::new()).unwrap();
         assert_eq!(back.samples(), vol.samples());
         assert_eq!(back.spacing(), vol.spacing());
         let h = header(&bytes, Path::new("t.nii")).unwrap();

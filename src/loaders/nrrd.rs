@@ -3,11 +3,11 @@
 use std::path::Path;
 
 use super::header::{
-    fields, header_lines, parse_dims, parse_list, parse_spacing, samples, skip_field, Compression,
-    Data, Names,
+    fields, header_lines, independent, parse_dims, parse_list, parse_spacing, samples, skip_field,
+    Compression, Data, Names,
 };
 use super::samples::{decode_samples, from_nrrd, nrrd_name};
-use super::{sample_bytes, Endian};
+use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Volume};
 
@@ -23,7 +23,7 @@ fn nrrd_type(t: &str, path: &Path) -> Result<SampleType> {
     })
 }
 
-pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
+pub(super) fn parse_nrrd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result<Volume> {
     if !bytes.starts_with(b"NRRD000") {
         return Err(Error::format(path, "not a NRRD file (no NRRD000x magic)"));
     }
@@ -94,6 +94,7 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path) -> Result<Volume> {
         (spacing, direction) = space_directions(sd, get("space"), path)?;
     }
     let need = sample_bytes(dims, t, path)?;
+    within(need, limit, path)?;
     let names = Names {
         format: "NRRD",
         skip: "byte skip",
@@ -146,13 +147,7 @@ pub(super) fn space_directions(
     }
     let norm = m.map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
     let spacing = parse_spacing(&norm, "NRRD space directions", path)?;
-    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    // (The lengths are finite and positive, so the determinant is finite.)
-    if det.abs() <= 1e-12 * norm.iter().product::<f64>() {
-        return Err(err("the three vectors are not independent".into()));
-    }
+    independent(&m, "NRRD space directions", path)?;
     // Signs that take the space's axes to RAS.
     let to_ras = match space.map(|s| s.trim().to_ascii_lowercase()).as_deref() {
         Some("right-anterior-superior" | "ras") => Some([1.0, 1.0, 1.0]),
@@ -174,9 +169,30 @@ pub(super) fn header(vol: &Volume, endian: Endian, compress: bool) -> String {
     } else {
         "little"
     };
+    // The orientation as space directions (each axis's direction times its spacing), when
+    // the volume has one; else the spacings.
+    let geometry = match vol.direction() {
+        Some(m) => {
+            let v: Vec<String> = (0..3)
+                .map(|a| {
+                    format!(
+                        "({},{},{})",
+                        m[a][0] * sp[a],
+                        m[a][1] * sp[a],
+                        m[a][2] * sp[a]
+                    )
+                })
+                .collect();
+            format!(
+                "space: right-anterior-superior\nspace directions: {}\n",
+                v.join(" ")
+            )
+        }
+        None => format!("spacings: {} {} {}\n", sp[0], sp[1], sp[2]),
+    };
     format!(
-        "NRRD0004\n# written by shearwarp\ntype: {}\ndimension: 3\nsizes: {} {} {}\nspacings: {} {} {}\nendian: {endian}\nencoding: {}\n",
+        "NRRD0004\n# written by shearwarp\ntype: {}\ndimension: 3\nsizes: {} {} {}\n{geometry}endian: {endian}\nencoding: {}\n",
         nrrd_name(vol.sample_type()),
-        d[0], d[1], d[2], sp[0], sp[1], sp[2], if compress { "gzip" } else { "raw" }
+        d[0], d[1], d[2], if compress { "gzip" } else { "raw" }
     )
 }

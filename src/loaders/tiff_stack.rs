@@ -26,24 +26,33 @@ pub(super) fn looks_like(bytes: &[u8]) -> bool {
     )
 }
 
-/// One decoded slice: its size and samples.
+/// One decoded slice: its size and samples, and the stored type when it was converted.
 struct Slice {
     size: (u32, u32),
     samples: Samples,
+    converted: Option<&'static str>,
 }
 
 /// Reads a multi-page TIFF: one page a slice. How it was read goes to `notes`.
-pub(super) fn parse_tiff(bytes: &[u8], path: &Path, notes: &mut Vec<String>) -> Result<Volume> {
+pub(super) fn parse_tiff(
+    bytes: &[u8],
+    path: &Path,
+    limit: Option<u64>,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
     let err = |m: String| Error::format(path, m);
     let mut d = decoder(bytes, path)?;
     let mut slices = Vec::new();
     let xy = resolution_spacing(&mut d);
-    let z = d
-        .get_tag_ascii_string(Tag::ImageDescription)
-        .ok()
-        .and_then(|s| imagej_field(&s, "spacing"));
+    let desc = d.get_tag_ascii_string(Tag::ImageDescription).ok();
+    let z = desc.as_deref().and_then(|s| imagej_field(s, "spacing"));
+    let unit = desc.as_deref().and_then(|s| imagej_text(s, "unit"));
+    let mut used = 0usize;
     loop {
-        slices.push(page(&mut d, path, slices.len())?);
+        let s = page(&mut d, path, slices.len())?;
+        used += s.samples.len() * s.samples.sample_type().size();
+        super::within(used, limit, path)?;
+        slices.push(s);
         if !d.more_images() {
             break;
         }
@@ -53,12 +62,20 @@ pub(super) fn parse_tiff(bytes: &[u8], path: &Path, notes: &mut Vec<String>) -> 
     let spacing = [xy.0.unwrap_or(1.0), xy.1.unwrap_or(1.0), z.unwrap_or(1.0)];
     notes.push(format!("TIFF, {} page(s), one a slice", slices.len()));
     notes.push(spacing_note(xy, z));
+    if let Some(u) = unit {
+        notes.push(format!("spacing in {u} (ImageJ's unit=)"));
+    }
+    conversion_note(&slices, notes);
     stack(slices, spacing, path)
 }
 
 /// Reads a folder of numbered 2D slices, TIFF or PNG, in natural order of their names. How
 /// it was read goes to `notes`.
-pub(super) fn parse_folder(dir: &Path, notes: &mut Vec<String>) -> Result<Volume> {
+pub(super) fn parse_folder(
+    dir: &Path,
+    limit: Option<u64>,
+    notes: &mut Vec<String>,
+) -> Result<Volume> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<PathBuf> = Vec::new();
     for e in entries {
@@ -80,6 +97,7 @@ pub(super) fn parse_folder(dir: &Path, notes: &mut Vec<String>) -> Result<Volume
     files.sort_by(|a, b| natural_cmp(&name(a), &name(b)));
     let mut slices = Vec::with_capacity(files.len());
     let mut xy = (None, None);
+    let mut used = 0usize;
     for (k, f) in files.iter().enumerate() {
         let bytes = std::fs::read(f).map_err(|e| Error::io(f, e))?;
         let s = if looks_like(&bytes) {
@@ -91,6 +109,8 @@ pub(super) fn parse_folder(dir: &Path, notes: &mut Vec<String>) -> Result<Volume
         } else {
             png_slice(&bytes, f)?
         };
+        used += s.samples.len() * s.samples.sample_type().size();
+        super::within(used, limit, dir)?;
         slices.push(s);
     }
     notes.push(format!(
@@ -100,6 +120,7 @@ pub(super) fn parse_folder(dir: &Path, notes: &mut Vec<String>) -> Result<Volume
         name(&files[files.len() - 1])
     ));
     notes.push(spacing_note(xy, None));
+    conversion_note(&slices, notes);
     stack(slices, [xy.0.unwrap_or(1.0), xy.1.unwrap_or(1.0), 1.0], dir)
 }
 
@@ -173,14 +194,32 @@ fn page(d: &mut Decoder<Cursor<&[u8]>>, path: &Path, k: usize) -> Result<Slice> 
             "{colour:?} pixels; 8- and 16-bit grey and 32-bit float grey are read"
         )));
     }
+    let mut converted = None;
+    // 32-bit integers become f32 (exact to 2^24), as NIfTI's do.
     let samples = match d.read_image().map_err(|e| err(e.to_string()))? {
         DecodingResult::U8(v) => Samples::U8(v),
         DecodingResult::U16(v) => Samples::U16(v),
         DecodingResult::I16(v) => Samples::I16(v),
         DecodingResult::F32(v) => Samples::F32(v),
-        _ => return Err(err("a sample format other than u8, u16, i16 or f32".into())),
+        DecodingResult::U32(v) => {
+            converted = Some("u32");
+            Samples::F32(v.into_iter().map(|x| x as f32).collect())
+        }
+        DecodingResult::I32(v) => {
+            converted = Some("i32");
+            Samples::F32(v.into_iter().map(|x| x as f32).collect())
+        }
+        _ => {
+            return Err(err(
+                "a sample format other than u8, u16, i16, u32, i32 or f32".into(),
+            ))
+        }
     };
-    Ok(Slice { size, samples })
+    Ok(Slice {
+        size,
+        samples,
+        converted,
+    })
 }
 
 /// A PNG slice, as 8- or 16-bit grey.
@@ -201,7 +240,18 @@ fn png_slice(bytes: &[u8], path: &Path) -> Result<Slice> {
             ))
         }
     };
-    Ok(Slice { size, samples })
+    Ok(Slice {
+        size,
+        samples,
+        converted: None,
+    })
+}
+
+/// Says when stored 32-bit integers were read as f32.
+fn conversion_note(slices: &[Slice], notes: &mut Vec<String>) {
+    if let Some(t) = slices.iter().find_map(|s| s.converted) {
+        notes.push(format!("stored as {t}, read as f32"));
+    }
 }
 
 /// The slices as one volume, x fastest then y then slice; every slice the first's size and
@@ -259,6 +309,16 @@ fn resolution_spacing(d: &mut Decoder<Cursor<&[u8]>>) -> (Option<f64>, Option<f6
         }
     };
     (res(Tag::XResolution), res(Tag::YResolution))
+}
+
+/// A `key=value` line of ImageJ's image description, as text (ImageJ writes `\u00B5m` for
+/// microns).
+fn imagej_text(desc: &str, key: &str) -> Option<String> {
+    desc.lines()
+        .filter_map(|l| l.split_once('='))
+        .find(|(k, _)| k.trim() == key)
+        .map(|(_, v)| v.trim().replace("\\u00B5", "\u{b5}"))
+        .filter(|v| !v.is_empty())
 }
 
 /// A `key=value` line of ImageJ's image description, as a number.

@@ -32,6 +32,7 @@ pub(super) fn parse_vti(
     bytes: &[u8],
     path: &Path,
     array: Option<&str>,
+    limit: Option<u64>,
     notes: &mut Vec<String>,
 ) -> Result<Volume> {
     let err = |m: String| Error::format(path, m);
@@ -197,6 +198,7 @@ pub(super) fn parse_vti(
     let need = sample_bytes(dims, SampleType::U8, path)?
         .checked_mul(width)
         .ok_or_else(|| err("VTK extent overflows the address space".into()))?;
+    super::within(need, limit, path)?;
     let format = node.attribute("format").unwrap_or("ascii");
     notes.push(format!(
         "VTK ImageData, array '{name}' (point data: {}), {format}{}",
@@ -477,8 +479,13 @@ pub(super) fn vti_bytes(vol: &Volume, compress: bool) -> Result<Vec<u8>> {
     };
     let data = super::samples::encode_samples(vol.samples(), Endian::Little);
     let extent = format!("0 {} 0 {} 0 {}", d[0] - 1, d[1] - 1, d[2] - 1);
+    // Row-major, its columns the axes' directions (as read).
+    let direction = vol.direction().map_or(String::new(), |m| {
+        let rows: Vec<String> = (0..9).map(|i| m[i % 3][i / 3].to_string()).collect();
+        format!(" Direction=\"{}\"", rows.join(" "))
+    });
     let mut out = format!(
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"{}>\n  <ImageData WholeExtent=\"{extent}\" Origin=\"0 0 0\" Spacing=\"{} {} {}\">\n    <Piece Extent=\"{extent}\">\n      <PointData Scalars=\"scalars\">\n        <DataArray type=\"{ty}\" Name=\"scalars\" format=\"appended\" offset=\"0\"/>\n      </PointData>\n    </Piece>\n  </ImageData>\n  <AppendedData encoding=\"raw\">\n   _",
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"{}>\n  <ImageData WholeExtent=\"{extent}\" Origin=\"0 0 0\" Spacing=\"{} {} {}\"{direction}>\n    <Piece Extent=\"{extent}\">\n      <PointData Scalars=\"scalars\">\n        <DataArray type=\"{ty}\" Name=\"scalars\" format=\"appended\" offset=\"0\"/>\n      </PointData>\n    </Piece>\n  </ImageData>\n  <AppendedData encoding=\"raw\">\n   _",
         if compress { " compressor=\"vtkZLibDataCompressor\"" } else { "" },
         s[0], s[1], s[2]
     )

@@ -210,6 +210,17 @@ fn rle_frames(s: &Spec, stored: &[i32]) -> Vec<Vec<u8>> {
 
 /// One single-frame slice file at `position`, holding `stored` (its stored values).
 fn slice_file(s: &Spec, path: &Path, position: [f64; 3], instance: usize, stored: &[i32]) {
+    slice_file_with(s, path, position, instance, pixel_element(s, stored));
+}
+
+/// [`slice_file`] with its pixel data element given.
+fn slice_file_with(
+    s: &Spec,
+    path: &Path,
+    position: [f64; 3],
+    instance: usize,
+    pixels: DataElement<InMemDicomObject>,
+) {
     let mut o = image_object(s, 1);
     put(
         &mut o,
@@ -228,7 +239,7 @@ fn slice_file(s: &Spec, path: &Path, position: [f64; 3], instance: usize, stored
     put(&mut o, tags::SLICE_THICKNESS, VR::DS, ds(&[1.0]));
     put(&mut o, tags::RESCALE_SLOPE, VR::DS, ds(&[s.slope]));
     put(&mut o, tags::RESCALE_INTERCEPT, VR::DS, ds(&[s.intercept]));
-    o.put(pixel_element(s, stored));
+    o.put(pixels);
     write(o, s, path, &format!("1.2.3.9.{instance}"));
 }
 
@@ -432,6 +443,41 @@ fn a_jpeg_baseline_series_decodes_near_its_samples() {
     let rms = (x.iter().zip(&y).map(|(p, q)| (p - q).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
     assert!(rms < 12.0, "JPEG RMS error {rms}");
     assert!(x != y || rms == 0.0);
+}
+
+/// JPEG 2000 (lossless) slices: three 6 x 4 codestreams in `tests/fixtures`, made with
+/// OpenJPEG's `opj_compress -n 2` from 16-bit PGMs holding `stored_value` (see
+/// `tests/fixtures/README.md`), decode to exactly those values.
+#[test]
+fn a_jpeg_2000_series_decodes_to_its_samples() {
+    let s = Spec {
+        ts: "1.2.840.10008.1.2.4.90",
+        ..Spec::default()
+    };
+    let dir = tmpdir("j2k");
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    for k in [2usize, 0, 1] {
+        let code = std::fs::read(fixtures.join(format!("slice{k}.j2k"))).unwrap();
+        let px = DataElement::new(
+            tags::PIXEL_DATA,
+            VR::OB,
+            PixelFragmentSequence::new(Vec::<u32>::new(), vec![code]),
+        );
+        slice_file_with(
+            &s,
+            &dir.join(format!("j{k}")),
+            [0.0, 0.0, 1.5 * k as f64],
+            k,
+            px,
+        );
+    }
+    let (v, info) = load_with_info(&dir, &LoadOptions::default()).unwrap();
+    assert!(
+        info.notes.join(" ").contains("JPEG 2000"),
+        "{:?}",
+        info.notes
+    );
+    assert_eq!(as_f64(v.samples()), expected(&s, 3));
 }
 
 #[test]

@@ -480,6 +480,27 @@ fn a_jpeg_2000_series_decodes_to_its_samples() {
     assert_eq!(as_f64(v.samples()), expected(&s, 3));
 }
 
+/// JPEG-LS (lossless), with the dicom-jpegls feature: a series transcoded by CharLS decodes
+/// to exactly its samples.
+#[cfg(feature = "dicom-jpegls")]
+#[test]
+fn a_jpeg_ls_series_decodes_to_its_samples() {
+    use dicom_pixeldata::Transcode;
+    let s = Spec::default();
+    let native = tmpdir("jls-native");
+    let files = series(&native, &s, 3);
+    let dir = tmpdir("jls");
+    use dicom_transfer_syntax_registry::entries::JPEG_LS_LOSSLESS_IMAGE_COMPRESSION as JPEG_LS;
+    for f in &files {
+        let mut obj = dicom_object::open_file(f).unwrap();
+        obj.transcode(&JPEG_LS.erased()).unwrap();
+        obj.write_to_file(dir.join(f.file_name().unwrap())).unwrap();
+    }
+    let (v, info) = load_with_info(&dir, &LoadOptions::default()).unwrap();
+    assert!(info.notes.join(" ").contains("JPEG-LS"), "{:?}", info.notes);
+    assert_eq!(as_f64(v.samples()), expected(&s, 3));
+}
+
 #[test]
 fn an_enhanced_multi_frame_file_orders_its_frames_by_position() {
     let s = Spec::default();
@@ -641,26 +662,33 @@ fn several_series_are_listed_and_one_is_picked_by_uid() {
 #[test]
 fn what_is_not_decoded_is_named() {
     let dir = tmpdir("unsupported");
-    // JPEG-LS pixel data (not decoded by the default build).
-    let s = Spec {
-        ts: "1.2.840.10008.1.2.4.80",
-        ..Spec::default()
-    };
-    let mut o = image_object(&s, 1);
-    o.put(DataElement::new(
-        tags::PIXEL_DATA,
-        VR::OB,
-        PixelFragmentSequence::new(Vec::<u32>::new(), vec![vec![0xFFu8, 0xD8, 0xFF, 0xD9]]),
-    ));
-    let p = dir.join("ls.dcm");
-    write(o, &s, &p, "1.2.3.9.5");
-    let e = load_with_info(&p, &LoadOptions::default())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("JPEG-LS") && e.contains("not decoded by this build"),
-        "{e}"
-    );
+    // JPEG XL pixel data (never decoded here), and JPEG-LS (decoded only with the
+    // dicom-jpegls feature).
+    let mut syntaxes = vec![("1.2.840.10008.1.2.4.110", "JPEG XL")];
+    if cfg!(not(feature = "dicom-jpegls")) {
+        syntaxes.push(("1.2.840.10008.1.2.4.80", "JPEG-LS"));
+    }
+    for (ts, name) in syntaxes {
+        let s = Spec {
+            ts,
+            ..Spec::default()
+        };
+        let mut o = image_object(&s, 1);
+        o.put(DataElement::new(
+            tags::PIXEL_DATA,
+            VR::OB,
+            PixelFragmentSequence::new(Vec::<u32>::new(), vec![vec![0xFFu8, 0xD8, 0xFF, 0xD9]]),
+        ));
+        let p = dir.join("compressed.dcm");
+        write(o, &s, &p, "1.2.3.9.5");
+        let e = load_with_info(&p, &LoadOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(name) && e.contains("not decoded by this build"),
+            "{e}"
+        );
+    }
     // Colour.
     let s = Spec {
         bits: 8,

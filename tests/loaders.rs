@@ -882,6 +882,14 @@ fn tiff_stacks_read_as_their_samples_say() {
         notes.contains("spacing in micron (ImageJ's unit=)"),
         "{notes}"
     );
+    // BigTIFF (64-bit offsets), as large stacks are written.
+    let mut big = std::io::Cursor::new(Vec::new());
+    let mut enc = tiff::encoder::TiffEncoder::new_big(&mut big).unwrap();
+    for pg in &u16s {
+        enc.write_image::<Gray16>(w, h, pg).unwrap();
+    }
+    let v = decode(big.get_ref(), Format::Tiff, Path::new("big.tif")).unwrap();
+    assert_eq!(v.samples(), &Samples::U16(u16s.concat()), "BigTIFF");
     // A page of another size is named.
     let mut odd = std::io::Cursor::new(Vec::new());
     let mut enc = tiff::encoder::TiffEncoder::new(&mut odd).unwrap();

@@ -653,3 +653,69 @@ fn a_tiff_stack_and_a_folder_of_slices_render_as_their_samples_given_raw() {
     let img = image::load_from_memory(&reference).unwrap().to_luma8();
     assert!(img.pixels().any(|p| p[0] > 30), "an empty picture");
 }
+
+/// Lists of values may start with a minus sign (CT values in HU): `--opacity -500:0,300:1`
+/// is the same as `--opacity=-500:0,300:1`, and a negative where none is allowed gets the
+/// option's own error, not advice about `--`.
+#[test]
+fn negative_numbers_are_values_in_every_list_option() {
+    let d = tmpdir("negative");
+    let o = run(
+        &d,
+        &[
+            "phantom",
+            "shepp-logan",
+            "--size",
+            "24",
+            "--type",
+            "i16",
+            "-o",
+            "sl.nrrd",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let render = |args: &[&str], out: &str| {
+        let o = run(
+            &d,
+            &[&["render", "sl.nrrd", "--size", "32", "-o", out][..], args].concat(),
+        );
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        std::fs::read(d.join(out)).unwrap()
+    };
+    let spaced = render(
+        &[
+            "--opacity",
+            "-500:0,300:1",
+            "--color",
+            "-500:1:1:1,300:1:0.5:0.2",
+            "--gradient-opacity",
+            "0:1,1:1",
+            "--min-opacity",
+            "-0",
+            "--depth-cue",
+            "1,-0",
+            "--material",
+            "0.2,0.8,0,10",
+        ],
+        "a.png",
+    );
+    let joined = render(
+        &[
+            "--opacity=-500:0,300:1",
+            "--color=-500:1:1:1,300:1:0.5:0.2",
+            "--gradient-opacity=0:1,1:1",
+            "--min-opacity=-0",
+            "--depth-cue=1,-0",
+            "--material=0.2,0.8,0,10",
+        ],
+        "b.png",
+    );
+    assert!(spaced == joined, "the two spellings render differently");
+    let o = run(
+        &d,
+        &["render", "sl.nrrd", "--spacing", "-1,1,1", "-o", "c.png"],
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(!e.contains("-- -") && e.contains("spacing must be positive"), "{e}");
+}

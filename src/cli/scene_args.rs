@@ -31,7 +31,7 @@ pub(super) struct VolumeArgs {
     #[arg(long, default_value_t = 0)]
     pub(super) header_bytes: u64,
     /// Override the voxel spacing.
-    #[arg(long, value_name = "X,Y,Z")]
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     pub(super) spacing: Option<String>,
     /// The point-data array to read from a .vti file that holds several.
     #[arg(long, value_name = "NAME")]
@@ -44,7 +44,9 @@ pub(super) struct VolumeArgs {
     pub(super) series: Option<String>,
 }
 
-/// Everything that describes a scene, on the command line.
+/// Everything that describes a scene, on the command line. Options whose values may start
+/// with a minus sign (lists of CT values in HU, directions, offsets) take them as written:
+/// `--opacity -500:0,300:1`.
 #[derive(Args)]
 pub(super) struct SceneArgs {
     /// Volume file (.den, .nrrd, .nhdr, .mhd, .mha, .nii, .nii.gz, .hdr, .vti, .tif, .dcm,
@@ -61,16 +63,16 @@ pub(super) struct SceneArgs {
     #[command(flatten)]
     pub(super) vol: VolumeArgs,
     /// Opacity transfer function, VALUE:OPACITY,...
-    #[arg(long, value_name = "V:A,...")]
+    #[arg(long, value_name = "V:A,...", allow_hyphen_values = true)]
     pub(super) opacity: Option<String>,
     /// Colour transfer function, VALUE:R:G:B,... (components in [0, 1]).
-    #[arg(long, value_name = "V:R:G:B,...")]
+    #[arg(long, value_name = "V:R:G:B,...", allow_hyphen_values = true)]
     pub(super) color: Option<String>,
     /// Opacity factor over the gradient magnitude, MAG:FACTOR,... (2D classification).
-    #[arg(long, value_name = "G:A,...")]
+    #[arg(long, value_name = "G:A,...", allow_hyphen_values = true)]
     pub(super) gradient_opacity: Option<String>,
     /// Voxels at or under this opacity are empty.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub(super) min_opacity: Option<f64>,
     /// Transfer-function preset: grey, ct-bone, mr.
     #[arg(long)]
@@ -83,13 +85,13 @@ pub(super) struct SceneArgs {
     #[arg(long)]
     pub(super) no_shading: bool,
     /// Material AMBIENT,DIFFUSE,SPECULAR,SHININESS (grey coefficients).
-    #[arg(long, value_name = "A,D,S,E")]
+    #[arg(long, value_name = "A,D,S,E", allow_hyphen_values = true)]
     pub(super) material: Option<String>,
     /// Two-sided lighting (|n·l|).
     #[arg(long)]
     pub(super) two_sided: bool,
     /// Depth cueing FRONT,DENSITY: colour times FRONT·exp(−DENSITY·depth).
-    #[arg(long, value_name = "FRONT,DENSITY")]
+    #[arg(long, value_name = "FRONT,DENSITY", allow_hyphen_values = true)]
     pub(super) depth_cue: Option<String>,
     /// No depth cueing.
     #[arg(long)]

@@ -23,10 +23,30 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// Refuses a path whose directory does not exist (named as such, rather than as the file
+/// that could not be created), so that a caller can check its outputs before any work.
+pub fn check_output_dir(path: &Path) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => return Ok(()),
+    };
+    if !dir.is_dir() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                format!("the directory {} does not exist", dir.display()),
+            ),
+        ));
+    }
+    Ok(())
+}
+
 pub(crate) fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&Path) -> std::io::Result<()>,
 ) -> Result<()> {
+    check_output_dir(path)?;
     let tmp = temp_name(path);
     let res = write(&tmp).and_then(|_| std::fs::rename(&tmp, path));
     if let Err(e) = res {

@@ -501,7 +501,11 @@ impl Scene {
 pub fn parse_rotation(r: &str) -> Result<(Axis, f64)> {
     let (ax, deg) = r
         .split_once(':')
-        .ok_or_else(|| Error::invalid(format!("rotation '{r}' is not AXIS:DEGREES")))?;
+        .ok_or_else(|| {
+            Error::invalid(format!(
+                "rotation '{r}' is not AXIS:DEGREES (an axis x, y or z and an angle, e.g. y:30 or x:-90)"
+            ))
+        })?;
     let deg: f64 = deg
         .trim()
         .parse()

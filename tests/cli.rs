@@ -717,5 +717,46 @@ fn negative_numbers_are_values_in_every_list_option() {
     );
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{e}");
-    assert!(!e.contains("-- -") && e.contains("spacing must be positive"), "{e}");
+    assert!(
+        !e.contains("-- -") && e.contains("spacing must be positive"),
+        "{e}"
+    );
+}
+
+/// An output in a missing directory is named as such before any work, and a rotation
+/// without an angle shows the right form.
+#[test]
+fn messages_name_a_missing_directory_and_show_the_rotation_form() {
+    let d = tmpdir("messages");
+    let o = run(&d, &["render", "-o", "no/such/dir/x.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("the directory no/such/dir does not exist"),
+        "{e}"
+    );
+    assert!(!d.join("no").exists());
+    let o = run(&d, &["render", "--rotate", "y", "-o", "x.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("e.g. y:30"), "{e}");
+    assert!(files(&d).is_empty(), "{:?}", files(&d));
+}
+
+/// --max-memory takes units: the demo's buffers fit in 64M, not in 64K.
+#[test]
+fn max_memory_takes_units() {
+    let d = tmpdir("units");
+    let o = run(&d, &["render", "--max-memory", "64M", "-o", "a.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&d, &["render", "--max-memory", "64K", "-o", "b.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("memory limit of 65536 bytes") && e.contains("--max-memory 16G"),
+        "{e}"
+    );
+    let o = run(&d, &["render", "--max-memory", "lots", "-o", "c.png"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("examples: 512M"), "{}", stderr(&o));
 }

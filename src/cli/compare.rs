@@ -36,7 +36,8 @@ pub(super) fn compare(a: CompareArgs) -> Result<()> {
     let methods = report::Method::standard();
     let bar = ProgressBar::new((views.len() * (1 + methods.len() * a.reps)) as u64);
     bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} renders {elapsed}").expect("template"),
+        ProgressStyle::with_template("{bar:40} {pos}/{len} renders {elapsed}, about {eta} left")
+            .expect("template"),
     );
     let rows = report::run(&renderer, &views, &settings, &methods, a.reps, &mut |p| {
         bar.set_position(p.done)

@@ -88,7 +88,7 @@ pub fn main() -> i32 {
 fn hint(e: &Error) -> Option<&'static str> {
     match e {
         Error::NonFinite { .. } => Some("--nan transparent|zero renders it anyway"),
-        Error::TooLarge { .. } => Some("raise the limit with --max-memory, in MiB"),
+        Error::TooLarge { .. } => Some("raise the limit with --max-memory, e.g. --max-memory 16G"),
         Error::UnknownFormat { .. } => Some("give --dims X,Y,Z and --type for a raw file"),
         Error::SeveralSeries { .. } => Some("pick one with --series UID"),
         _ => None,

@@ -31,9 +31,10 @@ pub(super) struct RenderArgs {
     /// Render without writing the frames (for timing).
     #[arg(long)]
     pub(super) no_write: bool,
-    /// Memory limit for one render's buffers, in MiB.
-    #[arg(long, default_value_t = 4096)]
-    pub(super) max_memory: u64,
+    /// Memory limit for the volume's samples and for one render's buffers: a size with a unit
+    /// (512M, 16G; K, M, G, T are powers of 1024) or a number of MiB.
+    #[arg(long, default_value = "4G", value_name = "SIZE")]
+    pub(super) max_memory: String,
     /// Write the resolved scene (after the flags) to this TOML file and render nothing.
     #[arg(long, value_name = "FILE")]
     pub(super) write_scene: Option<PathBuf>,
@@ -52,8 +53,11 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
     }
     let format = ImageFormat::from_path(&a.output)?;
+    if !a.no_write {
+        shearwarp::files::check_output_dir(&a.output)?;
+    }
     let mut settings = sc.settings()?;
-    settings.max_memory = a.max_memory.saturating_mul(1 << 20);
+    settings.max_memory = parse_size(&a.max_memory)?;
     // (Validated now; made again for the volume's orientation once it is loaded.)
     let frames = sc.views()?.len();
     let (w, h) = (sc.view.size[0], sc.view.size[1]);
@@ -152,7 +156,7 @@ fn render_frames(
     let bar = if frames > 1 && !a.timing {
         let b = ProgressBar::new(frames as u64);
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}")
+            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}, about {eta} left")
                 .expect("template"),
         );
         Some(b)
@@ -265,4 +269,51 @@ fn peak_rss_bytes() -> u64 {
                 .and_then(|kb| kb.parse::<u64>().ok())
         })
         .map_or(0, |kb| kb * 1024)
+}
+
+/// A memory size: a number with a unit K, M, G or T (powers of 1024; `B`, `iB` may follow,
+/// any case), or a plain number of MiB.
+pub(super) fn parse_size(s: &str) -> Result<u64> {
+    let bad = || {
+        Error::invalid(format!(
+            "--max-memory '{s}' is not a size (examples: 512M, 16G, 4096)"
+        ))
+    };
+    let t = s.trim().to_ascii_lowercase();
+    let t = t.trim_end_matches("ib").trim_end_matches('b');
+    let (num, shift) = match t.char_indices().last() {
+        Some((i, 'k')) => (&t[..i], 10),
+        Some((i, 'm')) => (&t[..i], 20),
+        Some((i, 'g')) => (&t[..i], 30),
+        Some((i, 't')) => (&t[..i], 40),
+        _ => (t, 20),
+    };
+    let v: f64 = num.trim().parse().map_err(|_| bad())?;
+    if !v.is_finite() || v <= 0.0 {
+        return Err(bad());
+    }
+    let bytes = v * (1u64 << shift) as f64;
+    if bytes >= u64::MAX as f64 {
+        return Err(bad());
+    }
+    Ok(bytes as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_size;
+
+    #[test]
+    fn sizes_take_units_or_mib() {
+        assert_eq!(parse_size("512M").unwrap(), 512 << 20);
+        assert_eq!(parse_size("16G").unwrap(), 16 << 30);
+        assert_eq!(parse_size("16gib").unwrap(), 16 << 30);
+        assert_eq!(parse_size("1.5G").unwrap(), 3 << 29);
+        assert_eq!(parse_size("64k").unwrap(), 64 << 10);
+        assert_eq!(parse_size("2T").unwrap(), 2 << 40);
+        assert_eq!(parse_size("4096").unwrap(), 4096 << 20);
+        for bad in ["", "G", "-1G", "0", "lots", "1e30T", "nan"] {
+            assert!(parse_size(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -96,7 +96,7 @@ pub use render::Renderer;
 pub use scene::Scene;
 pub use settings::{Interp, Progress, RenderSettings};
 pub use shading::{DepthCue, Light, Lighting, Material};
-pub use transfer::{Preset, TransferFunction};
+pub use transfer::{default_for, DefaultTransfer, Preset, TransferFunction};
 pub use volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
 pub use warp::{FinalPixel, Image};
 

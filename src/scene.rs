@@ -28,7 +28,7 @@ use crate::factor::{AnatomicalView, Axis, View};
 use crate::loaders::{Endian, LoadOptions, RawSpec};
 use crate::settings::{Interp, RenderSettings};
 use crate::shading::{DepthCue, Light, Lighting, Material};
-use crate::transfer::{Preset, TransferFunction};
+use crate::transfer::{default_for, Preset, TransferFunction};
 use crate::volume::{Direction, SampleType, Volume};
 
 /// A complete render description.
@@ -99,7 +99,8 @@ pub struct VolumeSpec {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TransferSpec {
-    /// Base preset: grey, ct-bone, mr (default: ct-bone for i16 volumes, else mr).
+    /// Base preset: grey, ct-bone, mr (default: chosen from the data, see
+    /// [`crate::transfer::default_for`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub preset: Option<Preset>,
     /// Opacity points `[value, opacity]` (replace the preset's).
@@ -327,8 +328,7 @@ impl Scene {
     /// the volume's value range (as `shearwarp compare` does).
     pub fn renderer(&self) -> Result<(Volume, crate::Renderer)> {
         let vol = self.load_volume()?;
-        let st = vol.stats(1);
-        let tf = self.transfer_function(vol.sample_type(), st.min, st.max)?;
+        let tf = self.transfer_for(&vol)?;
         let r = crate::Renderer::new(&vol, &tf, self.classify_options()?)?;
         Ok((vol, r))
     }
@@ -382,14 +382,59 @@ impl Scene {
         })
     }
 
-    /// The transfer function for a volume of the given type and value range.
+    /// The transfer function for `vol`: the scene's preset over the volume's value range, or,
+    /// when the scene names none, the one the data suggests ([`default_for`]: CT bone for CT,
+    /// else MR over the range above the background); the scene's points on top.
+    pub fn transfer_for(&self, vol: &Volume) -> Result<TransferFunction> {
+        match self.transfer.preset {
+            Some(p) => {
+                let st = vol.stats(1);
+                self.transfer_over(p, st.min, st.max)
+            }
+            None => {
+                let d = default_for(vol);
+                self.transfer_over(d.preset, d.lo, d.hi)
+            }
+        }
+    }
+
+    /// The scene with the default transfer function `vol` gets written out (the preset, and
+    /// for a range-relative one its points), so that a written scene renders the same image
+    /// without the choice being made again. A scene that names a preset is left as it is.
+    pub fn with_default_transfer_recorded(mut self, vol: &Volume) -> Result<Scene> {
+        if self.transfer.preset.is_none() {
+            let d = default_for(vol);
+            let tf = self.transfer_over(d.preset, d.lo, d.hi)?;
+            self.transfer.preset = Some(d.preset);
+            if d.preset != Preset::CtBone {
+                self.transfer.opacity =
+                    Some(tf.opacity_points().iter().map(|p| [p.0, p.1]).collect());
+                self.transfer.color = Some(
+                    tf.color_points()
+                        .iter()
+                        .map(|p| [p.0, p.1[0], p.1[1], p.1[2]])
+                        .collect(),
+                );
+            }
+        }
+        Ok(self)
+    }
+
+    /// The transfer function for a volume of the given type and value range (the preset by
+    /// sample type when the scene names none: CT bone for i16, else MR). [`Scene::transfer_for`]
+    /// chooses from the data instead.
     pub fn transfer_function(&self, t: SampleType, lo: f64, hi: f64) -> Result<TransferFunction> {
-        let tr = &self.transfer;
-        let preset = match &tr.preset {
+        let preset = match &self.transfer.preset {
             Some(p) => *p,
             None if t == SampleType::I16 => Preset::CtBone,
             None => Preset::Mr,
         };
+        self.transfer_over(preset, lo, hi)
+    }
+
+    /// `preset` over [lo, hi] with the scene's points, gradient ramp and minimum on top.
+    fn transfer_over(&self, preset: Preset, lo: f64, hi: f64) -> Result<TransferFunction> {
+        let tr = &self.transfer;
         let mut tf = TransferFunction::preset(preset, lo, hi);
         if let Some(o) = &tr.opacity {
             tf = tf.with_opacity(o.iter().map(|p| (p[0], p[1])).collect())?;

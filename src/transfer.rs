@@ -19,6 +19,145 @@ pub struct TransferFunction {
     min_opacity: f64,
 }
 
+/// The transfer function a volume gets when the scene names none: the preset the data
+/// suggests and the value range it is laid over (what `shearwarp info` prints).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DefaultTransfer {
+    /// CT bone for CT (the file says so, or the values look like Hounsfield units with air),
+    /// else MR.
+    pub preset: Preset,
+    /// The range the preset is laid over (for MR: from the top of the background to a
+    /// robust maximum; for CT bone, whose points are in HU, the data's range).
+    pub lo: f64,
+    /// See `lo`.
+    pub hi: f64,
+    /// Why, in words.
+    pub why: String,
+}
+
+/// Chooses the default transfer function from the data: the modality where the file says
+/// it, else the histogram. The background is the histogram's first mode, up to the valley
+/// after it; the range runs from that valley to the 99.5th percentile of the voxels above
+/// it, so that a few bright outliers or a wide type range (an i16 MRI) do not push the
+/// tissue into the dark end of the ramp.
+pub fn default_for(vol: &crate::volume::Volume) -> DefaultTransfer {
+    // Integer samples over a narrow range get a bin a value: finer bins would leave gaps
+    // between the integers, which read as valleys.
+    let st = vol.stats(1);
+    let integer = vol.sample_type() != crate::volume::SampleType::F32;
+    let bins = if integer {
+        ((st.max - st.min) as usize + 1).clamp(1, 1024)
+    } else {
+        1024
+    };
+    let st = vol.stats(bins);
+    let (min, max) = (st.min, st.max);
+    let h = &st.histogram;
+    let total: u64 = h.iter().sum();
+    let width = if max > min {
+        (max - min) / bins as f64
+    } else {
+        1.0
+    };
+    let value = |bin: usize| min + width * bin as f64;
+    let modality = vol.modality().map(|m| m.to_ascii_uppercase());
+    // Air in Hounsfield units: a crowd of voxels at about -1000 (whatever lies below it, such
+    // as the -2048 or -3024 that scanners put outside their field of view).
+    let air = if min <= -900.0 && max >= -1100.0 {
+        let bin_of = |x: f64| (((x - min) / width).max(0.0) as usize).min(bins - 1);
+        let n: u64 = h[bin_of(-1100.0)..=bin_of(-900.0)].iter().sum();
+        n as f64 / total.max(1) as f64
+    } else {
+        0.0
+    };
+    let ct = match modality.as_deref() {
+        Some("CT") => Some("the file says CT".to_string()),
+        Some(_) => None,
+        None if air > 0.05 => Some(format!(
+            "no modality in the file; {:.0}% of the voxels at air's -1000 HU",
+            100.0 * air
+        )),
+        None => None,
+    };
+    if let Some(why) = ct {
+        return DefaultTransfer {
+            preset: Preset::CtBone,
+            lo: min,
+            hi: max,
+            why,
+        };
+    }
+    if total == 0 || max <= min {
+        return DefaultTransfer {
+            preset: Preset::Mr,
+            lo: min,
+            hi: max,
+            why: "a constant volume".into(),
+        };
+    }
+    // Smoothed over five bins, so that the gaps of integer data do not make false modes.
+    let s: Vec<f64> = (0..bins)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(2), (i + 3).min(bins));
+            h[a..b].iter().sum::<u64>() as f64 / (b - a) as f64
+        })
+        .collect();
+    // The first mode holding at least 1% of the voxels in its neighbourhood, then the valley
+    // after it.
+    let significant = total as f64 * 0.01 / 5.0;
+    let mut m = 0;
+    while m + 1 < bins && (s[m + 1] >= s[m] || s[m] < significant) {
+        m += 1;
+    }
+    // Downhill from the mode to where the histogram has doubled again from the lowest point
+    // passed (smaller bumps are noise in the background); the valley is that lowest point.
+    let (mut v, mut lowest) = (m, s[m]);
+    let mut i = m;
+    while i + 1 < bins && s[i + 1] <= 2.0 * lowest + 0.1 * significant {
+        i += 1;
+        if s[i] < lowest {
+            (v, lowest) = (i, s[i]);
+        }
+    }
+    let below: u64 = h[..=v].iter().sum();
+    // No background worth the name (next to nothing above it): the whole range.
+    let (start, why_bg) = if v + 1 >= bins || ((total - below) as f64) < 0.001 * total as f64 {
+        (0, "no separate background".to_string())
+    } else {
+        (
+            v + 1,
+            format!(
+                "background up to {:.6} ({:.0}% of the voxels)",
+                value(v + 1),
+                100.0 * below as f64 / total as f64
+            ),
+        )
+    };
+    let rest: u64 = h[start..].iter().sum();
+    let mut acc = 0u64;
+    let mut top = bins - 1;
+    for (i, c) in h.iter().enumerate().skip(start) {
+        acc += c;
+        if acc as f64 >= 0.995 * rest as f64 {
+            top = i;
+            break;
+        }
+    }
+    let (lo, hi) = (value(start), value(top + 1).min(max));
+    DefaultTransfer {
+        preset: Preset::Mr,
+        lo,
+        hi: if hi > lo { hi } else { max },
+        why: format!(
+            "{}{why_bg}; range to the 99.5th percentile above it",
+            match modality.as_deref() {
+                Some(m) => format!("modality {m}; "),
+                None => String::new(),
+            }
+        ),
+    }
+}
+
 /// Named transfer-function presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -35,6 +174,15 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// The name `--preset` takes: `grey`, `ct-bone` or `mr`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Grey => "grey",
+            Preset::CtBone => "ct-bone",
+            Preset::Mr => "mr",
+        }
+    }
+
     /// Parses `grey` (or `gray`), `ct-bone` or `mr`.
     pub fn parse(s: &str) -> Result<Self> {
         match s.to_ascii_lowercase().as_str() {

@@ -117,6 +117,8 @@ pub struct Volume {
     samples: Arc<Samples>,
     /// Where the voxel axes point, when the file says (see [`Volume::direction`]).
     direction: Option<Direction>,
+    /// The imaging modality, when the file says (DICOM's `CT`, `MR`, ...).
+    modality: Option<String>,
 }
 
 /// The patient-space directions of a volume's voxel axes: column `c` (`d[c]`) is the unit
@@ -181,6 +183,7 @@ impl Volume {
         check_spacing(spacing)?;
         Ok(Volume {
             direction: None,
+            modality: None,
             dims,
             spacing,
             samples: Arc::new(samples),
@@ -191,6 +194,7 @@ impl Volume {
         debug_assert_eq!(voxel_count(dims).ok(), Some(samples.len()));
         Volume {
             direction: None,
+            modality: None,
             dims,
             spacing,
             samples,
@@ -207,6 +211,16 @@ impl Volume {
     /// Where the voxel axes point in patient space, when the file says.
     pub fn direction(&self) -> Option<Direction> {
         self.direction
+    }
+
+    /// The imaging modality the file names (DICOM's Modality, e.g. `CT` or `MR`), if any.
+    pub fn modality(&self) -> Option<&str> {
+        self.modality.as_deref()
+    }
+
+    /// Sets the imaging modality (empty: none).
+    pub fn set_modality(&mut self, m: Option<String>) {
+        self.modality = m.filter(|m| !m.trim().is_empty());
     }
 
     /// Sets where the voxel axes point (each column normalised; an axis of zero length, or a

@@ -789,7 +789,10 @@ fn a_dicom_series_renders_as_its_samples_given_raw() {
     let hu: Vec<f64> = (0..8).flat_map(ball).map(|v| v as f64 - 1024.0).collect();
     let raw: Vec<u8> = hu.iter().flat_map(|&v| (v as i16).to_le_bytes()).collect();
     std::fs::write(d.join("ct.raw"), raw).unwrap();
-    let common = ["--rotate", "y:35", "--rotate", "x:-20", "--size", "48"];
+    // (One preset for both: the DICOM files say CT, the raw file says nothing.)
+    let common = [
+        "--rotate", "y:35", "--rotate", "x:-20", "--size", "48", "--preset", "ct-bone",
+    ];
     let render = |args: &[&str]| -> Vec<u8> {
         let o = run(
             &d,
@@ -833,6 +836,10 @@ fn a_dicom_series_renders_as_its_samples_given_raw() {
     );
     assert!(
         out.contains("dims      20 x 16 x 8") && out.contains("type      i16"),
+        "{out}"
+    );
+    assert!(
+        out.contains("default   ct-bone over") && out.contains("the file says CT"),
         "{out}"
     );
     let img = image::load_from_memory(&reference).unwrap().to_luma8();

@@ -60,6 +60,14 @@ pub(super) fn info(a: InfoArgs) -> Result<()> {
         out!("axes      no orientation in the file: the stored axes are taken as RAS");
     }
     out!("range     {} .. {}", st.min, st.max);
+    let d = shearwarp::default_for(&vol);
+    out!(
+        "default   {} over {} .. {} ({})",
+        d.preset.name(),
+        d.lo,
+        d.hi,
+        d.why
+    );
     if st.non_finite > 0 {
         out!("non-finite {}", st.non_finite);
     }

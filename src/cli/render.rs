@@ -50,6 +50,14 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
     };
     let sc = a.scene.scene()?;
     if let Some(p) = &a.write_scene {
+        // The transfer function the data chooses is recorded, so that the scene renders the
+        // same picture when read back.
+        let sc = match (&sc.volume.path, sc.transfer.preset) {
+            (Some(_), None) => sc
+                .clone()
+                .with_default_transfer_recorded(&sc.load_volume()?)?,
+            _ => sc,
+        };
         return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
     }
     let format = ImageFormat::from_path(&a.output)?;
@@ -111,8 +119,7 @@ fn preprocess(
     let vol = sc.load_volume_within(Some(settings.max_memory))?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let views = sc.views_for(vol.direction())?;
-    let stats = vol.stats(1);
-    let tf = sc.transfer_function(vol.sample_type(), stats.min, stats.max)?;
+    let tf = sc.transfer_for(&vol)?;
     let t_class = Instant::now();
     let mut renderer = Renderer::new(&vol, &tf, opts)?;
     let class_ms = t_class.elapsed().as_secs_f64() * 1e3;

@@ -74,7 +74,8 @@ pub(super) struct SceneArgs {
     /// Voxels at or under this opacity are empty.
     #[arg(long, allow_hyphen_values = true)]
     pub(super) min_opacity: Option<f64>,
-    /// Transfer-function preset: grey, ct-bone, mr.
+    /// Transfer-function preset: grey, ct-bone, mr (default: chosen from the data; `info`
+    /// prints the choice).
     #[arg(long)]
     pub(super) preset: Option<String>,
     /// A directional light DX,DY,DZ[,R,G,B] (eye space, toward the light); repeat for more
@@ -206,7 +207,7 @@ impl SceneArgs {
     }
 
     /// The --scene file, else the demo (no volume) or defaults for the given volume: one
-    /// light, the preset by sample type.
+    /// light, the transfer function chosen from the data.
     fn base_scene(&self) -> Result<Scene> {
         let volume = self.volume_path();
         let mut sc = match (&self.scene, &volume) {

@@ -820,6 +820,7 @@ fn assemble(
     ));
     let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
+    vol.set_modality(Some(first.modality.clone()));
     Ok(vol)
 }
 

@@ -115,6 +115,12 @@ pub struct TransferSpec {
     /// Voxels at or under this opacity are empty.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_opacity: Option<f64>,
+    /// A grey window `[center, width]`, as radiology viewers set it: the colour ramps from
+    /// black at center − width/2 to white at center + width/2 (in every mode; the opacity is
+    /// left as it is). Without it the intensity modes get a grey window over the data's
+    /// robust range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window: Option<[f64; 2]>,
 }
 
 /// One light.
@@ -385,16 +391,38 @@ impl Scene {
     /// The transfer function for `vol`: the scene's preset over the volume's value range, or,
     /// when the scene names none, the one the data suggests ([`default_for`]: CT bone for CT,
     /// else MR over the range above the background); the scene's points on top.
+    /// The intensity modes (MIP, MinIP, average) show the colour alone: without a preset or
+    /// colour points of the scene's, they get a grey window over the data's robust range
+    /// (not a preset's colours, which would paint the air); `window` sets it in any mode.
     pub fn transfer_for(&self, vol: &Volume) -> Result<TransferFunction> {
-        match self.transfer.preset {
-            Some(p) => {
+        let tr = &self.transfer;
+        let d = (tr.preset.is_none() || (tr.window.is_none() && self.render.mode.is_intensity()))
+            .then(|| default_for(vol));
+        let tf = match (tr.preset, &d) {
+            (Some(p), _) => {
                 let st = vol.stats(1);
-                self.transfer_over(p, st.min, st.max)
+                self.transfer_over(p, st.min, st.max)?
             }
-            None => {
-                let d = default_for(vol);
-                self.transfer_over(d.preset, d.lo, d.hi)
+            (None, Some(d)) => self.transfer_over(d.preset, d.lo, d.hi)?,
+            (None, None) => unreachable!("computed when there is no preset"),
+        };
+        let window = match (tr.window, &d) {
+            (Some([c, w]), _) if !(c.is_finite() && w.is_finite() && w > 0.0) => {
+                return Err(Error::invalid(format!(
+                    "window [{c}, {w}] needs a finite center and a positive width"
+                )))
             }
+            (Some([c, w]), _) => Some((c - w / 2.0, c + w / 2.0)),
+            (None, Some(d))
+                if self.render.mode.is_intensity() && tr.preset.is_none() && tr.color.is_none() =>
+            {
+                Some((d.window[0], d.window[1]))
+            }
+            _ => None,
+        };
+        match window {
+            Some((lo, hi)) => tf.with_color(vec![(lo, [0.0; 3]), (hi, [1.0; 3])]),
+            None => Ok(tf),
         }
     }
 
@@ -404,6 +432,13 @@ impl Scene {
     pub fn with_default_transfer_recorded(mut self, vol: &Volume) -> Result<Scene> {
         if self.transfer.preset.is_none() {
             let d = default_for(vol);
+            if self.render.mode.is_intensity()
+                && self.transfer.color.is_none()
+                && self.transfer.window.is_none()
+            {
+                let [lo, hi] = d.window;
+                self.transfer.window = Some([(lo + hi) / 2.0, hi - lo]);
+            }
             let tf = self.transfer_over(d.preset, d.lo, d.hi)?;
             self.transfer.preset = Some(d.preset);
             if d.preset != Preset::CtBone {

@@ -31,6 +31,9 @@ pub struct DefaultTransfer {
     pub lo: f64,
     /// See `lo`.
     pub hi: f64,
+    /// A grey window `[black, white]` over the data's robust range, for the intensity modes:
+    /// from the top of the background (for CT, air) to the 99.5th percentile above it.
+    pub window: [f64; 2],
     /// Why, in words.
     pub why: String,
 }
@@ -79,11 +82,27 @@ pub fn default_for(vol: &crate::volume::Volume) -> DefaultTransfer {
         )),
         None => None,
     };
+    // The value below which a fraction `q` of the voxels from bin `from` on lie.
+    let percentile = |from: usize, q: f64| {
+        let rest: u64 = h[from..].iter().sum();
+        let mut acc = 0u64;
+        for (i, c) in h.iter().enumerate().skip(from) {
+            acc += c;
+            if acc as f64 >= q * rest as f64 {
+                return value(i + 1).min(max);
+            }
+        }
+        max
+    };
     if let Some(why) = ct {
+        let air = (-1000.0f64).clamp(min, max);
+        let above_air = (((-900.0 - min) / width).max(0.0) as usize).min(bins - 1);
+        let top = percentile(above_air, 0.995);
         return DefaultTransfer {
             preset: Preset::CtBone,
             lo: min,
             hi: max,
+            window: [air, if top > air { top } else { max }],
             why,
         };
     }
@@ -92,6 +111,7 @@ pub fn default_for(vol: &crate::volume::Volume) -> DefaultTransfer {
             preset: Preset::Mr,
             lo: min,
             hi: max,
+            window: [min, max],
             why: "a constant volume".into(),
         };
     }
@@ -133,21 +153,13 @@ pub fn default_for(vol: &crate::volume::Volume) -> DefaultTransfer {
             ),
         )
     };
-    let rest: u64 = h[start..].iter().sum();
-    let mut acc = 0u64;
-    let mut top = bins - 1;
-    for (i, c) in h.iter().enumerate().skip(start) {
-        acc += c;
-        if acc as f64 >= 0.995 * rest as f64 {
-            top = i;
-            break;
-        }
-    }
-    let (lo, hi) = (value(start), value(top + 1).min(max));
+    let (lo, hi) = (value(start), percentile(start, 0.995));
+    let hi = if hi > lo { hi } else { max };
     DefaultTransfer {
         preset: Preset::Mr,
         lo,
-        hi: if hi > lo { hi } else { max },
+        hi,
+        window: [lo, hi],
         why: format!(
             "{}{why_bg}; range to the 99.5th percentile above it",
             match modality.as_deref() {

@@ -149,3 +149,69 @@ fn an_i16_mri_renders_visibly_with_the_defaults_and_the_choice_is_recorded() {
         std::fs::read(d.join("default.png")).unwrap()
     );
 }
+
+/// The intensity modes get a grey window over the data's robust range, not a preset's
+/// colours: MIP of a CT-like volume leaves the air black and the bone white; `--window`
+/// sets the window (center, width) and is recorded in a written scene; a bad window is a
+/// usage error.
+#[test]
+fn intensity_modes_get_a_grey_window_and_window_sets_it() {
+    let d = tmpdir("window");
+    let v = ball((-1010, -990), (0, 1200));
+    let Samples::I16(s) = v.samples() else {
+        unreachable!()
+    };
+    let raw: Vec<u8> = s.iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(d.join("ct.raw"), raw).unwrap();
+    let vol = [
+        "ct.raw", "--dims", "32,32,32", "--type", "i16", "--mode", "mip", "--size", "64",
+    ];
+    let render = |extra: &[&str], out: &str| {
+        let o = run(&d, &[&["render"][..], &vol, &["-o", out], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        image::open(d.join(out)).unwrap().to_rgb8()
+    };
+    let img = render(&[], "mip.png");
+    let corner = img.get_pixel(1, 1).0;
+    let centre = img.get_pixel(32, 32).0;
+    assert!(
+        corner.iter().all(|&c| c < 8),
+        "air is not black: {corner:?}"
+    );
+    assert!(
+        centre.iter().all(|&c| c > 240),
+        "the densest ray is not white: {centre:?}"
+    );
+    assert!(
+        centre[0] == centre[1] && centre[1] == centre[2],
+        "not grey: {centre:?}"
+    );
+    // A narrow window, 600 +- 100: the centre's maximum (1200) saturates, a ray whose
+    // maximum is under 500 is black.
+    let narrow = render(&["--window", "600,200"], "narrow.png");
+    assert!(narrow.get_pixel(32, 32).0[0] == 255);
+    assert!(narrow.get_pixel(1, 1).0[0] == 0);
+    let o = run(
+        &d,
+        &[
+            &["render"][..],
+            &vol,
+            &["--window", "600,200", "--write-scene", "w.toml"],
+        ]
+        .concat(),
+    );
+    assert!(o.status.success());
+    let toml = std::fs::read_to_string(d.join("w.toml")).unwrap();
+    assert!(toml.contains("window = [600.0, 200.0]"), "{toml}");
+    let o = run(
+        &d,
+        &[
+            &["render"][..],
+            &vol,
+            &["--window", "600,-5", "-o", "x.png"],
+        ]
+        .concat(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("positive width"));
+}

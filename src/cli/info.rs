@@ -68,6 +68,11 @@ pub(super) fn info(a: InfoArgs) -> Result<()> {
         d.hi,
         d.why
     );
+    out!(
+        "          MIP, MinIP, average: grey window {} .. {}",
+        d.window[0],
+        d.window[1]
+    );
     if st.non_finite > 0 {
         out!("non-finite {}", st.non_finite);
     }

@@ -74,6 +74,11 @@ pub(super) struct SceneArgs {
     /// Voxels at or under this opacity are empty.
     #[arg(long, allow_hyphen_values = true)]
     pub(super) min_opacity: Option<f64>,
+    /// Grey window CENTER,WIDTH (as radiology viewers set it): the colour ramps from black to
+    /// white over it, in every mode (the intensity modes get one over the data's robust range
+    /// by default).
+    #[arg(long, value_name = "CENTER,WIDTH", allow_hyphen_values = true)]
+    pub(super) window: Option<String>,
     /// Transfer-function preset: grey, ct-bone, mr (default: chosen from the data; `info`
     /// prints the choice).
     #[arg(long)]
@@ -302,6 +307,23 @@ impl SceneArgs {
         }
         if let Some(m) = self.min_opacity {
             t.min_opacity = Some(m);
+        }
+        if let Some(w) = &self.window {
+            let v: Vec<f64> = w
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| Error::invalid(format!("--window '{w}' is not CENTER,WIDTH")))?;
+            match v.as_slice() {
+                [c, wd] if c.is_finite() && wd.is_finite() && *wd > 0.0 => {
+                    t.window = Some([*c, *wd]);
+                }
+                _ => {
+                    return Err(Error::invalid(format!(
+                        "--window '{w}' is not CENTER,WIDTH with a positive width (e.g. 40,400)"
+                    )))
+                }
+            }
         }
         Ok(())
     }

@@ -127,7 +127,8 @@ pub struct TransferSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LightSpec {
-    /// Direction toward the light, eye space.
+    /// The direction the light travels, in eye space (x right, y down the image, z into the
+    /// screen; VolPack's convention, see [`crate::shading::Light`]).
     pub direction: [f64; 3],
     /// Colour (default white).
     #[serde(default = "white")]

@@ -344,3 +344,38 @@ fn scene_files_round_trip() {
     assert_eq!(again, s, "absolute paths are kept");
     assert!(Scene::from_toml("[view]\nbogus = 1\n", std::path::Path::new(".")).is_err());
 }
+
+/// The light's direction is the direction it travels (VolPack's and VTK's convention), in eye
+/// space with x to the right: `--light 1,0,0.3` (as the CLI and a scene file give it) lights
+/// a ball's left side, `-1,0,0.3` its right.
+#[test]
+fn a_light_travelling_right_lights_the_left_side() {
+    let n = 48;
+    let vol = volume_u8([n; 3], |x, y, z| {
+        let d = |a: usize| a as f64 - 24.0;
+        let r = (d(x).powi(2) + d(y).powi(2) + d(z).powi(2)).sqrt();
+        (128.0 + 10.0 * (15.0 - r)).clamp(0.0, 255.0) as u8
+    });
+    let r = Renderer::new(&vol, &white_step(127.0), shaded()).unwrap();
+    let sides = |light: &str| {
+        let sc = Scene {
+            lights: vec![shearwarp::scene::LightSpec::parse(light).unwrap()],
+            ..Scene::default()
+        };
+        let mut s = sc.settings().unwrap();
+        s.background = [0.0; 4];
+        let img = r
+            .render(&View::builder().size(n, n).build().unwrap(), &s)
+            .unwrap();
+        let half = |xs: std::ops::Range<usize>| -> f32 {
+            xs.flat_map(|x| (0..n).map(move |y| (x, y)))
+                .map(|(x, y)| img.get(x, y)[0])
+                .sum()
+        };
+        (half(0..n / 2), half(n / 2..n))
+    };
+    let (left, right) = sides("1,0,0.3");
+    assert!(left > 1.5 * right, "1,0,0.3: left {left}, right {right}");
+    let (left, right) = sides("-1,0,0.3");
+    assert!(right > 1.5 * left, "-1,0,0.3: left {left}, right {right}");
+}

@@ -83,8 +83,9 @@ pub(super) struct SceneArgs {
     /// prints the choice).
     #[arg(long)]
     pub(super) preset: Option<String>,
-    /// A directional light DX,DY,DZ[,R,G,B] (eye space, toward the light); repeat for more
-    /// (up to 6). Replaces the scene's lights.
+    /// A directional light DX,DY,DZ[,R,G,B]: the direction the light travels, in eye space (x
+    /// right, y down, z into the screen; as VolPack's vpSetLight), so 1,0,0.3 lights the
+    /// left side; repeat for more (up to 6). Replaces the scene's lights.
     #[arg(long, value_name = "DX,DY,DZ[,R,G,B]", allow_hyphen_values = true)]
     pub(super) light: Vec<String>,
     /// No shading (drop every light).

@@ -760,3 +760,106 @@ fn max_memory_takes_units() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("examples: 512M"), "{}", stderr(&o));
 }
+
+/// A turntable as one file: an animated PNG holds every frame losslessly (each the PNG the
+/// numbered route writes), a GIF every frame (quantised), a `%03d` name numbers files as
+/// printf does; `.mp4` goes through ffmpeg (here a stand-in that records what it is fed),
+/// and without ffmpeg is a clear error that leaves nothing behind.
+#[test]
+fn turntables_write_as_one_animation() {
+    let d = tmpdir("anim");
+    let turn = [
+        "render",
+        "--frames",
+        "4",
+        "--step-deg",
+        "90",
+        "--size",
+        "40",
+    ];
+    let run_ok = |extra: &[&str]| {
+        let o = run(&d, &[&turn[..], extra].concat());
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+    };
+    run_ok(&["-o", "f_%03d.png"]);
+    run_ok(&["-o", "t.apng", "--fps", "10"]);
+    run_ok(&["-o", "t.gif"]);
+    let frame = |i: usize| {
+        image::open(d.join(format!("f_{i:03}.png")))
+            .unwrap()
+            .to_rgba8()
+    };
+    // APNG: four frames, each bitwise the numbered PNG.
+    let dec = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(d.join("t.apng")).unwrap(),
+    ));
+    let mut reader = dec.read_info().unwrap();
+    let ctl = reader.info().animation_control().expect("an animated PNG");
+    assert_eq!((ctl.num_frames, ctl.num_plays), (4, 0));
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    for i in 0..4 {
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!(
+            &buf[..info.buffer_size()],
+            frame(i).as_raw().as_slice(),
+            "frame {i}"
+        );
+    }
+    // GIF: four frames near the PNGs (a 256-colour palette each).
+    use image::AnimationDecoder;
+    let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(d.join("t.gif")).unwrap(),
+    ))
+    .unwrap();
+    let frames = gif.into_frames().collect_frames().unwrap();
+    assert_eq!(frames.len(), 4);
+    for (i, f) in frames.iter().enumerate() {
+        let (a, b) = (f.buffer(), frame(i));
+        let err = a
+            .as_raw()
+            .iter()
+            .zip(b.as_raw())
+            .map(|(x, y)| (*x as f64 - *y as f64).abs())
+            .sum::<f64>()
+            / a.as_raw().len() as f64;
+        assert!(err < 6.0, "GIF frame {i} is {err} grey levels off");
+    }
+    // MP4 without ffmpeg: a clear usage error, no file.
+    let empty = d.join("no-tools");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = bin()
+        .current_dir(&d)
+        .env("PATH", &empty)
+        .args([&turn[..], &["-o", "t.mp4"]].concat())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("needs ffmpeg"), "{}", stderr(&o));
+    assert!(!d.join("t.mp4").exists());
+    // A stand-in ffmpeg that writes what it is fed to its last argument: 4 frames of
+    // 40 x 40 RGBA reach it, and the output is renamed into place.
+    let fake = d.join("tools");
+    std::fs::create_dir_all(&fake).unwrap();
+    let script = fake.join("ffmpeg");
+    std::fs::write(
+        &script,
+        "#!/bin/sh\nfor last; do :; done\ncat > \"$last\"\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let o = bin()
+        .current_dir(&d)
+        .env("PATH", format!("{}:/usr/bin:/bin", fake.display()))
+        .args([&turn[..], &["-o", "t.mp4"]].concat())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::metadata(d.join("t.mp4")).unwrap().len(),
+        4 * 40 * 40 * 4
+    );
+    // Animations are 8-bit.
+    let o = run(&d, &[&turn[..], &["-o", "x.gif", "--bits", "16"]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

@@ -17,6 +17,7 @@ macro_rules! out {
     }};
 }
 
+mod animation;
 mod compare;
 mod diff;
 mod info;

@@ -12,6 +12,7 @@ use shearwarp::{
     save_image, Bits, Error, Mode, RenderSettings, Renderer, Result, Scene, View, Volume,
 };
 
+use super::animation::{self, Animation};
 use super::scene_args::SceneArgs;
 
 /// The options of `render`.
@@ -19,9 +20,14 @@ use super::scene_args::SceneArgs;
 pub(super) struct RenderArgs {
     #[command(flatten)]
     pub(super) scene: SceneArgs,
-    /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name.
+    /// Output image (.png or .exr); with --frames > 1 the frame number is added to the name,
+    /// or put where a printf-style %03d stands (frame_%03d.png). A .gif or .apng name writes
+    /// the frames as one looping animation, .mp4 through ffmpeg.
     #[arg(short, long, default_value = "render.png")]
     pub(super) output: PathBuf,
+    /// Frames per second of an animation (.gif, .apng, .mp4).
+    #[arg(long, default_value_t = 25.0)]
+    pub(super) fps: f64,
     /// PNG bits per channel: 8 or 16.
     #[arg(long, default_value_t = 8)]
     pub(super) bits: u8,
@@ -60,7 +66,22 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         };
         return shearwarp::files::write_atomic(p, sc.to_toml().as_bytes());
     }
-    let format = ImageFormat::from_path(&a.output)?;
+    let anim = Animation::from_path(&a.output);
+    let format = match anim {
+        Some(_) if bits != Bits::Eight => {
+            return Err(Error::invalid(
+                "animations (.gif, .apng, .mp4) are 8 bits a channel: drop --bits 16",
+            ))
+        }
+        Some(_) if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) => {
+            return Err(Error::invalid(format!(
+                "--fps {} must be above 0 and at most 1000",
+                a.fps
+            )))
+        }
+        Some(_) => ImageFormat::Png,
+        None => ImageFormat::from_path(&a.output)?,
+    };
     if !a.no_write {
         shearwarp::files::check_output_dir(&a.output)?;
     }
@@ -87,6 +108,8 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         print_timing(&times, &t, &renderer, vol.dims(), (w, h))?;
     } else if a.no_write {
         eprintln!("rendered {frames} frame(s), wrote nothing (--no-write)");
+    } else if anim.is_some() {
+        eprintln!("wrote {} ({frames} frames)", a.output.display());
     } else if frames > 1 {
         eprintln!(
             "wrote {} frames, {} .. {}",
@@ -95,7 +118,7 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
             frame_path(&a.output, frames - 1, frames).display()
         );
     } else {
-        eprintln!("wrote {}", a.output.display());
+        eprintln!("wrote {}", frame_path(&a.output, 0, frames).display());
     }
     Ok(())
 }
@@ -177,9 +200,30 @@ fn render_frames(
     let png8 = format == ImageFormat::Png && bits == Bits::Eight;
     let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
     let mut times = Vec::with_capacity(frames);
+    let anim = Animation::from_path(&a.output);
+    let mut movie: Vec<Vec<u8>> = Vec::new();
     for (i, v) in views.iter().enumerate() {
         let out = frame_path(&a.output, i, frames);
         let t = Instant::now();
+        if anim.is_some() {
+            // Straight RGBA8 frames, kept for the encoder (grey ones spread to RGBA).
+            let rgba: Vec<u8> = if sc.render.grey {
+                let img = renderer.render_as::<u8>(v, settings)?;
+                times.push(ms(t));
+                img.data.iter().flat_map(|&g| [g, g, g, 255]).collect()
+            } else {
+                let img = renderer.render_as::<[u8; 4]>(v, settings)?;
+                times.push(ms(t));
+                img.data.iter().flatten().copied().collect()
+            };
+            if write {
+                movie.push(rgba);
+            }
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            continue;
+        }
         match (png8, sc.render.grey) {
             (true, true) => {
                 let img = renderer.render_as::<u8>(v, settings)?;
@@ -211,6 +255,10 @@ fn render_frames(
     }
     if let Some(b) = bar {
         b.finish_and_clear();
+    }
+    if let (Some(kind), true) = (anim, write) {
+        let (w, h) = (sc.view.size[0] as u32, sc.view.size[1] as u32);
+        animation::write(kind, &a.output, &movie, (w, h), a.fps)?;
     }
     Ok(times)
 }
@@ -250,7 +298,10 @@ fn print_timing(
     Ok(())
 }
 fn frame_path(out: &Path, i: usize, frames: usize) -> PathBuf {
-    if frames <= 1 {
+    if let Some(p) = animation::pattern_path(out, i) {
+        return p;
+    }
+    if frames <= 1 || Animation::from_path(out).is_some() {
         return out.to_path_buf();
     }
     let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("frame");

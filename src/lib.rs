@@ -89,7 +89,7 @@ pub use loaders::{
     load, load_files_with_info, load_with_info, save, Endian, FileInfo, Format, LoadOptions,
     RawSpec, SaveOptions,
 };
-pub use output::{save_image, Bits};
+pub use output::{save_image, Bits, SavePixel};
 pub use phantom::Phantom;
 pub use raycast::{Precision, RayCastSettings};
 pub use render::Renderer;

@@ -146,8 +146,103 @@ pub fn png_bytes(img: &Image, bits: Bits) -> Result<Vec<u8>> {
     }
 }
 
-/// Writes `img` to `path` (format from the extension; `bits` applies to PNG).
-pub fn save_image(img: &Image, path: &Path, bits: Bits) -> Result<()> {
+/// The pixel types an image is saved from: those [`crate::Renderer::render`] and
+/// [`crate::Renderer::render_as`] return (float premultiplied RGBA, 8-bit straight RGBA,
+/// 8-bit grey).
+pub trait SavePixel: FinalPixel + sealed::Sealed {
+    /// Writes `img` to `path` ([`save_image`]).
+    #[doc(hidden)]
+    fn save(img: &Image<Self>, path: &Path, bits: Bits) -> Result<()>;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for [f32; 4] {}
+    impl Sealed for [u8; 4] {}
+    impl Sealed for u8 {}
+}
+
+/// Writes `img` to `path`, through a temporary file and a rename: PNG or EXR by the
+/// extension, `bits` per PNG channel. Any pixel type the renderer returns: float RGBA as
+/// rendered, 8-bit RGBA or grey as [`crate::Renderer::render_as`] makes them (16-bit PNGs of
+/// 8-bit pixels hold the same values, scaled by 257; EXR holds them as floats).
+pub fn save_image<P: SavePixel>(img: &Image<P>, path: &Path, bits: Bits) -> Result<()> {
+    P::save(img, path, bits)
+}
+
+impl SavePixel for [f32; 4] {
+    fn save(img: &Image, path: &Path, bits: Bits) -> Result<()> {
+        save_float(img, path, bits)
+    }
+}
+
+impl SavePixel for [u8; 4] {
+    fn save(img: &Image<[u8; 4]>, path: &Path, bits: Bits) -> Result<()> {
+        match (ImageFormat::from_path(path)?, bits) {
+            (ImageFormat::Png, Bits::Eight) => write_atomic(path, &rgba8_png_bytes(img)?),
+            (ImageFormat::Png, Bits::Sixteen) => {
+                let buf = ne_bytes(img.data.iter().flatten().map(|&c| c as u16 * 257));
+                let colour = image::ExtendedColorType::Rgba16;
+                write_atomic(path, &encode_png(&buf, img.width, img.height, colour)?)
+            }
+            (ImageFormat::Exr, _) => {
+                // Straight 8-bit to premultiplied float, the EXR convention.
+                let data = img
+                    .data
+                    .iter()
+                    .map(|p| {
+                        let a = p[3] as f32 / 255.0;
+                        let c = |i: usize| p[i] as f32 / 255.0 * a;
+                        [c(0), c(1), c(2), a]
+                    })
+                    .collect();
+                save_float(
+                    &Image {
+                        width: img.width,
+                        height: img.height,
+                        data,
+                    },
+                    path,
+                    bits,
+                )
+            }
+        }
+    }
+}
+
+impl SavePixel for u8 {
+    fn save(img: &Image<u8>, path: &Path, bits: Bits) -> Result<()> {
+        match (ImageFormat::from_path(path)?, bits) {
+            (ImageFormat::Png, Bits::Eight) => write_atomic(path, &grey8_png_bytes(img)?),
+            (ImageFormat::Png, Bits::Sixteen) => {
+                let buf = ne_bytes(img.data.iter().map(|&g| g as u16 * 257));
+                let colour = image::ExtendedColorType::L16;
+                write_atomic(path, &encode_png(&buf, img.width, img.height, colour)?)
+            }
+            (ImageFormat::Exr, _) => {
+                let data = img
+                    .data
+                    .iter()
+                    .map(|&g| {
+                        let v = g as f32 / 255.0;
+                        [v, v, v, 1.0]
+                    })
+                    .collect();
+                save_float(
+                    &Image {
+                        width: img.width,
+                        height: img.height,
+                        data,
+                    },
+                    path,
+                    bits,
+                )
+            }
+        }
+    }
+}
+
+fn save_float(img: &Image, path: &Path, bits: Bits) -> Result<()> {
     match ImageFormat::from_path(path)? {
         ImageFormat::Png => write_atomic(path, &png_bytes(img, bits)?),
         ImageFormat::Exr => write_atomic_with(path, |tmp| {

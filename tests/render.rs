@@ -674,3 +674,45 @@ fn eight_bit_frames_are_the_float_frames_converted() {
     }
     assert!(grey_seen, "no grey intermediate image was exercised");
 }
+
+/// `save_image` takes every pixel type the renderer returns: 8-bit RGBA and grey from
+/// `render_as` write the same PNG as the float image would, 16-bit PNGs of them hold the
+/// values times 257, and EXR holds them as floats.
+#[test]
+fn save_image_takes_every_rendered_pixel_type() {
+    use shearwarp::{save_image, Bits};
+    let vol = shearwarp::Phantom::Sphere.volume(24, shearwarp::SampleType::U8).unwrap();
+    let r = Renderer::new(&vol, &grey_tf(), shearwarp::NanPolicy::Error).unwrap();
+    let view = View::builder().size(40, 30).build().unwrap();
+    let s = RenderSettings::default();
+    let dir = std::env::temp_dir().join(format!("shearwarp-save-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = r.render(&view, &s).unwrap();
+    let rgba = r.render_as::<[u8; 4]>(&view, &s).unwrap();
+    let grey = r.render_as::<u8>(&view, &s).unwrap();
+    let read = |name: &str| std::fs::read(dir.join(name)).unwrap();
+    save_image(&f, &dir.join("f.png"), Bits::Eight).unwrap();
+    save_image(&rgba, &dir.join("b.png"), Bits::Eight).unwrap();
+    assert_eq!(read("f.png"), read("b.png"));
+    shearwarp::output::save_grey(&f, &dir.join("fg.png"), Bits::Eight).unwrap();
+    save_image(&grey, &dir.join("g.png"), Bits::Eight).unwrap();
+    assert_eq!(read("fg.png"), read("g.png"));
+    save_image(&rgba, &dir.join("b16.png"), Bits::Sixteen).unwrap();
+    let b16 = image::open(dir.join("b16.png")).unwrap().to_rgba16();
+    for (p, q) in b16.pixels().zip(rgba.data.iter()) {
+        assert_eq!(p.0, q.map(|c| c as u16 * 257));
+    }
+    save_image(&grey, &dir.join("g.exr"), Bits::Eight).unwrap();
+    let exr = exr::prelude::read_first_rgba_layer_from_file(
+        dir.join("g.exr"),
+        |res, _| vec![[0f32; 4]; res.width() * res.height()],
+        |px: &mut Vec<[f32; 4]>, pos, (r, g, b, a): (f32, f32, f32, f32)| {
+            px[pos.y() * 40 + pos.x()] = [r, g, b, a];
+        },
+    )
+    .unwrap();
+    let px = &exr.layer_data.channel_data.pixels;
+    for (p, &g) in px.iter().zip(grey.data.iter()) {
+        assert!((p[0] - g as f32 / 255.0).abs() < 1e-6 && p[3] == 1.0);
+    }
+}

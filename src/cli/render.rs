@@ -195,8 +195,7 @@ fn render_frames(
     };
     // Each frame is rendered into the pixels its file needs (8-bit PNGs straight from the
     // warp, no float image), and timed so, with or without --no-write.
-    use shearwarp::files::write_atomic;
-    use shearwarp::output::{grey8_png_bytes, rgba8_png_bytes, save_grey};
+    use shearwarp::output::save_grey;
     let png8 = format == ImageFormat::Png && bits == Bits::Eight;
     let (write, ms) = (!a.no_write, |t: Instant| t.elapsed().as_secs_f64() * 1e3);
     let mut times = Vec::with_capacity(frames);
@@ -229,14 +228,14 @@ fn render_frames(
                 let img = renderer.render_as::<u8>(v, settings)?;
                 times.push(ms(t));
                 if write {
-                    write_atomic(&out, &grey8_png_bytes(&img)?)?;
+                    save_image(&img, &out, bits)?;
                 }
             }
             (true, false) => {
                 let img = renderer.render_as::<[u8; 4]>(v, settings)?;
                 times.push(ms(t));
                 if write {
-                    write_atomic(&out, &rgba8_png_bytes(&img)?)?;
+                    save_image(&img, &out, bits)?;
                 }
             }
             (false, grey) => {

@@ -130,21 +130,29 @@ pub struct Row {
     pub err: ImageError,
 }
 
-/// The report's standard views: axis-aligned, exactly 45° between two axes, the given view,
-/// and a second oblique view.
+/// The report's standard views, at the given view's size and zoom: `axis` (axis-aligned),
+/// `45deg` (exactly 45° between two axes), `oblique` (x:28, then y:−61), and `scene`, the
+/// given view itself, when it is none of those (a view without rotations is `axis`).
 pub fn standard_views(base: &View) -> Result<Vec<(String, View)>> {
     let b = View::builder()
         .size(base.width(), base.height())
         .zoom(base.zoom());
-    Ok(vec![
-        ("axis".into(), b.clone().build()?),
-        ("45deg".into(), b.clone().rotate(Axis::Y, 45.0).build()?),
-        ("oblique".into(), base.clone()),
+    let mut views = vec![
+        ("axis".to_string(), b.clone().build()?),
         (
-            "oblique2".into(),
+            "45deg".to_string(),
+            b.clone().rotate(Axis::Y, 45.0).build()?,
+        ),
+        (
+            "oblique".to_string(),
             b.rotate(Axis::X, 28.0).rotate(Axis::Y, -61.0).build()?,
         ),
-    ])
+    ];
+    let same = |v: &View| v.rotation().abs_diff_eq(base.rotation(), 1e-12);
+    if !views.iter().any(|(_, v)| same(v)) {
+        views.push(("scene".to_string(), base.clone()));
+    }
+    Ok(views)
 }
 
 /// Runs every method on every view: the reference once per view, each method `reps` times
@@ -309,14 +317,22 @@ pub fn parse_csv(text: &str) -> Result<Vec<Row>> {
 
 /// A fixed-width text table of the rows.
 pub fn table(rows: &[Row]) -> String {
+    // Columns as wide as their longest entry.
+    let wv = rows.iter().map(|r| r.view.len()).max().unwrap_or(0).max(4);
+    let wm = rows
+        .iter()
+        .map(|r| r.method.len())
+        .max()
+        .unwrap_or(0)
+        .max(6);
     let mut s = format!(
-        "{:<10} {:<14} {:<9} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>7}\n",
+        "{:<wv$} {:<wm$} {:<9} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>7}\n",
         "view", "method", "interp", "step", "early", "ms", "rmse", "psnr", "maxerr", "ssim"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<10} {:<14} {:<9} {:>5} {:>6} {:>10.3} {:>10.5} {:>8.2} {:>8.4} {:>7.4}",
+            "{:<wv$} {:<wm$} {:<9} {:>5} {:>6} {:>10.3} {:>10.5} {:>8.2} {:>8.4} {:>7.4}",
             r.view,
             r.method,
             r.interp,
@@ -352,7 +368,9 @@ pub fn pareto(rows: &[Row]) -> Vec<&Row> {
 /// An SVG plot of RMSE against milliseconds (both log scales) for the rows of one view, one
 /// colour per method family and interpolation, the Pareto front joined.
 pub fn plot_svg(rows: &[Row], title: &str) -> String {
-    let (w, h, m) = (720.0, 480.0, 70.0);
+    // The plot is w wide; the legend sits to its right, outside the axes, so that it never
+    // covers a point.
+    let (w, h, m, legend_w) = (720.0, 480.0, 70.0, 260.0);
     let pos: Vec<&Row> = rows
         .iter()
         .filter(|r| r.ms > 0.0 && r.err.rmse > 0.0)
@@ -372,21 +390,63 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
     let (y0, y1) = (y0.floor(), y1.ceil().max(y0.floor() + 1.0));
     let px = |ms: f64| m + (lg(ms) - x0) / (x1 - x0) * (w - 2.0 * m);
     let py = |e: f64| h - m - (lg(e) - y0) / (y1 - y0) * (h - 2.0 * m);
-    let colour = |r: &Row| match (r.method.as_str(), r.interp.as_str()) {
-        ("shear-warp", "bilinear") => "#d62728",
-        ("shear-warp", _) => "#ff9896",
-        (m, _) if m.starts_with("shear-warp-") => "#ff7f0e",
-        (_, "trilinear") => "#1f77b4",
-        _ => "#9edae5",
+    // One marker (shape and colour) per method: the series, in the order they come.
+    let series = |r: &Row| match r.step {
+        Some(st) => format!("{} {} step {}", r.method, r.interp, st),
+        None => format!("{} {}", r.method, r.interp),
+    };
+    // The shape tells the method family and interpolation (circle: shear-warp; triangle,
+    // square: the ray caster nearest, trilinear), the colour the configuration within it.
+    let shape_of = |r: &Row| match (r.method.starts_with("shear-warp"), r.interp.as_str()) {
+        (true, _) => 0,
+        (false, "nearest") => 2,
+        _ => 1,
+    };
+    let mut names: Vec<String> = Vec::new();
+    let mut styles: Vec<(usize, usize)> = Vec::new();
+    for r in &pos {
+        let n = series(r);
+        if !names.contains(&n) {
+            let shape = shape_of(r);
+            let colour = styles.iter().filter(|(s, _)| *s == shape).count();
+            names.push(n);
+            styles.push((shape, colour));
+        }
+    }
+    const COLOURS: [&str; 7] = [
+        "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf",
+    ];
+    let marker = |k: usize, x: f64, y: f64, stroke: &str| -> String {
+        let (shape, colour) = styles[k];
+        let c = COLOURS[colour % COLOURS.len()];
+        let style = format!(r#"fill="{c}" stroke="black" stroke-width="{stroke}""#);
+        match shape {
+            0 => format!(r#"<circle cx="{x:.1}" cy="{y:.1}" r="5" {style}/>"#),
+            1 => format!(
+                r#"<rect x="{:.1}" y="{:.1}" width="9" height="9" {style}/>"#,
+                x - 4.5,
+                y - 4.5
+            ),
+            _ => format!(
+                r#"<polygon points="{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}" {style}/>"#,
+                x,
+                y - 6.0,
+                x - 5.5,
+                y + 4.5,
+                x + 5.5,
+                y + 4.5
+            ),
+        }
     };
     let mut s = format!(
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{h}" font-family="sans-serif" font-size="12">
 <rect width="100%" height="100%" fill="white"/>
 <text x="{}" y="20" text-anchor="middle" font-size="14">{title}</text>
 <line x1="{m}" y1="{}" x2="{}" y2="{}" stroke="black"/><line x1="{m}" y1="{m}" x2="{m}" y2="{}" stroke="black"/>
 <text x="{}" y="{}" text-anchor="middle">median ms per frame (log)</text>
 <text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">RMSE vs reference (log)</text>
 "#,
+        w + legend_w,
         w / 2.0,
         h - m,
         w - m,
@@ -428,36 +488,25 @@ pub fn plot_svg(rows: &[Row], title: &str) -> String {
         r#"<polyline points="{front}" fill="none" stroke="grey" stroke-dasharray="4 3"/>"#
     );
     for r in &pos {
-        let label = match r.step {
-            Some(st) => format!("{} {} step {}", r.method, r.interp, st),
-            None => format!("{} {}", r.method, r.interp),
-        };
-        let shape = if r.early.is_some() { "2" } else { "0.5" };
+        let label = series(r);
+        let k = names.iter().position(|n| *n == label).expect("listed");
+        let stroke = if r.early.is_some() { "2" } else { "0.5" };
         let _ = writeln!(
             s,
-            r#"<g><title>{label}, early {}</title><circle cx="{:.1}" cy="{:.1}" r="5" fill="{}" stroke="black" stroke-width="{shape}"/></g>"#,
+            r#"<g><title>{label}, early {}</title>{}</g>"#,
             r.early
                 .map(|x| x.to_string())
                 .unwrap_or_else(|| "off".into()),
-            px(r.ms),
-            py(r.err.rmse),
-            colour(r)
+            marker(k, px(r.ms), py(r.err.rmse), stroke)
         );
     }
-    let legend = [
-        ("#d62728", "shear-warp bilinear"),
-        ("#ff9896", "shear-warp nearest"),
-        ("#ff7f0e", "shear-warp bilinear, supersampled"),
-        ("#1f77b4", "ray caster trilinear"),
-        ("#9edae5", "ray caster nearest"),
-    ];
-    for (i, (c, l)) in legend.iter().enumerate() {
-        let y = m + 16.0 * i as f64;
+    for (k, name) in names.iter().enumerate() {
+        let y = m + 18.0 * k as f64;
         let _ = writeln!(
             s,
-            r#"<circle cx="{}" cy="{y}" r="5" fill="{c}"/><text x="{}" y="{}">{l}</text>"#,
-            w - m - 150.0,
-            w - m - 140.0,
+            r#"{}<text x="{}" y="{}">{name}</text>"#,
+            marker(k, w, y, "0.5"),
+            w + 12.0,
             y + 4.0
         );
     }

@@ -233,6 +233,24 @@ fn every_subcommand_has_help() {
         assert!(o.status.success());
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
+    // compare runs its own methods on its own views: the flags that choose those for a
+    // render are not offered.
+    let help = |sub: &str| {
+        String::from_utf8_lossy(&bin().args([sub, "--help"]).output().unwrap().stdout).into_owned()
+    };
+    let (render, compare) = (help("render"), help("compare"));
+    for flag in [
+        "--frames",
+        "--step-deg",
+        "--interp",
+        "--supersample",
+        "--slice-samples",
+        "--grey",
+    ] {
+        assert!(render.contains(flag), "render --help lacks {flag}");
+        assert!(!compare.contains(flag), "compare --help offers {flag}");
+    }
+    assert!(compare.contains("--rotate") && compare.contains("--csv"));
 }
 
 #[test]

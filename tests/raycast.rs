@@ -265,4 +265,63 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
     let svg = report::plot_svg(&rows[..methods.len()], "test");
     assert!(svg.starts_with("<svg") && svg.contains("polyline"));
     assert!(!report::pareto(&rows).is_empty());
+    // Views: the fixed three, then the scene's own (it is rotated); named as what they are.
+    let names: Vec<&str> = views.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["axis", "45deg", "oblique", "scene"]);
+    // A view without rotations is the axis view, not an extra one under another name.
+    let plain = View::builder().size(16, 16).build().unwrap();
+    let names: Vec<String> = report::standard_views(&plain)
+        .unwrap()
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    assert_eq!(names, ["axis", "45deg", "oblique"]);
+    // The table's columns line up whatever the longest method name.
+    let table = report::table(&rows);
+    let col = |line: &str| line.find(" bilinear").or_else(|| line.find(" nearest"));
+    let starts: std::collections::BTreeSet<usize> = table.lines().skip(1).filter_map(col).collect();
+    assert_eq!(starts.len(), 1, "{table}");
+    // The plot: one legend entry per method (method, interpolation, step), each with its own
+    // marker, all to the right of the axes (x >= 720), every point inside them.
+    let series: std::collections::BTreeSet<String> = rows[..methods.len()]
+        .iter()
+        .map(|r| match r.step {
+            Some(st) => format!("{} {} step {}", r.method, r.interp, st),
+            None => format!("{} {}", r.method, r.interp),
+        })
+        .collect();
+    let legend: Vec<&str> = svg
+        .lines()
+        .filter(|l| !l.starts_with("<g>") && l.contains("</text>") && !l.contains("<line"))
+        .filter(|l| series.iter().any(|n| l.contains(&format!(">{n}</text>"))))
+        .collect();
+    assert_eq!(legend.len(), series.len(), "{svg}");
+    let markers: std::collections::BTreeSet<String> = legend
+        .iter()
+        .map(|l| {
+            let shape = l.split_whitespace().next().unwrap().to_string();
+            let fill = l
+                .split("fill=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            format!("{shape} {fill}")
+        })
+        .collect();
+    assert_eq!(markers.len(), series.len(), "markers repeat: {markers:?}");
+    // A marker's x: a circle's cx, a square's x, a triangle's first point.
+    let xs = |l: &str| -> f64 {
+        let v = ["cx=\"", "x=\"", "points=\""]
+            .iter()
+            .find_map(|k| l.split(k).nth(1))
+            .unwrap();
+        v.split(['"', ',']).next().unwrap().parse().unwrap()
+    };
+    assert!(legend.iter().all(|l| xs(l) >= 700.0));
+    assert!(svg
+        .lines()
+        .filter(|l| l.starts_with("<g>"))
+        .all(|l| xs(l) < 700.0));
 }

@@ -681,7 +681,9 @@ fn eight_bit_frames_are_the_float_frames_converted() {
 #[test]
 fn save_image_takes_every_rendered_pixel_type() {
     use shearwarp::{save_image, Bits};
-    let vol = shearwarp::Phantom::Sphere.volume(24, shearwarp::SampleType::U8).unwrap();
+    let vol = shearwarp::Phantom::Sphere
+        .volume(24, shearwarp::SampleType::U8)
+        .unwrap();
     let r = Renderer::new(&vol, &grey_tf(), shearwarp::NanPolicy::Error).unwrap();
     let view = View::builder().size(40, 30).build().unwrap();
     let s = RenderSettings::default();

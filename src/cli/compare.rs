@@ -9,8 +9,18 @@ use shearwarp::Result;
 
 use super::scene_args::SceneArgs;
 
-/// The options of `compare`.
+/// The options of `compare`. The scene's sampling (interpolation, supersampling, slice
+/// samples), turntable and grey output do not apply: the report runs its own methods on its
+/// own views, so `--help` leaves them out (they still parse, and are checked).
 #[derive(Args)]
+#[command(
+    mut_arg("frames", |a| a.hide(true)),
+    mut_arg("step_deg", |a| a.hide(true)),
+    mut_arg("interp", |a| a.hide(true)),
+    mut_arg("supersample", |a| a.hide(true)),
+    mut_arg("slice_samples", |a| a.hide(true)),
+    mut_arg("grey", |a| a.hide(true))
+)]
 pub(super) struct CompareArgs {
     #[command(flatten)]
     pub(super) scene: SceneArgs,

@@ -47,7 +47,7 @@ enum Cmd {
     /// Compare two images (PNG or PGM) as grey levels 0..255: RMSE, mean and max difference.
     Diff(diff::DiffArgs),
     /// Error against run time: shear-warp and ray-caster settings against the reference ray
-    /// caster, on axis-aligned, 45° and oblique views; prints a table, writes CSV and SVG.
+    /// caster, on axis-aligned, 45° and oblique views and the scene's own; prints a table, writes CSV and SVG.
     Compare(Box<compare::CompareArgs>),
 }
 

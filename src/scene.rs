@@ -397,15 +397,21 @@ impl Scene {
     /// (not a preset's colours, which would paint the air); `window` sets it in any mode.
     pub fn transfer_for(&self, vol: &Volume) -> Result<TransferFunction> {
         let tr = &self.transfer;
-        let d = (tr.preset.is_none() || (tr.window.is_none() && self.render.mode.is_intensity()))
-            .then(|| default_for(vol));
+        // The data's choice costs a histogram pass: made only where it shows, not when the
+        // scene's own points replace the base wholesale (as VolPack's scene does).
+        let replaced = tr.opacity.is_some() && tr.color.is_some();
+        let needs_choice = (tr.preset.is_none() && !replaced)
+            || (tr.window.is_none()
+                && tr.preset.is_none()
+                && tr.color.is_none()
+                && self.render.mode.is_intensity());
+        let d = needs_choice.then(|| default_for(vol));
         let tf = match (tr.preset, &d) {
-            (Some(p), _) => {
-                let st = vol.stats(1);
-                self.transfer_over(p, st.min, st.max)?
-            }
             (None, Some(d)) => self.transfer_over(d.preset, d.lo, d.hi)?,
-            (None, None) => unreachable!("computed when there is no preset"),
+            (p, _) => {
+                let st = vol.stats(1);
+                self.transfer_over(p.unwrap_or(Preset::Mr), st.min, st.max)?
+            }
         };
         let window = match (tr.window, &d) {
             (Some([c, w]), _) if !(c.is_finite() && w.is_finite() && w > 0.0) => {

@@ -187,24 +187,12 @@ impl SavePixel for [u8; 4] {
             }
             (ImageFormat::Exr, _) => {
                 // Straight 8-bit to premultiplied float, the EXR convention.
-                let data = img
-                    .data
-                    .iter()
-                    .map(|p| {
-                        let a = p[3] as f32 / 255.0;
-                        let c = |i: usize| p[i] as f32 / 255.0 * a;
-                        [c(0), c(1), c(2), a]
-                    })
-                    .collect();
-                save_float(
-                    &Image {
-                        width: img.width,
-                        height: img.height,
-                        data,
-                    },
-                    path,
-                    bits,
-                )
+                let premultiplied = |p: &[u8; 4]| {
+                    let a = p[3] as f32 / 255.0;
+                    let c = |i: usize| p[i] as f32 / 255.0 * a;
+                    [c(0), c(1), c(2), a]
+                };
+                save_float(&to_float(img, premultiplied), path, bits)
             }
         }
     }
@@ -220,25 +208,22 @@ impl SavePixel for u8 {
                 write_atomic(path, &encode_png(&buf, img.width, img.height, colour)?)
             }
             (ImageFormat::Exr, _) => {
-                let data = img
-                    .data
-                    .iter()
-                    .map(|&g| {
-                        let v = g as f32 / 255.0;
-                        [v, v, v, 1.0]
-                    })
-                    .collect();
-                save_float(
-                    &Image {
-                        width: img.width,
-                        height: img.height,
-                        data,
-                    },
-                    path,
-                    bits,
-                )
+                let grey = |&g: &u8| {
+                    let v = g as f32 / 255.0;
+                    [v, v, v, 1.0]
+                };
+                save_float(&to_float(img, grey), path, bits)
             }
         }
+    }
+}
+
+/// An 8-bit image as the float image EXR takes, pixel by pixel.
+fn to_float<P>(img: &Image<P>, f: impl Fn(&P) -> [f32; 4]) -> Image {
+    Image {
+        width: img.width,
+        height: img.height,
+        data: img.data.iter().map(f).collect(),
     }
 }
 

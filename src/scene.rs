@@ -400,12 +400,8 @@ impl Scene {
         // The data's choice costs a histogram pass: made only where it shows, not when the
         // scene's own points replace the base wholesale (as VolPack's scene does).
         let replaced = tr.opacity.is_some() && tr.color.is_some();
-        let needs_choice = (tr.preset.is_none() && !replaced)
-            || (tr.window.is_none()
-                && tr.preset.is_none()
-                && tr.color.is_none()
-                && self.render.mode.is_intensity());
-        let d = needs_choice.then(|| default_for(vol));
+        let default_window = self.default_window_applies();
+        let d = ((tr.preset.is_none() && !replaced) || default_window).then(|| default_for(vol));
         let tf = match (tr.preset, &d) {
             (None, Some(d)) => self.transfer_over(d.preset, d.lo, d.hi)?,
             (p, _) => {
@@ -420,11 +416,7 @@ impl Scene {
                 )))
             }
             (Some([c, w]), _) => Some((c - w / 2.0, c + w / 2.0)),
-            (None, Some(d))
-                if self.render.mode.is_intensity() && tr.preset.is_none() && tr.color.is_none() =>
-            {
-                Some((d.window[0], d.window[1]))
-            }
+            (None, Some(d)) if default_window => Some((d.window[0], d.window[1])),
             _ => None,
         };
         match window {
@@ -433,16 +425,23 @@ impl Scene {
         }
     }
 
+    /// Whether an intensity mode gets the data's grey window: the scene sets no window, no
+    /// preset and no colour of its own.
+    fn default_window_applies(&self) -> bool {
+        let tr = &self.transfer;
+        self.render.mode.is_intensity()
+            && tr.window.is_none()
+            && tr.preset.is_none()
+            && tr.color.is_none()
+    }
+
     /// The scene with the default transfer function `vol` gets written out (the preset, and
     /// for a range-relative one its points), so that a written scene renders the same image
     /// without the choice being made again. A scene that names a preset is left as it is.
     pub fn with_default_transfer_recorded(mut self, vol: &Volume) -> Result<Scene> {
         if self.transfer.preset.is_none() {
             let d = default_for(vol);
-            if self.render.mode.is_intensity()
-                && self.transfer.color.is_none()
-                && self.transfer.window.is_none()
-            {
+            if self.default_window_applies() {
                 let [lo, hi] = d.window;
                 self.transfer.window = Some([(lo + hi) / 2.0, hi - lo]);
             }

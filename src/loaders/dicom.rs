@@ -135,6 +135,9 @@ pub(super) fn parse_series(
             skipped += 1;
             continue;
         }
+        // Read whole (the length check needs the file's end) but parsed only up to the pixel
+        // data; the bytes are dropped, and read again (from the page cache) for the series
+        // picked, so that a folder of several series never holds them all at once.
         let bytes = std::fs::read(f).map_err(|e| Error::io(f, e))?;
         let obj = object_from_bytes(&bytes, f, Some(tags::PIXEL_DATA))?;
         // A DICOMDIR, a structured report or a presentation state: no image to stack.

@@ -64,6 +64,7 @@ fn main() -> ExitCode {
             depth_cue: s.depth_cue,
             max_opacity: s.max_opacity,
             slice_samples: 1,
+            clip: None,
         };
         let inter = composite(r.classified(), r.encodings(), &f, &p);
         let mut times = Vec::with_capacity(n);

@@ -14,7 +14,7 @@
 //! | classification: classes and normals per voxel, kept per occupied 8³ block | [`classify`] |
 //! | run-length encoding per principal axis (spans, row-pair runs) | `rle` |
 //! | factorisation of the view into shear and warp | [`factor`] |
-//! | render settings | [`settings`] |
+//! | render settings, crop box and clip planes | [`settings`], [`clip`] |
 //! | slice compositing into the intermediate image | `composite` |
 //! | 2D warp into the final image | `warp` ([`Image`]) |
 //! | the renderer that runs them | [`render`] |
@@ -58,6 +58,7 @@
 #![deny(clippy::undocumented_unsafe_blocks)]
 
 pub mod classify;
+pub mod clip;
 #[doc(hidden)]
 pub mod composite;
 pub mod error;
@@ -82,6 +83,7 @@ pub mod volume;
 pub mod warp;
 
 pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
+pub use clip::{Bound, Clip, ClipPlane, Crop};
 pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
 pub use factor::{AnatomicalView, Axis, Factorization, View, ViewBuilder};

@@ -7,7 +7,8 @@
 //! unit = the smallest voxel spacing, in physical distance; the opacity correction exponent is
 //! `step`). Sample positions are the same integer multiples of the step from the view plane
 //! z = 0 on every ray. Samples blend the 8 (trilinear) or take the 1 (nearest, rounding half
-//! up) neighbouring voxels' classified colours; voxels outside the volume are empty. Rows are
+//! up) neighbouring voxels' classified colours; voxels outside the volume, or cut away by the
+//! settings' [`crate::Clip`], are empty. Rows are
 //! traced in parallel; each pixel is computed independently, so the result does not depend on
 //! the thread count.
 //!
@@ -18,6 +19,7 @@ use glam::{DVec3, DVec4};
 use rayon::prelude::*;
 
 use crate::classify::{ClassifiedVolume, Mode};
+use crate::clip::VoxelClip;
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::sample::{self, Accumulate, Max, Mean, Min, Over, Real};
@@ -73,6 +75,8 @@ struct Setup<'a> {
     dz: f64,
     dims: [usize; 3],
     max_opacity: f32,
+    /// The cut: voxels it does not keep are empty, as those outside the volume.
+    clip: Option<VoxelClip>,
 }
 
 /// Casts `view` through `cv`.
@@ -114,6 +118,7 @@ pub fn raycast(
         step,
         dz,
         dims: cv.dims(),
+        clip: settings.clip.voxels(cv.dims(), cv.spacing())?,
         max_opacity: if rc.early_termination {
             settings.max_opacity
         } else {
@@ -211,6 +216,9 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
 fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], x: i64, y: i64, z: i64) -> [f32; 4] {
     let d = s.dims;
     if x < 0 || y < 0 || z < 0 || x >= d[0] as i64 || y >= d[1] as i64 || z >= d[2] as i64 {
+        return [0.0; 4];
+    }
+    if s.clip.as_ref().is_some_and(|c| !c.keeps([x, y, z])) {
         return [0.0; 4];
     }
     let i = x as usize + d[0] * (y as usize + d[1] * z as usize);

@@ -277,6 +277,14 @@ pub struct RenderSpec {
     pub supersample: usize,
     /// Samples per slice spacing along the ray (1 = one per slice).
     pub slice_samples: usize,
+    /// Crop box `"X0:X1,Y0:Y1,Z0:Z1"`: voxels `X0 ≤ x < X1` (or millimetres from the first
+    /// voxel, `"40mm"`), either end may be left out (see [`crate::Crop::parse`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crop: Option<String>,
+    /// Clip planes `[NX, NY, NZ, D]`, each keeping the points p with N · p ≥ D (p in mm from
+    /// the centre of the voxel grid, along the volume's axes); at most six.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub clip: Vec<[f64; 4]>,
 }
 
 impl Default for RenderSpec {
@@ -289,6 +297,8 @@ impl Default for RenderSpec {
             grey: false,
             supersample: 1,
             slice_samples: 1,
+            crop: None,
+            clip: Vec::new(),
         }
     }
 }
@@ -577,6 +587,21 @@ impl Scene {
             }),
             supersample: r.supersample,
             slice_samples: r.slice_samples,
+            clip: crate::clip::Clip {
+                crop: r
+                    .crop
+                    .as_deref()
+                    .map(crate::clip::Crop::parse)
+                    .transpose()?,
+                planes: r
+                    .clip
+                    .iter()
+                    .map(|&[x, y, z, d]| crate::clip::ClipPlane {
+                        normal: [x, y, z],
+                        offset: d,
+                    })
+                    .collect(),
+            },
         };
         s.validate()?;
         Ok(s)

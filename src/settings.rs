@@ -2,6 +2,7 @@
 //! the renderer, the ray caster, the report and scene files share for it.
 
 use crate::classify::{ClassifiedVolume, Mode};
+use crate::clip::Clip;
 use crate::error::{Error, Result};
 use crate::factor::Factorization;
 use crate::shading::{DepthCue, Lighting, ShadeTable};
@@ -59,6 +60,9 @@ pub struct RenderSettings {
     /// from both slices with one set of eight (trilinear) weights, for about `m` times the
     /// work and `m` times denser sampling along the ray. 1 to [`MAX_SUPERSAMPLE`].
     pub slice_samples: usize,
+    /// What the render cuts away: a crop box and clip planes (none by default). Applied to
+    /// the encoding's spans, so that changing it needs no reclassification.
+    pub clip: Clip,
 }
 
 /// The largest supersampling factor (within slices and along the ray).
@@ -76,6 +80,7 @@ impl Default for RenderSettings {
             depth_cue: None,
             supersample: 1,
             slice_samples: 1,
+            clip: Clip::default(),
         }
     }
 }
@@ -111,6 +116,7 @@ impl RenderSettings {
                 self.slice_samples
             )));
         }
+        self.clip.validate()?;
         if let Some(l) = &self.lighting {
             l.validate()?;
         }

@@ -135,6 +135,15 @@ pub(super) struct SceneArgs {
     /// m adds m − 1 trilinearly blended planes between neighbouring slices).
     #[arg(long)]
     pub(super) slice_samples: Option<usize>,
+    /// Crop box X0:X1,Y0:Y1,Z0:Z1: keeps voxels X0 ≤ x < X1 (a number is a voxel index, with
+    /// "mm" millimetres from the first voxel); leave an end out for the volume's end
+    /// (e.g. 20:108,:,10: or :,0:120mm,:). Changing it needs no reclassification.
+    #[arg(long, value_name = "X0:X1,Y0:Y1,Z0:Z1", allow_hyphen_values = true)]
+    pub(super) crop: Option<String>,
+    /// Clip plane NX,NY,NZ,D: keeps the points p with NX·x + NY·y + NZ·z ≥ D, p in mm from
+    /// the volume's centre along its axes (0,0,1,0 keeps the upper half in z); up to six.
+    #[arg(long, value_name = "NX,NY,NZ,D", allow_hyphen_values = true)]
+    pub(super) clip: Vec<String>,
     /// Background R,G,B[,A] in [0, 1], or "transparent".
     #[arg(long)]
     pub(super) background: Option<String>,
@@ -400,6 +409,15 @@ impl SceneArgs {
         }
         if let Some(m) = self.slice_samples {
             r.slice_samples = m;
+        }
+        if let Some(c) = &self.crop {
+            shearwarp::Crop::parse(c)?;
+            r.crop = Some(c.clone());
+        }
+        for c in &self.clip {
+            let p = shearwarp::ClipPlane::parse(c)?;
+            r.clip
+                .push([p.normal[0], p.normal[1], p.normal[2], p.offset]);
         }
         if let Some(b) = &self.background {
             r.background = parse_background(b)?;

@@ -10,6 +10,7 @@ use super::pixel::Px;
 use super::planes::{sample_planes, weigh_planes};
 use super::rows::{scan_nearest, scan_rows};
 use super::tables::Tables;
+use crate::clip::VoxelClip;
 use crate::factor::Factorization;
 use crate::rle::Span;
 use crate::shading::DepthCue;
@@ -18,8 +19,15 @@ use crate::shading::DepthCue;
 /// composites bands of intermediate scanlines in parallel, each band every plane front to
 /// back. Every pixel's value depends only on its own
 /// samples, so the result is the same for any thread count. `bounds` is the
-/// `content_bounds` box, outside which every pixel stays zero.
-pub(super) fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARLY: bool>(
+/// `content_bounds` box, outside which every pixel stays zero. `CUT`: the tables carry a cut
+/// (a loop of its own, so that frames without one have no trace of it).
+pub(super) fn run_rle<
+    const SHADED: bool,
+    const NEAREST: bool,
+    P: Px,
+    const EARLY: bool,
+    const CUT: bool,
+>(
     tb: &Tables,
     f: &Factorization,
     depth_cue: Option<DepthCue>,
@@ -57,6 +65,9 @@ pub(super) fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARL
             let v0 = bi * band;
             let rows = chunk.len() / w;
             let stride = opaque_words(w);
+            // With a cut, each scanline's spans clipped to the voxels it keeps.
+            let mut cut: [Vec<Span>; 4] = Default::default();
+            debug_assert_eq!(CUT, tb.clip.is_some());
             let mut opaque_bits: Vec<u64> = if EARLY {
                 vec![0; rows * stride]
             } else {
@@ -90,18 +101,28 @@ pub(super) fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARL
                         }
                         continue;
                     }
-                    let [ra, rb] = rows_of(if NEAREST && p.near_k2 {
+                    let k = if NEAREST && p.near_k2 {
                         p.k2.unwrap_or(p.k)
                     } else {
                         p.k
-                    });
+                    };
+                    let [mut ra, mut rb] = rows_of(k);
+                    let [c0, c1, c2, c3] = &mut cut;
+                    if let (true, Some(c)) = (CUT, tb.clip) {
+                        ra = cut_row(ra, c, f.axis, b.wrapping_sub(1), k, c0);
+                        rb = cut_row(rb, c, f.axis, b, k, c1);
+                    }
                     if NEAREST {
                         let src = if p.nj_off == 1 { rb } else { ra };
                         if !src.is_empty() {
                             scan_nearest::<SHADED, P, EARLY>(tb, p, row, opaque, src);
                         }
                     } else if let Some(k2) = p.k2 {
-                        let [rc, rd] = rows_of(k2);
+                        let [mut rc, mut rd] = rows_of(k2);
+                        if let (true, Some(c)) = (CUT, tb.clip) {
+                            rc = cut_row(rc, c, f.axis, b.wrapping_sub(1), k2, c2);
+                            rd = cut_row(rd, c, f.axis, b, k2, c3);
+                        }
                         if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
                             scan_rows::<SHADED, P, EARLY, 4>(tb, p, row, opaque, [ra, rb, rc, rd]);
                         }
@@ -117,4 +138,32 @@ pub(super) fn run_rle<const SHADED: bool, const NEAREST: bool, P: Px, const EARL
     // SAFETY: the bands cover the first n elements, and each band wrote all of its own.
     unsafe { data.set_len(n) };
     data
+}
+
+/// The part of `spans`, voxel row `j` of slice `k`, that the cut keeps, made in `buf`.
+fn cut_row<'s>(
+    spans: &'s [Span],
+    clip: &VoxelClip,
+    axis: usize,
+    j: usize,
+    k: usize,
+    buf: &'s mut Vec<Span>,
+) -> &'s [Span] {
+    if spans.is_empty() {
+        return spans;
+    }
+    let (lo, hi) = clip.interval(axis, j, k);
+    let (lo, hi) = (lo as u32, hi as u32);
+    buf.clear();
+    for s in spans {
+        let (a, e) = (s.start.max(lo), (s.start + s.len).min(hi));
+        if a < e {
+            buf.push(Span {
+                start: a,
+                len: e - a,
+                offset: s.offset + (a - s.start),
+            });
+        }
+    }
+    buf
 }

@@ -48,6 +48,7 @@ use pixel::{Grey, Px, Rgba};
 use tables::Tables;
 
 use crate::classify::{ClassifiedVolume, Mode, ViewTable};
+use crate::clip::VoxelClip;
 use crate::factor::Factorization;
 use crate::rle::{Encodings, RleVolume};
 use crate::sample;
@@ -135,6 +136,9 @@ pub struct CompositeParams<'a> {
     /// the outer slices need the margin [`composite_supersampled`] gives the image;
     /// [`composite`] alone leaves out those that do not fit.
     pub slice_samples: usize,
+    /// The cut (crop box and clip planes) in this volume's voxels, if any: voxels it does not
+    /// keep count as transparent.
+    pub clip: Option<&'a VoxelClip>,
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image.
@@ -188,7 +192,8 @@ fn composite_with(
             max_opacity: p.max_opacity,
             slice_samples: p.slice_samples,
             // The pair runs stand for a transparent voxel by class 0: it must be empty.
-            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
+            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]) && p.clip.is_none(),
+            clip: p.clip,
         };
         // What `Tables::voxel` relies on to index without bounds checks.
         assert!(
@@ -210,7 +215,7 @@ fn composite_with(
             rle_dispatch::<false>(&tb, f, dc, shaded, near, grey)
         };
     }
-    let mut img = accumulate_intensity(cv, f, t, p.mode, near);
+    let mut img = accumulate_intensity(cv, f, t, p.mode, near, p.clip);
     for px in img.rgba_mut() {
         *px = sample::finish_intensity(cv, p.mode, *px);
     }
@@ -227,7 +232,10 @@ fn rle_dispatch<const EARLY: bool>(
     grey: bool,
 ) -> IntermediateImage {
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
-    let bounds = content_bounds(tb.rle, f, tb.slice_samples > 1);
+    let bounds = match tb.clip {
+        None => content_bounds(tb.rle, f, tb.slice_samples > 1),
+        Some(c) => content_bounds_cut(tb.rle, f, tb.slice_samples > 1, c),
+    };
     let pixels = if grey {
         Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near, bounds))
     } else {
@@ -242,7 +250,7 @@ fn rle_dispatch<const EARLY: bool>(
     }
 }
 
-/// The shading × interpolation part of the dispatch, for one pixel type.
+/// The shading × interpolation × cut part of the dispatch, for one pixel type.
 fn rle_pixels<P: Px, const EARLY: bool>(
     tb: &Tables,
     f: &Factorization,
@@ -251,11 +259,15 @@ fn rle_pixels<P: Px, const EARLY: bool>(
     near: bool,
     bounds: [usize; 4],
 ) -> Vec<P> {
-    match (shaded, near) {
-        (false, false) => run_rle::<false, false, P, EARLY>(tb, f, dc, bounds),
-        (false, true) => run_rle::<false, true, P, EARLY>(tb, f, dc, bounds),
-        (true, false) => run_rle::<true, false, P, EARLY>(tb, f, dc, bounds),
-        (true, true) => run_rle::<true, true, P, EARLY>(tb, f, dc, bounds),
+    match (shaded, near, tb.clip.is_some()) {
+        (false, false, false) => run_rle::<false, false, P, EARLY, false>(tb, f, dc, bounds),
+        (false, true, false) => run_rle::<false, true, P, EARLY, false>(tb, f, dc, bounds),
+        (true, false, false) => run_rle::<true, false, P, EARLY, false>(tb, f, dc, bounds),
+        (true, true, false) => run_rle::<true, true, P, EARLY, false>(tb, f, dc, bounds),
+        (false, false, true) => run_rle::<false, false, P, EARLY, true>(tb, f, dc, bounds),
+        (false, true, true) => run_rle::<false, true, P, EARLY, true>(tb, f, dc, bounds),
+        (true, false, true) => run_rle::<true, false, P, EARLY, true>(tb, f, dc, bounds),
+        (true, true, true) => run_rle::<true, true, P, EARLY, true>(tb, f, dc, bounds),
     }
 }
 
@@ -264,7 +276,6 @@ fn rle_pixels<P: Px, const EARLY: bool>(
 /// reaches to its right and below.
 /// With slice interpolation (`beyond`), planes beyond the outer slices reach one pixel further.
 fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4] {
-    let [w, h] = f.inter_size;
     let mut b = [usize::MAX, 0, usize::MAX, 0];
     for k in f.slice_order() {
         let [i0, i1, j0, j1] = rle.slice_box(k).map(|x| x as usize);
@@ -280,6 +291,57 @@ fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4
             b[3].max(v0 + j1 + 1),
         ];
     }
+    widen(b, f, beyond)
+}
+
+/// [`content_bounds`] for the voxels a cut keeps: each slice's box of kept non-transparent
+/// voxels, found from the spans of its rows. As tight as the box of the volume with the cut
+/// voxels emptied, so that the warp, which starts its fixed-point walk at the box, gives
+/// the same pixels.
+fn content_bounds_cut(
+    rle: &RleVolume,
+    f: &Factorization,
+    beyond: bool,
+    clip: &VoxelClip,
+) -> [usize; 4] {
+    let mut b = [usize::MAX, 0, usize::MAX, 0];
+    for k in f.slice_order() {
+        let [i0, i1, j0, j1] = rle.slice_box(k).map(|x| x as usize);
+        if i0 >= i1 {
+            continue;
+        }
+        let mut bx = [usize::MAX, 0, usize::MAX, 0];
+        for j in j0..j1 {
+            let (lo, hi) = clip.interval(f.axis, j, k);
+            for s in rle.row(j, k) {
+                let (a, e) = (
+                    (s.start as usize).max(lo),
+                    ((s.start + s.len) as usize).min(hi),
+                );
+                if a < e {
+                    bx = [bx[0].min(a), bx[1].max(e), bx[2].min(j), j + 1];
+                }
+            }
+        }
+        if bx[0] >= bx[1] {
+            continue;
+        }
+        let o = f.slice_offset(k);
+        let (u0, v0) = (o[0].floor() as usize, o[1].floor() as usize);
+        b = [
+            b[0].min(u0 + bx[0]),
+            b[1].max(u0 + bx[1] + 1),
+            b[2].min(v0 + bx[2]),
+            b[3].max(v0 + bx[3] + 1),
+        ];
+    }
+    widen(b, f, beyond)
+}
+
+/// The box `b` of a content-bounds walk, empty when nothing was found, widened by a pixel
+/// for planes beyond the outer slices and clamped to the image.
+fn widen(b: [usize; 4], f: &Factorization, beyond: bool) -> [usize; 4] {
+    let [w, h] = f.inter_size;
     if b[0] >= b[1] {
         return [0, 0, 0, 0];
     }
@@ -342,6 +404,7 @@ mod tests {
                 depth_cue: None,
                 max_opacity: 0.95,
                 slice_samples: 1,
+                clip: None,
             };
             let rle = r.encodings().axis(r.classified(), 2);
             assert_eq!(rle.has_pairs(), ni < 65535, "n_i {ni}");
@@ -409,6 +472,7 @@ mod tests {
                     depth_cue: s.depth_cue,
                     max_opacity,
                     slice_samples: 1,
+                    clip: None,
                 };
                 let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
                 let b = composite_with(r.classified(), r.encodings(), &f, &p, false);

@@ -2,6 +2,7 @@
 //! decoding of a voxel's class and normal into a premultiplied, shaded colour.
 
 use super::pixel::Px;
+use crate::clip::VoxelClip;
 use crate::rle::RleVolume;
 use crate::sample;
 
@@ -21,6 +22,9 @@ pub(super) struct Tables<'a> {
     /// Composite bilinear planes of one slice from the encoding's pixel runs of row pairs
     /// ([`scan_pairs`]) rather than from the rows' spans ([`scan_rows`]); the same result.
     pub(super) pairs: bool,
+    /// The cut, if any: each scanline's spans are clipped to the voxels it keeps (and the
+    /// pair runs, made for whole rows, are not used).
+    pub(super) clip: Option<&'a VoxelClip>,
 }
 
 impl Tables<'_> {

@@ -126,6 +126,7 @@ impl Renderer {
             .cv
             .view_table(settings.mode, f.sample_ratio / zs as f64);
         let shade = self.shade_table(f, settings)?;
+        let clip = settings.clip.voxels(self.cv.dims(), self.cv.spacing())?;
         Ok(composite_supersampled(
             &self.cv,
             &self.enc,
@@ -138,6 +139,7 @@ impl Renderer {
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 slice_samples: zs,
+                clip: clip.as_ref(),
             },
             settings.supersample,
         ))

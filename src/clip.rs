@@ -11,7 +11,8 @@
 //!
 //! Per voxel scanline (fixed row and slice), a box and half-spaces keep one interval of
 //! voxels: [`VoxelClip::interval`] gives it, and [`VoxelClip::keeps`] is the same test for
-//! one voxel (the ray caster's), the interval checked against it at both ends.
+//! one voxel (the ray caster's). Both are exact integer arithmetic on the planes quantised to
+//! 2^-24 voxel, so that they agree on every voxel, whichever axis the scanlines run along.
 
 use crate::error::{Error, Result};
 
@@ -201,30 +202,49 @@ impl Clip {
                 }
             }
         }
-        // n · ((i − (d − 1)/2) · sp) ≥ offset, as a · i ≥ b in voxel indices.
+        // n · ((i − (d − 1)/2) · sp) ≥ offset, as a · i ≥ b over voxel indices, scaled so
+        // that max |a_c| = 1 and then to integers of PLANE_ONE: the test is exact integer
+        // arithmetic (|a_c| ≤ 2^24, indices below 2^24, so every sum stays below 2^50), and a
+        // scanline's interval an exact integer division, the same voxels whatever the axis.
         let planes = self
             .planes
             .iter()
             .map(|p| {
                 let a: [f64; 3] = std::array::from_fn(|c| p.normal[c] * spacing[c]);
-                let b = p.offset
+                let m = a.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                let a = a.map(|x| x / m);
+                let b = p.offset / m
                     + (0..3)
                         .map(|c| a[c] * (dims[c] as f64 - 1.0) / 2.0)
                         .sum::<f64>();
-                (a, b)
+                // Beyond ±2^25 voxels a plane keeps all or nothing of any volume.
+                let b = b.clamp(-LIMIT, LIMIT);
+                let q = |x: f64| (x * PLANE_ONE).round() as i64;
+                ([q(a[0]), q(a[1]), q(a[2])], q(b))
             })
             .collect();
+        if dims.iter().any(|&n| n as f64 >= LIMIT / 2.0) {
+            return Err(Error::invalid(format!(
+                "clip planes work on volumes below {} voxels a side",
+                LIMIT / 2.0
+            )));
+        }
         Ok(Some(VoxelClip { lo, hi, planes }))
     }
 }
 
+/// A plane's coefficients are integers in units of 2^-24.
+const PLANE_ONE: f64 = (1u64 << 24) as f64;
+/// The largest plane offset kept, in voxels.
+const LIMIT: f64 = (1u64 << 25) as f64;
+
 /// A [`Clip`] resolved for one volume: the crop box in voxel indices and the planes as
-/// `a · i ≥ b` over voxel indices `i`.
+/// `a · i ≥ b` over voxel indices `i`, in integers.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VoxelClip {
     lo: [i64; 3],
     hi: [i64; 3],
-    planes: Vec<([f64; 3], f64)>,
+    planes: Vec<([i64; 3], i64)>,
 }
 
 impl VoxelClip {
@@ -235,54 +255,41 @@ impl VoxelClip {
             && self
                 .planes
                 .iter()
-                .all(|(a, b)| a[0] * p[0] as f64 + a[1] * p[1] as f64 + a[2] * p[2] as f64 >= *b)
+                .all(|(a, b)| a[0] * p[0] + a[1] * p[1] + a[2] * p[2] >= *b)
+    }
+
+    /// The crop box's voxels `[lo, hi)` along volume axis `c`.
+    pub fn crop_range(&self, c: usize) -> (usize, usize) {
+        (self.lo[c] as usize, self.hi[c] as usize)
     }
 
     /// The voxels `[lo, hi)` kept of the scanline along i at row j of slice k, for principal
     /// axis `axis` (i, j, k the volume's axes `axis + 1`, `axis + 2`, `axis`, modulo 3);
-    /// `lo ≥ hi` when none is.
+    /// `lo ≥ hi` when none is. Exactly the voxels [`VoxelClip::keeps`] keeps.
+    #[inline]
     pub fn interval(&self, axis: usize, j: usize, k: usize) -> (usize, usize) {
         let (ci, cj, ck) = ((axis + 1) % 3, (axis + 2) % 3, axis);
         let (j, k) = (j as i64, k as i64);
         if j < self.lo[cj] || j >= self.hi[cj] || k < self.lo[ck] || k >= self.hi[ck] {
             return (0, 0);
         }
-        let (mut lo, mut hi) = (self.lo[ci] as f64, self.hi[ci] as f64);
+        let (mut lo, mut hi) = (self.lo[ci], self.hi[ci]);
         for (a, b) in &self.planes {
-            // a_i · i ≥ b − a_j · j − a_k · k.
-            let rest = b - a[cj] * j as f64 - a[ck] * k as f64;
-            if a[ci] > 0.0 {
-                lo = lo.max((rest / a[ci]).ceil());
-            } else if a[ci] < 0.0 {
-                hi = hi.min((rest / a[ci]).floor() + 1.0);
-            } else if rest > 0.0 {
-                return (0, 0);
+            // a_i · i ≥ rest.
+            let (ai, rest) = (a[ci], b - a[cj] * j - a[ck] * k);
+            match ai.signum() {
+                // i ≥ ⌈rest / a_i⌉.
+                1 => lo = lo.max(-((-rest).div_euclid(ai))),
+                // i ≤ ⌊rest / a_i⌋ = ⌊−rest / −a_i⌋.
+                -1 => hi = hi.min((-rest).div_euclid(-ai) + 1),
+                _ if rest > 0 => return (0, 0),
+                _ => {}
             }
         }
         if lo >= hi {
             return (0, 0);
         }
-        let (mut lo, mut hi) = (lo as i64, hi as i64);
-        // The divisions above may round a voxel on a plane to the wrong side: settle both
-        // ends with the per-voxel test, which the ray caster uses.
-        let at = |i: i64| {
-            let mut p = [0i64; 3];
-            (p[ci], p[cj], p[ck]) = (i, j, k);
-            self.keeps(p)
-        };
-        while lo < hi && !at(lo) {
-            lo += 1;
-        }
-        while lo > self.lo[ci] && at(lo - 1) {
-            lo -= 1;
-        }
-        while hi > lo && !at(hi - 1) {
-            hi -= 1;
-        }
-        while hi < self.hi[ci] && at(hi) {
-            hi += 1;
-        }
-        (lo as usize, hi.max(lo) as usize)
+        (lo as usize, hi as usize)
     }
 }
 

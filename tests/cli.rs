@@ -881,3 +881,74 @@ fn turntables_write_as_one_animation() {
     let o = run(&d, &[&turn[..], &["-o", "x.gif", "--bits", "16"]].concat());
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+#[test]
+fn crop_and_clip_planes_cut_the_render_and_survive_a_scene_file() {
+    let d = tmpdir("cut");
+    let o = run(
+        &d,
+        &["phantom", "shepp-logan", "--size", "48", "-o", "p.nrrd"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let base = ["render", "p.nrrd", "--rotate", "y:30", "--size", "96"];
+    let with = |extra: &[&str], out: &str| {
+        let args = [&base[..], extra, &["-o", out]].concat();
+        let o = run(&d, &args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        std::fs::read(d.join(out)).unwrap()
+    };
+    let whole = with(&[], "whole.png");
+    // Voxels, millimetres and open ends; negative plane offsets without `=`.
+    let cut = with(
+        &[
+            "--crop",
+            "4:44,:,10mm:",
+            "--clip",
+            "1,0,0.5,-3",
+            "--clip",
+            "0,-1,0,8",
+        ],
+        "cut.png",
+    );
+    assert_ne!(whole, cut);
+    let nothing = with(&["--crop", ":,:,:"], "all.png");
+    assert_eq!(whole, nothing, "a crop of everything changes nothing");
+    // The same cut through a scene file written from the flags.
+    let args = [
+        &base[..],
+        &[
+            "--crop",
+            "4:44,:,10mm:",
+            "--clip",
+            "1,0,0.5,-3",
+            "--clip",
+            "0,-1,0,8",
+        ],
+        &["--write-scene", "cut.toml"],
+    ]
+    .concat();
+    let o = run(&d, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let toml = std::fs::read_to_string(d.join("cut.toml")).unwrap();
+    assert!(toml.contains("crop = \"4:44,:,10mm:\""), "{toml}");
+    let o = run(&d, &["render", "--scene", "cut.toml", "-o", "scene.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(d.join("scene.png")).unwrap(), cut);
+    // Nonsense, a crop past the volume too: a usage error naming the problem.
+    let seven: Vec<&str> = ["--clip", "1,0,0,0"].repeat(7);
+    for (extra, code, want) in [
+        (vec!["--crop", "4:44,:"], 2, "three ranges"),
+        (vec!["--crop", "a:4,:,:"], 2, "not a number"),
+        (vec!["--clip", "0,0,0,1"], 2, "must not be zero"),
+        (vec!["--clip", "1,2,3"], 2, "not four"),
+        (seven, 2, "at most 6"),
+        (vec!["--crop", "60:,:,:"], 2, "keeps no voxel along x"),
+    ] {
+        let args = [&base[..], &extra[..], &["-o", "bad.png"]].concat();
+        let o = run(&d, &args);
+        assert_eq!(o.status.code(), Some(code), "{extra:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(want), "{extra:?}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"));
+        assert!(!d.join("bad.png").exists());
+    }
+}

@@ -718,3 +718,53 @@ fn save_image_takes_every_rendered_pixel_type() {
         assert!((p[0] - g as f32 / 255.0).abs() < 1e-6 && p[3] == 1.0);
     }
 }
+
+#[test]
+fn the_encoding_estimate_is_close_to_what_is_built() {
+    // Solid, surface-like (gradient opacity, shaded), smooth and noisy volumes, every axis.
+    let demo = shearwarp::Scene::demo();
+    let (_, shaded) = demo.renderer().unwrap();
+    let sphere = Phantom::Sphere
+        .volume(48, shearwarp::SampleType::U8)
+        .unwrap();
+    let ml = Phantom::MarschnerLobb
+        .volume(48, shearwarp::SampleType::U8)
+        .unwrap();
+    let noise = common::volume_u8([40, 36, 30], |x, y, z| {
+        let mut h = ((x * 73856093) ^ (y * 19349663) ^ (z * 83492791)) as u64;
+        h ^= h >> 13;
+        h = h.wrapping_mul(0x5bd1e995);
+        (h >> 7) as u8
+    });
+    let ramp = TransferFunction::new(
+        vec![(0.0, 0.0), (100.0, 0.0), (255.0, 0.8)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    let renderers = [
+        ("demo", shaded),
+        (
+            "sphere",
+            Renderer::new(&sphere, &grey_tf(), NanPolicy::Error).unwrap(),
+        ),
+        (
+            "marschner-lobb",
+            Renderer::new(&ml, &ramp, NanPolicy::Error).unwrap(),
+        ),
+        (
+            "noise",
+            Renderer::new(&noise, &ramp, NanPolicy::Error).unwrap(),
+        ),
+    ];
+    for (name, r) in &renderers {
+        for axis in 0..3 {
+            let built = r.encodings().axis(r.classified(), axis).bytes() as f64;
+            let est = r.encoding_estimate(axis) as f64;
+            // Within 15% (the pair runs joined across short gaps are the difference).
+            assert!(
+                est >= built * 0.85 && est <= built * 1.15,
+                "{name} axis {axis}: estimate {est} for {built} built"
+            );
+        }
+    }
+}

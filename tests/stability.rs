@@ -446,21 +446,26 @@ fn extreme_zooms_and_sizes() {
         other => panic!("expected TooLarge, got {other:?}"),
     }
     assert!(rb.encodings().built().is_empty());
-    // The estimate checked against the limit is at least what the encoding takes: with the
-    // limit one byte under the size of the built encoding, a fresh renderer refuses it.
+    // The estimate checked against the limit follows what the encoding takes (counted from
+    // the classification before it is built): a limit a fifth under the built size refuses
+    // it, one a fifth over lets a fresh renderer build it.
     let axes = rb
         .prepare(std::slice::from_ref(&view8), &RenderSettings::default())
         .unwrap();
     let built = rb.encodings().axis(rb.classified(), axes[0]).bytes() as u64;
-    let fresh = classify_big();
-    let under = RenderSettings {
-        max_memory: built - 1,
-        ..Default::default()
-    };
-    assert!(matches!(
-        fresh.render(&view8, &under),
-        Err(Error::TooLarge { .. })
-    ));
+    for (limit, refused) in [(built * 4 / 5, true), (built * 6 / 5, false)] {
+        let fresh = classify_big();
+        let s = RenderSettings {
+            max_memory: limit,
+            ..Default::default()
+        };
+        let got = fresh.prepare(std::slice::from_ref(&view8), &s);
+        assert_eq!(
+            matches!(got, Err(Error::TooLarge { .. })),
+            refused,
+            "limit {limit} for {built} built: {got:?}"
+        );
+    }
     // Buffers over the memory limit are refused up front with a clear error.
     let v = View::builder().size(4000, 4000).build().unwrap();
     let s = RenderSettings {

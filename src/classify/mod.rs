@@ -343,6 +343,53 @@ impl ClassifiedVolume {
         &self.occupied
     }
 
+    /// What composite mode's run-length encoding along rows in direction `along` (0 = x)
+    /// holds: `(voxels, spans)`, the non-transparent voxels and their runs along the rows.
+    /// One pass over the occupied blocks, reading each voxel's class: what the encoding's
+    /// size follows, counted before it is built.
+    pub fn composite_runs(&self, along: usize) -> (u64, u64) {
+        use rayon::prelude::*;
+        let d = self.dims;
+        let nb = d.map(|n| n.div_ceil(BLOCK));
+        let voxels = self.voxels(Mode::Composite);
+        let opaque = self.opaque_classes();
+        let visible = |p: [usize; 3]| {
+            let c = voxels.class(p[0], p[1], p[2]) as usize;
+            opaque.get(c).copied().unwrap_or(false)
+        };
+        let (o1, o2) = ((along + 1) % 3, (along + 2) % 3);
+        self.occupied
+            .par_iter()
+            .enumerate()
+            .filter(|(_, o)| **o)
+            .map(|(i, _)| {
+                let b = [i % nb[0], (i / nb[0]) % nb[1], i / (nb[0] * nb[1])];
+                let lo = b.map(|x| x * BLOCK);
+                let hi: [usize; 3] = std::array::from_fn(|c| (lo[c] + BLOCK).min(d[c]));
+                let (mut n, mut starts) = (0u64, 0u64);
+                for u in lo[o1]..hi[o1] {
+                    for w in lo[o2]..hi[o2] {
+                        let mut p = [0usize; 3];
+                        (p[o1], p[o2]) = (u, w);
+                        // The voxel before the block along the row starts a run or not.
+                        let mut prev = lo[along] > 0 && {
+                            p[along] = lo[along] - 1;
+                            visible(p)
+                        };
+                        for a in lo[along]..hi[along] {
+                            p[along] = a;
+                            let v = visible(p);
+                            n += u64::from(v);
+                            starts += u64::from(v && !prev);
+                            prev = v;
+                        }
+                    }
+                }
+                (n, starts)
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+    }
+
     /// True when every class present has a grey colour (r = g = b), so that a grey light and
     /// material give a grey image and one colour channel suffices.
     pub fn is_grey(&self) -> bool {

@@ -3,17 +3,20 @@
 
 use rayon::prelude::*;
 
+use super::cut::{edge_pixel, CutRows};
 use super::fog::Fog;
 use super::opaque::opaque_words;
 use super::pairs::scan_pairs;
 use super::pixel::Px;
-use super::planes::{sample_planes, weigh_planes};
-use super::rows::{scan_nearest, scan_rows};
+use super::planes::{sample_planes, weigh_planes, SliceParams};
+use super::rows::{scan_nearest, scan_rows, FAR};
 use super::tables::Tables;
-use crate::clip::VoxelClip;
 use crate::factor::Factorization;
-use crate::rle::Span;
+use crate::rle::{PairRun, Span};
 use crate::shading::DepthCue;
+
+/// Every pixel: the window of a scanline without a cut.
+const ALL: (usize, usize) = (0, FAR);
 
 /// Composite mode over the run-length encoding: lists the sample planes, weighs them, then
 /// composites bands of intermediate scanlines in parallel, each band every plane front to
@@ -75,7 +78,18 @@ pub(super) fn run_rle<
             };
             for p in &params {
                 // Scanlines that non-empty voxel rows j0..j1 feed: vj0 + j0 ..= vj0 + j1.
-                let (j0, j1) = p.rows;
+                let (mut j0, mut j1) = p.rows;
+                if let (true, Some(c)) = (CUT, tb.clip) {
+                    // Planes of slices outside the crop, and rows outside it, hold nothing.
+                    if !(c.slice_in(p.k) || p.k2.is_some_and(|k| c.slice_in(k))) {
+                        continue;
+                    }
+                    let (ja, jb) = c.rows_in();
+                    (j0, j1) = (j0.max(ja), j1.min(jb));
+                    if j0 >= j1 {
+                        continue;
+                    }
+                }
                 let vlo = v0.max(p.vj0 + j0);
                 let vhi = (v0 + rows).min(p.vj0 + j1 + 1);
                 for v in vlo..vhi {
@@ -94,10 +108,19 @@ pub(super) fn run_rle<
                     } else {
                         &mut []
                     };
+                    if CUT && !NEAREST && p.k2.is_none() && tb.pairs {
+                        let runs = rle.pair_runs(b, p.k);
+                        if let (false, Some(c)) = (runs.0.is_empty(), tb.clip) {
+                            let rows = (b, rows_of(p.k));
+                            let out = (&mut *row, &mut *opaque);
+                            cut_pair::<SHADED, P, EARLY>(tb, c, p, out, runs, rows, &mut cut);
+                        }
+                        continue;
+                    }
                     if !NEAREST && p.k2.is_none() && tb.pairs {
                         let runs = rle.pair_runs(b, p.k);
                         if !runs.0.is_empty() {
-                            scan_pairs::<SHADED, P, EARLY>(tb, p, row, opaque, runs);
+                            scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL);
                         }
                         continue;
                     }
@@ -109,8 +132,8 @@ pub(super) fn run_rle<
                     let [mut ra, mut rb] = rows_of(k);
                     let [c0, c1, c2, c3] = &mut cut;
                     if let (true, Some(c)) = (CUT, tb.clip) {
-                        ra = cut_row(ra, c, f.axis, b.wrapping_sub(1), k, c0);
-                        rb = cut_row(rb, c, f.axis, b, k, c1);
+                        ra = c.cut(ra, b.wrapping_sub(1), k, ALL, c0);
+                        rb = c.cut(rb, b, k, ALL, c1);
                     }
                     if NEAREST {
                         let src = if p.nj_off == 1 { rb } else { ra };
@@ -120,14 +143,21 @@ pub(super) fn run_rle<
                     } else if let Some(k2) = p.k2 {
                         let [mut rc, mut rd] = rows_of(k2);
                         if let (true, Some(c)) = (CUT, tb.clip) {
-                            rc = cut_row(rc, c, f.axis, b.wrapping_sub(1), k2, c2);
-                            rd = cut_row(rd, c, f.axis, b, k2, c3);
+                            rc = c.cut(rc, b.wrapping_sub(1), k2, ALL, c2);
+                            rd = c.cut(rd, b, k2, ALL, c3);
                         }
                         if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
-                            scan_rows::<SHADED, P, EARLY, 4>(tb, p, row, opaque, [ra, rb, rc, rd]);
+                            scan_rows::<SHADED, P, EARLY, 4, false>(
+                                tb,
+                                p,
+                                row,
+                                opaque,
+                                [ra, rb, rc, rd],
+                                ALL,
+                            );
                         }
                     } else if !(ra.is_empty() && rb.is_empty()) {
-                        scan_rows::<SHADED, P, EARLY, 2>(tb, p, row, opaque, [ra, rb]);
+                        scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
                     }
                 }
             }
@@ -140,30 +170,42 @@ pub(super) fn run_rle<
     data
 }
 
-/// The part of `spans`, voxel row `j` of slice `k`, that the cut keeps, made in `buf`.
-fn cut_row<'s>(
-    spans: &'s [Span],
-    clip: &VoxelClip,
-    axis: usize,
-    j: usize,
-    k: usize,
-    buf: &'s mut Vec<Span>,
-) -> &'s [Span] {
-    if spans.is_empty() {
-        return spans;
+/// [`run_rle`]'s pair path for one scanline under a cut: the pair's runs where the cut
+/// keeps every voxel the pixels read, the few pixels either side one by one, or, when the
+/// cut takes a whole row, the other row's cut spans.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn cut_pair<const SHADED: bool, P: Px, const EARLY: bool>(
+    tb: &Tables,
+    c: &CutRows,
+    p: &SliceParams,
+    (row, opaque): (&mut [P], &mut [u64]),
+    runs: (&[PairRun], [usize; 2]),
+    (b, [ra, rb]): (usize, [&[Span]; 2]),
+    cut: &mut [Vec<Span>; 4],
+) {
+    let (l, h) = c.pair_window(b, p.k);
+    if (l, h) == ALL {
+        return scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL);
     }
-    let (lo, hi) = clip.interval(axis, j, k);
-    let (lo, hi) = (lo as u32, hi as u32);
-    buf.clear();
-    for s in spans {
-        let (a, e) = (s.start.max(lo), (s.start + s.len).min(hi));
-        if a < e {
-            buf.push(Span {
-                start: a,
-                len: e - a,
-                offset: s.offset + (a - s.start),
-            });
+    if l < h {
+        scan_pairs::<SHADED, P, EARLY, true>(tb, p, row, opaque, runs, (l, h));
+        // The few pixels either side that read a voxel the cut keeps and one it does not.
+        let iv = c.pair_intervals([ra, rb], b, p.k);
+        let lo = iv.iter().flatten().map(|i| i.0).min().unwrap_or(0);
+        let hi = iv.iter().flatten().map(|i| i.1 + 1).max().unwrap_or(0);
+        let kept = |r: usize, x: usize| iv[r].is_some_and(|(a, e)| a <= x && x < e);
+        for a in (lo..l).chain(h.max(lo)..hi) {
+            let keep = std::array::from_fn(|r| [a > 0 && kept(r, a - 1), kept(r, a)]);
+            edge_pixel::<SHADED, P, EARLY>(tb, p, row, opaque, runs, a, keep);
         }
+        return;
     }
-    buf
+    // A row all cut: the other's cut spans, every pixel.
+    let [c0, c1, ..] = cut;
+    let ra = c.cut(ra, b.wrapping_sub(1), p.k, ALL, c0);
+    let rb = c.cut(rb, b, p.k, ALL, c1);
+    if !(ra.is_empty() && rb.is_empty()) {
+        scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
+    }
 }

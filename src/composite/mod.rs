@@ -28,6 +28,7 @@
 //! sample per slice).
 
 mod bands;
+mod cut;
 mod fog;
 mod intensity;
 mod opaque;
@@ -43,12 +44,12 @@ pub use intensity::project_values;
 pub use supersample::composite_supersampled;
 
 use bands::run_rle;
+pub use cut::Cut;
 use intensity::accumulate_intensity;
 use pixel::{Grey, Px, Rgba};
 use tables::Tables;
 
 use crate::classify::{ClassifiedVolume, Mode, ViewTable};
-use crate::clip::VoxelClip;
 use crate::factor::Factorization;
 use crate::rle::{Encodings, RleVolume};
 use crate::sample;
@@ -138,7 +139,7 @@ pub struct CompositeParams<'a> {
     pub slice_samples: usize,
     /// The cut (crop box and clip planes) in this volume's voxels, if any: voxels it does not
     /// keep count as transparent.
-    pub clip: Option<&'a VoxelClip>,
+    pub clip: Option<&'a Cut>,
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image.
@@ -169,6 +170,7 @@ fn composite_with(
     if p.mode == Mode::Composite {
         let rle = enc.axis(cv, f.axis);
         let shade_len = p.shade.map_or(0, |s| s.len());
+        let cut = p.clip.map(|c| c.rows(rle, f.axis));
         let shaded = shade_len > 0 && !rle.normals().is_empty();
         let grey = cv.is_grey() && p.shade.is_none_or(|s| s.is_grey());
         // A grey scene reads only the grey table's entries (see `ShadeTable::entries`).
@@ -192,8 +194,8 @@ fn composite_with(
             max_opacity: p.max_opacity,
             slice_samples: p.slice_samples,
             // The pair runs stand for a transparent voxel by class 0: it must be empty.
-            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]) && p.clip.is_none(),
-            clip: p.clip,
+            pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
+            clip: cut,
         };
         // What `Tables::voxel` relies on to index without bounds checks.
         assert!(
@@ -215,7 +217,7 @@ fn composite_with(
             rle_dispatch::<false>(&tb, f, dc, shaded, near, grey)
         };
     }
-    let mut img = accumulate_intensity(cv, f, t, p.mode, near, p.clip);
+    let mut img = accumulate_intensity(cv, f, t, p.mode, near, p.clip.map(Cut::voxels));
     for px in img.rgba_mut() {
         *px = sample::finish_intensity(cv, p.mode, *px);
     }
@@ -234,7 +236,7 @@ fn rle_dispatch<const EARLY: bool>(
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
     let bounds = match tb.clip {
         None => content_bounds(tb.rle, f, tb.slice_samples > 1),
-        Some(c) => content_bounds_cut(tb.rle, f, tb.slice_samples > 1, c),
+        Some(c) => widen(c.content_bounds(f), f, tb.slice_samples > 1),
     };
     let pixels = if grey {
         Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near, bounds))
@@ -289,50 +291,6 @@ fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4
             b[1].max(u0 + i1 + 1),
             b[2].min(v0 + j0),
             b[3].max(v0 + j1 + 1),
-        ];
-    }
-    widen(b, f, beyond)
-}
-
-/// [`content_bounds`] for the voxels a cut keeps: each slice's box of kept non-transparent
-/// voxels, found from the spans of its rows. As tight as the box of the volume with the cut
-/// voxels emptied, so that the warp, which starts its fixed-point walk at the box, gives
-/// the same pixels.
-fn content_bounds_cut(
-    rle: &RleVolume,
-    f: &Factorization,
-    beyond: bool,
-    clip: &VoxelClip,
-) -> [usize; 4] {
-    let mut b = [usize::MAX, 0, usize::MAX, 0];
-    for k in f.slice_order() {
-        let [i0, i1, j0, j1] = rle.slice_box(k).map(|x| x as usize);
-        if i0 >= i1 {
-            continue;
-        }
-        let mut bx = [usize::MAX, 0, usize::MAX, 0];
-        for j in j0..j1 {
-            let (lo, hi) = clip.interval(f.axis, j, k);
-            for s in rle.row(j, k) {
-                let (a, e) = (
-                    (s.start as usize).max(lo),
-                    ((s.start + s.len) as usize).min(hi),
-                );
-                if a < e {
-                    bx = [bx[0].min(a), bx[1].max(e), bx[2].min(j), j + 1];
-                }
-            }
-        }
-        if bx[0] >= bx[1] {
-            continue;
-        }
-        let o = f.slice_offset(k);
-        let (u0, v0) = (o[0].floor() as usize, o[1].floor() as usize);
-        b = [
-            b[0].min(u0 + bx[0]),
-            b[1].max(u0 + bx[1] + 1),
-            b[2].min(v0 + bx[2]),
-            b[3].max(v0 + bx[3] + 1),
         ];
     }
     widen(b, f, beyond)

@@ -12,17 +12,19 @@ use crate::rle::PairRun;
 /// row pair ([`RleVolume::pair_runs`]): each pixel of a run reads its two right-hand taps from
 /// the rows' tap arrays ([`RleVolume::row_taps`]) and takes the previous pixel's as its
 /// left-hand ones, with no span bookkeeping.
-/// The same samples, summed in the same order, as [`scan_rows`].
+/// The same samples, summed in the same order, as [`scan_rows`]. `CUT`: only the pixels
+/// `window` (relative to the plane's offset, half-open).
 #[inline(always)]
-pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
+pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool, const CUT: bool>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
     opaque: &mut [u64],
     (runs, base): (&[PairRun], [usize; 2]),
+    window: (usize, usize),
 ) {
     if P::GREY {
-        return scan_pairs_grey::<SHADED, P, EARLY>(tb, p, row, opaque, (runs, base));
+        return scan_pairs_grey::<SHADED, P, EARLY, CUT>(tb, p, row, opaque, (runs, base), window);
     }
     const ZERO: [f32; 4] = [0.0; 4];
     let taps = tb.rle.row_taps();
@@ -37,7 +39,17 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
     let cw = &p.cw;
     // The first pixel not yet composited or skipped.
     let mut a = 0usize;
+    // With a cut, from the first run that reaches the window.
+    let runs = if CUT {
+        let w0 = window.0.min(u16::MAX as usize) as u16;
+        &runs[runs.partition_point(|r| r.start + r.len <= w0)..]
+    } else {
+        runs
+    };
     for run in runs {
+        if CUT && run.start as usize >= window.1 {
+            break;
+        }
         let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
@@ -56,6 +68,16 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool>(
         // Pixel x's right-hand taps, both rows.
         let tap = |x: usize| (ru[x - s], rd[x - s]);
         let mut x = a.max(s);
+        // With a cut, only the pixels of `window`.
+        let e = if CUT {
+            x = x.max(window.0);
+            e.min(window.1)
+        } else {
+            e
+        };
+        if CUT && x >= e {
+            continue;
+        }
         // Zero at the run's start; else the right-hand taps of the pixel before.
         let mut left = if x > s { dec(tap(x - 1)) } else { [ZERO; 2] };
         while x < e {

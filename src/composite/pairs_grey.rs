@@ -12,12 +12,13 @@ use crate::rle::PairRun;
 /// Its run walk repeats `scan_pairs`' on purpose: one walk generic over the tap type measured
 /// slower (`docs/performance.md`, "tried and dropped").
 #[inline(always)]
-pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
+pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, const CUT: bool>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
     opaque: &mut [u64],
     (runs, base): (&[PairRun], [usize; 2]),
+    window: (usize, usize),
 ) {
     let taps = tb.rle.row_taps();
     let max_opacity = tb.max_opacity;
@@ -44,7 +45,17 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
     let w = grey_lanes::Weights::new(&p.cw, &p.aw);
     let zero = grey_lanes::Taps::zero();
     let mut a = 0usize;
+    // With a cut, from the first run that reaches the window.
+    let runs = if CUT {
+        let w0 = window.0.min(u16::MAX as usize) as u16;
+        &runs[runs.partition_point(|r| r.start + r.len <= w0)..]
+    } else {
+        runs
+    };
     for run in runs {
+        if CUT && run.start as usize >= window.1 {
+            break;
+        }
         let (s, e, [t0, t1]) = (
             run.start as usize,
             (run.start + run.len) as usize,
@@ -63,6 +74,16 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool>(
         // Pixel x's right-hand taps, both rows.
         let tap = |x: usize| (ru[x - s], rd[x - s]);
         let mut x = a.max(s);
+        // With a cut, only the pixels of `window`.
+        let e = if CUT {
+            x = x.max(window.0);
+            e.min(window.1)
+        } else {
+            e
+        };
+        if CUT && x >= e {
+            continue;
+        }
         let mut left = if x > s { dec(tap(x - 1)) } else { zero };
         while x < e {
             // The stretch x..end of open pixels within one word of opaque bits (the rest of

@@ -49,19 +49,27 @@ impl Cursor {
 /// the plane's offset) blends voxels a − 1 and a of each of the `R` voxel rows (rows j − 1
 /// and j of slice k, and of slice k2 for an interpolated plane). The spans of all rows are
 /// walked together; a voxel is decoded only for a pixel that is still open, and a pixel's
-/// right-hand voxels are carried over as the next pixel's left-hand ones.
+/// right-hand voxels are carried over as the next pixel's left-hand ones. `WIN`: only the
+/// pixels `window` (relative to the plane's offset, half-open).
 #[inline(always)]
-pub(super) fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: usize>(
+pub(super) fn scan_rows<
+    const SHADED: bool,
+    P: Px,
+    const EARLY: bool,
+    const R: usize,
+    const WIN: bool,
+>(
     tb: &Tables,
     p: &SliceParams,
     row: &mut [P],
     opaque: &mut [u64],
     rows: [&[Span]; R],
+    window: (usize, usize),
 ) {
     const ZERO: [f32; 4] = [0.0; 4];
     let mut idx = [0usize; R];
     let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0));
-    let mut a = 0usize;
+    let mut a = if WIN { window.0 } else { 0 };
     // The right-hand taps (voxel `last` of every row) of the last pixel composited.
     let mut last = FAR;
     let mut carry = [ZERO; R];
@@ -98,6 +106,9 @@ pub(super) fn scan_rows<const SHADED: bool, P: Px, const EARLY: bool, const R: u
             break;
         }
         a = a.max(next);
+        if WIN && a >= window.1 {
+            break;
+        }
         let u = p.ui0 + a;
         if EARLY {
             let o = next_open(opaque, u);

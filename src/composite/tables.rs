@@ -1,8 +1,8 @@
 //! What every scanline of a frame reads: the encoding and the per-view tables, and the
 //! decoding of a voxel's class and normal into a premultiplied, shaded colour.
 
+use super::cut::CutRows;
 use super::pixel::Px;
-use crate::clip::VoxelClip;
 use crate::rle::RleVolume;
 use crate::sample;
 
@@ -22,9 +22,9 @@ pub(super) struct Tables<'a> {
     /// Composite bilinear planes of one slice from the encoding's pixel runs of row pairs
     /// ([`scan_pairs`]) rather than from the rows' spans ([`scan_rows`]); the same result.
     pub(super) pairs: bool,
-    /// The cut, if any: each scanline's spans are clipped to the voxels it keeps (and the
-    /// pair runs, made for whole rows, are not used).
-    pub(super) clip: Option<&'a VoxelClip>,
+    /// The cut, if any: each scanline's spans are clipped to the voxels it keeps (the pair
+    /// runs, made for whole rows, serve only where it keeps both rows whole).
+    pub(super) clip: Option<&'a CutRows>,
 }
 
 impl Tables<'_> {

@@ -1,10 +1,11 @@
 //! The renderer: owns a classified volume and renders views of it, tying the pipeline's
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
-use crate::composite::{composite_supersampled, CompositeParams, IntermediateImage};
+use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::raycast::{raycast, RayCastSettings};
@@ -24,6 +25,9 @@ pub struct Renderer {
     enc: Encodings,
     /// How long rayon's other threads poll for work after a frame.
     spin: Duration,
+    /// The last cut rendered, with the rows of the encodings it keeps, for the next frame
+    /// with the same cut.
+    cut: Mutex<Option<Arc<Cut>>>,
 }
 
 impl Renderer {
@@ -38,6 +42,7 @@ impl Renderer {
             cv: ClassifiedVolume::new(volume, tf, opts.into())?,
             enc: Encodings::new(),
             spin: Duration::ZERO,
+            cut: Mutex::new(None),
         })
     }
 
@@ -52,6 +57,7 @@ impl Renderer {
             cv: ClassifiedVolume::with_progress(volume, tf, opts.into(), progress)?,
             enc: Encodings::new(),
             spin: Duration::ZERO,
+            cut: Mutex::new(None),
         })
     }
 
@@ -61,6 +67,7 @@ impl Renderer {
     pub fn set_transfer_function(&mut self, tf: &TransferFunction) -> Result<()> {
         self.cv.reclassify(tf)?;
         self.enc = Encodings::new();
+        self.cut = Mutex::new(None);
         Ok(())
     }
 
@@ -126,7 +133,7 @@ impl Renderer {
             .cv
             .view_table(settings.mode, f.sample_ratio / zs as f64);
         let shade = self.shade_table(f, settings)?;
-        let clip = settings.clip.voxels(self.cv.dims(), self.cv.spacing())?;
+        let clip = self.cut_for(settings)?;
         Ok(composite_supersampled(
             &self.cv,
             &self.enc,
@@ -139,10 +146,27 @@ impl Renderer {
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 slice_samples: zs,
-                clip: clip.as_ref(),
+                clip: clip.as_deref(),
             },
             settings.supersample,
         ))
+    }
+
+    /// The settings' cut for this volume: the last one rendered when it is the same (so that
+    /// the rows it keeps are not found again), else a new one.
+    fn cut_for(&self, settings: &RenderSettings) -> Result<Option<Arc<Cut>>> {
+        let Some(vc) = settings.clip.voxels(self.cv.dims(), self.cv.spacing())? else {
+            return Ok(None);
+        };
+        let mut last = self.cut.lock().unwrap_or_else(|e| e.into_inner());
+        match &*last {
+            Some(c) if *c.voxels() == vc => Ok(Some(c.clone())),
+            _ => {
+                let c = Arc::new(Cut::new(vc));
+                *last = Some(c.clone());
+                Ok(Some(c))
+            }
+        }
     }
 
     /// The shading table for this view, if the settings light it (none for the intensity
@@ -233,12 +257,23 @@ impl Renderer {
         Ok(axes)
     }
 
-    /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it could
-    /// need more than `settings.max_memory`, or more entries than its 32-bit offsets address.
-    fn check_rle_memory(&self, axis: usize, settings: &RenderSettings) -> Result<()> {
-        if self.enc.built().contains(&axis) {
-            return Ok(());
-        }
+    /// Bytes the run-length encoding of principal axis `axis` is expected to take, counted
+    /// before it is built ([`ClassifiedVolume::composite_runs`]: one pass over the occupied
+    /// blocks): per non-transparent voxel a class (and normal) and a row tap, per run a span
+    /// and a pair run, per row and row pair their starts. Within 15% of what is built on the
+    /// test volumes (`tests/render.rs`).
+    pub fn encoding_estimate(&self, axis: usize) -> u64 {
+        let d = self.cv.dims();
+        let [nj, nk] = [d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
+        let (voxels, runs) = self.cv.composite_runs((axis + 1) % 3);
+        let per = if self.cv.has_normals() { 4 } else { 2 };
+        let span = std::mem::size_of::<crate::rle::Span>() as u64;
+        voxels * (per + 4) + runs * (span + 8) + nj * nk * 8 + (nj + 1) * nk * 4
+    }
+
+    /// The worst case of the encoding of principal axis `axis`: bytes, and pixel entries of
+    /// the row taps (which 32-bit offsets address).
+    fn encoding_worst_case(&self, axis: usize) -> (u64, u64) {
         let d = self.cv.dims();
         let [ni, nj, nk] = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
         let n = ni * nj * nk;
@@ -253,15 +288,32 @@ impl Renderer {
             .saturating_add(rows.saturating_mul(16 + 4))
             .saturating_add((rows * (ni + 1)).saturating_mul(4))
             .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8));
+        (need, pair_pixels + ni + 1)
+    }
+
+    /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it is
+    /// expected to need more than `settings.max_memory` ([`Renderer::encoding_estimate`]), or
+    /// could hold more entries than its 32-bit offsets address.
+    fn check_rle_memory(&self, axis: usize, settings: &RenderSettings) -> Result<()> {
+        if self.enc.built().contains(&axis) {
+            return Ok(());
+        }
+        let (worst, entries) = self.encoding_worst_case(axis);
         let what = format!("the run-length encoding for principal axis {axis}");
         // The row taps (at most n_i + 1 per scanline, and n_i + 1 zeros) are indexed by u32.
-        if pair_pixels + ni + 1 > u32::MAX as u64 {
+        if entries > u32::MAX as u64 {
             return Err(Error::invalid(format!(
-                "{what} could hold {pair_pixels} pixel entries, more than its 32-bit offsets \
+                "{what} could hold {} pixel entries, more than its 32-bit offsets \
                  address ({}); render a smaller or resampled volume",
+                entries - (self.cv.dims()[(axis + 1) % 3] as u64 + 1),
                 u32::MAX
             )));
         }
+        // The worst case is cheap to compute and, when within the limit, settles it.
+        if worst <= settings.max_memory {
+            return Ok(());
+        }
+        let need = self.encoding_estimate(axis);
         if need > settings.max_memory {
             return Err(Error::TooLarge {
                 what,

@@ -14,7 +14,7 @@ use crate::factor::Factorization;
 use crate::rle::{PairRun, RleVolume, Span};
 
 /// A cut as the compositor uses it: the voxel test and, per principal axis, the rows of the
-/// encoding it keeps ([`CutRows`], made on first use and kept for later frames). Made for
+/// encoding it keeps (made on first use and kept for later frames). Made for
 /// one renderer's encodings: after a reclassification, make a new one.
 pub struct Cut {
     clip: VoxelClip,

@@ -46,7 +46,8 @@ pub struct RenderSettings {
     pub background: [f32; 4],
     /// Largest intermediate image, in bytes, a render may allocate.
     pub max_memory: u64,
-    /// Phong shading (composite mode; the renderer must have been built with shading).
+    /// Phong shading (composite mode). The one switch for lighting: a [`crate::Renderer`]
+    /// built without normals makes them on the first lit frame.
     pub lighting: Option<Lighting>,
     /// Depth cueing (composite mode).
     pub depth_cue: Option<DepthCue>,

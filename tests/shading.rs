@@ -4,8 +4,8 @@ mod common;
 use common::{volume_u8, Rng};
 use shearwarp::shading::{normal_index, normal_of, ShadeTable, NORMAL_COUNT};
 use shearwarp::{
-    Axis, ClassifyOptions, DepthCue, Light, Lighting, Material, NanPolicy, Phantom, RenderSettings,
-    Renderer, SampleType, Scene, TransferFunction, View,
+    Axis, ClassifyOptions, DepthCue, Light, Lighting, Material, NanPolicy, Phantom,
+    RayCastSettings, RenderSettings, Renderer, SampleType, Scene, TransferFunction, View,
 };
 
 fn white_step(threshold: f64) -> TransferFunction {
@@ -378,4 +378,68 @@ fn a_light_travelling_right_lights_the_left_side() {
     assert!(left > 1.5 * right, "1,0,0.3: left {left}, right {right}");
     let (left, right) = sides("-1,0,0.3");
     assert!(right > 1.5 * left, "-1,0,0.3: left {left}, right {right}");
+}
+
+#[test]
+fn lighting_is_switched_on_by_the_render_settings_alone() {
+    // A renderer built without normals lights a frame as one built with them, bitwise (it
+    // classifies the volume again with normals on the first lit frame, and keeps both);
+    // unlit frames and a new transfer function stay as they were.
+    let n = 40;
+    let vol = volume_u8([n, n - 4, n - 8], |x, y, z| {
+        let d = |a: usize, c: f64| a as f64 - c;
+        let r = (d(x, 20.0).powi(2) + d(y, 18.0).powi(2) + d(z, 16.0).powi(2)).sqrt();
+        (128.0 + 12.0 * (14.0 - r)).clamp(0.0, 255.0) as u8
+    });
+    let view = View::builder()
+        .rotate(Axis::Y, 35.0)
+        .rotate(Axis::X, -20.0)
+        .size(80, 72)
+        .build()
+        .unwrap();
+    let lit = RenderSettings {
+        lighting: Some(Lighting {
+            lights: vec![Light {
+                direction: [0.4, 0.3, 1.0],
+                color: [1.0; 3],
+            }],
+            material: Material {
+                ambient: [0.1; 3],
+                diffuse: [0.6; 3],
+                specular: [0.3; 3],
+                shininess: 8.0,
+            },
+            two_sided: false,
+        }),
+        ..Default::default()
+    };
+    let plain = RenderSettings::default();
+    for tf in [white_step(127.0), white_step(160.0)] {
+        let mut late = Renderer::new(&vol, &white_step(100.0), NanPolicy::Error).unwrap();
+        late.set_transfer_function(&tf).unwrap();
+        let eager = Renderer::new(&vol, &tf, shaded()).unwrap();
+        let before = late.memory_bytes();
+        let unlit = late.render(&view, &plain).unwrap();
+        let a = late.render(&view, &lit).unwrap();
+        assert!(late.memory_bytes() > before, "the normals were made");
+        assert!(
+            a.data == eager.render(&view, &lit).unwrap().data,
+            "lit frame"
+        );
+        assert!(a.data != unlit.data, "lighting changed the frame");
+        assert!(late.render(&view, &plain).unwrap().data == unlit.data);
+        // Ray caster too.
+        let rc = RayCastSettings {
+            step: 0.5,
+            ..RayCastSettings::reference()
+        };
+        assert!(
+            late.raycast(&view, &lit, &rc).unwrap().data
+                == eager.raycast(&view, &lit, &rc).unwrap().data
+        );
+        // A new transfer function reaches the lit classification as well.
+        late.set_transfer_function(&white_step(200.0)).unwrap();
+        let fresh = Renderer::new(&vol, &white_step(200.0), shaded()).unwrap();
+        assert!(late.render(&view, &lit).unwrap().data == fresh.render(&view, &lit).unwrap().data);
+    }
 }

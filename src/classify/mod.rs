@@ -68,7 +68,8 @@ impl NanPolicy {
 pub struct ClassifyOptions {
     /// Handling of non-finite float voxels.
     pub nan: NanPolicy,
-    /// Compute a normal per voxel, so that views can be shaded.
+    /// Compute a normal per voxel now, so that views can be shaded (a [`crate::Renderer`]
+    /// without them makes them on its first lit frame).
     pub shading: bool,
 }
 

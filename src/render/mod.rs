@@ -1,7 +1,7 @@
 //! The renderer: owns a classified volume and renders views of it, tying the pipeline's
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
@@ -19,31 +19,52 @@ use crate::warp::{warp_as, FinalPixel, Image};
 pub mod warm;
 
 /// Renders many views of one volume classified once.
+///
+/// Lighting is switched on in one place, [`RenderSettings::lighting`]: a renderer built
+/// without normals (`ClassifyOptions::shading` false, the default) classifies the volume
+/// again with them on the first lit frame, and keeps both. Build it with `shading: true` to
+/// pay for the normals up front instead.
 pub struct Renderer {
-    cv: ClassifiedVolume,
-    /// The run-length encodings of `cv`, per principal axis, built on first use.
-    enc: Encodings,
+    /// The classification the renderer was built with, and its encodings.
+    base: Stage,
+    /// With normals, made on the first lit frame when `base` has none.
+    lit: OnceLock<Stage>,
+    /// The volume and transfer function, for `lit` (the samples are shared, not copied).
+    volume: Volume,
+    tf: TransferFunction,
+    opts: ClassifyOptions,
     /// How long rayon's other threads poll for work after a frame.
     spin: Duration,
-    /// The last cut rendered, with the rows of the encodings it keeps, for the next frame
-    /// with the same cut.
+}
+
+/// A classified volume with its run-length encodings (per principal axis, built on first
+/// use) and the last cut rendered, with the rows of the encodings it keeps, for the next
+/// frame with the same cut.
+struct Stage {
+    cv: ClassifiedVolume,
+    enc: Encodings,
     cut: Mutex<Option<Arc<Cut>>>,
+}
+
+impl Stage {
+    fn new(cv: ClassifiedVolume) -> Stage {
+        Stage {
+            cv,
+            enc: Encodings::new(),
+            cut: Mutex::new(None),
+        }
+    }
 }
 
 impl Renderer {
     /// Classifies `volume` with `tf`. Pass a [`crate::NanPolicy`] or [`ClassifyOptions`]; with
-    /// `shading: true` normals are computed so that views can be lit.
+    /// `shading: true` normals are computed now rather than on the first lit frame.
     pub fn new(
         volume: &Volume,
         tf: &TransferFunction,
         opts: impl Into<ClassifyOptions>,
     ) -> Result<Self> {
-        Ok(Renderer {
-            cv: ClassifiedVolume::new(volume, tf, opts.into())?,
-            enc: Encodings::new(),
-            spin: Duration::ZERO,
-            cut: Mutex::new(None),
-        })
+        Self::with_progress(volume, tf, opts, &|_| {})
     }
 
     /// Like [`Renderer::new`], reporting classification progress (fraction of slices done).
@@ -53,11 +74,14 @@ impl Renderer {
         opts: impl Into<ClassifyOptions>,
         progress: &(dyn Fn(f64) + Sync),
     ) -> Result<Self> {
+        let opts = opts.into();
         Ok(Renderer {
-            cv: ClassifiedVolume::with_progress(volume, tf, opts.into(), progress)?,
-            enc: Encodings::new(),
+            base: Stage::new(ClassifiedVolume::with_progress(volume, tf, opts, progress)?),
+            lit: OnceLock::new(),
+            volume: volume.clone(),
+            tf: tf.clone(),
+            opts,
             spin: Duration::ZERO,
-            cut: Mutex::new(None),
         })
     }
 
@@ -65,15 +89,40 @@ impl Renderer {
     /// can be non-transparent are revisited; see [`ClassifiedVolume::reclassify`]). The
     /// run-length encodings are rebuilt on next use.
     pub fn set_transfer_function(&mut self, tf: &TransferFunction) -> Result<()> {
-        self.cv.reclassify(tf)?;
-        self.enc = Encodings::new();
-        self.cut = Mutex::new(None);
+        self.base.cv.reclassify(tf)?;
+        self.base.enc = Encodings::new();
+        self.base.cut = Mutex::new(None);
+        self.tf = tf.clone();
+        if let Some(mut lit) = self.lit.take() {
+            lit.cv.reclassify(tf)?;
+            self.lit = OnceLock::from(Stage::new(lit.cv));
+        }
         Ok(())
     }
 
-    /// The classified volume.
+    /// The classification and encodings a render under `settings` uses: with normals when
+    /// it is lit (made now if the renderer has none yet).
+    fn stage(&self, settings: &RenderSettings) -> Result<&Stage> {
+        let lit = settings.lighting.is_some() && settings.mode == Mode::Composite;
+        if !lit || self.base.cv.has_normals() {
+            return Ok(&self.base);
+        }
+        if let Some(s) = self.lit.get() {
+            return Ok(s);
+        }
+        let opts = ClassifyOptions {
+            shading: true,
+            ..self.opts
+        };
+        let cv = ClassifiedVolume::new(&self.volume, &self.tf, opts)?;
+        // Another thread may have made it meanwhile: either is the same.
+        let _ = self.lit.set(Stage::new(cv));
+        Ok(self.lit.get().expect("set above"))
+    }
+
+    /// The classified volume (the one the renderer was built with).
     pub fn classified(&self) -> &ClassifiedVolume {
-        &self.cv
+        &self.base.cv
     }
 
     /// Keeps rayon's other threads polling for work (busy-waiting) for `time` after each
@@ -87,18 +136,22 @@ impl Renderer {
     #[doc(hidden)]
     /// The run-length encodings built so far (per principal axis, on first use).
     pub fn encodings(&self) -> &Encodings {
-        &self.enc
+        &self.base.enc
     }
 
-    /// Bytes held by the classified volume and the encodings built so far (not the samples
+    /// Bytes held by the classified volumes and the encodings built so far (not the samples
     /// shared with the volume).
     pub fn memory_bytes(&self) -> usize {
-        self.cv.memory_bytes() + self.enc.bytes()
+        [Some(&self.base), self.lit.get()]
+            .into_iter()
+            .flatten()
+            .map(|s| s.cv.memory_bytes() + s.enc.bytes())
+            .sum()
     }
 
     /// Factorises `view` for this volume.
     pub fn factorize(&self, view: &View) -> Result<Factorization> {
-        Factorization::new(view, self.cv.dims(), self.cv.spacing())
+        Factorization::new(view, self.base.cv.dims(), self.base.cv.spacing())
     }
 
     /// Composites the intermediate image of `view` (before the warp); supersampled when the
@@ -124,19 +177,18 @@ impl Renderer {
                 limit: settings.max_memory,
             });
         }
+        let st = self.stage(settings)?;
         if settings.mode == Mode::Composite {
-            self.check_rle_memory(f.axis, settings)?;
+            st.check_rle_memory(f.axis, settings)?;
         }
         // Planes between the slices shorten the distance between samples along a ray.
         let zs = settings.slice_samples.max(1);
-        let table = self
-            .cv
-            .view_table(settings.mode, f.sample_ratio / zs as f64);
-        let shade = self.shade_table(f, settings)?;
-        let clip = self.cut_for(settings)?;
+        let table = st.cv.view_table(settings.mode, f.sample_ratio / zs as f64);
+        let shade = shade_table_for(&st.cv, f, settings)?;
+        let clip = st.cut_for(settings)?;
         Ok(composite_supersampled(
-            &self.cv,
-            &self.enc,
+            &st.cv,
+            &st.enc,
             f,
             &CompositeParams {
                 mode: settings.mode,
@@ -152,23 +204,6 @@ impl Renderer {
         ))
     }
 
-    /// The settings' cut for this volume: the last one rendered when it is the same (so that
-    /// the rows it keeps are not found again), else a new one.
-    fn cut_for(&self, settings: &RenderSettings) -> Result<Option<Arc<Cut>>> {
-        let Some(vc) = settings.clip.voxels(self.cv.dims(), self.cv.spacing())? else {
-            return Ok(None);
-        };
-        let mut last = self.cut.lock().unwrap_or_else(|e| e.into_inner());
-        match &*last {
-            Some(c) if *c.voxels() == vc => Ok(Some(c.clone())),
-            _ => {
-                let c = Arc::new(Cut::new(vc));
-                *last = Some(c.clone());
-                Ok(Some(c))
-            }
-        }
-    }
-
     /// The shading table for this view, if the settings light it (none for the intensity
     /// modes, which are never shaded).
     #[doc(hidden)]
@@ -177,7 +212,7 @@ impl Renderer {
         f: &Factorization,
         settings: &RenderSettings,
     ) -> Result<Option<ShadeTable>> {
-        shade_table_for(&self.cv, f, settings)
+        shade_table_for(&self.stage(settings)?.cv, f, settings)
     }
 
     /// Renders `view` into a final image.
@@ -237,19 +272,20 @@ impl Renderer {
         settings: &RenderSettings,
         rc: &RayCastSettings,
     ) -> Result<Image> {
-        raycast(&self.cv, view, settings, rc)
+        raycast(&self.stage(settings)?.cv, view, settings, rc)
     }
 
     /// Builds the run-length encodings the given views will use (normally built on first use),
     /// so that rendering them is not charged for it, within `settings.max_memory`. Returns the
     /// axes built.
     pub fn prepare(&self, views: &[View], settings: &RenderSettings) -> Result<Vec<usize>> {
+        let st = self.stage(settings)?;
         let mut axes = Vec::new();
         for v in views {
             let a = self.factorize(v)?.axis;
             if !axes.contains(&a) {
-                self.check_rle_memory(a, settings)?;
-                self.enc.axis(&self.cv, a);
+                st.check_rle_memory(a, settings)?;
+                st.enc.axis(&st.cv, a);
                 axes.push(a);
             }
         }
@@ -263,6 +299,53 @@ impl Renderer {
     /// and a pair run, per row and row pair their starts. Within 15% of what is built on the
     /// test volumes (`tests/render.rs`).
     pub fn encoding_estimate(&self, axis: usize) -> u64 {
+        self.base.encoding_estimate(axis)
+    }
+
+    /// Renders several views, reporting progress after each.
+    pub fn render_all(
+        &self,
+        views: &[View],
+        settings: &RenderSettings,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Vec<Image>> {
+        let total = views.len() as u64;
+        views
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let img = self.render(v, settings)?;
+                progress(Progress {
+                    stage: "render",
+                    done: i as u64 + 1,
+                    total,
+                });
+                Ok(img)
+            })
+            .collect()
+    }
+}
+
+impl Stage {
+    /// The settings' cut for this volume: the last one rendered when it is the same (so that
+    /// the rows it keeps are not found again), else a new one.
+    fn cut_for(&self, settings: &RenderSettings) -> Result<Option<Arc<Cut>>> {
+        let Some(vc) = settings.clip.voxels(self.cv.dims(), self.cv.spacing())? else {
+            return Ok(None);
+        };
+        let mut last = self.cut.lock().unwrap_or_else(|e| e.into_inner());
+        match &*last {
+            Some(c) if *c.voxels() == vc => Ok(Some(c.clone())),
+            _ => {
+                let c = Arc::new(Cut::new(vc));
+                *last = Some(c.clone());
+                Ok(Some(c))
+            }
+        }
+    }
+
+    /// [`Renderer::encoding_estimate`].
+    fn encoding_estimate(&self, axis: usize) -> u64 {
         let d = self.cv.dims();
         let [nj, nk] = [d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
         let (voxels, runs) = self.cv.composite_runs((axis + 1) % 3);
@@ -292,7 +375,7 @@ impl Renderer {
     }
 
     /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it is
-    /// expected to need more than `settings.max_memory` ([`Renderer::encoding_estimate`]), or
+    /// expected to need more than `settings.max_memory` ([`Stage::encoding_estimate`]), or
     /// could hold more entries than its 32-bit offsets address.
     fn check_rle_memory(&self, axis: usize, settings: &RenderSettings) -> Result<()> {
         if self.enc.built().contains(&axis) {
@@ -322,28 +405,5 @@ impl Renderer {
             });
         }
         Ok(())
-    }
-
-    /// Renders several views, reporting progress after each.
-    pub fn render_all(
-        &self,
-        views: &[View],
-        settings: &RenderSettings,
-        progress: &mut dyn FnMut(Progress),
-    ) -> Result<Vec<Image>> {
-        let total = views.len() as u64;
-        views
-            .iter()
-            .enumerate()
-            .map(|(i, v)| {
-                let img = self.render(v, settings)?;
-                progress(Progress {
-                    stage: "render",
-                    done: i as u64 + 1,
-                    total,
-                });
-                Ok(img)
-            })
-            .collect()
     }
 }

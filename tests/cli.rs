@@ -899,34 +899,20 @@ fn crop_and_clip_planes_cut_the_render_and_survive_a_scene_file() {
     };
     let whole = with(&[], "whole.png");
     // Voxels, millimetres and open ends; negative plane offsets without `=`.
-    let cut = with(
-        &[
-            "--crop",
-            "4:44,:,10mm:",
-            "--clip",
-            "1,0,0.5,-3",
-            "--clip",
-            "0,-1,0,8",
-        ],
-        "cut.png",
-    );
+    let cuts = [
+        "--crop",
+        "4:44,:,10mm:",
+        "--clip",
+        "1,0,0.5,-3",
+        "--clip",
+        "0,-1,0,8",
+    ];
+    let cut = with(&cuts, "cut.png");
     assert_ne!(whole, cut);
     let nothing = with(&["--crop", ":,:,:"], "all.png");
     assert_eq!(whole, nothing, "a crop of everything changes nothing");
     // The same cut through a scene file written from the flags.
-    let args = [
-        &base[..],
-        &[
-            "--crop",
-            "4:44,:,10mm:",
-            "--clip",
-            "1,0,0.5,-3",
-            "--clip",
-            "0,-1,0,8",
-        ],
-        &["--write-scene", "cut.toml"],
-    ]
-    .concat();
+    let args = [&base[..], &cuts, &["--write-scene", "cut.toml"]].concat();
     let o = run(&d, &args);
     assert!(o.status.success(), "{}", stderr(&o));
     let toml = std::fs::read_to_string(d.join("cut.toml")).unwrap();

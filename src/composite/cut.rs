@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 use super::opaque::{next_open, over_step};
 use super::pixel::Px;
 use super::planes::SliceParams;
-use super::rows::FAR;
+use super::rows::{sample, FAR};
 use super::tables::Tables;
 use crate::clip::VoxelClip;
 use crate::factor::Factorization;
@@ -262,21 +262,6 @@ pub(super) fn edge_pixel<const SHADED: bool, P: Px, const EARLY: bool>(
     };
     let left = decode(a.checked_sub(1).and_then(at), 0);
     let right = decode(at(a), 1);
-    let blend = |c: usize, w: &[[f32; 2]; 4]| {
-        let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
-        acc += left[1][c] * w[1][0];
-        acc += right[1][c] * w[1][1];
-        acc
-    };
-    let smp = if P::GREY {
-        [blend(0, &p.cw), 0.0, 0.0, blend(3, &p.aw)]
-    } else {
-        [
-            blend(0, &p.cw),
-            blend(1, &p.cw),
-            blend(2, &p.cw),
-            blend(3, &p.aw),
-        ]
-    };
+    let smp = sample::<P, 2>(&left, &right, p);
     over_step::<P, EARLY>(&mut row[u], smp, opaque, u, tb.max_opacity);
 }

@@ -39,13 +39,7 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool, const CUT
     let cw = &p.cw;
     // The first pixel not yet composited or skipped.
     let mut a = 0usize;
-    // With a cut, from the first run that reaches the window.
-    let runs = if CUT {
-        let w0 = window.0.min(u16::MAX as usize) as u16;
-        &runs[runs.partition_point(|r| r.start + r.len <= w0)..]
-    } else {
-        runs
-    };
+    let runs = if CUT { runs_from(runs, window.0) } else { runs };
     for run in runs {
         if CUT && run.start as usize >= window.1 {
             break;
@@ -122,4 +116,11 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool, const CUT
         }
         a = x;
     }
+}
+
+/// The runs from the first that reaches pixel `x` (a cut's window starting there).
+#[inline(always)]
+pub(super) fn runs_from(runs: &[PairRun], x: usize) -> &[PairRun] {
+    let x = x.min(u16::MAX as usize) as u16;
+    &runs[runs.partition_point(|r| r.start + r.len <= x)..]
 }

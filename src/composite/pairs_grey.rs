@@ -2,6 +2,7 @@
 //! pixels: both channels blended together, on SSE lanes on x86-64.
 
 use super::opaque::stretch_end;
+use super::pairs::runs_from;
 use super::pixel::Px;
 use super::planes::SliceParams;
 use super::tables::Tables;
@@ -45,13 +46,7 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, cons
     let w = grey_lanes::Weights::new(&p.cw, &p.aw);
     let zero = grey_lanes::Taps::zero();
     let mut a = 0usize;
-    // With a cut, from the first run that reaches the window.
-    let runs = if CUT {
-        let w0 = window.0.min(u16::MAX as usize) as u16;
-        &runs[runs.partition_point(|r| r.start + r.len <= w0)..]
-    } else {
-        runs
-    };
+    let runs = if CUT { runs_from(runs, window.0) } else { runs };
     for run in runs {
         if CUT && run.start as usize >= window.1 {
             break;

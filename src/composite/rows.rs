@@ -132,31 +132,42 @@ pub(super) fn scan_rows<
         let right: [[f32; 4]; R] = std::array::from_fn(|r| tap(&cur[r], a));
         carry = right;
         last = a;
-        // Summed in the same order for every R: left then right voxel, row after row.
-        let blend = |c: usize, w: &[[f32; 2]; 4]| {
-            let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
-            acc += left[1][c] * w[1][0];
-            acc += right[1][c] * w[1][1];
-            if R == 4 {
-                acc += left[2][c] * w[2][0];
-                acc += right[2][c] * w[2][1];
-                acc += left[3][c] * w[3][0];
-                acc += right[3][c] * w[3][1];
-            }
-            acc
-        };
-        let smp = if P::GREY {
-            [blend(0, &p.cw), 0.0, 0.0, blend(3, &p.aw)]
-        } else {
-            [
-                blend(0, &p.cw),
-                blend(1, &p.cw),
-                blend(2, &p.cw),
-                blend(3, &p.aw),
-            ]
-        };
+        let smp = sample::<P, R>(&left, &right, p);
         over_step::<P, EARLY>(&mut row[u], smp, opaque, u, tb.max_opacity);
         a += 1;
+    }
+}
+
+/// A pixel's sample from its left and right taps in each of the `R` voxel rows (2, or 4
+/// for an interpolated plane) with the plane's weights, summed in the same order for every
+/// R: left then right voxel, row after row (grey pixels: channels 0 and 3 only).
+#[inline(always)]
+pub(super) fn sample<P: Px, const R: usize>(
+    left: &[[f32; 4]; R],
+    right: &[[f32; 4]; R],
+    p: &SliceParams,
+) -> [f32; 4] {
+    let blend = |c: usize, w: &[[f32; 2]; 4]| {
+        let mut acc = left[0][c] * w[0][0] + right[0][c] * w[0][1];
+        acc += left[1][c] * w[1][0];
+        acc += right[1][c] * w[1][1];
+        if R == 4 {
+            acc += left[2][c] * w[2][0];
+            acc += right[2][c] * w[2][1];
+            acc += left[3][c] * w[3][0];
+            acc += right[3][c] * w[3][1];
+        }
+        acc
+    };
+    if P::GREY {
+        [blend(0, &p.cw), 0.0, 0.0, blend(3, &p.aw)]
+    } else {
+        [
+            blend(0, &p.cw),
+            blend(1, &p.cw),
+            blend(2, &p.cw),
+            blend(3, &p.aw),
+        ]
     }
 }
 

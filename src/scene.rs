@@ -16,6 +16,9 @@
 //! direction = [0.3, 0.3, 1.0]
 //! [view]
 //! rotate = ["y:130", "x:-15"]
+//! [render]
+//! crop = "10:118,:,20mm:"     # voxels, or millimetres from the first voxel; ends optional
+//! clip = [[0, 0, 1, 0]]       # keeps N · p ≥ D, p in mm from the volume's centre
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -280,11 +283,52 @@ pub struct RenderSpec {
     /// Crop box `"X0:X1,Y0:Y1,Z0:Z1"`: voxels `X0 ≤ x < X1` (or millimetres from the first
     /// voxel, `"40mm"`), either end may be left out (see [`crate::Crop::parse`]).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub crop: Option<String>,
+    pub crop: Option<CropText>,
     /// Clip planes `[NX, NY, NZ, D]`, each keeping the points p with N · p ≥ D (p in mm from
     /// the centre of the voxel grid, along the volume's axes); at most six.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub clip: Vec<[f64; 4]>,
+    pub clip: Vec<PlaneSpec>,
+}
+
+/// A crop box as scene files write it (`"20:108,:,10mm:"`), checked when the scene is read
+/// so that a bad one is reported with the file's line.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct CropText(pub String);
+
+impl<'de> Deserialize<'de> for CropText {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        crate::clip::Crop::parse(&s).map_err(serde::de::Error::custom)?;
+        Ok(CropText(s))
+    }
+}
+
+/// A clip plane as scene files write it, `[NX, NY, NZ, D]`, checked when the scene is read.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct PlaneSpec(pub [f64; 4]);
+
+impl PlaneSpec {
+    fn plane(self) -> crate::clip::ClipPlane {
+        let [x, y, z, d] = self.0;
+        crate::clip::ClipPlane {
+            normal: [x, y, z],
+            offset: d,
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for PlaneSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let p = PlaneSpec(<[f64; 4]>::deserialize(d)?);
+        let one = crate::clip::Clip {
+            crop: None,
+            planes: vec![p.plane()],
+        };
+        one.validate().map_err(serde::de::Error::custom)?;
+        Ok(p)
+    }
 }
 
 impl Default for RenderSpec {
@@ -590,17 +634,10 @@ impl Scene {
             clip: crate::clip::Clip {
                 crop: r
                     .crop
-                    .as_deref()
-                    .map(crate::clip::Crop::parse)
+                    .as_ref()
+                    .map(|c| crate::clip::Crop::parse(&c.0))
                     .transpose()?,
-                planes: r
-                    .clip
-                    .iter()
-                    .map(|&[x, y, z, d]| crate::clip::ClipPlane {
-                        normal: [x, y, z],
-                        offset: d,
-                    })
-                    .collect(),
+                planes: r.clip.iter().map(|p| p.plane()).collect(),
             },
         };
         s.validate()?;

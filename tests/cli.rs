@@ -473,6 +473,16 @@ fn a_bad_scene_value_is_reported_like_a_bad_key() {
             "[transfer]\npreset = \"ct-lung\"\n",
             "line 2, column 10",
         ),
+        (
+            "crop.toml",
+            "[render]\ncrop = \"1:2,3\"\n",
+            "line 2, column 8",
+        ),
+        (
+            "clip.toml",
+            "[render]\nclip = [[0, 0, 0, 1]]\n",
+            "line 2, column 8",
+        ),
     ];
     for (name, text, at) in cases {
         std::fs::write(d.join(name), text).unwrap();

@@ -412,12 +412,13 @@ impl SceneArgs {
         }
         if let Some(c) = &self.crop {
             shearwarp::Crop::parse(c)?;
-            r.crop = Some(c.clone());
+            r.crop = Some(shearwarp::scene::CropText(c.clone()));
         }
         for c in &self.clip {
             let p = shearwarp::ClipPlane::parse(c)?;
+            let [x, y, z] = p.normal;
             r.clip
-                .push([p.normal[0], p.normal[1], p.normal[2], p.offset]);
+                .push(shearwarp::scene::PlaneSpec([x, y, z, p.offset]));
         }
         if let Some(b) = &self.background {
             r.background = parse_background(b)?;

@@ -133,7 +133,7 @@ impl ClipPlane {
         Ok(p)
     }
 
-    fn validate(&self) -> Result<()> {
+    pub(crate) fn validate(&self) -> Result<()> {
         let [x, y, z] = self.normal;
         if !(self.normal.iter().all(|c| c.is_finite()) && self.offset.is_finite()) {
             return Err(Error::invalid("clip plane numbers must be finite"));
@@ -202,6 +202,12 @@ impl Clip {
                 }
             }
         }
+        if !self.planes.is_empty() && dims.iter().any(|&n| n as f64 >= LIMIT / 2.0) {
+            return Err(Error::invalid(format!(
+                "clip planes work on volumes below {} voxels a side",
+                LIMIT / 2.0
+            )));
+        }
         // n · ((i − (d − 1)/2) · sp) ≥ offset, as a · i ≥ b over voxel indices, scaled so
         // that max |a_c| = 1 and then to integers of PLANE_ONE: the test is exact integer
         // arithmetic (|a_c| ≤ 2^24, indices below 2^24, so every sum stays below 2^50), and a
@@ -223,12 +229,6 @@ impl Clip {
                 ([q(a[0]), q(a[1]), q(a[2])], q(b))
             })
             .collect();
-        if dims.iter().any(|&n| n as f64 >= LIMIT / 2.0) {
-            return Err(Error::invalid(format!(
-                "clip planes work on volumes below {} voxels a side",
-                LIMIT / 2.0
-            )));
-        }
         Ok(Some(VoxelClip { lo, hi, planes }))
     }
 }

@@ -322,11 +322,7 @@ impl PlaneSpec {
 impl<'de> Deserialize<'de> for PlaneSpec {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         let p = PlaneSpec(<[f64; 4]>::deserialize(d)?);
-        let one = crate::clip::Clip {
-            crop: None,
-            planes: vec![p.plane()],
-        };
-        one.validate().map_err(serde::de::Error::custom)?;
+        p.plane().validate().map_err(serde::de::Error::custom)?;
         Ok(p)
     }
 }

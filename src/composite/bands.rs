@@ -108,19 +108,27 @@ pub(super) fn run_rle<
                     } else {
                         &mut []
                     };
-                    if CUT && !NEAREST && p.k2.is_none() && tb.pairs {
-                        let runs = rle.pair_runs(b, p.k);
-                        if let (false, Some(c)) = (runs.0.is_empty(), tb.clip) {
-                            let rows = (b, rows_of(p.k));
-                            let out = (&mut *row, &mut *opaque);
-                            cut_pair::<SHADED, P, EARLY>(tb, c, p, out, runs, rows, &mut cut);
-                        }
-                        continue;
-                    }
                     if !NEAREST && p.k2.is_none() && tb.pairs {
                         let runs = rle.pair_runs(b, p.k);
-                        if !runs.0.is_empty() {
-                            scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL);
+                        if runs.0.is_empty() {
+                            continue;
+                        }
+                        match tb.clip.filter(|_| CUT) {
+                            None => {
+                                scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL)
+                            }
+                            Some(c) => {
+                                let rows = (b, rows_of(p.k));
+                                cut_pair::<SHADED, P, EARLY>(
+                                    tb,
+                                    c,
+                                    p,
+                                    (row, opaque),
+                                    runs,
+                                    rows,
+                                    &mut cut,
+                                )
+                            }
                         }
                         continue;
                     }

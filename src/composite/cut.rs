@@ -10,7 +10,6 @@ use super::planes::SliceParams;
 use super::rows::{sample, FAR};
 use super::tables::Tables;
 use crate::clip::VoxelClip;
-use crate::factor::Factorization;
 use crate::rle::{PairRun, RleVolume, Span};
 
 /// A cut as the compositor uses it: the voxel test and, per principal axis, the rows of the
@@ -135,6 +134,12 @@ impl CutRows {
         self.boxes[k][0] < self.boxes[k][1]
     }
 
+    /// The box `[i0, i1, j0, j1]` of slice `k`'s non-transparent voxels the cut keeps
+    /// (`i0 ≥ i1` when none).
+    pub(super) fn slice_box(&self, k: usize) -> [usize; 4] {
+        self.boxes[k]
+    }
+
     fn interval(&self, j: usize, k: usize) -> (u32, u32) {
         self.rows[k * self.nj + j]
     }
@@ -198,29 +203,6 @@ impl CutRows {
             });
         }
         buf
-    }
-
-    /// Each slice's box of kept non-transparent voxels, shifted by the slice's offset, as
-    /// [`super::content_bounds`] walks them (before widening). As tight as the box of the
-    /// volume with the cut voxels emptied, so that the warp, which starts its fixed-point
-    /// walk at the box, gives the same pixels.
-    pub(super) fn content_bounds(&self, f: &Factorization) -> [usize; 4] {
-        let mut b = [usize::MAX, 0, usize::MAX, 0];
-        for k in f.slice_order() {
-            let bx = self.boxes[k];
-            if bx[0] >= bx[1] {
-                continue;
-            }
-            let o = f.slice_offset(k);
-            let (u0, v0) = (o[0].floor() as usize, o[1].floor() as usize);
-            b = [
-                b[0].min(u0 + bx[0]),
-                b[1].max(u0 + bx[1] + 1),
-                b[2].min(v0 + bx[2]),
-                b[3].max(v0 + bx[3] + 1),
-            ];
-        }
-        b
     }
 }
 

@@ -20,14 +20,13 @@ pub(super) fn accumulate_intensity(
     clip: Option<&VoxelClip>,
 ) -> IntermediateImage {
     let av = cv.axis(f.axis);
-    let c = clip.map(|c| (c, f.axis));
     match (mode, near) {
-        (Mode::Mip, false) => run::<Max, false>(av, f, t, c),
-        (Mode::Mip, true) => run::<Max, true>(av, f, t, c),
-        (Mode::Minip, false) => run::<Min, false>(av, f, t, c),
-        (Mode::Minip, true) => run::<Min, true>(av, f, t, c),
-        (_, false) => run::<Mean, false>(av, f, t, c),
-        (_, true) => run::<Mean, true>(av, f, t, c),
+        (Mode::Mip, false) => run::<Max, false>(av, f, t, clip),
+        (Mode::Mip, true) => run::<Max, true>(av, f, t, clip),
+        (Mode::Minip, false) => run::<Min, false>(av, f, t, clip),
+        (Mode::Minip, true) => run::<Min, true>(av, f, t, clip),
+        (_, false) => run::<Mean, false>(av, f, t, clip),
+        (_, true) => run::<Mean, true>(av, f, t, clip),
     }
 }
 
@@ -64,7 +63,7 @@ pub(super) fn run<A: Accumulate, const NEAREST: bool>(
     av: &AxisVolume,
     f: &Factorization,
     t: &[[f32; 4]],
-    clip: Option<(&VoxelClip, usize)>,
+    clip: Option<&VoxelClip>,
 ) -> IntermediateImage {
     let [w, h] = f.inter_size;
     let mut data = vec![A::init::<f32>(); w * h];
@@ -73,12 +72,12 @@ pub(super) fn run<A: Accumulate, const NEAREST: bool>(
     for k in f.slice_order() {
         let (class, base) = match clip {
             None => (&av.class[..], k * av.slice),
-            Some((c, axis)) => {
+            Some(c) => {
                 // Padded row b + 1 holds voxel row b, padded column i + 1 voxel i.
                 cut.clear();
                 cut.extend_from_slice(&av.class[k * av.slice..(k + 1) * av.slice]);
                 for j in 0..nj {
-                    let (lo, hi) = c.interval(axis, j, k);
+                    let (lo, hi) = c.interval(f.axis, j, k);
                     let row = &mut cut[(j + 1) * av.row..(j + 2) * av.row];
                     for (i, x) in row.iter_mut().enumerate().skip(1).take(ni) {
                         if !(lo < i && i <= hi) {

@@ -51,7 +51,7 @@ use tables::Tables;
 
 use crate::classify::{ClassifiedVolume, Mode, ViewTable};
 use crate::factor::Factorization;
-use crate::rle::{Encodings, RleVolume};
+use crate::rle::Encodings;
 use crate::sample;
 use crate::settings::Interp;
 use crate::shading::{DepthCue, ShadeTable};
@@ -234,9 +234,13 @@ fn rle_dispatch<const EARLY: bool>(
     grey: bool,
 ) -> IntermediateImage {
     let (w, h) = (f.inter_size[0], f.inter_size[1]);
+    // With a cut, its boxes of kept voxels: as tight as the volume's with the cut voxels
+    // emptied, so that the warp, which starts its fixed-point walk at the box, gives the
+    // same pixels.
+    let beyond = tb.slice_samples > 1;
     let bounds = match tb.clip {
-        None => content_bounds(tb.rle, f, tb.slice_samples > 1),
-        Some(c) => widen(c.content_bounds(f), f, tb.slice_samples > 1),
+        None => content_bounds(f, beyond, |k| tb.rle.slice_box(k).map(|x| x as usize)),
+        Some(c) => content_bounds(f, beyond, |k| c.slice_box(k)),
     };
     let pixels = if grey {
         Pixels::Grey(rle_pixels::<Grey, EARLY>(tb, f, dc, shaded, near, bounds))
@@ -274,13 +278,18 @@ fn rle_pixels<P: Px, const EARLY: bool>(
 }
 
 /// The box of intermediate pixels any non-transparent voxel can reach: each slice's box of
-/// non-transparent voxels, shifted by the slice's offset and widened by the one pixel a voxel
-/// reaches to its right and below.
+/// non-transparent voxels (`slice_box(k)`, `[i0, i1, j0, j1]`), shifted by the slice's offset
+/// and widened by the one pixel a voxel reaches to its right and below.
 /// With slice interpolation (`beyond`), planes beyond the outer slices reach one pixel further.
-fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4] {
+fn content_bounds(
+    f: &Factorization,
+    beyond: bool,
+    slice_box: impl Fn(usize) -> [usize; 4],
+) -> [usize; 4] {
+    let [w, h] = f.inter_size;
     let mut b = [usize::MAX, 0, usize::MAX, 0];
     for k in f.slice_order() {
-        let [i0, i1, j0, j1] = rle.slice_box(k).map(|x| x as usize);
+        let [i0, i1, j0, j1] = slice_box(k);
         if i0 >= i1 {
             continue;
         }
@@ -293,13 +302,6 @@ fn content_bounds(rle: &RleVolume, f: &Factorization, beyond: bool) -> [usize; 4
             b[3].max(v0 + j1 + 1),
         ];
     }
-    widen(b, f, beyond)
-}
-
-/// The box `b` of a content-bounds walk, empty when nothing was found, widened by a pixel
-/// for planes beyond the outer slices and clamped to the image.
-fn widen(b: [usize; 4], f: &Factorization, beyond: bool) -> [usize; 4] {
-    let [w, h] = f.inter_size;
     if b[0] >= b[1] {
         return [0, 0, 0, 0];
     }

@@ -46,16 +46,6 @@ struct Stage {
     cut: Mutex<Option<Arc<Cut>>>,
 }
 
-impl Stage {
-    fn new(cv: ClassifiedVolume) -> Stage {
-        Stage {
-            cv,
-            enc: Encodings::new(),
-            cut: Mutex::new(None),
-        }
-    }
-}
-
 impl Renderer {
     /// Classifies `volume` with `tf`. Pass a [`crate::NanPolicy`] or [`ClassifyOptions`]; with
     /// `shading: true` normals are computed now rather than on the first lit frame.
@@ -327,6 +317,14 @@ impl Renderer {
 }
 
 impl Stage {
+    fn new(cv: ClassifiedVolume) -> Stage {
+        Stage {
+            cv,
+            enc: Encodings::new(),
+            cut: Mutex::new(None),
+        }
+    }
+
     /// The settings' cut for this volume: the last one rendered when it is the same (so that
     /// the rows it keeps are not found again), else a new one.
     fn cut_for(&self, settings: &RenderSettings) -> Result<Option<Arc<Cut>>> {
@@ -354,8 +352,9 @@ impl Stage {
         voxels * (per + 4) + runs * (span + 8) + nj * nk * 8 + (nj + 1) * nk * 4
     }
 
-    /// The worst case of the encoding of principal axis `axis`: bytes, and pixel entries of
-    /// the row taps (which 32-bit offsets address).
+    /// The worst case of the encoding of principal axis `axis`: bytes, and the pixel entries
+    /// of the row pairs (the row taps, these and n_i + 1 zeros, are addressed by 32-bit
+    /// offsets).
     fn encoding_worst_case(&self, axis: usize) -> (u64, u64) {
         let d = self.cv.dims();
         let [ni, nj, nk] = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
@@ -371,7 +370,7 @@ impl Stage {
             .saturating_add(rows.saturating_mul(16 + 4))
             .saturating_add((rows * (ni + 1)).saturating_mul(4))
             .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8));
-        (need, pair_pixels + ni + 1)
+        (need, pair_pixels)
     }
 
     /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it is
@@ -381,14 +380,14 @@ impl Stage {
         if self.enc.built().contains(&axis) {
             return Ok(());
         }
-        let (worst, entries) = self.encoding_worst_case(axis);
+        let (worst, pair_pixels) = self.encoding_worst_case(axis);
         let what = format!("the run-length encoding for principal axis {axis}");
         // The row taps (at most n_i + 1 per scanline, and n_i + 1 zeros) are indexed by u32.
-        if entries > u32::MAX as u64 {
+        let ni = self.cv.dims()[(axis + 1) % 3] as u64;
+        if pair_pixels + ni + 1 > u32::MAX as u64 {
             return Err(Error::invalid(format!(
-                "{what} could hold {} pixel entries, more than its 32-bit offsets \
+                "{what} could hold {pair_pixels} pixel entries, more than its 32-bit offsets \
                  address ({}); render a smaller or resampled volume",
-                entries - (self.cv.dims()[(axis + 1) % 3] as u64 + 1),
                 u32::MAX
             )));
         }

@@ -53,6 +53,7 @@ fn bench_scene(c: &mut Criterion, name: &str, mut scene: Scene) {
             step: 1.0,
             early_termination: true,
             precision: Precision::F32,
+            preintegrated: false,
         };
         g.bench_function(format!("raycast trilinear step 1 {size}"), |b| {
             b.iter(|| r.raycast(&view, &s, &rc).expect("raycast"))

@@ -47,6 +47,10 @@ pub struct RayCastSettings {
     pub early_termination: bool,
     /// Accumulation precision.
     pub precision: Precision,
+    /// Pre-integrated classification: the transfer function applied to the trilinearly
+    /// interpolated scalar between consecutive samples ([`crate::classify::PreIntegration`]),
+    /// instead of interpolating classified voxels. Composite mode only; always f64.
+    pub preintegrated: bool,
 }
 
 impl RayCastSettings {
@@ -57,8 +61,27 @@ impl RayCastSettings {
             step: 0.125,
             early_termination: false,
             precision: Precision::F64,
+            preintegrated: false,
         }
     }
+
+    /// The reference for pre-integrated classification: as [`RayCastSettings::reference`],
+    /// pre-integrated (the exact integral of the interpolated scalar field as the step
+    /// shrinks).
+    pub fn preintegrated_reference() -> Self {
+        RayCastSettings {
+            preintegrated: true,
+            ..Self::reference()
+        }
+    }
+}
+
+/// What a pre-integrated ray reads: each voxel's scalar (NaN where it is empty: NaN voxels
+/// made transparent), its gradient-ramp factor (with a ramp), and the segment tables.
+struct PreSetup {
+    pre: crate::classify::PreIntegration,
+    values: Vec<f32>,
+    ramp: Vec<f32>,
 }
 
 /// Everything a ray needs, fixed for the view.
@@ -77,6 +100,10 @@ struct Setup<'a> {
     max_opacity: f32,
     /// The cut: voxels it does not keep are empty, as those outside the volume.
     clip: Option<VoxelClip>,
+    /// Pre-integrated classification's inputs.
+    pre: Option<PreSetup>,
+    /// The segment length in unit distances (the step).
+    step_len: f64,
 }
 
 /// Casts `view` through `cv`.
@@ -119,6 +146,8 @@ pub fn raycast(
         dz,
         dims: cv.dims(),
         clip: settings.clip.voxels(cv.dims(), cv.spacing())?,
+        pre: (rc.preintegrated && settings.mode == Mode::Composite).then(|| pre_setup(cv)),
+        step_len: rc.step,
         max_opacity: if rc.early_termination {
             settings.max_opacity
         } else {
@@ -132,6 +161,7 @@ pub fn raycast(
     data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
             let p = match (settings.mode, near, f64p) {
+                (Mode::Composite, _, _) if setup.pre.is_some() => march_pre(&setup, x, y),
                 (Mode::Composite, false, false) => trace::<Over, f32, false>(&setup, x, y),
                 (Mode::Composite, true, false) => trace::<Over, f32, true>(&setup, x, y),
                 (Mode::Composite, false, true) => trace::<Over, f64, false>(&setup, x, y),
@@ -210,6 +240,147 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
         t += 1.0;
     }
     px
+}
+
+/// Each voxel's scalar and gradient-ramp factor, for pre-integrated rays.
+fn pre_setup(cv: &ClassifiedVolume) -> PreSetup {
+    let classes = cv.scalar_classes();
+    let values: Vec<f32> = classes
+        .par_iter()
+        .map(|&c| {
+            if c == 0 {
+                f32::NAN
+            } else {
+                cv.class_value(c) as f32
+            }
+        })
+        .collect();
+    let tf = cv.transfer_function();
+    let ramp = if tf.gradient_points().is_some() {
+        let dims = cv.dims();
+        let scale = crate::shading::gradient_scale(cv.spacing());
+        let value = |i: usize| {
+            let v = values[i];
+            if v.is_nan() {
+                0.0
+            } else {
+                v
+            }
+        };
+        (0..values.len())
+            .into_par_iter()
+            .map(|i| {
+                let (x, y, z) = (
+                    i % dims[0],
+                    (i / dims[0]) % dims[1],
+                    i / (dims[0] * dims[1]),
+                );
+                let g = crate::shading::gradient_at(dims, scale, &value, x, y, z);
+                let m = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() as f64;
+                tf.gradient_factor(m) as f32
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    PreSetup {
+        pre: cv.preintegration(),
+        values,
+        ramp,
+    }
+}
+
+/// A pre-integrated ray: at each sample the scalar, the gradient-ramp factor and the shading
+/// are interpolated over the voxels around it that are not empty, the segment from the
+/// previous sample's scalar to this one's is looked up, and its RGBA is weighted by the share
+/// of non-empty voxels (so that a constant transfer function composites exactly what the
+/// classic ray composites, up to the volume's faces and cuts).
+fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
+    let pre = s.pre.as_ref().expect("pre-integrated setup");
+    let mut px = Over::init::<f64>();
+    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
+    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+        return [0.0; 4];
+    };
+    let shade = s.shade.as_ref().map_or(&[][..], |t| t.entries());
+    let early = s.max_opacity < 1.0;
+    let d = s.dims;
+    let mut front: Option<f64> = None;
+    let mut t = lo.ceil();
+    while t <= hi {
+        let p = o + s.step * t;
+        t += 1.0;
+        let q = p + DVec3::ONE;
+        let (x0, y0, z0) = (q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1);
+        let f = p - DVec3::new(x0 as f64, y0 as f64, z0 as f64);
+        let (mut w_in, mut ws, mut wg) = (0.0f64, 0.0f64, 0.0f64);
+        let mut lit = [[0.0f64; 4]; 2];
+        for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
+            for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {
+                for (dx, wx) in [(0, 1.0 - f.x), (1, f.x)] {
+                    let w = wx * wy * wz;
+                    let (vx, vy, vz) = (x0 + dx, y0 + dy, z0 + dz);
+                    if w == 0.0
+                        || vx < 0
+                        || vy < 0
+                        || vz < 0
+                        || vx >= d[0] as i64
+                        || vy >= d[1] as i64
+                        || vz >= d[2] as i64
+                        || s.clip.as_ref().is_some_and(|c| !c.keeps([vx, vy, vz]))
+                    {
+                        continue;
+                    }
+                    let i = vx as usize + d[0] * (vy as usize + d[1] * vz as usize);
+                    let v = pre.values[i];
+                    if v.is_nan() {
+                        continue;
+                    }
+                    w_in += w;
+                    ws += w * v as f64;
+                    if !pre.ramp.is_empty() {
+                        wg += w * pre.ramp[i] as f64;
+                    }
+                    if !shade.is_empty() {
+                        let e = &shade[s.normals[i] as usize];
+                        for k in 0..2 {
+                            for c in 0..4 {
+                                lit[k][c] += w * e[k][c] as f64;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if w_in <= 0.0 {
+            front = None;
+            continue;
+        }
+        let back = ws / w_in;
+        let g = if pre.ramp.is_empty() { 1.0 } else { wg / w_in };
+        let mut v = pre.pre.rgba(front.unwrap_or(back), back, s.step_len, g);
+        front = Some(back);
+        if !shade.is_empty() {
+            // α·(rgb ⊙ D + S), D and S the mean over the non-empty voxels.
+            let (dd, sp) = (lit[0], lit[1]);
+            v = [
+                v[0] * dd[0] / w_in + v[3] * sp[0] / w_in,
+                v[1] * dd[1] / w_in + v[3] * sp[1] / w_in,
+                v[2] * dd[2] / w_in + v[3] * sp[2] / w_in,
+                v[3],
+            ];
+        }
+        let mut v = v.map(|c| c * w_in);
+        if let Some(dc) = s.depth_cue {
+            let k = dc.factor(0.5 + (t - 1.0) * s.dz);
+            v = [v[0] * k, v[1] * k, v[2] * k, v[3]];
+        }
+        Over::add(&mut px, v);
+        if early && px[3] >= s.max_opacity as f64 {
+            break;
+        }
+    }
+    px.map(|c| c as f32)
 }
 
 #[inline(always)]

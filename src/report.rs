@@ -35,14 +35,17 @@ pub enum Method {
         step: f64,
         /// Early ray termination.
         early: bool,
+        /// Pre-integrated classification ([`RayCastSettings::preintegrated`]).
+        preintegrated: bool,
     },
 }
 
 impl Method {
     /// The methods of the standard report: shear-warp {nearest, bilinear} and bilinear
-    /// supersampled (2× within slices; 2× within and 2× along the ray; 4× within and 2×
-    /// along), each × {early off, on}; ray caster {nearest, trilinear} × step
-    /// {2, 1, 0.5, 0.25} × {early off, on}.
+    /// supersampled (2× within slices; 2× within and 2×, 4× along the ray; 4× within and 4×,
+    /// 8× along), each × {early off, on}; ray caster {nearest, trilinear} × step
+    /// {2, 1, 0.5, 0.25} × {early off, on}. The error falls only when both densities rise
+    /// (docs/accuracy.md, "The error floor"), so the supersampled methods raise them together.
     pub fn standard() -> Vec<Method> {
         let mut m = Vec::new();
         for (interp, supersample, slice_samples) in [
@@ -50,7 +53,9 @@ impl Method {
             (Interp::Bilinear, 1, 1),
             (Interp::Bilinear, 2, 1),
             (Interp::Bilinear, 2, 2),
-            (Interp::Bilinear, 4, 2),
+            (Interp::Bilinear, 2, 4),
+            (Interp::Bilinear, 4, 4),
+            (Interp::Bilinear, 4, 8),
         ] {
             for early in [false, true] {
                 m.push(Method::ShearWarp {
@@ -68,11 +73,76 @@ impl Method {
                         interp,
                         step,
                         early,
+                        preintegrated: false,
                     });
                 }
             }
         }
         m
+    }
+    /// Parses a method as `compare --methods` takes it: `shear-warp` (or `sw`) or `raycast`
+    /// (or `rc`), then any of `-nearest`, `-early`, and for shear-warp `-ssN` (samples per
+    /// voxel within slices, 1 to 8) and `-zM` (samples per slice spacing, 1 to 8), for the
+    /// ray caster `-stepS` (voxels, default 1) and `-pre` (pre-integrated classification):
+    /// `sw-ss4-z8`, `rc-step0.25-early`, `rc-pre-step0.5`.
+    pub fn parse(text: &str) -> Result<Method> {
+        let bad = |why: String| Error::invalid(format!("method '{text}': {why}"));
+        let (shear_warp, rest) = [
+            ("shear-warp", true),
+            ("sw", true),
+            ("raycast", false),
+            ("rc", false),
+        ]
+        .iter()
+        .find_map(|(name, sw)| {
+            let rest = text.strip_prefix(name)?;
+            (rest.is_empty() || rest.starts_with('-')).then_some((*sw, rest))
+        })
+        .ok_or_else(|| bad("starts with sw, shear-warp, rc or raycast".into()))?;
+        let (mut interp, mut early, mut ss, mut z, mut step) = (Interp::Bilinear, false, 1, 1, 1.0);
+        let mut preintegrated = false;
+        for p in rest.split('-').skip(1) {
+            let count = |n: &str| match n.parse::<usize>() {
+                Ok(k) if (1..=8).contains(&k) => Ok(k),
+                _ => Err(bad(format!("'{p}' needs a count from 1 to 8"))),
+            };
+            match p {
+                "nearest" => interp = Interp::Nearest,
+                "early" => early = true,
+                "pre" if !shear_warp => preintegrated = true,
+                _ if shear_warp && p.starts_with("ss") => ss = count(&p[2..])?,
+                _ if shear_warp && p.starts_with('z') => z = count(&p[1..])?,
+                _ if !shear_warp && p.starts_with("step") => {
+                    step = match p[4..].parse::<f64>() {
+                        Ok(v) if v.is_finite() && (1e-4..=1e3).contains(&v) => v,
+                        _ => return Err(bad(format!("'{p}' needs a step in [1e-4, 1000] voxels"))),
+                    }
+                }
+                _ => {
+                    let opts = if shear_warp {
+                        "nearest, early, ssN, zM"
+                    } else {
+                        "nearest, early, pre, stepS"
+                    };
+                    return Err(bad(format!("unknown part '{p}' (parts: {opts})")));
+                }
+            }
+        }
+        Ok(if shear_warp {
+            Method::ShearWarp {
+                interp,
+                early,
+                supersample: ss,
+                slice_samples: z,
+            }
+        } else {
+            Method::RayCast {
+                interp,
+                step,
+                early,
+                preintegrated,
+            }
+        })
     }
     /// `shear-warp` or `raycast`.
     pub fn family(&self) -> &'static str {
@@ -97,6 +167,13 @@ impl Method {
             if *slice_samples > 1 {
                 let _ = write!(n, "-z{slice_samples}");
             }
+        }
+        if let Method::RayCast {
+            preintegrated: true,
+            ..
+        } = self
+        {
+            n.push_str("-pre");
         }
         n
     }
@@ -155,13 +232,15 @@ pub fn standard_views(base: &View) -> Result<Vec<(String, View)>> {
     Ok(views)
 }
 
-/// Runs every method on every view: the reference once per view, each method `reps` times
-/// (the median is reported). Progress counts renders.
+/// Runs every method on every view: the reference ray caster (`reference`: usually
+/// [`RayCastSettings::reference`]) once per view, each method `reps` times (the median is
+/// reported). Progress counts renders.
 pub fn run(
     r: &Renderer,
     views: &[(String, View)],
     settings: &RenderSettings,
     methods: &[Method],
+    reference: &RayCastSettings,
     reps: usize,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Vec<Row>> {
@@ -185,7 +264,7 @@ pub fn run(
     };
     let mut rows = Vec::new();
     for (name, view) in views {
-        let reference = r.raycast(view, settings, &RayCastSettings::reference())?;
+        let reference = r.raycast(view, settings, reference)?;
         tick(progress);
         for m in methods {
             let early = match m {
@@ -214,7 +293,12 @@ pub fn run(
                             ..s.clone()
                         },
                     )?,
-                    Method::RayCast { interp, step, .. } => r.raycast(
+                    Method::RayCast {
+                        interp,
+                        step,
+                        preintegrated,
+                        ..
+                    } => r.raycast(
                         view,
                         &s,
                         &RayCastSettings {
@@ -222,6 +306,7 @@ pub fn run(
                             step: *step,
                             early_termination: early,
                             precision: Precision::F32,
+                            preintegrated: *preintegrated,
                         },
                     )?,
                 };

@@ -161,6 +161,9 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["render", "--supersample", "0"],
         &["render", "--supersample", "9"],
         &["compare", "--supersample", "99"],
+        &["compare", "--methods", "sw-ss9"],
+        &["compare", "--methods", "sw,teapot"],
+        &["compare", "--reference", "bogus"],
         &["render", "--mode", "sideways"],
         &["render", "--bits", "12"],
         &["render", "--frames", "0"],
@@ -947,4 +950,43 @@ fn crop_and_clip_planes_cut_the_render_and_survive_a_scene_file() {
         assert!(!stderr(&o).contains("panicked"));
         assert!(!d.join("bad.png").exists());
     }
+}
+
+#[test]
+fn compare_runs_the_methods_asked_for_against_the_reference_asked_for() {
+    let d = tmpdir("compare-methods");
+    let o = run(&d, &["phantom", "ml", "--size", "16", "-o", "ml.nrrd"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(
+        &d,
+        &[
+            "compare",
+            "ml.nrrd",
+            "--size",
+            "24",
+            "--reps",
+            "1",
+            "--methods",
+            "sw-ss2-z4,rc-pre-step0.5",
+            "--reference",
+            "preintegrated",
+            "--csv",
+            "r.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("pre-integrated reference"), "{out}");
+    let csv = std::fs::read_to_string(d.join("r.csv")).unwrap();
+    let methods: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    // Two methods on each of the three standard views (the phantom's view is the axis one).
+    assert_eq!(
+        methods,
+        ["shear-warp-ss2-z4", "raycast-pre"].repeat(3),
+        "{csv}"
+    );
 }

@@ -310,6 +310,7 @@ fn opaque_pixel_skipping_matches_the_ray_caster_stopping_per_sample() {
             step: 1.0,
             early_termination: true,
             precision: Precision::F32,
+            preintegrated: false,
         };
         let b = r.raycast(&view, &s, &rc).unwrap();
         for (p, q) in a.data.iter().zip(&b.data) {

@@ -50,6 +50,7 @@ fn axis_aligned_nearest_step_one_matches_shear_warp_to_1e5() {
         step: 1.0,
         early_termination: false,
         precision: Precision::F64,
+        preintegrated: false,
     };
     for mode in [Mode::Composite, Mode::Mip, Mode::Minip, Mode::Average] {
         for (lit, dc) in [
@@ -106,6 +107,7 @@ fn halving_the_step_moves_toward_the_reference() {
                 &RayCastSettings {
                     step,
                     precision: Precision::F32,
+                    preintegrated: false,
                     ..RayCastSettings::reference()
                 },
             )
@@ -218,15 +220,16 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
     let views = report::standard_views(&base).unwrap();
     assert_eq!(views.len(), 4);
     let methods = Method::standard();
-    // Shear-warp nearest, bilinear, and bilinear supersampled three ways, each with early
+    // Shear-warp nearest, bilinear, and bilinear supersampled five ways, each with early
     // termination off and on; the ray caster's 2 × 4 × 2.
-    assert_eq!(methods.len(), 10 + 16);
+    assert_eq!(methods.len(), 14 + 16);
     let mut calls = 0;
     let rows = report::run(
         &r,
         &views,
         &RenderSettings::default(),
         &methods,
+        &RayCastSettings::reference(),
         1,
         &mut |_| calls += 1,
     )
@@ -258,7 +261,9 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
             "shear-warp",
             "shear-warp-ss2",
             "shear-warp-ss2-z2",
-            "shear-warp-ss4-z2"
+            "shear-warp-ss2-z4",
+            "shear-warp-ss4-z4",
+            "shear-warp-ss4-z8"
         ]
     );
     assert!(report::parse_csv("nonsense").is_err());
@@ -324,4 +329,48 @@ fn report_csv_has_a_row_per_method_and_view_and_parses_back() {
         .lines()
         .filter(|l| l.starts_with("<g>"))
         .all(|l| xs(l) < 700.0));
+}
+
+#[test]
+fn methods_parse_from_their_names_and_bad_ones_say_why() {
+    // Every standard method parses back from its name and parts.
+    for m in Method::standard() {
+        let mut text = m.name();
+        let (Method::ShearWarp { interp, early, .. } | Method::RayCast { interp, early, .. }) = m;
+        if interp == Interp::Nearest {
+            text.push_str("-nearest");
+        }
+        if early {
+            text.push_str("-early");
+        }
+        if let Method::RayCast { step, .. } = m {
+            text.push_str(&format!("-step{step}"));
+        }
+        assert_eq!(Method::parse(&text).unwrap(), m, "{text}");
+    }
+    assert_eq!(
+        Method::parse("rc-pre-step0.5").unwrap(),
+        Method::RayCast {
+            interp: Interp::Bilinear,
+            step: 0.5,
+            early: false,
+            preintegrated: true
+        }
+    );
+    assert_eq!(Method::parse("rc-pre").unwrap().name(), "raycast-pre");
+    for (bad, why) in [
+        ("sw-ss9", "count from 1 to 8"),
+        ("sw-z0", "count from 1 to 8"),
+        ("sw-pre", "unknown part 'pre'"),
+        ("rc-ss2", "unknown part 'ss2'"),
+        ("rc-step0", "step in [1e-4, 1000]"),
+        ("swx", "starts with sw"),
+        ("", "starts with sw"),
+    ] {
+        let e = Method::parse(bad).unwrap_err().to_string();
+        assert!(
+            e.contains(why) && e.contains(&format!("'{bad}'")),
+            "{bad}: {e}"
+        );
+    }
 }

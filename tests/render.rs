@@ -526,6 +526,7 @@ fn supersampled_shear_warp_at_an_axis_view_samples_where_the_ray_caster_does() {
                     step: 1.0 / m as f64,
                     early_termination: false,
                     precision: shearwarp::Precision::F64,
+                    preintegrated: false,
                 },
             )
             .unwrap();

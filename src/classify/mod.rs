@@ -18,10 +18,12 @@
 
 mod blocks;
 mod build;
+mod preintegrate;
 mod scalar;
 mod voxels;
 
 pub use blocks::BLOCK;
+pub use preintegrate::PreIntegration;
 pub(crate) use voxels::DenseVoxels;
 pub use voxels::Voxels;
 
@@ -277,6 +279,12 @@ impl ClassifiedVolume {
             },
             normals: normal,
         }
+    }
+
+    /// The integral tables for pre-integrated classification of this volume's transfer
+    /// function over its value range.
+    pub fn preintegration(&self) -> PreIntegration {
+        PreIntegration::new(&self.tf, self.scalars.lo, self.scalars.hi)
     }
 
     /// The scalar value a scalar class stands for.

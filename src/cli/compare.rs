@@ -30,6 +30,16 @@ pub(super) struct CompareArgs {
     /// Write an SVG plot of error against time (one per view: NAME-VIEW.svg).
     #[arg(long, value_name = "FILE.svg")]
     pub(super) plot: Option<PathBuf>,
+    /// The methods to run instead of the standard ones, comma-separated: `sw` or `rc`, then any
+    /// of `-nearest`, `-early`, `-ssN` and `-zM` (shear-warp: samples per voxel within slices and
+    /// per slice spacing, 1 to 8), `-stepS` (ray caster, in voxels): `sw-ss4-z8,rc-step0.25`.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    pub(super) methods: Option<Vec<String>>,
+    /// The reference every error is measured against: the classic ray caster (trilinear, step
+    /// 1/8, f64) or the same pre-integrated (`preintegrated`: the transfer function applied to
+    /// the interpolated scalar field).
+    #[arg(long, value_name = "REF", default_value = "classic", value_parser = ["classic", "preintegrated"])]
+    pub(super) reference: String,
     /// Timed repetitions per method and view (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub(super) reps: usize,
@@ -38,25 +48,45 @@ pub(super) struct CompareArgs {
 /// Runs `compare`.
 pub(super) fn compare(a: CompareArgs) -> Result<()> {
     use shearwarp::report;
+    let methods = match &a.methods {
+        Some(list) => list
+            .iter()
+            .map(|m| report::Method::parse(m.trim()))
+            .collect::<Result<Vec<_>>>()?,
+        None => report::Method::standard(),
+    };
     let sc = a.scene.scene()?;
     let settings = sc.settings()?;
     sc.view()?; // (checked before the volume is read)
     let (vol, renderer) = sc.renderer()?;
     let views = report::standard_views(&sc.view_for(vol.direction())?)?;
-    let methods = report::Method::standard();
     let bar = ProgressBar::new((views.len() * (1 + methods.len() * a.reps)) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} renders {elapsed}, about {eta} left")
             .expect("template"),
     );
-    let rows = report::run(&renderer, &views, &settings, &methods, a.reps, &mut |p| {
-        bar.set_position(p.done)
-    })?;
+    let (reference, ref_name) = if a.reference == "preintegrated" {
+        (
+            shearwarp::RayCastSettings::preintegrated_reference(),
+            "pre-integrated ",
+        )
+    } else {
+        (shearwarp::RayCastSettings::reference(), "")
+    };
+    let rows = report::run(
+        &renderer,
+        &views,
+        &settings,
+        &methods,
+        &reference,
+        a.reps,
+        &mut |p| bar.set_position(p.done),
+    )?;
     bar.finish_and_clear();
     let d = vol.dims();
     out!(
-        "volume {}x{}x{} image {}x{}; error against the reference ray caster (trilinear, step 1/8, f64); median of {} runs",
-        d[0], d[1], d[2], sc.view.size[0], sc.view.size[1], a.reps
+        "volume {}x{}x{} image {}x{}; error against the {}reference ray caster (trilinear, step 1/8, f64); median of {} runs",
+        d[0], d[1], d[2], sc.view.size[0], sc.view.size[1], ref_name, a.reps
     );
     out!("{}", report::table(&rows).trim_end());
     if let Some(p) = &a.csv {

@@ -1,0 +1,208 @@
+//! Pre-integrated classification (Engel, Kraus and Ertl 2001): the transfer function applied
+//! to the scalar field between two samples, not to the voxels before interpolation.
+//!
+//! Along a segment of length `d` (unit distances) over which the interpolated scalar runs
+//! linearly from `front` to `back`, the extinction is `τ(s) = −ln(1 − α(s))` per unit
+//! distance (α the transfer function's opacity for a unit distance, so that a constant value
+//! gives the classic opacity correction `1 − (1 − α)^d`). The segment's opacity is
+//! `1 − exp(−d · τ̄)` with `τ̄` the mean of τ over `[front, back]`, and its colour the
+//! extinction-weighted mean of the transfer function's colour over the same range. Both means
+//! come from two integral tables over the value range (∫τ and ∫c·τ), so a segment costs two
+//! table look-ups whatever its range, and a new transfer function costs one pass over the
+//! table. The colour ignores attenuation within the segment (the usual integral-table
+//! approximation); for a segment whose value does not change, both are exact.
+//!
+//! A gradient-opacity factor `g` scales the unit opacity, `1 − (1 − g·ᾱ)^d` with
+//! `ᾱ = 1 − exp(−τ̄)`: for a constant value the classic 2D classification's corrected opacity.
+
+use crate::transfer::TransferFunction;
+
+/// Nodes of the integral tables over the value range.
+const NODES: usize = 4097;
+/// The largest unit opacity the extinction is taken at (opacity 1 has infinite extinction).
+const MAX_ALPHA: f64 = 1.0 - 1e-9;
+
+/// Integral tables of a transfer function over a value range, for pre-integrated segments.
+#[derive(Clone, Debug)]
+pub struct PreIntegration {
+    tf: TransferFunction,
+    lo: f64,
+    hi: f64,
+    /// Node spacing in value units.
+    h: f64,
+    /// ∫τ from `lo` to each node.
+    tau: Vec<f64>,
+    /// ∫c·τ from `lo` to each node.
+    color: Vec<[f64; 3]>,
+}
+
+/// Extinction per unit distance of a unit opacity.
+fn extinction(alpha: f64) -> f64 {
+    -(-alpha.clamp(0.0, MAX_ALPHA)).ln_1p()
+}
+
+impl PreIntegration {
+    /// The tables of `tf`'s opacity and colour over `[lo, hi]` (values outside are clamped
+    /// to it).
+    pub fn new(tf: &TransferFunction, lo: f64, hi: f64) -> PreIntegration {
+        let hi = if hi > lo { hi } else { lo + 1.0 };
+        let h = (hi - lo) / (NODES - 1) as f64;
+        let at = |i: usize| {
+            let v = lo + h * i as f64;
+            let t = extinction(tf.opacity(v));
+            let c = tf.color(v);
+            (t, [c[0] * t, c[1] * t, c[2] * t])
+        };
+        let mut tau = Vec::with_capacity(NODES);
+        let mut color = Vec::with_capacity(NODES);
+        let (mut t_sum, mut c_sum) = (0.0, [0.0f64; 3]);
+        let mut prev = at(0);
+        tau.push(0.0);
+        color.push([0.0; 3]);
+        for i in 1..NODES {
+            let next = at(i);
+            // The trapezoid rule: exact for the piecewise-linear interpolant of the nodes.
+            t_sum += 0.5 * h * (prev.0 + next.0);
+            for (c, (a, b)) in c_sum.iter_mut().zip(prev.1.iter().zip(next.1)) {
+                *c += 0.5 * h * (a + b);
+            }
+            tau.push(t_sum);
+            color.push(c_sum);
+            prev = next;
+        }
+        PreIntegration {
+            tf: tf.clone(),
+            lo,
+            hi,
+            h,
+            tau,
+            color,
+        }
+    }
+
+    /// The integrals from `lo` to `v` (linear between nodes).
+    fn integrals(&self, v: f64) -> (f64, [f64; 3]) {
+        let x = ((v - self.lo) / self.h).clamp(0.0, (NODES - 1) as f64);
+        let i = (x as usize).min(NODES - 2);
+        let f = x - i as f64;
+        let (a, b) = (self.color[i], self.color[i + 1]);
+        (
+            self.tau[i] + f * (self.tau[i + 1] - self.tau[i]),
+            [
+                a[0] + f * (b[0] - a[0]),
+                a[1] + f * (b[1] - a[1]),
+                a[2] + f * (b[2] - a[2]),
+            ],
+        )
+    }
+
+    /// The unit opacity `ᾱ` and straight colour of the segment from value `front` to value
+    /// `back`: the transfer function's own where the two are within a hundredth of a node.
+    pub fn segment(&self, front: f64, back: f64) -> (f64, [f64; 3]) {
+        let (a, b) = (front.clamp(self.lo, self.hi), back.clamp(self.lo, self.hi));
+        if (b - a).abs() <= 0.01 * self.h {
+            let v = 0.5 * (a + b);
+            return (self.tf.opacity(v), self.tf.color(v));
+        }
+        let ((ta, ca), (tb, cb)) = (self.integrals(a), self.integrals(b));
+        let dt = tb - ta;
+        let mean_tau = dt / (b - a);
+        let alpha = -(-mean_tau).exp_m1();
+        let c = if dt.abs() > 1e-300 {
+            [
+                (cb[0] - ca[0]) / dt,
+                (cb[1] - ca[1]) / dt,
+                (cb[2] - ca[2]) / dt,
+            ]
+        } else {
+            self.tf.color(0.5 * (a + b))
+        };
+        (alpha, c)
+    }
+
+    /// Premultiplied RGBA of a segment of length `d` unit distances from `front` to `back`,
+    /// its unit opacity scaled by the gradient factor `g` (1 without a gradient ramp).
+    pub fn rgba(&self, front: f64, back: f64, d: f64, g: f64) -> [f64; 4] {
+        let (unit, c) = self.segment(front, back);
+        let a = crate::transfer::correct_opacity(g * unit, d);
+        [c[0] * a, c[1] * a, c[2] * a, a]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transfer::correct_opacity;
+
+    fn tf(opacity: Vec<(f64, f64)>) -> TransferFunction {
+        TransferFunction::new(
+            opacity,
+            vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.5, 0.0])],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_constant_value_gives_the_classic_corrected_opacity() {
+        let t = tf(vec![(0.0, 0.0), (100.0, 0.3), (255.0, 0.9)]);
+        let p = PreIntegration::new(&t, 0.0, 255.0);
+        for v in [0.0, 17.5, 100.0, 200.25, 255.0] {
+            for d in [0.25, 1.0, 1.7] {
+                let got = p.rgba(v, v, d, 1.0);
+                let a = correct_opacity(t.opacity(v), d);
+                let c = t.color(v);
+                let want = [c[0] * a, c[1] * a, c[2] * a, a];
+                for k in 0..4 {
+                    assert!(
+                        (got[k] - want[k]).abs() < 1e-12,
+                        "{v} {d}: {got:?} {want:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_constant_transfer_function_ignores_the_values() {
+        let t = TransferFunction::new(vec![(0.0, 0.4), (255.0, 0.4)], vec![(0.0, [0.3, 0.6, 0.9])])
+            .unwrap();
+        let p = PreIntegration::new(&t, 0.0, 255.0);
+        let want = correct_opacity(0.4, 0.8);
+        for (a, b) in [(0.0, 255.0), (12.0, 13.0), (250.0, 3.0)] {
+            let got = p.rgba(a, b, 0.8, 1.0);
+            assert!((got[3] - want).abs() < 1e-9, "{got:?}");
+            assert!((got[1] - 0.6 * want).abs() < 1e-9, "{got:?}");
+        }
+    }
+
+    #[test]
+    fn a_step_crossed_between_samples_counts_its_share_of_the_segment() {
+        // Opacity 0 below 100, α above: a segment from 0 to 200 spends half its length above
+        // the step, so its opacity is that of half the length at α.
+        let t = tf(vec![(0.0, 0.0), (99.999, 0.0), (100.0, 0.6), (255.0, 0.6)]);
+        let p = PreIntegration::new(&t, 0.0, 255.0);
+        for d in [0.5, 1.0, 2.0] {
+            let want = correct_opacity(0.6, 0.5 * d);
+            for (a, b) in [(0.0, 200.0), (200.0, 0.0)] {
+                let got = p.rgba(a, b, d, 1.0)[3];
+                assert!((got - want).abs() < 2e-4, "{d}: {got} against {want}");
+            }
+        }
+        // Both ends below the step: nothing, however close the step.
+        assert_eq!(p.rgba(10.0, 99.0, 1.0, 1.0)[3], 0.0);
+        // The classic samples see either nothing or all of it; the segment sees its share, to
+        // the tables' resolution (the step is spread over one node, 1/4096 of the range).
+        let mid = p.rgba(99.0, 101.0, 1.0, 1.0)[3];
+        assert!((mid - correct_opacity(0.6, 0.5)).abs() < 1e-2, "{mid}");
+        assert!(p.rgba(99.0, 99.9, 1.0, 1.0)[3] == 0.0 && p.rgba(100.1, 101.0, 1.0, 1.0)[3] > 0.59);
+    }
+
+    #[test]
+    fn the_gradient_factor_scales_the_unit_opacity() {
+        let t = tf(vec![(0.0, 0.5), (255.0, 0.5)]);
+        let p = PreIntegration::new(&t, 0.0, 255.0);
+        let got = p.rgba(40.0, 90.0, 1.5, 0.25)[3];
+        assert!((got - correct_opacity(0.125, 1.5)).abs() < 1e-9);
+        assert_eq!(p.rgba(40.0, 90.0, 1.5, 0.0)[3], 0.0);
+    }
+}

@@ -76,14 +76,6 @@ impl RayCastSettings {
     }
 }
 
-/// What a pre-integrated ray reads: each voxel's scalar (NaN where it is empty: NaN voxels
-/// made transparent), its gradient-ramp factor (with a ramp), and the segment tables.
-struct PreSetup {
-    pre: crate::classify::PreIntegration,
-    values: Vec<f32>,
-    ramp: Vec<f32>,
-}
-
 /// Everything a ray needs, fixed for the view.
 struct Setup<'a> {
     cv: &'a ClassifiedVolume,
@@ -100,10 +92,13 @@ struct Setup<'a> {
     max_opacity: f32,
     /// The cut: voxels it does not keep are empty, as those outside the volume.
     clip: Option<VoxelClip>,
-    /// Pre-integrated classification's inputs.
-    pre: Option<PreSetup>,
-    /// The segment length in unit distances (the step).
-    step_len: f64,
+    /// Pre-integrated classification's inputs, the classes they index and the segment
+    /// table for the step (the one shear-warp reads, for its own segment length).
+    pre: Option<(
+        &'a crate::classify::PreVoxels,
+        &'a [u16],
+        crate::classify::PreTable,
+    )>,
 }
 
 /// Casts `view` through `cv`.
@@ -146,8 +141,11 @@ pub fn raycast(
         dz,
         dims: cv.dims(),
         clip: settings.clip.voxels(cv.dims(), cv.spacing())?,
-        pre: (rc.preintegrated && settings.mode == Mode::Composite).then(|| pre_setup(cv)),
-        step_len: rc.step,
+        pre: (rc.preintegrated && settings.mode == Mode::Composite).then(|| {
+            let pv = cv.pre_voxels();
+            let unit = !pv.ramp.is_empty();
+            (pv, cv.scalar_classes(), pv.pre.table(rc.step, unit))
+        }),
         max_opacity: if rc.early_termination {
             settings.max_opacity
         } else {
@@ -242,61 +240,13 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
     px
 }
 
-/// Each voxel's scalar and gradient-ramp factor, for pre-integrated rays.
-fn pre_setup(cv: &ClassifiedVolume) -> PreSetup {
-    let classes = cv.scalar_classes();
-    let values: Vec<f32> = classes
-        .par_iter()
-        .map(|&c| {
-            if c == 0 {
-                f32::NAN
-            } else {
-                cv.class_value(c) as f32
-            }
-        })
-        .collect();
-    let tf = cv.transfer_function();
-    let ramp = if tf.gradient_points().is_some() {
-        let dims = cv.dims();
-        let scale = crate::shading::gradient_scale(cv.spacing());
-        let value = |i: usize| {
-            let v = values[i];
-            if v.is_nan() {
-                0.0
-            } else {
-                v
-            }
-        };
-        (0..values.len())
-            .into_par_iter()
-            .map(|i| {
-                let (x, y, z) = (
-                    i % dims[0],
-                    (i / dims[0]) % dims[1],
-                    i / (dims[0] * dims[1]),
-                );
-                let g = crate::shading::gradient_at(dims, scale, &value, x, y, z);
-                let m = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() as f64;
-                tf.gradient_factor(m) as f32
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    PreSetup {
-        pre: cv.preintegration(),
-        values,
-        ramp,
-    }
-}
-
 /// A pre-integrated ray: at each sample the scalar, the gradient-ramp factor and the shading
 /// are interpolated over the voxels around it that are not empty, the segment from the
 /// previous sample's scalar to this one's is looked up, and its RGBA is weighted by the share
 /// of non-empty voxels (so that a constant transfer function composites exactly what the
 /// classic ray composites, up to the volume's faces and cuts).
 fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
-    let pre = s.pre.as_ref().expect("pre-integrated setup");
+    let (pre, classes, table) = s.pre.as_ref().expect("pre-integrated setup");
     let mut px = Over::init::<f64>();
     let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
     let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
@@ -332,7 +282,7 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
                         continue;
                     }
                     let i = vx as usize + d[0] * (vy as usize + d[1] * vz as usize);
-                    let v = pre.values[i];
+                    let v = pre.class_values[classes[i] as usize];
                     if v.is_nan() {
                         continue;
                     }
@@ -358,7 +308,9 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
         }
         let back = ws / w_in;
         let g = if pre.ramp.is_empty() { 1.0 } else { wg / w_in };
-        let mut v = pre.pre.rgba(front.unwrap_or(back), back, s.step_len, g);
+        let mut v = table
+            .rgba(front.unwrap_or(back) as f32, back as f32, g as f32)
+            .map(f64::from);
         front = Some(back);
         if !shade.is_empty() {
             // α·(rgb ⊙ D + S), D and S the mean over the non-empty voxels.

@@ -26,6 +26,8 @@ pub enum Method {
         supersample: usize,
         /// Samples per slice spacing along the ray (1 = classic).
         slice_samples: usize,
+        /// Pre-integrated classification ([`RenderSettings::preintegrated`]).
+        preintegrated: bool,
     },
     /// The ray caster (f32 accumulation).
     RayCast {
@@ -63,6 +65,7 @@ impl Method {
                     early,
                     supersample,
                     slice_samples,
+                    preintegrated: false,
                 });
             }
         }
@@ -81,10 +84,10 @@ impl Method {
         m
     }
     /// Parses a method as `compare --methods` takes it: `shear-warp` (or `sw`) or `raycast`
-    /// (or `rc`), then any of `-nearest`, `-early`, and for shear-warp `-ssN` (samples per
-    /// voxel within slices, 1 to 8) and `-zM` (samples per slice spacing, 1 to 8), for the
-    /// ray caster `-stepS` (voxels, default 1) and `-pre` (pre-integrated classification):
-    /// `sw-ss4-z8`, `rc-step0.25-early`, `rc-pre-step0.5`.
+    /// (or `rc`), then any of `-nearest`, `-early`, `-pre` (pre-integrated classification),
+    /// and for shear-warp `-ssN` (samples per voxel within slices, 1 to 8) and `-zM` (samples
+    /// per slice spacing, 1 to 8), for the ray caster `-stepS` (voxels, default 1):
+    /// `sw-ss4-z8`, `rc-step0.25-early`, `sw-pre`, `rc-pre-step0.5`.
     pub fn parse(text: &str) -> Result<Method> {
         let bad = |why: String| Error::invalid(format!("method '{text}': {why}"));
         let (shear_warp, rest) = [
@@ -109,7 +112,7 @@ impl Method {
             match p {
                 "nearest" => interp = Interp::Nearest,
                 "early" => early = true,
-                "pre" if !shear_warp => preintegrated = true,
+                "pre" => preintegrated = true,
                 _ if shear_warp && p.starts_with("ss") => ss = count(&p[2..])?,
                 _ if shear_warp && p.starts_with('z') => z = count(&p[1..])?,
                 _ if !shear_warp && p.starts_with("step") => {
@@ -120,7 +123,7 @@ impl Method {
                 }
                 _ => {
                     let opts = if shear_warp {
-                        "nearest, early, ssN, zM"
+                        "nearest, early, pre, ssN, zM"
                     } else {
                         "nearest, early, pre, stepS"
                     };
@@ -134,6 +137,7 @@ impl Method {
                 early,
                 supersample: ss,
                 slice_samples: z,
+                preintegrated,
             }
         } else {
             Method::RayCast {
@@ -169,6 +173,10 @@ impl Method {
             }
         }
         if let Method::RayCast {
+            preintegrated: true,
+            ..
+        }
+        | Method::ShearWarp {
             preintegrated: true,
             ..
         } = self
@@ -283,6 +291,7 @@ pub fn run(
                         interp,
                         supersample,
                         slice_samples,
+                        preintegrated,
                         ..
                     } => r.render(
                         view,
@@ -290,6 +299,7 @@ pub fn run(
                             interp: *interp,
                             supersample: *supersample,
                             slice_samples: *slice_samples,
+                            preintegrated: *preintegrated,
                             ..s.clone()
                         },
                     )?,

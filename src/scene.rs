@@ -288,6 +288,9 @@ pub struct RenderSpec {
     /// the centre of the voxel grid, along the volume's axes); at most six.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub clip: Vec<PlaneSpec>,
+    /// Pre-integrated classification ([`RenderSettings::preintegrated`]).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub preintegrated: bool,
 }
 
 /// A crop box as scene files write it (`"20:108,:,10mm:"`), checked when the scene is read
@@ -339,6 +342,7 @@ impl Default for RenderSpec {
             slice_samples: 1,
             crop: None,
             clip: Vec::new(),
+            preintegrated: false,
         }
     }
 }
@@ -635,6 +639,7 @@ impl Scene {
                     .transpose()?,
                 planes: r.clip.iter().map(|p| p.plane()).collect(),
             },
+            preintegrated: r.preintegrated,
         };
         s.validate()?;
         Ok(s)

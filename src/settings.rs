@@ -64,6 +64,12 @@ pub struct RenderSettings {
     /// What the render cuts away: a crop box and clip planes (none by default). Applied to
     /// the encoding's spans, so that changing it needs no reclassification.
     pub clip: Clip,
+    /// Composite mode: pre-integrated classification (the transfer function applied to the
+    /// interpolated scalar between consecutive slices, [`crate::classify::PreIntegration`])
+    /// instead of interpolating classified voxels. Bilinear, one sample per voxel and slice;
+    /// removes the slice-spaced steps a steep transfer function gives the classic path, at
+    /// the cost of compositing every voxel of the blocks it can see.
+    pub preintegrated: bool,
 }
 
 /// The largest supersampling factor (within slices and along the ray).
@@ -82,6 +88,7 @@ impl Default for RenderSettings {
             supersample: 1,
             slice_samples: 1,
             clip: Clip::default(),
+            preintegrated: false,
         }
     }
 }
@@ -118,6 +125,19 @@ impl RenderSettings {
             )));
         }
         self.clip.validate()?;
+        if self.preintegrated {
+            if self.mode != Mode::Composite {
+                return Err(Error::invalid(
+                    "pre-integration applies to composite mode only",
+                ));
+            }
+            if self.supersample != 1 || self.slice_samples != 1 || self.interp != Interp::Bilinear {
+                return Err(Error::invalid(
+                    "pre-integration samples bilinearly, once per voxel and slice: \
+                     supersample and slice samples must be 1, interpolation bilinear",
+                ));
+            }
+        }
         if let Some(l) = &self.lighting {
             l.validate()?;
         }

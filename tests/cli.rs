@@ -164,6 +164,8 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["compare", "--methods", "sw-ss9"],
         &["compare", "--methods", "sw,teapot"],
         &["compare", "--reference", "bogus"],
+        &["render", "--preintegrated", "--supersample", "2"],
+        &["render", "--preintegrated", "--mode", "mip"],
         &["render", "--mode", "sideways"],
         &["render", "--bits", "12"],
         &["render", "--frames", "0"],
@@ -989,4 +991,33 @@ fn compare_runs_the_methods_asked_for_against_the_reference_asked_for() {
         ["shear-warp-ss2-z4", "raycast-pre"].repeat(3),
         "{csv}"
     );
+}
+
+#[test]
+fn preintegrated_renders_and_is_kept_in_the_scene() {
+    let d = tmpdir("preintegrated");
+    let o = run(
+        &d,
+        &["render", "--preintegrated", "--write-scene", "s.toml"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let scene = std::fs::read_to_string(d.join("s.toml")).unwrap();
+    assert!(scene.contains("preintegrated = true"), "{scene}");
+    let o = run(&d, &["render", "--scene", "s.toml", "-o", "pre.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&d, &["render", "-o", "classic.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (
+        image::open(d.join("pre.png")).unwrap().to_luma8(),
+        image::open(d.join("classic.png")).unwrap().to_luma8(),
+    );
+    // The demo's head, pre-integrated: as bright a picture, not the same one.
+    let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
+    assert!(
+        (mean(&a) - mean(&b)).abs() < 0.2 * mean(&b),
+        "{} {}",
+        mean(&a),
+        mean(&b)
+    );
+    assert!(a.pixels().zip(b.pixels()).any(|(p, q)| p[0] != q[0]));
 }

@@ -178,3 +178,220 @@ fn a_gradient_ramp_scales_the_segments_as_the_classic_classes() {
         assert!(a.data.iter().any(|p| p[3] > 0.3), "the shell shows");
     }
 }
+
+fn worst(a: &shearwarp::Image, b: &shearwarp::Image) -> f32 {
+    a.data
+        .iter()
+        .zip(&b.data)
+        .map(|(p, q)| (0..4).map(|c| (p[c] - q[c]).abs()).fold(0.0, f32::max))
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn shear_warp_pre_integrated_with_a_constant_transfer_function_is_classic_shear_warp() {
+    // The segment of a constant transfer function is the classic sample's whatever the two
+    // values, so pre-integrated shear-warp composites the classic images: shaded, depth-cued,
+    // cropped and clipped, with early termination, on views along each axis, at 45° and
+    // oblique.
+    let vol = volume_u8([14, 11, 9], |x, y, z| {
+        ((x * 37 + y * 11 + z * 71) % 256) as u8
+    });
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.23), (255.0, 0.23)],
+        vec![(0.0, [0.3, 0.7, 0.5])],
+    )
+    .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let cut = Clip {
+        crop: Some(Crop::parse("2:12,:,1:8").unwrap()),
+        planes: vec![shearwarp::ClipPlane::parse("1,1,0,-2").unwrap()],
+    };
+    let mut views = views(24);
+    for (axis, deg) in [
+        (Axis::Y, 90.0),
+        (Axis::X, 90.0),
+        (Axis::Y, 45.0),
+        (Axis::Y, 200.0),
+    ] {
+        views.push(
+            View::builder()
+                .rotate(axis, deg)
+                .size(24, 24)
+                .build()
+                .unwrap(),
+        );
+    }
+    for (lit, cue, clip, early) in [
+        (false, None, Clip::default(), 1.0),
+        (
+            true,
+            Some(DepthCue {
+                front: 1.3,
+                density: 0.9,
+            }),
+            Clip::default(),
+            1.0,
+        ),
+        (true, None, cut, 0.9),
+    ] {
+        for view in &views {
+            let s = RenderSettings {
+                lighting: lit.then(lighting),
+                depth_cue: cue,
+                clip: clip.clone(),
+                max_opacity: early,
+                background: [0.0; 4],
+                ..Default::default()
+            };
+            let classic = r.render(view, &s).unwrap();
+            let pre = r
+                .render(
+                    view,
+                    &RenderSettings {
+                        preintegrated: true,
+                        ..s.clone()
+                    },
+                )
+                .unwrap();
+            let e = worst(&classic, &pre);
+            // Early termination stops both at the first sample past the threshold, so they
+            // agree exactly there too.
+            assert!(e < 2e-5, "lit {lit} cue {cue:?} early {early}: {e}");
+            assert!(classic.data.iter().any(|p| p[3] > 0.3), "the volume shows");
+        }
+    }
+}
+
+#[test]
+fn shear_warp_pre_integrated_approaches_the_pre_integrated_ray_caster() {
+    // The stiff scene, at one pixel per voxel (where the warp adds no blur of its own): on
+    // views off the axes, where the slices' samples fall between voxels and the classic
+    // samples blend opacities of 0 and 0.6 across the step, pre-integrated shear-warp's error
+    // against the pre-integrated reference is well under classic shear-warp's. (On an
+    // axis-aligned view every sample is a voxel's own value, and the two models differ only
+    // by the segments across the step.)
+    let vol = Phantom::MarschnerLobb.volume(64, SampleType::U8).unwrap();
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (127.0, 0.0), (128.0, 0.6), (255.0, 0.6)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let s = RenderSettings {
+        lighting: Some(lighting()),
+        background: [0.0; 4],
+        ..Default::default()
+    };
+    let pre = RenderSettings {
+        preintegrated: true,
+        ..s.clone()
+    };
+    for view in [
+        View::builder()
+            .rotate(Axis::Y, 45.0)
+            .size(64, 64)
+            .build()
+            .unwrap(),
+        views(64).remove(1),
+    ] {
+        let reference = r
+            .raycast(&view, &s, &RayCastSettings::preintegrated_reference())
+            .unwrap();
+        let classic = compare(&r.render(&view, &s).unwrap(), &reference)
+            .unwrap()
+            .rmse;
+        let pre = compare(&r.render(&view, &pre).unwrap(), &reference)
+            .unwrap()
+            .rmse;
+        assert!(
+            pre < 0.8 * classic,
+            "pre-integrated {pre}, classic {classic}"
+        );
+    }
+}
+
+#[test]
+fn pre_integration_refuses_what_it_does_not_do() {
+    let vol = volume_u8([8, 8, 8], |x, _, _| x as u8 * 30);
+    let r = Renderer::new(
+        &vol,
+        &TransferFunction::preset(shearwarp::Preset::Grey, 0.0, 255.0),
+        NanPolicy::Error,
+    )
+    .unwrap();
+    let view = View::builder().size(16, 16).build().unwrap();
+    for (s, why) in [
+        (
+            RenderSettings {
+                supersample: 2,
+                ..Default::default()
+            },
+            "supersample",
+        ),
+        (
+            RenderSettings {
+                slice_samples: 2,
+                ..Default::default()
+            },
+            "slice samples",
+        ),
+        (
+            RenderSettings {
+                interp: Interp::Nearest,
+                ..Default::default()
+            },
+            "bilinear",
+        ),
+        (
+            RenderSettings {
+                mode: shearwarp::Mode::Mip,
+                ..Default::default()
+            },
+            "composite mode",
+        ),
+    ] {
+        let s = RenderSettings {
+            preintegrated: true,
+            ..s
+        };
+        let e = r.render(&view, &s).unwrap_err().to_string();
+        assert!(e.contains(why), "{e}");
+    }
+}
+
+#[test]
+fn shear_warp_pre_integrated_axis_aligned_is_the_pre_integrated_ray_caster_at_step_one() {
+    // Image = volume size on an axis-aligned view: pixel (i, j) is voxel column (i, j), and
+    // both take the segments between consecutive voxel centres, the first slice's from its
+    // own value. Dense to its faces, so that the first and last slices count.
+    let n = 20;
+    let vol = volume_u8([n, n, n], |x, y, z| {
+        ((x * 37 + y * 11 + z * 71) % 256) as u8
+    });
+    let tf = TransferFunction::new(
+        vec![
+            (0.0, 0.0),
+            (100.0, 0.0),
+            (101.0, 0.5),
+            (200.0, 0.1),
+            (255.0, 0.9),
+        ],
+        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
+    )
+    .unwrap();
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    for lit in [false, true] {
+        let s = RenderSettings {
+            lighting: lit.then(lighting),
+            preintegrated: true,
+            background: [0.0; 4],
+            ..Default::default()
+        };
+        let view = View::builder().size(n, n).build().unwrap();
+        let sw = r.render(&view, &s).unwrap();
+        let rc = r.raycast(&view, &s, &rc(1.0, true)).unwrap();
+        let e = worst(&sw, &rc);
+        assert!(e < 1e-4, "lit {lit}: {e}");
+        assert!(sw.data.iter().any(|p| p[3] > 0.3));
+    }
+}

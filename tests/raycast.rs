@@ -358,10 +358,11 @@ fn methods_parse_from_their_names_and_bad_ones_say_why() {
         }
     );
     assert_eq!(Method::parse("rc-pre").unwrap().name(), "raycast-pre");
+    assert_eq!(Method::parse("sw-pre").unwrap().name(), "shear-warp-pre");
     for (bad, why) in [
         ("sw-ss9", "count from 1 to 8"),
         ("sw-z0", "count from 1 to 8"),
-        ("sw-pre", "unknown part 'pre'"),
+        ("sw-step2", "unknown part 'step2'"),
         ("rc-ss2", "unknown part 'ss2'"),
         ("rc-step0", "step in [1e-4, 1000]"),
         ("swx", "starts with sw"),

@@ -519,6 +519,8 @@ pub(super) fn assemble(
         scalar_axes: Default::default(),
         opts,
         occupied,
+        pre: OnceLock::new(),
+        pre_axes: Default::default(),
     }
 }
 

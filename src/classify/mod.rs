@@ -23,7 +23,7 @@ mod scalar;
 mod voxels;
 
 pub use blocks::BLOCK;
-pub use preintegrate::PreIntegration;
+pub use preintegrate::{PreIntegration, PreTable};
 pub(crate) use voxels::DenseVoxels;
 pub use voxels::Voxels;
 
@@ -150,6 +150,34 @@ pub struct ClassifiedVolume {
     opts: ClassifyOptions,
     /// Per block of `scalars.blocks`, false when every voxel is transparent (for the RLE).
     occupied: Vec<bool>,
+    /// Pre-integrated classification's inputs, made on first use.
+    pre: OnceLock<PreVoxels>,
+    /// Per principal axis, the normals and ramp factors in the slice order and padding of
+    /// [`ClassifiedVolume::axis`], for pre-integrated compositing.
+    pre_axes: [OnceLock<PreAxis>; 3],
+}
+
+/// Normal indices and gradient-ramp factors laid out as [`AxisVolume::class`] (empty when
+/// the volume has no normals or no ramp), so that a slice's samples read them as its
+/// classes.
+pub(crate) struct PreAxis {
+    pub normals: Vec<u16>,
+    pub ramp: Vec<f32>,
+}
+
+/// What pre-integrated compositing and ray casting read ([`ClassifiedVolume::pre_voxels`]).
+pub(crate) struct PreVoxels {
+    /// Value per scalar class; NaN for class 0 (padding, NaN voxels made transparent).
+    pub class_values: Vec<f32>,
+    /// Gradient-ramp factor per voxel, x fastest; empty without a ramp.
+    pub ramp: Vec<f32>,
+    /// Per block (x fastest, `blocks` of them per axis), whether a segment between values of
+    /// it or of its neighbour blocks, grown by one voxel, can have opacity.
+    pub active: Vec<bool>,
+    /// Blocks per axis.
+    pub blocks: [usize; 3],
+    /// The integral tables.
+    pub pre: PreIntegration,
 }
 
 /// Scalar class indices permuted so that axis `k` is the slice axis, with a one-voxel empty
@@ -347,6 +375,91 @@ impl ClassifiedVolume {
         self.alpha.iter().map(|&a| a > 0.0).collect()
     }
 
+    /// What pre-integrated classification reads of the voxels, made on first use: each
+    /// scalar class's value (NaN for class 0, empty), each voxel's gradient-ramp factor (x
+    /// fastest; empty without a ramp), and per [`BLOCK`]³ block whether a segment between
+    /// values of the block grown by one voxel can have opacity.
+    pub(crate) fn pre_voxels(&self) -> &PreVoxels {
+        self.pre.get_or_init(|| {
+            let pre = self.preintegration();
+            let mut class_values: Vec<f32> =
+                self.scalars.values.iter().map(|&v| v as f32).collect();
+            class_values[0] = f32::NAN;
+            let classes = self.scalar_classes();
+            let ramp = if self.tf.gradient_points().is_some() {
+                let dims = self.dims;
+                let scale = crate::shading::gradient_scale(self.spacing);
+                let value = |i: usize| {
+                    let v = class_values[classes[i] as usize];
+                    if v.is_nan() {
+                        0.0
+                    } else {
+                        v
+                    }
+                };
+                (0..classes.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        let (x, y, z) = (
+                            i % dims[0],
+                            (i / dims[0]) % dims[1],
+                            i / (dims[0] * dims[1]),
+                        );
+                        let g = crate::shading::gradient_at(dims, scale, &value, x, y, z);
+                        let m = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() as f64;
+                        self.tf.gradient_factor(m) as f32
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let b = &self.scalars.blocks;
+            let own: Vec<bool> = b
+                .min
+                .iter()
+                .zip(&b.max)
+                .map(|(&lo, &hi)| {
+                    pre.max_opacity_over(self.class_value(lo), self.class_value(hi)) > 0.0
+                })
+                .collect();
+            // Grown by a block on every side: a shear-warp segment's front sample lies up to a
+            // voxel further along the slice than its back sample's voxels.
+            let nb = b.nb;
+            let active = (0..own.len())
+                .map(|i| {
+                    let p = [i % nb[0], (i / nb[0]) % nb[1], i / (nb[0] * nb[1])];
+                    let r = |c: usize| p[c].saturating_sub(1)..(p[c] + 2).min(nb[c]);
+                    r(2).any(|z| r(1).any(|y| r(0).any(|x| own[x + nb[0] * (y + nb[1] * z)])))
+                })
+                .collect();
+            PreVoxels {
+                class_values,
+                ramp,
+                active,
+                blocks: b.nb,
+                pre,
+            }
+        })
+    }
+
+    /// [`PreAxis`] for principal axis `axis`, built on first use.
+    pub(crate) fn pre_axis(&self, axis: usize) -> &PreAxis {
+        self.pre_axes[axis].get_or_init(|| {
+            let normals = if self.opts.shading {
+                self.permute(axis, self.dense_voxels(Mode::Composite).normals, 0)
+            } else {
+                Vec::new()
+            };
+            let ramp = &self.pre_voxels().ramp;
+            let ramp = if ramp.is_empty() {
+                Vec::new()
+            } else {
+                self.permute(axis, ramp, 0.0)
+            };
+            PreAxis { normals, ramp }
+        })
+    }
+
     /// Per [`BLOCK`]³ block (x fastest), false only where every voxel is transparent.
     pub(crate) fn occupied_blocks(&self) -> &[bool] {
         &self.occupied
@@ -425,27 +538,33 @@ impl ClassifiedVolume {
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [self.dims[ci], self.dims[cj], self.dims[axis]];
         let row = n[0] + 2;
-        let slice = row * (n[1] + 2);
-        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
-        let copy = |src: &[u16]| {
-            let mut data = vec![0u16; slice * n[2]];
-            data.par_chunks_mut(slice).enumerate().for_each(|(k, out)| {
-                for j in 0..n[1] {
-                    let base = k * stride[axis] + j * stride[cj];
-                    let o = (j + 1) * row + 1;
-                    for (i, d) in out[o..o + n[0]].iter_mut().enumerate() {
-                        *d = src[base + i * stride[ci]];
-                    }
-                }
-            });
-            data
-        };
         AxisVolume {
             n,
             row,
-            slice,
-            class: copy(self.scalar_classes()),
+            slice: row * (n[1] + 2),
+            class: self.permute(axis, self.scalar_classes(), 0),
         }
+    }
+
+    /// `src` (one value per voxel, x fastest) in the slice order of principal axis `axis`,
+    /// each slice padded by `pad` (the layout of [`AxisVolume::class`]).
+    fn permute<T: Copy + Send + Sync>(&self, axis: usize, src: &[T], pad: T) -> Vec<T> {
+        let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
+        let n = [self.dims[ci], self.dims[cj], self.dims[axis]];
+        let row = n[0] + 2;
+        let slice = row * (n[1] + 2);
+        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
+        let mut data = vec![pad; slice * n[2]];
+        data.par_chunks_mut(slice).enumerate().for_each(|(k, out)| {
+            for j in 0..n[1] {
+                let base = k * stride[axis] + j * stride[cj];
+                let o = (j + 1) * row + 1;
+                for (i, d) in out[o..o + n[0]].iter_mut().enumerate() {
+                    *d = src[base + i * stride[ci]];
+                }
+            }
+        });
+        data
     }
 }
 

@@ -129,6 +129,138 @@ impl PreIntegration {
     }
 }
 
+/// A view's pre-integrated segments, for a segment length fixed by the view (the slices'
+/// spacing along the ray, which orthographic shear-warp keeps for every ray): the integral
+/// tables with the transfer function's unit opacity and colour at the same nodes, so that a
+/// segment costs a few table reads, a division and an exponential, and a point (front and
+/// back within a hundredth of a node) is read from the nodes rather than from the transfer
+/// function's control points.
+#[derive(Clone, Debug)]
+pub struct PreTable {
+    /// The segment length the table is for, in unit distances.
+    pub length: f64,
+    /// True when the segments' unit opacity is scaled by a gradient factor per sample.
+    pub unit: bool,
+    lo: f64,
+    hi: f64,
+    inv_h: f64,
+    tau: Vec<f64>,
+    color: Vec<[f64; 3]>,
+    alpha: Vec<f64>,
+    rgb: Vec<[f64; 3]>,
+    /// Per node, how many nodes up to and including it have opacity.
+    seen: Vec<u32>,
+}
+
+impl PreTable {
+    /// True when every segment between values in `[a, b]` (either order) is transparent: the
+    /// transfer function has no opacity at the nodes around them.
+    #[inline(always)]
+    pub fn transparent(&self, a: f32, b: f32) -> bool {
+        let x = |v: f32| ((v as f64).clamp(self.lo, self.hi) - self.lo) * self.inv_h;
+        let (xa, xb) = (x(a.min(b)), x(a.max(b)));
+        let (i0, i1) = (xa as usize, (xb as usize + 1).min(NODES - 1));
+        let before = if i0 == 0 { 0 } else { self.seen[i0 - 1] };
+        self.seen[i1] == before
+    }
+
+    /// Premultiplied RGBA of the segment from value `front` to value `back`, its unit opacity
+    /// scaled by `g` (1 without a gradient ramp).
+    #[inline(always)]
+    pub fn rgba(&self, front: f32, back: f32, g: f32) -> [f32; 4] {
+        let top = (NODES - 1) as f64;
+        let x = |v: f32| ((v as f64).clamp(self.lo, self.hi) - self.lo) * self.inv_h;
+        let (xa, xb) = (x(front), x(back));
+        let at = |t: &[f64], x: f64| {
+            let i = (x as usize).min(NODES - 2);
+            let f = x - i as f64;
+            t[i] + f * (t[i + 1] - t[i])
+        };
+        let at3 = |t: &[[f64; 3]], x: f64| {
+            let i = (x as usize).min(NODES - 2);
+            let f = x - i as f64;
+            let (a, b) = (t[i], t[i + 1]);
+            [
+                a[0] + f * (b[0] - a[0]),
+                a[1] + f * (b[1] - a[1]),
+                a[2] + f * (b[2] - a[2]),
+            ]
+        };
+        let (unit, c) = if (xb - xa).abs() <= 0.01 {
+            let xm = (0.5 * (xa + xb)).min(top);
+            (at(&self.alpha, xm), at3(&self.rgb, xm))
+        } else {
+            let dt = at(&self.tau, xb) - at(&self.tau, xa);
+            let mean_tau = dt / ((xb - xa) / self.inv_h);
+            let unit = -(-mean_tau).exp_m1();
+            let c = if dt.abs() > 1e-300 {
+                let (ca, cb) = (at3(&self.color, xa), at3(&self.color, xb));
+                [
+                    (cb[0] - ca[0]) / dt,
+                    (cb[1] - ca[1]) / dt,
+                    (cb[2] - ca[2]) / dt,
+                ]
+            } else {
+                at3(&self.rgb, 0.5 * (xa + xb))
+            };
+            (unit, c)
+        };
+        let a = crate::transfer::correct_opacity(g as f64 * unit, self.length);
+        [
+            (c[0] * a) as f32,
+            (c[1] * a) as f32,
+            (c[2] * a) as f32,
+            a as f32,
+        ]
+    }
+}
+
+impl PreIntegration {
+    /// The segment tables for segments of `length` unit distances; `unit` as
+    /// [`PreTable::unit`].
+    pub fn table(&self, length: f64, unit: bool) -> PreTable {
+        let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = (0..NODES)
+            .map(|i| {
+                let v = self.lo + self.h * i as f64;
+                (self.tf.opacity(v), self.tf.color(v))
+            })
+            .unzip();
+        let mut count = 0u32;
+        let seen = alpha
+            .iter()
+            .map(|&a: &f64| {
+                count += u32::from(a > 0.0);
+                count
+            })
+            .collect();
+        PreTable {
+            seen,
+            length,
+            unit,
+            lo: self.lo,
+            hi: self.hi,
+            inv_h: 1.0 / self.h,
+            tau: self.tau.clone(),
+            color: self.color.clone(),
+            alpha,
+            rgb,
+        }
+    }
+
+    /// The largest opacity the transfer function gives over `[a, b]` (its ends and the
+    /// control points between them).
+    pub fn max_opacity_over(&self, a: f64, b: f64) -> f64 {
+        let (a, b) = (a.min(b), a.max(b));
+        self.tf
+            .opacity_points()
+            .iter()
+            .filter(|(v, _)| (a..=b).contains(v))
+            .fold(self.tf.opacity(a).max(self.tf.opacity(b)), |m, &(_, o)| {
+                m.max(o)
+            })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

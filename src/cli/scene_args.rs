@@ -135,6 +135,11 @@ pub(super) struct SceneArgs {
     /// m adds m − 1 trilinearly blended planes between neighbouring slices).
     #[arg(long)]
     pub(super) slice_samples: Option<usize>,
+    /// Pre-integrated classification: the transfer function applied to the scalar between
+    /// neighbouring slices rather than to the voxels (no slice-spaced steps under a steep
+    /// transfer function; composite mode, bilinear, one sample per voxel and slice)
+    #[arg(long)]
+    pub(super) preintegrated: bool,
     /// Crop box X0:X1,Y0:Y1,Z0:Z1: keeps voxels X0 ≤ x < X1 (a number is a voxel index, with
     /// "mm" millimetres from the first voxel); leave an end out for the volume's end
     /// (e.g. 20:108,:,10: or :,0:120mm,:). Changing it needs no reclassification.
@@ -409,6 +414,9 @@ impl SceneArgs {
         }
         if let Some(m) = self.slice_samples {
             r.slice_samples = m;
+        }
+        if self.preintegrated {
+            r.preintegrated = true;
         }
         if let Some(c) = &self.crop {
             shearwarp::Crop::parse(c)?;

@@ -36,6 +36,7 @@ mod pairs;
 mod pairs_grey;
 mod pixel;
 mod planes;
+pub mod preintegrated;
 mod rows;
 mod supersample;
 mod tables;

@@ -1,0 +1,349 @@
+//! Pre-integrated compositing (Schulze, Kraus, Lang and Ertl 2003): each slice's sample is
+//! the bilinearly interpolated scalar, not an interpolated classified colour, and what it
+//! composites is the segment from the slice in front's scalar at the same intermediate pixel
+//! to its own, looked up in the view's [`PreTable`] (orthographic shear-warp keeps one
+//! segment length for every ray: the slices' spacing along it).
+//!
+//! The front value is sampled afresh from the slice in front rather than carried over, so
+//! that skipping a pixel (early termination) or a block (nothing it can reach has opacity)
+//! needs no bookkeeping. Empty voxels (the padding around each slice, NaN voxels made
+//! transparent, voxels a cut removes) take no part in a sample: the value, the shading and
+//! the gradient-ramp factor are averaged over the others, and the segment is weighted by
+//! their share, so that a constant transfer function composites exactly what the classic
+//! compositor does. Blocks of 8³ voxels in which no segment can have opacity (the transfer
+//! function is zero over the block's value range grown by one voxel) are skipped whole.
+
+use rayon::prelude::*;
+
+use super::fog::Fog;
+use super::IntermediateImage;
+use crate::classify::{ClassifiedVolume, PreTable, BLOCK};
+use crate::clip::VoxelClip;
+use crate::factor::Factorization;
+use crate::shading::DepthCue;
+
+/// What one frame of pre-integrated compositing reads.
+pub struct PreParams<'a> {
+    /// The view's segment table (for `f.sample_ratio`).
+    pub table: &'a PreTable,
+    /// Shading entries `[D, S]` per normal index; empty without shading.
+    pub shade: &'a [[[f32; 4]; 2]],
+    /// Depth cueing.
+    pub depth_cue: Option<DepthCue>,
+    /// Early termination threshold; ≥ 1 never stops early.
+    pub max_opacity: f32,
+    /// Voxels the cut removes count as empty.
+    pub clip: Option<&'a VoxelClip>,
+}
+
+/// One slice's placement: the integer offset of its padded voxel (0, 0) in the intermediate
+/// image and the bilinear weights of the voxels (a − 1, a) and (b − 1, b) for padded pixel
+/// (a, b).
+#[derive(Clone, Copy)]
+struct Place {
+    k: usize,
+    u0: usize,
+    v0: usize,
+    fi: f32,
+    fj: f32,
+}
+
+impl Place {
+    fn new(f: &Factorization, k: usize) -> Place {
+        let o = f.slice_offset(k);
+        let (fi0, fj0) = (o[0].floor(), o[1].floor());
+        Place {
+            k,
+            u0: fi0 as usize,
+            v0: fj0 as usize,
+            fi: (o[0] - fi0) as f32,
+            fj: (o[1] - fj0) as f32,
+        }
+    }
+}
+
+/// The voxels a frame samples.
+struct Ctx<'a> {
+    av: &'a crate::classify::AxisVolume,
+    pv: &'a crate::classify::PreVoxels,
+    /// Normals and ramp factors in the layout of `av.class`.
+    extra: &'a crate::classify::PreAxis,
+    clip: Option<&'a VoxelClip>,
+    shade: &'a [[[f32; 4]; 2]],
+    /// Volume axes of the slice axes i, j and the principal axis k.
+    axes: [usize; 3],
+    ni: usize,
+    nj: usize,
+}
+
+/// The four voxels of a sample that are not empty: their index in `av.class` and weight.
+struct Taps {
+    n: usize,
+    at: [(usize, f32); 4],
+}
+
+impl Taps {
+    /// Their weight and the weighted sum of their values.
+    #[inline(always)]
+    fn value(&self, ctx: &Ctx) -> (f32, f32) {
+        let (mut w, mut v) = (0.0, 0.0);
+        for &(i, wt) in &self.at[..self.n] {
+            w += wt;
+            v += wt * ctx.pv.class_values[ctx.av.class[i] as usize];
+        }
+        (w, v)
+    }
+}
+
+impl Ctx<'_> {
+    /// The voxels (a − 1, a) × (b − 1, b) of slice `pl` that sample padded pixel (a, b) and
+    /// are not empty.
+    #[inline(always)]
+    fn taps<const CUT: bool>(&self, pl: &Place, a: usize, b: usize) -> Taps {
+        let mut t = Taps {
+            n: 0,
+            at: [(0, 0.0); 4],
+        };
+        let k = pl.k;
+        let base = k * self.av.slice;
+        for (dj, wj) in [(0usize, pl.fj), (1, 1.0 - pl.fj)] {
+            let pb = b + dj;
+            if pb == 0 || pb > self.nj {
+                continue;
+            }
+            for (di, wi) in [(0usize, pl.fi), (1, 1.0 - pl.fi)] {
+                let wt = wi * wj;
+                let pa = a + di;
+                if wt == 0.0 || pa == 0 || pa > self.ni {
+                    continue;
+                }
+                let idx = base + pb * self.av.row + pa;
+                if self.pv.class_values[self.av.class[idx] as usize].is_nan() {
+                    continue;
+                }
+                if CUT {
+                    let mut q = [0i64; 3];
+                    let [ci, cj, ax] = self.axes;
+                    (q[ci], q[cj], q[ax]) = ((pa - 1) as i64, (pb - 1) as i64, k as i64);
+                    if !self.clip.is_some_and(|cut| cut.keeps(q)) {
+                        continue;
+                    }
+                }
+                t.at[t.n] = (idx, wt);
+                t.n += 1;
+            }
+        }
+        t
+    }
+
+    /// The weighted sums of the ramp factors and of the shading `[D, S]` over `t`.
+    #[inline(always)]
+    fn extras<const SHADED: bool, const RAMP: bool>(&self, t: &Taps) -> (f32, [[f32; 4]; 2]) {
+        let (mut g, mut lit) = (0.0, [[0.0f32; 4]; 2]);
+        for &(i, wt) in &t.at[..t.n] {
+            if RAMP {
+                g += wt * self.extra.ramp[i];
+            }
+            if SHADED {
+                let e = &self.shade[self.extra.normals[i] as usize];
+                for (l, e) in lit.iter_mut().zip(e) {
+                    for (x, y) in l.iter_mut().zip(e) {
+                        *x += wt * y;
+                    }
+                }
+            }
+        }
+        (g, lit)
+    }
+}
+
+/// One frame's compositing, band by band.
+struct Job<'a, F: Fn(usize, usize, usize) -> usize> {
+    ctx: &'a Ctx<'a>,
+    places: &'a [Place],
+    cue: &'a [f32],
+    table: &'a PreTable,
+    max_opacity: f32,
+    w: usize,
+    blocks_i: usize,
+    block_of: &'a F,
+}
+
+impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
+    /// Composites every slice into the band of rows from `v_lo` (`chunk`, zeroed). Each
+    /// pixel keeps the value of the last slice that sampled it and that slice's number, so
+    /// that the next slice's front value is read back rather than sampled again; where the
+    /// slice in front skipped the pixel (a block that cannot be seen), it is sampled afresh.
+    fn band<const SHADED: bool, const RAMP: bool, const CUT: bool>(
+        &self,
+        chunk: &mut [[f32; 4]],
+        v_lo: usize,
+    ) {
+        let (w, ctx) = (self.w, self.ctx);
+        let (ni, nj) = (ctx.ni, ctx.nj);
+        let v_hi = v_lo + chunk.len() / w;
+        // Per pixel: the last sampled value (−∞: nothing there) and the slice it is from.
+        let mut last = vec![(0.0f32, usize::MAX); chunk.len()];
+        for (n_slice, pl) in self.places.iter().enumerate() {
+            let cf = self.cue[n_slice];
+            let front = n_slice.checked_sub(1).map(|m| &self.places[m]);
+            let b_lo = v_lo.saturating_sub(pl.v0);
+            let b_hi = v_hi.saturating_sub(pl.v0).min(nj + 1);
+            for b in b_lo..b_hi {
+                let v = pl.v0 + b;
+                let r0 = (v - v_lo) * w;
+                let row = &mut chunk[r0..r0 + w];
+                let last_row = &mut last[r0..r0 + w];
+                let j = b.saturating_sub(1).min(nj - 1);
+                for bi in 0..self.blocks_i {
+                    if !ctx.pv.active[(self.block_of)(bi * BLOCK, j, pl.k)] {
+                        continue;
+                    }
+                    // Padded columns whose voxel a − 1 (clamped) lies in block bi.
+                    let a_lo = if bi == 0 { 0 } else { bi * BLOCK + 1 };
+                    let a_hi = ((bi + 1) * BLOCK + 1).min(ni + 1);
+                    for a in a_lo..a_hi {
+                        let u = pl.u0 + a;
+                        let px = &mut row[u];
+                        if px[3] >= self.max_opacity {
+                            continue;
+                        }
+                        let taps = ctx.taps::<CUT>(pl, a, b);
+                        let (bw, bsum) = taps.value(ctx);
+                        let (lv, ls) = last_row[u];
+                        let bv = if bw > 0.0 {
+                            bsum / bw
+                        } else {
+                            f32::NEG_INFINITY
+                        };
+                        last_row[u] = (bv, n_slice);
+                        if bw <= 0.0 {
+                            continue;
+                        }
+                        let fv = match front {
+                            _ if ls.checked_add(1) == Some(n_slice) => lv,
+                            Some(fp) if u >= fp.u0 && v >= fp.v0 => {
+                                let (fa, fb) = (u - fp.u0, v - fp.v0);
+                                if fa <= ni && fb <= nj {
+                                    let (w, s) = ctx.taps::<CUT>(fp, fa, fb).value(ctx);
+                                    if w > 0.0 {
+                                        s / w
+                                    } else {
+                                        f32::NEG_INFINITY
+                                    }
+                                } else {
+                                    f32::NEG_INFINITY
+                                }
+                            }
+                            _ => f32::NEG_INFINITY,
+                        };
+                        let fv = if fv == f32::NEG_INFINITY { bv } else { fv };
+                        if self.table.transparent(fv, bv) {
+                            continue;
+                        }
+                        let (gs, lit) = ctx.extras::<SHADED, RAMP>(&taps);
+                        let g = if RAMP { gs / bw } else { 1.0 };
+                        let mut c = self.table.rgba(fv, bv, g);
+                        if SHADED {
+                            let inv = 1.0 / bw;
+                            let [d, s] = lit;
+                            c = [
+                                (c[0] * d[0] + c[3] * s[0]) * inv,
+                                (c[1] * d[1] + c[3] * s[1]) * inv,
+                                (c[2] * d[2] + c[3] * s[2]) * inv,
+                                c[3],
+                            ];
+                        }
+                        let wt = bw;
+                        let t = 1.0 - px[3];
+                        px[0] += t * c[0] * wt * cf;
+                        px[1] += t * c[1] * wt * cf;
+                        px[2] += t * c[2] * wt * cf;
+                        px[3] += t * c[3] * wt;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Composites every slice of `cv` pre-integrated for factorisation `f`.
+pub fn composite_preintegrated(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    p: &PreParams,
+) -> IntermediateImage {
+    let pv = cv.pre_voxels();
+    let av = cv.axis(f.axis);
+    let (ax, ci, cj) = (f.axis, (f.axis + 1) % 3, (f.axis + 2) % 3);
+    let [ni, nj, _] = av.n;
+    let [w, h] = f.inter_size;
+    let order: Vec<usize> = f.slice_order().collect();
+    let places: Vec<Place> = order.iter().map(|&k| Place::new(f, k)).collect();
+    let dcoef = f.depth_coefficients();
+    let k0 = order.first().copied().unwrap_or(0) as f64;
+    let cue: Vec<f32> = places
+        .iter()
+        .map(|pl| {
+            p.depth_cue.map_or(1.0, |d| {
+                (-d.density * dcoef[2] * (pl.k as f64 - k0)).exp() as f32
+            })
+        })
+        .collect();
+    let nb = pv.blocks;
+    let block_of = |i: usize, j: usize, k: usize| {
+        let mut b = [0usize; 3];
+        (b[ci], b[cj], b[ax]) = (i / BLOCK, j / BLOCK, k / BLOCK);
+        b[0] + nb[0] * (b[1] + nb[1] * b[2])
+    };
+    let blocks_i = ni.div_ceil(BLOCK);
+    let max_opacity = p.max_opacity;
+    let table = p.table;
+
+    let ctx = Ctx {
+        av,
+        pv,
+        extra: cv.pre_axis(f.axis),
+        clip: p.clip,
+        shade: p.shade,
+        axes: [ci, cj, ax],
+        ni,
+        nj,
+    };
+    let shaded = !p.shade.is_empty() && !ctx.extra.normals.is_empty();
+    let ramp = !ctx.extra.ramp.is_empty();
+    let cut = p.clip.is_some();
+    let job = Job {
+        ctx: &ctx,
+        places: &places,
+        cue: &cue,
+        table,
+        max_opacity,
+        w,
+        blocks_i,
+        block_of: &block_of,
+    };
+    let n = w * h;
+    let mut data = vec![[0.0f32; 4]; n];
+    let band = (h / (rayon::current_num_threads() * 8)).clamp(4, 64);
+    data.par_chunks_mut(band * w)
+        .enumerate()
+        .for_each(|(bi, chunk)| match (shaded, ramp, cut) {
+            (false, false, false) => job.band::<false, false, false>(chunk, bi * band),
+            (true, false, false) => job.band::<true, false, false>(chunk, bi * band),
+            (false, true, false) => job.band::<false, true, false>(chunk, bi * band),
+            (true, true, false) => job.band::<true, true, false>(chunk, bi * band),
+            (false, false, true) => job.band::<false, false, true>(chunk, bi * band),
+            (true, false, true) => job.band::<true, false, true>(chunk, bi * band),
+            (false, true, true) => job.band::<false, true, true>(chunk, bi * band),
+            (true, true, true) => job.band::<true, true, true>(chunk, bi * band),
+        });
+    let bounds = [0, w, 0, h];
+    if let Some(d) = p.depth_cue {
+        let fog = Fog::new(d, dcoef, k0, bounds);
+        data.par_chunks_mut(band * w)
+            .enumerate()
+            .for_each(|(bi, chunk)| fog.apply(chunk, w, bi * band));
+    }
+    IntermediateImage::rgba(w, h, data)
+}

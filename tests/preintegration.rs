@@ -243,21 +243,27 @@ fn shear_warp_pre_integrated_with_a_constant_transfer_function_is_classic_shear_
                 background: [0.0; 4],
                 ..Default::default()
             };
-            let classic = r.render(view, &s).unwrap();
-            let pre = r
-                .render(
-                    view,
-                    &RenderSettings {
-                        preintegrated: true,
-                        ..s.clone()
-                    },
-                )
-                .unwrap();
-            let e = worst(&classic, &pre);
-            // Early termination stops both at the first sample past the threshold, so they
-            // agree exactly there too.
-            assert!(e < 2e-5, "lit {lit} cue {cue:?} early {early}: {e}");
-            assert!(classic.data.iter().any(|p| p[3] > 0.3), "the volume shows");
+            for ss in [1, 2] {
+                let s = RenderSettings {
+                    supersample: ss,
+                    ..s.clone()
+                };
+                let classic = r.render(view, &s).unwrap();
+                let pre = r
+                    .render(
+                        view,
+                        &RenderSettings {
+                            preintegrated: true,
+                            ..s.clone()
+                        },
+                    )
+                    .unwrap();
+                let e = worst(&classic, &pre);
+                // Early termination stops both at the first sample past the threshold, so
+                // they agree exactly there too.
+                assert!(e < 2e-5, "lit {lit} cue {cue:?} early {early} ss {ss}: {e}");
+                assert!(classic.data.iter().any(|p| p[3] > 0.3), "the volume shows");
+            }
         }
     }
 }
@@ -321,13 +327,6 @@ fn pre_integration_refuses_what_it_does_not_do() {
     .unwrap();
     let view = View::builder().size(16, 16).build().unwrap();
     for (s, why) in [
-        (
-            RenderSettings {
-                supersample: 2,
-                ..Default::default()
-            },
-            "supersample",
-        ),
         (
             RenderSettings {
                 slice_samples: 2,

@@ -267,6 +267,20 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
     }
 }
 
+/// Composites every slice of `cv` pre-integrated for factorisation `f`, with `s` samples
+/// per voxel along each slice axis (`s²` phases, as [`super::composite_supersampled`]).
+pub fn composite_preintegrated_supersampled(
+    cv: &ClassifiedVolume,
+    f: &Factorization,
+    p: &PreParams,
+    s: usize,
+) -> IntermediateImage {
+    if s <= 1 {
+        return composite_preintegrated(cv, f, p);
+    }
+    super::supersample::supersampled(f, s, 1, |phase| composite_preintegrated(cv, phase, p))
+}
+
 /// Composites every slice of `cv` pre-integrated for factorisation `f`.
 pub fn composite_preintegrated(
     cv: &ClassifiedVolume,

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::classify::PreTable;
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
-use crate::composite::preintegrated::{composite_preintegrated, PreParams};
+use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
@@ -176,7 +176,7 @@ impl Renderer {
             let shade = shade_table_for(&st.cv, f, settings)?;
             let table = st.pre_table(f.sample_ratio);
             let clip = settings.clip.voxels(st.cv.dims(), st.cv.spacing())?;
-            return Ok(composite_preintegrated(
+            return Ok(composite_preintegrated_supersampled(
                 &st.cv,
                 f,
                 &PreParams {
@@ -186,6 +186,7 @@ impl Renderer {
                     max_opacity: settings.max_opacity,
                     clip: clip.as_ref(),
                 },
+                settings.supersample,
             ));
         }
         if settings.mode == Mode::Composite {

@@ -66,9 +66,9 @@ pub struct RenderSettings {
     pub clip: Clip,
     /// Composite mode: pre-integrated classification (the transfer function applied to the
     /// interpolated scalar between consecutive slices, [`crate::classify::PreIntegration`])
-    /// instead of interpolating classified voxels. Bilinear, one sample per slice (slice
-    /// samples 1), supersampled within slices as asked; composites every voxel of the blocks
-    /// a segment can be seen in, several times the classic frame's time.
+    /// instead of interpolating classified voxels. Bilinear; supersampled within slices and
+    /// along the ray as asked (`slice_samples` segments between two slices); composites every
+    /// voxel of the blocks a segment can be seen in, several times the classic frame's time.
     pub preintegrated: bool,
 }
 
@@ -131,13 +131,9 @@ impl RenderSettings {
                     "pre-integration applies to composite mode only",
                 ));
             }
-            // Not built: planes between the slices (a segment's opacity over the scalar's
-            // linear run between two slices is exact already, its shading and the colour's
-            // attenuation within it are not).
-            if self.slice_samples != 1 || self.interp != Interp::Bilinear {
+            if self.interp != Interp::Bilinear {
                 return Err(Error::invalid(
-                    "pre-integration samples bilinearly, once per slice: \
-                     slice samples must be 1, interpolation bilinear",
+                    "pre-integration samples bilinearly: interpolation must be bilinear",
                 ));
             }
         }

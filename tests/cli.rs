@@ -164,7 +164,7 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["compare", "--methods", "sw-ss9"],
         &["compare", "--methods", "sw,teapot"],
         &["compare", "--reference", "bogus"],
-        &["render", "--preintegrated", "--slice-samples", "2"],
+        &["render", "--preintegrated", "--interp", "nearest"],
         &["render", "--preintegrated", "--mode", "mip"],
         &["render", "--mode", "sideways"],
         &["render", "--bits", "12"],

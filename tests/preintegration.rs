@@ -329,13 +329,6 @@ fn pre_integration_refuses_what_it_does_not_do() {
     for (s, why) in [
         (
             RenderSettings {
-                slice_samples: 2,
-                ..Default::default()
-            },
-            "slice samples",
-        ),
-        (
-            RenderSettings {
                 interp: Interp::Nearest,
                 ..Default::default()
             },
@@ -392,5 +385,53 @@ fn shear_warp_pre_integrated_axis_aligned_is_the_pre_integrated_ray_caster_at_st
         let e = worst(&sw, &rc);
         assert!(e < 1e-4, "lit {lit}: {e}");
         assert!(sw.data.iter().any(|p| p[3] > 0.3));
+    }
+}
+
+#[test]
+fn shear_warp_pre_integrated_planes_are_the_ray_caster_at_the_planes_step() {
+    // Axis-aligned at one pixel per voxel, m segments per slice spacing sample the ray where
+    // the pre-integrated ray caster at step 1/m does: the segments between slices, and those
+    // where a ray enters and leaves the voxels (a volume dense to its faces, and one with
+    // empty gaps inside).
+    let n = 16;
+    for gaps in [false, true] {
+        let vol = volume_u8([n, n, n], |x, y, z| {
+            if gaps && (z == 5 || (z == 9 && x > 4)) {
+                0
+            } else {
+                ((x * 37 + y * 11 + z * 71) % 256) as u8
+            }
+        });
+        let tf = TransferFunction::new(
+            vec![(0.0, 0.0), (100.0, 0.0), (101.0, 0.5), (255.0, 0.3)],
+            vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
+        )
+        .unwrap();
+        let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        for (lit, m) in [(false, 2), (true, 2), (true, 3)] {
+            let s = RenderSettings {
+                lighting: lit.then(lighting),
+                preintegrated: true,
+                slice_samples: m,
+                background: [0.0; 4],
+                ..Default::default()
+            };
+            let view = View::builder().size(n, n).build().unwrap();
+            let sw = r.render(&view, &s).unwrap();
+            let rays = r.raycast(&view, &s, &rc(1.0 / m as f64, true)).unwrap();
+            let e = worst(&sw, &rays);
+            assert!(e < 1e-4, "gaps {gaps} lit {lit} m {m}: {e}");
+            let one = r
+                .render(
+                    &view,
+                    &RenderSettings {
+                        slice_samples: 1,
+                        ..s.clone()
+                    },
+                )
+                .unwrap();
+            assert!(worst(&sw, &one) > 1e-3, "the planes change the image");
+        }
     }
 }

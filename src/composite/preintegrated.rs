@@ -34,6 +34,11 @@ pub struct PreParams<'a> {
     pub max_opacity: f32,
     /// Voxels the cut removes count as empty.
     pub clip: Option<&'a VoxelClip>,
+    /// Segments per slice spacing: 1 composites one segment from each slice to the next;
+    /// `m` splits it into `m` (the value, the non-empty share, the ramp factor and the
+    /// shading blended linearly between the two slices' samples), for `table` made for
+    /// `sample_ratio / m`.
+    pub planes: usize,
 }
 
 /// One slice's placement: the integer offset of its padded voxel (0, 0) in the intermediate
@@ -164,6 +169,9 @@ struct Job<'a, F: Fn(usize, usize, usize) -> usize> {
     cue: &'a [f32],
     table: &'a PreTable,
     max_opacity: f32,
+    planes: usize,
+    /// Depth cueing's `ρ·dk` and first slice, for the planes' factors.
+    cue_k: Option<(f64, f64)>,
     w: usize,
     blocks_i: usize,
     block_of: &'a F,
@@ -218,6 +226,18 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                         };
                         last_row[u] = (bv, n_slice);
                         if bw <= 0.0 {
+                            // Leaving the voxels: the planes behind the slice in front see
+                            // only its voxels, with the weight falling off towards this one.
+                            if let (true, Some(fp)) = (
+                                self.planes > 1
+                                    && ls.checked_add(1) == Some(n_slice)
+                                    && lv != f32::NEG_INFINITY,
+                                front,
+                            ) {
+                                let (fa, fb) = (u - fp.u0, v - fp.v0);
+                                let ft = ctx.taps::<CUT>(fp, fa, fb);
+                                self.exit_planes::<SHADED, RAMP>(px, fp, &ft);
+                            }
                             continue;
                         }
                         let fv = match front {
@@ -239,6 +259,13 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                         };
                         let fv = if fv == f32::NEG_INFINITY { bv } else { fv };
                         if self.table.transparent(fv, bv) {
+                            continue;
+                        }
+                        if self.planes > 1 {
+                            self.planes_between::<SHADED, RAMP, CUT>(px, pl, front, &taps, (u, v));
+                            if n_slice + 1 == self.places.len() {
+                                self.exit_planes::<SHADED, RAMP>(px, pl, &taps);
+                            }
                             continue;
                         }
                         let (gs, lit) = ctx.extras::<SHADED, RAMP>(&taps);
@@ -263,6 +290,128 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                     }
                 }
             }
+        }
+    }
+}
+
+impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
+    /// The `planes − 1` segments behind slice `pl`'s sample (`taps`) where the ray leaves
+    /// its voxels: the sample's value, ramp factor and shading, with the weight of its
+    /// voxels falling off linearly away from the slice (the planes are taken at the slice's
+    /// own bilinear weights, which the shear moves by under a voxel).
+    #[inline(never)]
+    fn exit_planes<const SHADED: bool, const RAMP: bool>(
+        &self,
+        px: &mut [f32; 4],
+        pl: &Place,
+        taps: &Taps,
+    ) {
+        let ctx = self.ctx;
+        let (w0, sum) = taps.value(ctx);
+        if w0 <= 0.0 {
+            return;
+        }
+        let value = sum / w0;
+        if self.table.transparent(value, value) {
+            return;
+        }
+        let (gs, lit) = ctx.extras::<SHADED, RAMP>(taps);
+        let g = if RAMP { gs / w0 } else { 1.0 };
+        let mut c = self.table.rgba(value, value, g);
+        if SHADED {
+            let inv = 1.0 / w0;
+            let [d, s] = lit;
+            c = [
+                (c[0] * d[0] + c[3] * s[0]) * inv,
+                (c[1] * d[1] + c[3] * s[1]) * inv,
+                (c[2] * d[2] + c[3] * s[2]) * inv,
+                c[3],
+            ];
+        }
+        let m = self.planes;
+        for q in 1..m {
+            let t1 = q as f32 / m as f32;
+            let w = w0 * (1.0 - t1);
+            let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
+                (-rho_dk * (pl.k as f64 - k0)).exp() as f32
+            });
+            let t = 1.0 - px[3];
+            px[0] += t * c[0] * w * cf;
+            px[1] += t * c[1] * w * cf;
+            px[2] += t * c[2] * w * cf;
+            px[3] += t * c[3] * w;
+        }
+    }
+
+    /// The `planes` segments from the slice in front's sample at intermediate pixel `uv` to
+    /// slice `pl`'s (`taps`), composited into `px`. Without a sample in front (the ray's
+    /// first slice, or none of its voxels there) the back sample stands for both.
+    #[inline(never)]
+    fn planes_between<const SHADED: bool, const RAMP: bool, const CUT: bool>(
+        &self,
+        px: &mut [f32; 4],
+        pl: &Place,
+        front: Option<&Place>,
+        taps: &Taps,
+        (u, v): (usize, usize),
+    ) {
+        let ctx = self.ctx;
+        let (bw, bsum) = taps.value(ctx);
+        let (bg, blit) = ctx.extras::<SHADED, RAMP>(taps);
+        let back = (bw, bsum / bw, bg, blit, pl.k as f64);
+        let mut fr = back;
+        // No sample in front: the ray enters the volume at this slice, and the planes in
+        // front of it see its voxels with the weight that falls off away from it, as the
+        // trilinear weights of points before the first slice do.
+        let mut entering = true;
+        if let Some(fp) = front {
+            if u >= fp.u0 && v >= fp.v0 && u - fp.u0 <= ctx.ni && v - fp.v0 <= ctx.nj {
+                let ft = ctx.taps::<CUT>(fp, u - fp.u0, v - fp.v0);
+                let (fw, fsum) = ft.value(ctx);
+                if fw > 0.0 {
+                    let (fg, flit) = ctx.extras::<SHADED, RAMP>(&ft);
+                    fr = (fw, fsum / fw, fg, flit, fp.k as f64);
+                    entering = false;
+                }
+            }
+        }
+        let m = self.planes;
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        for q in 1..=m {
+            let (t0, t1) = ((q - 1) as f32 / m as f32, q as f32 / m as f32);
+            let (va, vb) = (lerp(fr.1, back.1, t0), lerp(fr.1, back.1, t1));
+            let w = if entering {
+                back.0 * t1
+            } else {
+                lerp(fr.0, back.0, t1)
+            };
+            let g = if RAMP {
+                lerp(fr.2, back.2, t1) / lerp(fr.0, back.0, t1)
+            } else {
+                1.0
+            };
+            let mut c = self.table.rgba(va, vb, g);
+            if SHADED {
+                let inv = 1.0 / lerp(fr.0, back.0, t1);
+                let (f, b) = (fr.3, back.3);
+                let d: [f32; 3] = std::array::from_fn(|i| lerp(f[0][i], b[0][i], t1) * inv);
+                let s: [f32; 3] = std::array::from_fn(|i| lerp(f[1][i], b[1][i], t1) * inv);
+                c = [
+                    c[0] * d[0] + c[3] * s[0],
+                    c[1] * d[1] + c[3] * s[1],
+                    c[2] * d[2] + c[3] * s[2],
+                    c[3],
+                ];
+            }
+            let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
+                let pos = fr.4 + (back.4 - fr.4) * t1 as f64;
+                (-rho_dk * (pos - k0)).exp() as f32
+            });
+            let t = 1.0 - px[3];
+            px[0] += t * c[0] * w * cf;
+            px[1] += t * c[1] * w * cf;
+            px[2] += t * c[2] * w * cf;
+            px[3] += t * c[3] * w;
         }
     }
 }
@@ -333,6 +482,8 @@ pub fn composite_preintegrated(
         cue: &cue,
         table,
         max_opacity,
+        planes: p.planes.max(1),
+        cue_k: p.depth_cue.map(|d| (d.density * dcoef[2], k0)),
         w,
         blocks_i,
         block_of: &block_of,

@@ -174,7 +174,8 @@ impl Renderer {
         let st = self.stage(settings)?;
         if settings.preintegrated {
             let shade = shade_table_for(&st.cv, f, settings)?;
-            let table = st.pre_table(f.sample_ratio);
+            let planes = settings.slice_samples.max(1);
+            let table = st.pre_table(f.sample_ratio / planes as f64);
             let clip = settings.clip.voxels(st.cv.dims(), st.cv.spacing())?;
             return Ok(composite_preintegrated_supersampled(
                 &st.cv,
@@ -185,6 +186,7 @@ impl Renderer {
                     depth_cue: settings.depth_cue,
                     max_opacity: settings.max_opacity,
                     clip: clip.as_ref(),
+                    planes,
                 },
                 settings.supersample,
             ));

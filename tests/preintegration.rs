@@ -32,6 +32,27 @@ fn rc(step: f64, preintegrated: bool) -> RayCastSettings {
     }
 }
 
+/// Marschner-Lobb `n`³ under a step of the opacity at half its range (0 up to 127, 0.6 from
+/// 128): the stiff scene.
+fn stiff(n: usize) -> Renderer {
+    let vol = Phantom::MarschnerLobb.volume(n, SampleType::U8).unwrap();
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (127.0, 0.0), (128.0, 0.6), (255.0, 0.6)],
+        vec![(0.0, [1.0; 3])],
+    )
+    .unwrap();
+    Renderer::new(&vol, &tf, NanPolicy::Error).unwrap()
+}
+
+/// Lit by `lighting()`, on a transparent background.
+fn lit() -> RenderSettings {
+    RenderSettings {
+        lighting: Some(lighting()),
+        background: [0.0; 4],
+        ..Default::default()
+    }
+}
+
 fn views(n: usize) -> Vec<View> {
     vec![
         View::builder().size(n, n).build().unwrap(),
@@ -92,13 +113,8 @@ fn a_constant_transfer_function_composites_as_the_classic_ray_caster() {
             for step in [1.0, 0.4] {
                 let a = r.raycast(&view, &s, &rc(step, false)).unwrap();
                 let b = r.raycast(&view, &s, &rc(step, true)).unwrap();
-                let mut worst = 0.0f32;
-                for (p, q) in a.data.iter().zip(&b.data) {
-                    for c in 0..4 {
-                        worst = worst.max((p[c] - q[c]).abs());
-                    }
-                }
-                assert!(worst < 1e-5, "lit {lit} step {step}: {worst}");
+                let e = worst(&a, &b);
+                assert!(e < 1e-5, "lit {lit} step {step}: {e}");
                 assert!(a.data.iter().any(|p| p[3] > 0.5), "the volume shows");
             }
         }
@@ -110,26 +126,8 @@ fn a_step_transfer_function_converges_where_the_classic_one_stalls() {
     // Marschner-Lobb with opacity stepping at half its range: the classic ray caster
     // interpolates opacities of 0 and 0.6 across the step and keeps its error as the step
     // shrinks; pre-integration samples the step where the interpolated value crosses it.
-    let vol = Phantom::MarschnerLobb.volume(32, SampleType::U8).unwrap();
-    let tf = TransferFunction::new(
-        vec![(0.0, 0.0), (127.0, 0.0), (128.0, 0.6), (255.0, 0.6)],
-        vec![(0.0, [1.0; 3])],
-    )
-    .unwrap();
-    let r = Renderer::new(
-        &vol,
-        &tf,
-        ClassifyOptions {
-            nan: NanPolicy::Error,
-            shading: true,
-        },
-    )
-    .unwrap();
-    let s = RenderSettings {
-        lighting: Some(lighting()),
-        background: [0.0; 4],
-        ..Default::default()
-    };
+    let r = stiff(32);
+    let s = lit();
     let view = &views(48)[1];
     let reference = r
         .raycast(view, &s, &RayCastSettings::preintegrated_reference())
@@ -276,18 +274,8 @@ fn shear_warp_pre_integrated_approaches_the_pre_integrated_ray_caster() {
     // against the pre-integrated reference is well under classic shear-warp's. (On an
     // axis-aligned view every sample is a voxel's own value, and the two models differ only
     // by the segments across the step.)
-    let vol = Phantom::MarschnerLobb.volume(64, SampleType::U8).unwrap();
-    let tf = TransferFunction::new(
-        vec![(0.0, 0.0), (127.0, 0.0), (128.0, 0.6), (255.0, 0.6)],
-        vec![(0.0, [1.0; 3])],
-    )
-    .unwrap();
-    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
-    let s = RenderSettings {
-        lighting: Some(lighting()),
-        background: [0.0; 4],
-        ..Default::default()
-    };
+    let r = stiff(64);
+    let s = lit();
     let pre = RenderSettings {
         preintegrated: true,
         ..s.clone()

@@ -269,24 +269,8 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                             continue;
                         }
                         let (gs, lit) = ctx.extras::<SHADED, RAMP>(&taps);
-                        let g = if RAMP { gs / bw } else { 1.0 };
-                        let mut c = self.table.rgba(fv, bv, g);
-                        if SHADED {
-                            let inv = 1.0 / bw;
-                            let [d, s] = lit;
-                            c = [
-                                (c[0] * d[0] + c[3] * s[0]) * inv,
-                                (c[1] * d[1] + c[3] * s[1]) * inv,
-                                (c[2] * d[2] + c[3] * s[2]) * inv,
-                                c[3],
-                            ];
-                        }
-                        let wt = bw;
-                        let t = 1.0 - px[3];
-                        px[0] += t * c[0] * wt * cf;
-                        px[1] += t * c[1] * wt * cf;
-                        px[2] += t * c[2] * wt * cf;
-                        px[3] += t * c[3] * wt;
+                        let c = self.segment::<SHADED, RAMP>(fv, bv, bw, gs, lit);
+                        over(px, c, bw, cf);
                     }
                 }
             }
@@ -316,18 +300,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
             return;
         }
         let (gs, lit) = ctx.extras::<SHADED, RAMP>(taps);
-        let g = if RAMP { gs / w0 } else { 1.0 };
-        let mut c = self.table.rgba(value, value, g);
-        if SHADED {
-            let inv = 1.0 / w0;
-            let [d, s] = lit;
-            c = [
-                (c[0] * d[0] + c[3] * s[0]) * inv,
-                (c[1] * d[1] + c[3] * s[1]) * inv,
-                (c[2] * d[2] + c[3] * s[2]) * inv,
-                c[3],
-            ];
-        }
+        let c = self.segment::<SHADED, RAMP>(value, value, w0, gs, lit);
         let m = self.planes;
         for q in 1..m {
             let t1 = q as f32 / m as f32;
@@ -335,11 +308,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
             let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
                 (-rho_dk * (pl.k as f64 - k0)).exp() as f32
             });
-            let t = 1.0 - px[3];
-            px[0] += t * c[0] * w * cf;
-            px[1] += t * c[1] * w * cf;
-            px[2] += t * c[2] * w * cf;
-            px[3] += t * c[3] * w;
+            over(px, c, w, cf);
         }
     }
 
@@ -385,35 +354,54 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
             } else {
                 lerp(fr.0, back.0, t1)
             };
-            let g = if RAMP {
-                lerp(fr.2, back.2, t1) / lerp(fr.0, back.0, t1)
-            } else {
-                1.0
-            };
-            let mut c = self.table.rgba(va, vb, g);
-            if SHADED {
-                let inv = 1.0 / lerp(fr.0, back.0, t1);
-                let (f, b) = (fr.3, back.3);
-                let d: [f32; 3] = std::array::from_fn(|i| lerp(f[0][i], b[0][i], t1) * inv);
-                let s: [f32; 3] = std::array::from_fn(|i| lerp(f[1][i], b[1][i], t1) * inv);
-                c = [
-                    c[0] * d[0] + c[3] * s[0],
-                    c[1] * d[1] + c[3] * s[1],
-                    c[2] * d[2] + c[3] * s[2],
-                    c[3],
-                ];
-            }
+            let sum_w = lerp(fr.0, back.0, t1);
+            let lit: [[f32; 4]; 2] = std::array::from_fn(|l| {
+                std::array::from_fn(|i| lerp(fr.3[l][i], back.3[l][i], t1))
+            });
+            let c = self.segment::<SHADED, RAMP>(va, vb, sum_w, lerp(fr.2, back.2, t1), lit);
             let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
                 let pos = fr.4 + (back.4 - fr.4) * t1 as f64;
                 (-rho_dk * (pos - k0)).exp() as f32
             });
-            let t = 1.0 - px[3];
-            px[0] += t * c[0] * w * cf;
-            px[1] += t * c[1] * w * cf;
-            px[2] += t * c[2] * w * cf;
-            px[3] += t * c[3] * w;
+            over(px, c, w, cf);
         }
     }
+
+    /// The segment from value `front` to value `back`, premultiplied and shaded, for voxels
+    /// of total weight `w` whose weighted ramp factors sum to `g` and shading `[D, S]` to
+    /// `lit`.
+    #[inline(always)]
+    fn segment<const SHADED: bool, const RAMP: bool>(
+        &self,
+        front: f32,
+        back: f32,
+        w: f32,
+        g: f32,
+        lit: [[f32; 4]; 2],
+    ) -> [f32; 4] {
+        let c = self.table.rgba(front, back, if RAMP { g / w } else { 1.0 });
+        if !SHADED {
+            return c;
+        }
+        let inv = 1.0 / w;
+        let [d, s] = lit;
+        [
+            (c[0] * d[0] + c[3] * s[0]) * inv,
+            (c[1] * d[1] + c[3] * s[1]) * inv,
+            (c[2] * d[2] + c[3] * s[2]) * inv,
+            c[3],
+        ]
+    }
+}
+
+/// Composites `c`, weighted by `w` and its colour by the depth cue's `cf`, behind `px`.
+#[inline(always)]
+fn over(px: &mut [f32; 4], c: [f32; 4], w: f32, cf: f32) {
+    let t = 1.0 - px[3];
+    px[0] += t * c[0] * w * cf;
+    px[1] += t * c[1] * w * cf;
+    px[2] += t * c[2] * w * cf;
+    px[3] += t * c[3] * w;
 }
 
 /// Composites every slice of `cv` pre-integrated for factorisation `f`, with `s` samples

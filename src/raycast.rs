@@ -92,13 +92,11 @@ struct Setup<'a> {
     max_opacity: f32,
     /// The cut: voxels it does not keep are empty, as those outside the volume.
     clip: Option<VoxelClip>,
-    /// Pre-integrated classification's inputs, the classes they index and the segment
-    /// table for the step (the one shear-warp reads, for its own segment length).
-    pre: Option<(
-        &'a crate::classify::PreVoxels,
-        &'a [u16],
-        crate::classify::PreTable,
-    )>,
+    /// Pre-integrated classification's inputs and the classes they index (the segments are
+    /// the step long).
+    pre: Option<(&'a crate::classify::PreVoxels, &'a [u16])>,
+    /// The step in unit distances.
+    step_len: f64,
 }
 
 /// Casts `view` through `cv`.
@@ -141,11 +139,9 @@ pub fn raycast(
         dz,
         dims: cv.dims(),
         clip: settings.clip.voxels(cv.dims(), cv.spacing())?,
-        pre: (rc.preintegrated && settings.mode == Mode::Composite).then(|| {
-            let pv = cv.pre_voxels();
-            let unit = !pv.ramp.is_empty();
-            (pv, cv.scalar_classes(), pv.pre.table(rc.step, unit))
-        }),
+        pre: (rc.preintegrated && settings.mode == Mode::Composite)
+            .then(|| (cv.pre_voxels(), cv.scalar_classes())),
+        step_len: rc.step,
         max_opacity: if rc.early_termination {
             settings.max_opacity
         } else {
@@ -246,7 +242,7 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
 /// of non-empty voxels (so that a constant transfer function composites exactly what the
 /// classic ray composites, up to the volume's faces and cuts).
 fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
-    let (pre, classes, table) = s.pre.as_ref().expect("pre-integrated setup");
+    let (pre, classes) = s.pre.expect("pre-integrated setup");
     let mut px = Over::init::<f64>();
     let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
     let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
@@ -308,8 +304,14 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
         }
         let back = ws / w_in;
         let g = if pre.ramp.is_empty() { 1.0 } else { wg / w_in };
-        let mut v = table
-            .rgba(front.unwrap_or(back) as f32, back as f32, g as f32)
+        let mut v = pre
+            .pre
+            .segment_rgba(
+                front.unwrap_or(back) as f32,
+                back as f32,
+                s.step_len,
+                g as f32,
+            )
             .map(f64::from);
         front = Some(back);
         if !shade.is_empty() {

@@ -23,7 +23,7 @@ mod scalar;
 mod voxels;
 
 pub use blocks::BLOCK;
-pub use preintegrate::{PreIntegration, PreTable};
+pub use preintegrate::PreIntegration;
 pub(crate) use voxels::DenseVoxels;
 pub use voxels::Voxels;
 

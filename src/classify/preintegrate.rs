@@ -7,9 +7,9 @@
 //! gives the classic opacity correction `1 − (1 − α)^d`). The segment's opacity is
 //! `1 − exp(−d · τ̄)` with `τ̄` the mean of τ over `[front, back]`, and its colour the
 //! extinction-weighted mean of the transfer function's colour over the same range. Both means
-//! come from two integral tables over the value range (∫τ and ∫c·τ), so a segment costs two
-//! table look-ups whatever its range, and a new transfer function costs one pass over the
-//! table. The colour ignores attenuation within the segment (the usual integral-table
+//! come from two integral tables over the value range (∫τ and ∫c·τ), so a segment costs a few
+//! table reads, a division and an exponential whatever its range or length, and a new
+//! transfer function costs one pass over the tables. The colour ignores attenuation within the segment (the usual integral-table
 //! approximation); for a segment whose value does not change, both are exact.
 //!
 //! A gradient-opacity factor `g` scales the unit opacity, `1 − (1 − g·ᾱ)^d` with
@@ -22,23 +22,50 @@ const NODES: usize = 4097;
 /// The largest unit opacity the extinction is taken at (opacity 1 has infinite extinction).
 const MAX_ALPHA: f64 = 1.0 - 1e-9;
 
-/// Integral tables of a transfer function over a value range, for pre-integrated segments.
+/// Integral tables of a transfer function over a value range, for pre-integrated segments,
+/// with the transfer function's unit opacity and colour at the same nodes.
 #[derive(Clone, Debug)]
 pub struct PreIntegration {
     tf: TransferFunction,
     lo: f64,
     hi: f64,
-    /// Node spacing in value units.
-    h: f64,
+    /// Nodes per value unit.
+    inv_h: f64,
     /// ∫τ from `lo` to each node.
     tau: Vec<f64>,
     /// ∫c·τ from `lo` to each node.
     color: Vec<[f64; 3]>,
+    /// The transfer function's unit opacity and colour at each node.
+    alpha: Vec<f64>,
+    rgb: Vec<[f64; 3]>,
+    /// Per node, how many nodes up to and including it have opacity.
+    seen: Vec<u32>,
 }
 
 /// Extinction per unit distance of a unit opacity.
 fn extinction(alpha: f64) -> f64 {
     -(-alpha.clamp(0.0, MAX_ALPHA)).ln_1p()
+}
+
+/// Table `t` at node position `x` (linear between nodes).
+#[inline(always)]
+fn at(t: &[f64], x: f64) -> f64 {
+    let i = (x as usize).min(NODES - 2);
+    let f = x - i as f64;
+    t[i] + f * (t[i + 1] - t[i])
+}
+
+/// [`at`] for a table of colours.
+#[inline(always)]
+fn at3(t: &[[f64; 3]], x: f64) -> [f64; 3] {
+    let i = (x as usize).min(NODES - 2);
+    let f = x - i as f64;
+    let (a, b) = (t[i], t[i + 1]);
+    [
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+    ]
 }
 
 impl PreIntegration {
@@ -47,20 +74,24 @@ impl PreIntegration {
     pub fn new(tf: &TransferFunction, lo: f64, hi: f64) -> PreIntegration {
         let hi = if hi > lo { hi } else { lo + 1.0 };
         let h = (hi - lo) / (NODES - 1) as f64;
-        let at = |i: usize| {
-            let v = lo + h * i as f64;
-            let t = extinction(tf.opacity(v));
-            let c = tf.color(v);
+        let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = (0..NODES)
+            .map(|i| {
+                let v = lo + h * i as f64;
+                (tf.opacity(v), tf.color(v))
+            })
+            .unzip();
+        let weighted = |i: usize| {
+            let (t, c) = (extinction(alpha[i]), rgb[i]);
             (t, [c[0] * t, c[1] * t, c[2] * t])
         };
         let mut tau = Vec::with_capacity(NODES);
         let mut color = Vec::with_capacity(NODES);
         let (mut t_sum, mut c_sum) = (0.0, [0.0f64; 3]);
-        let mut prev = at(0);
+        let mut prev = weighted(0);
         tau.push(0.0);
         color.push([0.0; 3]);
         for i in 1..NODES {
-            let next = at(i);
+            let next = weighted(i);
             // The trapezoid rule: exact for the piecewise-linear interpolant of the nodes.
             t_sum += 0.5 * h * (prev.0 + next.0);
             for (c, (a, b)) in c_sum.iter_mut().zip(prev.1.iter().zip(next.1)) {
@@ -70,54 +101,62 @@ impl PreIntegration {
             color.push(c_sum);
             prev = next;
         }
+        let mut count = 0u32;
+        let seen = alpha
+            .iter()
+            .map(|&a| {
+                count += u32::from(a > 0.0);
+                count
+            })
+            .collect();
         PreIntegration {
             tf: tf.clone(),
             lo,
             hi,
-            h,
+            inv_h: 1.0 / h,
             tau,
             color,
+            alpha,
+            rgb,
+            seen,
         }
     }
 
-    /// The integrals from `lo` to `v` (linear between nodes).
-    fn integrals(&self, v: f64) -> (f64, [f64; 3]) {
-        let x = ((v - self.lo) / self.h).clamp(0.0, (NODES - 1) as f64);
-        let i = (x as usize).min(NODES - 2);
-        let f = x - i as f64;
-        let (a, b) = (self.color[i], self.color[i + 1]);
-        (
-            self.tau[i] + f * (self.tau[i + 1] - self.tau[i]),
-            [
-                a[0] + f * (b[0] - a[0]),
-                a[1] + f * (b[1] - a[1]),
-                a[2] + f * (b[2] - a[2]),
-            ],
-        )
+    /// Value `v`'s position in nodes (clamped to the range).
+    #[inline(always)]
+    fn node(&self, v: f64) -> f64 {
+        (v.clamp(self.lo, self.hi) - self.lo) * self.inv_h
     }
 
-    /// The unit opacity `ᾱ` and straight colour of the segment from value `front` to value
-    /// `back`: the transfer function's own where the two are within a hundredth of a node.
-    pub fn segment(&self, front: f64, back: f64) -> (f64, [f64; 3]) {
-        let (a, b) = (front.clamp(self.lo, self.hi), back.clamp(self.lo, self.hi));
-        if (b - a).abs() <= 0.01 * self.h {
-            let v = 0.5 * (a + b);
-            return (self.tf.opacity(v), self.tf.color(v));
-        }
-        let ((ta, ca), (tb, cb)) = (self.integrals(a), self.integrals(b));
-        let dt = tb - ta;
-        let mean_tau = dt / (b - a);
-        let alpha = -(-mean_tau).exp_m1();
+    /// The unit opacity and straight colour of the segment between node positions `xa` and
+    /// `xb` (more than a hundredth of a node apart), from the integral tables.
+    #[inline(always)]
+    fn span(&self, xa: f64, xb: f64) -> (f64, [f64; 3]) {
+        let dt = at(&self.tau, xb) - at(&self.tau, xa);
+        let mean_tau = dt / ((xb - xa) / self.inv_h);
+        let unit = -(-mean_tau).exp_m1();
         let c = if dt.abs() > 1e-300 {
+            let (ca, cb) = (at3(&self.color, xa), at3(&self.color, xb));
             [
                 (cb[0] - ca[0]) / dt,
                 (cb[1] - ca[1]) / dt,
                 (cb[2] - ca[2]) / dt,
             ]
         } else {
-            self.tf.color(0.5 * (a + b))
+            at3(&self.rgb, 0.5 * (xa + xb))
         };
-        (alpha, c)
+        (unit, c)
+    }
+
+    /// The unit opacity `ᾱ` and straight colour of the segment from value `front` to value
+    /// `back`: the transfer function's own where the two are within a hundredth of a node.
+    pub fn segment(&self, front: f64, back: f64) -> (f64, [f64; 3]) {
+        let (xa, xb) = (self.node(front), self.node(back));
+        if (xb - xa).abs() <= 0.01 {
+            let v = 0.5 * (front.clamp(self.lo, self.hi) + back.clamp(self.lo, self.hi));
+            return (self.tf.opacity(v), self.tf.color(v));
+        }
+        self.span(xa, xb)
     }
 
     /// Premultiplied RGBA of a segment of length `d` unit distances from `front` to `back`,
@@ -127,85 +166,20 @@ impl PreIntegration {
         let a = crate::transfer::correct_opacity(g * unit, d);
         [c[0] * a, c[1] * a, c[2] * a, a]
     }
-}
 
-/// A view's pre-integrated segments, for a segment length fixed by the view (the slices'
-/// spacing along the ray, which orthographic shear-warp keeps for every ray): the integral
-/// tables with the transfer function's unit opacity and colour at the same nodes, so that a
-/// segment costs a few table reads, a division and an exponential, and a point (front and
-/// back within a hundredth of a node) is read from the nodes rather than from the transfer
-/// function's control points.
-#[derive(Clone, Debug)]
-pub struct PreTable {
-    /// The segment length the table is for, in unit distances.
-    pub length: f64,
-    /// True when the segments' unit opacity is scaled by a gradient factor per sample.
-    pub unit: bool,
-    lo: f64,
-    hi: f64,
-    inv_h: f64,
-    tau: Vec<f64>,
-    color: Vec<[f64; 3]>,
-    alpha: Vec<f64>,
-    rgb: Vec<[f64; 3]>,
-    /// Per node, how many nodes up to and including it have opacity.
-    seen: Vec<u32>,
-}
-
-impl PreTable {
-    /// True when every segment between values in `[a, b]` (either order) is transparent: the
-    /// transfer function has no opacity at the nodes around them.
+    /// [`PreIntegration::rgba`] as the renderers read it: a point (front and back within a
+    /// hundredth of a node) from the nodes rather than from the transfer function's control
+    /// points, so that the shear-warp compositor and the ray caster sample the one model.
     #[inline(always)]
-    pub fn transparent(&self, a: f32, b: f32) -> bool {
-        let x = |v: f32| ((v as f64).clamp(self.lo, self.hi) - self.lo) * self.inv_h;
-        let (xa, xb) = (x(a.min(b)), x(a.max(b)));
-        let (i0, i1) = (xa as usize, (xb as usize + 1).min(NODES - 1));
-        let before = if i0 == 0 { 0 } else { self.seen[i0 - 1] };
-        self.seen[i1] == before
-    }
-
-    /// Premultiplied RGBA of the segment from value `front` to value `back`, its unit opacity
-    /// scaled by `g` (1 without a gradient ramp).
-    #[inline(always)]
-    pub fn rgba(&self, front: f32, back: f32, g: f32) -> [f32; 4] {
-        let top = (NODES - 1) as f64;
-        let x = |v: f32| ((v as f64).clamp(self.lo, self.hi) - self.lo) * self.inv_h;
-        let (xa, xb) = (x(front), x(back));
-        let at = |t: &[f64], x: f64| {
-            let i = (x as usize).min(NODES - 2);
-            let f = x - i as f64;
-            t[i] + f * (t[i + 1] - t[i])
-        };
-        let at3 = |t: &[[f64; 3]], x: f64| {
-            let i = (x as usize).min(NODES - 2);
-            let f = x - i as f64;
-            let (a, b) = (t[i], t[i + 1]);
-            [
-                a[0] + f * (b[0] - a[0]),
-                a[1] + f * (b[1] - a[1]),
-                a[2] + f * (b[2] - a[2]),
-            ]
-        };
+    pub fn segment_rgba(&self, front: f32, back: f32, length: f64, g: f32) -> [f32; 4] {
+        let (xa, xb) = (self.node(front as f64), self.node(back as f64));
         let (unit, c) = if (xb - xa).abs() <= 0.01 {
-            let xm = (0.5 * (xa + xb)).min(top);
+            let xm = (0.5 * (xa + xb)).min((NODES - 1) as f64);
             (at(&self.alpha, xm), at3(&self.rgb, xm))
         } else {
-            let dt = at(&self.tau, xb) - at(&self.tau, xa);
-            let mean_tau = dt / ((xb - xa) / self.inv_h);
-            let unit = -(-mean_tau).exp_m1();
-            let c = if dt.abs() > 1e-300 {
-                let (ca, cb) = (at3(&self.color, xa), at3(&self.color, xb));
-                [
-                    (cb[0] - ca[0]) / dt,
-                    (cb[1] - ca[1]) / dt,
-                    (cb[2] - ca[2]) / dt,
-                ]
-            } else {
-                at3(&self.rgb, 0.5 * (xa + xb))
-            };
-            (unit, c)
+            self.span(xa, xb)
         };
-        let a = crate::transfer::correct_opacity(g as f64 * unit, self.length);
+        let a = crate::transfer::correct_opacity(g as f64 * unit, length);
         [
             (c[0] * a) as f32,
             (c[1] * a) as f32,
@@ -213,38 +187,15 @@ impl PreTable {
             a as f32,
         ]
     }
-}
 
-impl PreIntegration {
-    /// The segment tables for segments of `length` unit distances; `unit` as
-    /// [`PreTable::unit`].
-    pub fn table(&self, length: f64, unit: bool) -> PreTable {
-        let (alpha, rgb): (Vec<f64>, Vec<[f64; 3]>) = (0..NODES)
-            .map(|i| {
-                let v = self.lo + self.h * i as f64;
-                (self.tf.opacity(v), self.tf.color(v))
-            })
-            .unzip();
-        let mut count = 0u32;
-        let seen = alpha
-            .iter()
-            .map(|&a: &f64| {
-                count += u32::from(a > 0.0);
-                count
-            })
-            .collect();
-        PreTable {
-            seen,
-            length,
-            unit,
-            lo: self.lo,
-            hi: self.hi,
-            inv_h: 1.0 / self.h,
-            tau: self.tau.clone(),
-            color: self.color.clone(),
-            alpha,
-            rgb,
-        }
+    /// True when every segment between values in `[a, b]` (either order) is transparent: the
+    /// transfer function has no opacity at the nodes around them.
+    #[inline(always)]
+    pub fn transparent(&self, a: f32, b: f32) -> bool {
+        let (xa, xb) = (self.node(a.min(b) as f64), self.node(a.max(b) as f64));
+        let (i0, i1) = (xa as usize, (xb as usize + 1).min(NODES - 1));
+        let before = if i0 == 0 { 0 } else { self.seen[i0 - 1] };
+        self.seen[i1] == before
     }
 
     /// The largest opacity the transfer function gives over `[a, b]` (its ends and the

@@ -136,8 +136,8 @@ pub(super) struct SceneArgs {
     #[arg(long)]
     pub(super) slice_samples: Option<usize>,
     /// Pre-integrated classification: the transfer function applied to the scalar between
-    /// neighbouring slices rather than to the voxels (no slice-spaced steps under a steep
-    /// transfer function; composite mode, bilinear, one sample per voxel and slice)
+    /// neighbouring slices rather than to the voxels (closer to the continuous model under a
+    /// steep transfer function, several times slower; composite mode, bilinear)
     #[arg(long)]
     pub(super) preintegrated: bool,
     /// Crop box X0:X1,Y0:Y1,Z0:Z1: keeps voxels X0 ≤ x < X1 (a number is a voxel index, with

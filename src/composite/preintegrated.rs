@@ -1,8 +1,9 @@
 //! Pre-integrated compositing (Schulze, Kraus, Lang and Ertl 2003): each slice's sample is
 //! the bilinearly interpolated scalar, not an interpolated classified colour, and what it
 //! composites is the segment from the slice in front's scalar at the same intermediate pixel
-//! to its own, looked up in the view's [`PreTable`] (orthographic shear-warp keeps one
-//! segment length for every ray: the slices' spacing along it).
+//! to its own, from the classification's integral tables
+//! ([`crate::classify::PreIntegration`]; orthographic shear-warp keeps one segment length
+//! for every ray: the slices' spacing along it).
 //!
 //! The front value is sampled afresh from the slice in front rather than carried over, so
 //! that skipping a pixel (early termination) or a block (nothing it can reach has opacity)
@@ -17,15 +18,15 @@ use rayon::prelude::*;
 
 use super::fog::Fog;
 use super::IntermediateImage;
-use crate::classify::{ClassifiedVolume, PreTable, BLOCK};
+use crate::classify::{ClassifiedVolume, PreIntegration, BLOCK};
 use crate::clip::VoxelClip;
 use crate::factor::Factorization;
 use crate::shading::DepthCue;
 
 /// What one frame of pre-integrated compositing reads.
 pub struct PreParams<'a> {
-    /// The view's segment table (for `f.sample_ratio`).
-    pub table: &'a PreTable,
+    /// The segments' length in unit distances: `f.sample_ratio / planes`.
+    pub length: f64,
     /// Shading entries `[D, S]` per normal index; empty without shading.
     pub shade: &'a [[[f32; 4]; 2]],
     /// Depth cueing.
@@ -36,8 +37,7 @@ pub struct PreParams<'a> {
     pub clip: Option<&'a VoxelClip>,
     /// Segments per slice spacing: 1 composites one segment from each slice to the next;
     /// `m` splits it into `m` (the value, the non-empty share, the ramp factor and the
-    /// shading blended linearly between the two slices' samples), for `table` made for
-    /// `sample_ratio / m`.
+    /// shading blended linearly between the two slices' samples), each `length` long.
     pub planes: usize,
 }
 
@@ -167,7 +167,8 @@ struct Job<'a, F: Fn(usize, usize, usize) -> usize> {
     ctx: &'a Ctx<'a>,
     places: &'a [Place],
     cue: &'a [f32],
-    table: &'a PreTable,
+    pre: &'a PreIntegration,
+    length: f64,
     max_opacity: f32,
     planes: usize,
     /// Depth cueing's `ρ·dk` and first slice, for the planes' factors.
@@ -258,7 +259,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                             _ => f32::NEG_INFINITY,
                         };
                         let fv = if fv == f32::NEG_INFINITY { bv } else { fv };
-                        if self.table.transparent(fv, bv) {
+                        if self.pre.transparent(fv, bv) {
                             continue;
                         }
                         if self.planes > 1 {
@@ -296,7 +297,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
             return;
         }
         let value = sum / w0;
-        if self.table.transparent(value, value) {
+        if self.pre.transparent(value, value) {
             return;
         }
         let (gs, lit) = ctx.extras::<SHADED, RAMP>(taps);
@@ -379,7 +380,8 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
         g: f32,
         lit: [[f32; 4]; 2],
     ) -> [f32; 4] {
-        let c = self.table.rgba(front, back, if RAMP { g / w } else { 1.0 });
+        let g = if RAMP { g / w } else { 1.0 };
+        let c = self.pre.segment_rgba(front, back, self.length, g);
         if !SHADED {
             return c;
         }
@@ -449,7 +451,6 @@ pub fn composite_preintegrated(
     };
     let blocks_i = ni.div_ceil(BLOCK);
     let max_opacity = p.max_opacity;
-    let table = p.table;
 
     let ctx = Ctx {
         av,
@@ -468,7 +469,8 @@ pub fn composite_preintegrated(
         ctx: &ctx,
         places: &places,
         cue: &cue,
-        table,
+        pre: &pv.pre,
+        length: p.length,
         max_opacity,
         planes: p.planes.max(1),
         cue_k: p.depth_cue.map(|d| (d.density * dcoef[2], k0)),

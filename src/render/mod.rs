@@ -4,7 +4,6 @@
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
-use crate::classify::PreTable;
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
 use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
@@ -46,8 +45,6 @@ struct Stage {
     cv: ClassifiedVolume,
     enc: Encodings,
     cut: Mutex<Option<Arc<Cut>>>,
-    /// The last pre-integrated segment table (for its segment length and ramp use).
-    pre_table: Mutex<Option<Arc<PreTable>>>,
 }
 
 impl Renderer {
@@ -175,13 +172,12 @@ impl Renderer {
         if settings.preintegrated {
             let shade = shade_table_for(&st.cv, f, settings)?;
             let planes = settings.slice_samples.max(1);
-            let table = st.pre_table(f.sample_ratio / planes as f64);
             let clip = settings.clip.voxels(st.cv.dims(), st.cv.spacing())?;
             return Ok(composite_preintegrated_supersampled(
                 &st.cv,
                 f,
                 &PreParams {
-                    table: &table,
+                    length: f.sample_ratio / planes as f64,
                     shade: shade.as_ref().map_or(&[][..], |s| s.entries()),
                     depth_cue: settings.depth_cue,
                     max_opacity: settings.max_opacity,
@@ -345,22 +341,6 @@ impl Stage {
             cv,
             enc: Encodings::new(),
             cut: Mutex::new(None),
-            pre_table: Mutex::new(None),
-        }
-    }
-
-    /// The pre-integrated segment table for segments of `length` unit distances: the last
-    /// one when it is for the same length, else a new one.
-    fn pre_table(&self, length: f64) -> Arc<PreTable> {
-        let unit = self.cv.transfer_function().gradient_points().is_some();
-        let mut last = self.pre_table.lock().unwrap_or_else(|e| e.into_inner());
-        match &*last {
-            Some(t) if t.length == length && t.unit == unit => t.clone(),
-            _ => {
-                let t = Arc::new(self.cv.pre_voxels().pre.table(length, unit));
-                *last = Some(t.clone());
-                t
-            }
         }
     }
 

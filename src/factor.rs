@@ -438,6 +438,88 @@ impl Factorization {
     }
 }
 
+/// The largest shear of the shadow light's rays per slice (each of i and j).
+pub const MAX_LIGHT_SHEAR: f64 = 4.0;
+
+/// A shadow light's sheared space for one-pass shadows: light rays run along k in it, as the
+/// viewer's rays do in the intermediate image, so that the light's opacity is composited
+/// slice by slice with one set of bilinear weights per slice, in the viewer's slice order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LightShear {
+    /// Shear per unit k of the light's rays, `(s_i, s_j)`: voxel (i, j, k) lies at
+    /// `(i + s_i·k + t_i, j + s_j·k + t_j)` of the shadow buffer.
+    pub shear: [f64; 2],
+    /// Translation `(t_i, t_j)` keeping shadow-buffer positions non-negative.
+    pub translation: [f64; 2],
+    /// The shadow buffer's size (along i, along j).
+    pub size: [usize; 2],
+    /// Physical distance the light travels between consecutive slices, in units of the
+    /// smallest voxel spacing (the exponent of its opacity correction).
+    pub sample_ratio: f64,
+    /// The light's direction of travel in voxel space (x, y, z), of unit physical length
+    /// in units of the smallest spacing.
+    pub direction: DVec3,
+}
+
+impl LightShear {
+    /// Slice k's offset in the shadow buffer.
+    pub fn slice_offset(&self, k: usize) -> [f64; 2] {
+        let k = k as f64;
+        [
+            self.shear[0] * k + self.translation[0],
+            self.shear[1] * k + self.translation[1],
+        ]
+    }
+}
+
+impl Factorization {
+    /// The sheared space of a light travelling along `travel` (view coordinates, as
+    /// [`crate::Light::direction`]) through a volume of voxel `spacing`. An error when the
+    /// light crosses this view's slices in the other order or nearly along them (shear over
+    /// [`MAX_LIGHT_SHEAR`]): a one-pass shadow buffer needs the light's slice order to be the
+    /// viewer's.
+    pub fn light_shear(&self, travel: [f64; 3], spacing: [f64; 3]) -> Result<LightShear> {
+        let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
+        let obj = self.rotation.transpose() * DVec3::from(travel);
+        // Physical to voxel units, scaled so that one physical unit is the smallest spacing.
+        let vox = DVec3::new(obj.x / spacing[0], obj.y / spacing[1], obj.z / spacing[2]) * d0;
+        let direction = vox / obj.length();
+        let p = self.perm;
+        let dp = [vox[p[0]], vox[p[1]], vox[p[2]]];
+        let same_order = (dp[2] > 0.0) == self.k_increases && dp[2] != 0.0;
+        let (si, sj) = (-dp[0] / dp[2], -dp[1] / dp[2]);
+        if !(same_order && si.abs() <= MAX_LIGHT_SHEAR && sj.abs() <= MAX_LIGHT_SHEAR) {
+            let axis = ["x", "y", "z"][self.axis];
+            return Err(Error::invalid(format!(
+                "the shadow light runs {} this view's slices (principal axis {axis}): one-pass \
+                 shadows need it to cross them in the viewer's order, at most {MAX_LIGHT_SHEAR} \
+                 voxels aside per slice; turn the light nearer the viewing direction",
+                if same_order {
+                    "nearly along"
+                } else {
+                    "the other way through"
+                }
+            )));
+        }
+        let nk1 = (self.n[2] - 1) as f64;
+        let ti = if si >= 0.0 { 0.0 } else { -si * nk1 };
+        let tj = if sj >= 0.0 { 0.0 } else { -sj * nk1 };
+        let size = [
+            self.n[0] + (si.abs() * nk1).ceil() as usize + 1,
+            self.n[1] + (sj.abs() * nk1).ceil() as usize + 1,
+        ];
+        let sp = [spacing[p[0]], spacing[p[1]], spacing[p[2]]];
+        let dist = ((si * sp[0]).powi(2) + (sj * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
+        Ok(LightShear {
+            shear: [si, sj],
+            translation: [ti, tj],
+            size,
+            sample_ratio: dist / d0,
+            direction,
+        })
+    }
+}
+
 /// True when the 2D affine map `m` is the identity to 1e-12 in every entry.
 pub fn is_identity(m: &DMat3) -> bool {
     let a = (*m - DMat3::IDENTITY).to_cols_array();
@@ -504,5 +586,45 @@ mod anatomical_tests {
         // From the front, the patient's left is on the image's right (x).
         let r = Anterior.rotation(None);
         assert!((r * DVec3::NEG_X - DVec3::X).length() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod light_tests {
+    use super::*;
+
+    #[test]
+    fn a_light_along_the_view_has_the_view_s_shear_and_distance() {
+        // Anisotropic spacing and views on each principal axis, both slice orders.
+        let spacing = [0.8, 1.0, 1.6];
+        for (ax, deg) in [
+            (Axis::Y, 20.0),
+            (Axis::X, 70.0),
+            (Axis::Y, 115.0),
+            (Axis::Y, 250.0),
+        ] {
+            let v = View::builder()
+                .rotate(ax, deg)
+                .rotate(Axis::Z, 10.0)
+                .size(64, 48)
+                .build()
+                .unwrap();
+            let f = Factorization::new(&v, [40, 30, 20], spacing).unwrap();
+            let l = f.light_shear([0.0, 0.0, 2.0], spacing).unwrap();
+            for c in 0..2 {
+                assert!((l.shear[c] - f.shear[c]).abs() < 1e-12, "{ax:?} {deg}");
+                assert!((l.translation[c] - f.translation[c]).abs() < 1e-9);
+            }
+            // (Up to the rounding of a shear times the slices that lands on a whole number.)
+            for c in 0..2 {
+                assert!(l.size[c].abs_diff(f.inter_size[c]) <= 1, "{ax:?} {deg}");
+            }
+            assert!((l.sample_ratio - f.sample_ratio).abs() < 1e-12);
+            let d = f.direction.normalize();
+            assert!((l.direction.normalize() - d).length() < 1e-12);
+            // A light the other way through the slices is refused.
+            let back = f.light_shear([0.0, 0.0, -1.0], spacing);
+            assert!(back.err().unwrap().to_string().contains("the other way"));
+        }
     }
 }

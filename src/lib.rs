@@ -96,7 +96,7 @@ pub use phantom::Phantom;
 pub use raycast::{Precision, RayCastSettings};
 pub use render::Renderer;
 pub use scene::Scene;
-pub use settings::{Interp, Progress, RenderSettings};
+pub use settings::{Interp, Progress, RenderSettings, Shadows};
 pub use shading::{DepthCue, Light, Lighting, Material};
 pub use transfer::{default_for, DefaultTransfer, Preset, TransferFunction};
 pub use volume::{anatomical_letters, Direction, SampleType, Samples, Volume};

@@ -291,6 +291,24 @@ pub struct RenderSpec {
     /// Pre-integrated classification ([`RenderSettings::preintegrated`]).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub preintegrated: bool,
+    /// One-pass shadows ([`RenderSettings::shadows`]), cast by light `shadow_light` with
+    /// bias `shadow_bias` slices.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub shadows: bool,
+    /// The light that casts shadows (an index into `[[lights]]`, from 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub shadow_light: usize,
+    /// Slices between a sample and the nearest slice that can shadow it.
+    #[serde(skip_serializing_if = "is_default_bias")]
+    pub shadow_bias: usize,
+}
+
+fn is_zero(x: &usize) -> bool {
+    *x == 0
+}
+
+fn is_default_bias(x: &usize) -> bool {
+    *x == crate::settings::Shadows::default().bias
 }
 
 /// A crop box as scene files write it (`"20:108,:,10mm:"`), checked when the scene is read
@@ -343,6 +361,9 @@ impl Default for RenderSpec {
             crop: None,
             clip: Vec::new(),
             preintegrated: false,
+            shadows: false,
+            shadow_light: 0,
+            shadow_bias: crate::settings::Shadows::default().bias,
         }
     }
 }
@@ -640,6 +661,10 @@ impl Scene {
                 planes: r.clip.iter().map(|p| p.plane()).collect(),
             },
             preintegrated: r.preintegrated,
+            shadows: r.shadows.then_some(crate::settings::Shadows {
+                light: r.shadow_light,
+                bias: r.shadow_bias,
+            }),
         };
         s.validate()?;
         Ok(s)

@@ -70,7 +70,45 @@ pub struct RenderSettings {
     /// along the ray as asked (`slice_samples` segments between two slices); composites every
     /// voxel of the blocks a segment can be seen in, several times the classic frame's time.
     pub preintegrated: bool,
+    /// Composite mode, lit: one-pass shadows cast by one light ([`Shadows`]); none by
+    /// default.
+    pub shadows: Option<Shadows>,
 }
+
+/// One-pass shadows, as VolPack has them (`VP_SHADOW`): the light's opacity is composited
+/// slice by slice into a shadow buffer in the light's own sheared space, a few slices behind
+/// the viewer's compositing of the same slices, so that each sample's light is attenuated by
+/// everything between it and the light at the cost of a second, opacity-only composite.
+/// The shadow light's diffuse and specular share of a sample's colour is scaled by the
+/// light's transmittance there; the ambient term and the other lights are not.
+///
+/// The light must travel within [`MAX_SHADOW_ANGLE`] degrees of the viewing direction (the
+/// light and the viewer then cross the slices in the same order); bilinear, one sample per
+/// slice along the ray (`slice_samples` 1), not pre-integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shadows {
+    /// The light that casts shadows: an index into the lighting's lights.
+    pub light: usize,
+    /// Slices between a sample and the nearest slice that can shadow it: 1 lets every
+    /// slice nearer the light shadow it; more keeps a surface from shadowing itself where
+    /// interpolation spreads it over neighbouring slices (VolPack's `shadow_bias`).
+    /// 1 to [`MAX_SHADOW_BIAS`].
+    pub bias: usize,
+}
+
+impl Default for Shadows {
+    /// The first light, bias 2.
+    fn default() -> Self {
+        Shadows { light: 0, bias: 2 }
+    }
+}
+
+/// The largest angle, in degrees, between the shadow light's direction of travel and the
+/// viewing direction.
+pub const MAX_SHADOW_ANGLE: f64 = 45.0;
+
+/// The largest shadow bias, in slices.
+pub const MAX_SHADOW_BIAS: usize = 16;
 
 /// The largest supersampling factor (within slices and along the ray).
 pub const MAX_SUPERSAMPLE: usize = 8;
@@ -89,6 +127,7 @@ impl Default for RenderSettings {
             slice_samples: 1,
             clip: Clip::default(),
             preintegrated: false,
+            shadows: None,
         }
     }
 }
@@ -140,11 +179,73 @@ impl RenderSettings {
         if let Some(l) = &self.lighting {
             l.validate()?;
         }
+        if let Some(sh) = &self.shadows {
+            self.validate_shadows(sh)?;
+        }
         if let Some(d) = &self.depth_cue {
             d.validate()?;
         }
         Ok(())
     }
+}
+
+impl RenderSettings {
+    /// What one-pass shadows need of the other settings and of the light.
+    fn validate_shadows(&self, sh: &Shadows) -> Result<()> {
+        if self.mode != Mode::Composite {
+            return Err(Error::invalid("shadows apply to composite mode only"));
+        }
+        let Some(lighting) = &self.lighting else {
+            return Err(Error::invalid(
+                "shadows need lighting (a light to cast them)",
+            ));
+        };
+        let Some(light) = lighting.lights.get(sh.light) else {
+            return Err(Error::invalid(format!(
+                "shadow light {} given, the scene has {} light(s) (numbered from 0)",
+                sh.light,
+                lighting.lights.len()
+            )));
+        };
+        let angle = shadow_angle(light.direction);
+        // NaN (a zero direction, refused with the lights) is outside too.
+        if angle.is_nan() || angle > MAX_SHADOW_ANGLE {
+            return Err(Error::invalid(format!(
+                "the shadow light travels {angle:.1}° from the viewing direction; one-pass \
+                 shadows need it within {MAX_SHADOW_ANGLE}° (light direction [x, y, z] in view \
+                 coordinates, z into the screen)"
+            )));
+        }
+        if !(1..=MAX_SHADOW_BIAS).contains(&sh.bias) {
+            return Err(Error::invalid(format!(
+                "shadow bias {} must be 1 to {MAX_SHADOW_BIAS} slices",
+                sh.bias
+            )));
+        }
+        if self.interp != Interp::Bilinear {
+            return Err(Error::invalid(
+                "shadows sample bilinearly: interpolation must be bilinear",
+            ));
+        }
+        if self.slice_samples != 1 {
+            return Err(Error::invalid(
+                "shadows composite one sample per slice: slice samples must be 1",
+            ));
+        }
+        if self.preintegrated {
+            return Err(Error::invalid(
+                "shadows and pre-integrated classification cannot be combined",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The angle in degrees between a light's direction of travel (view coordinates) and the
+/// viewing direction (view +z).
+pub fn shadow_angle(direction: [f64; 3]) -> f64 {
+    let d = glam::DVec3::from(direction);
+    (d.z / d.length()).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 /// Progress of long work, reported through a callback.

@@ -461,6 +461,38 @@ impl ShadeTable {
     }
 }
 
+/// A view's shading split for one-pass shadows: per normal index, the entries of every
+/// light but the shadow light (`base`, with the ambient term) and the shadow light's share
+/// (`lit`, the full table's entries minus `base`'s), so that a sample the light reaches
+/// unattenuated gets exactly the full table's colour, clamping included, and one in full
+/// shadow the other lights' alone.
+#[derive(Clone, Debug)]
+#[doc(hidden)]
+pub struct ShadowShading {
+    /// `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]` without the shadow light.
+    pub base: Vec<[[f32; 4]; 2]>,
+    /// The shadow light's share of `D` and `S`.
+    pub lit: Vec<[[f32; 4]; 2]>,
+}
+
+impl ShadowShading {
+    /// The split of `lighting` for shadow light `light` (an index into its lights) under
+    /// object rotation `rotation`.
+    pub fn new(lighting: &Lighting, light: usize, rotation: DMat3) -> ShadowShading {
+        let full = ShadeTable::new(lighting, rotation);
+        let mut others = lighting.clone();
+        others.lights.remove(light);
+        let base = ShadeTable::new(&others, rotation).entries().to_vec();
+        let lit = full
+            .entries()
+            .iter()
+            .zip(&base)
+            .map(|(f, b)| std::array::from_fn(|r| std::array::from_fn(|c| f[r][c] - b[r][c])))
+            .collect();
+        ShadowShading { base, lit }
+    }
+}
+
 /// The gradient of voxel (x, y, z): central differences, each component scaled by
 /// `scale[c] = d0 / spacing[c]`. Voxels on the volume's outer layer get a zero gradient, as in
 /// VolPack (`vpScanlineNormals`): a volume that is dense up to its faces shows no surface

@@ -166,6 +166,12 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["compare", "--reference", "bogus"],
         &["render", "--preintegrated", "--interp", "nearest"],
         &["render", "--preintegrated", "--mode", "mip"],
+        &["render", "--shadows", "--no-shading"],
+        &["render", "--shadows", "--light", "1,0,0.5"],
+        &["render", "--shadow-bias", "0"],
+        &["render", "--shadow-light", "3"],
+        &["render", "--shadows", "--slice-samples", "2"],
+        &["render", "--shadows", "--light", "0.8,-0.4,1"],
         &["render", "--mode", "sideways"],
         &["render", "--bits", "12"],
         &["render", "--frames", "0"],
@@ -1020,4 +1026,41 @@ fn preintegrated_renders_and_is_kept_in_the_scene() {
         mean(&b)
     );
     assert!(a.pixels().zip(b.pixels()).any(|(p, q)| p[0] != q[0]));
+}
+
+#[test]
+fn shadows_render_and_are_kept_in_the_scene() {
+    let d = tmpdir("shadows");
+    // The demo lit from the lower right, 31° from the view: the scalp's cut edge shadows
+    // the brain below it.
+    let light = ["--light", "-0.5,-0.3,1"];
+    let o = run(
+        &d,
+        &[
+            &["render", "--shadow-bias", "3", "--write-scene", "s.toml"],
+            &light[..],
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let scene = std::fs::read_to_string(d.join("s.toml")).unwrap();
+    assert!(scene.contains("shadows = true"), "{scene}");
+    assert!(scene.contains("shadow_bias = 3"), "{scene}");
+    let o = run(&d, &["render", "--scene", "s.toml", "-o", "shadow.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&d, &[&["render", "-o", "plain.png"], &light[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (
+        image::open(d.join("shadow.png")).unwrap().to_luma8(),
+        image::open(d.join("plain.png")).unwrap().to_luma8(),
+    );
+    // Shadows only take light away.
+    let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
+    assert!(mean(&a) < 0.97 * mean(&b), "{} {}", mean(&a), mean(&b));
+    let brighter = a
+        .pixels()
+        .zip(b.pixels())
+        .filter(|(p, q)| p[0] > q[0] + 1)
+        .count();
+    assert_eq!(brighter, 0, "pixels brighter with shadows");
 }

@@ -140,6 +140,19 @@ pub(super) struct SceneArgs {
     /// steep transfer function, several times slower; composite mode, bilinear)
     #[arg(long)]
     pub(super) preintegrated: bool,
+    /// One-pass shadows cast by the first light (or --shadow-light N), which must travel
+    /// within 45° of the viewing direction (composite mode, lit, bilinear, one sample per
+    /// slice)
+    #[arg(long)]
+    pub(super) shadows: bool,
+    /// The light that casts shadows, numbered from 0 in the scene's lights (implies
+    /// --shadows)
+    #[arg(long, value_name = "N")]
+    pub(super) shadow_light: Option<usize>,
+    /// Slices between a sample and the nearest slice that can shadow it, 1 to 16 (default
+    /// 2; more keeps surfaces from shadowing themselves; implies --shadows)
+    #[arg(long, value_name = "SLICES")]
+    pub(super) shadow_bias: Option<usize>,
     /// Crop box X0:X1,Y0:Y1,Z0:Z1: keeps voxels X0 ≤ x < X1 (a number is a voxel index, with
     /// "mm" millimetres from the first voxel); leave an end out for the volume's end
     /// (e.g. 20:108,:,10: or :,0:120mm,:). Changing it needs no reclassification.
@@ -417,6 +430,15 @@ impl SceneArgs {
         }
         if self.preintegrated {
             r.preintegrated = true;
+        }
+        if self.shadows || self.shadow_light.is_some() || self.shadow_bias.is_some() {
+            r.shadows = true;
+        }
+        if let Some(l) = self.shadow_light {
+            r.shadow_light = l;
+        }
+        if let Some(b) = self.shadow_bias {
+            r.shadow_bias = b;
         }
         if let Some(c) = &self.crop {
             shearwarp::Crop::parse(c)?;

@@ -38,6 +38,7 @@ mod pixel;
 mod planes;
 pub mod preintegrated;
 mod rows;
+pub mod shadow;
 mod supersample;
 mod tables;
 

@@ -6,13 +6,14 @@ use std::time::Duration;
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
 use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
+use crate::composite::shadow::{composite_shadowed_supersampled, ShadowParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::raycast::{raycast, RayCastSettings};
 use crate::rle::Encodings;
-use crate::settings::{shade_table_for, Progress, RenderSettings};
-use crate::shading::ShadeTable;
+use crate::settings::{shade_table_for, Progress, RenderSettings, Shadows};
+use crate::shading::{Lighting, ShadeTable, ShadowShading};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
 use crate::warp::{warp_as, FinalPixel, Image};
@@ -190,6 +191,9 @@ impl Renderer {
         if settings.mode == Mode::Composite {
             st.check_rle_memory(f.axis, settings)?;
         }
+        if let (Some(sh), Some(lighting)) = (&settings.shadows, &settings.lighting) {
+            return self.shadowed(st, f, settings, sh, lighting);
+        }
         // Planes between the slices shorten the distance between samples along a ray.
         let zs = settings.slice_samples.max(1);
         let table = st.cv.view_table(settings.mode, f.sample_ratio / zs as f64);
@@ -207,6 +211,48 @@ impl Renderer {
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 slice_samples: zs,
+                clip: clip.as_deref(),
+            },
+            settings.supersample,
+        ))
+    }
+
+    /// [`Renderer::intermediate`] with one-pass shadows.
+    fn shadowed(
+        &self,
+        st: &Stage,
+        f: &Factorization,
+        settings: &RenderSettings,
+        sh: &Shadows,
+        lighting: &Lighting,
+    ) -> Result<IntermediateImage> {
+        // The check for normals.
+        shade_table_for(&st.cv, f, settings)?;
+        let light = f.light_shear(lighting.lights[sh.light].direction, st.cv.spacing())?;
+        let buffer = (light.size[0] as u64 + 2) * light.size[1] as u64 * 4;
+        if buffer > settings.max_memory {
+            return Err(Error::TooLarge {
+                what: format!("the {}x{} shadow buffer", light.size[0], light.size[1]),
+                need: buffer,
+                limit: settings.max_memory,
+            });
+        }
+        let table = st.cv.view_table(settings.mode, f.sample_ratio);
+        let light_table = st.cv.view_table(settings.mode, light.sample_ratio);
+        let shading = ShadowShading::new(lighting, sh.light, f.rotation);
+        let clip = st.cut_for(settings)?;
+        Ok(composite_shadowed_supersampled(
+            &st.cv,
+            &st.enc,
+            f,
+            &ShadowParams {
+                table: &table,
+                light_table: &light_table,
+                shading: &shading,
+                light: &light,
+                bias: sh.bias,
+                depth_cue: settings.depth_cue,
+                max_opacity: settings.max_opacity,
                 clip: clip.as_deref(),
             },
             settings.supersample,

@@ -15,6 +15,8 @@
 //! [`RayCastSettings::reference`] — trilinear, step 1/8, f64 accumulation, no early
 //! termination — is the reference every error figure is measured against.
 
+mod shadow;
+
 use glam::{DVec3, DVec4};
 use rayon::prelude::*;
 
@@ -24,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::sample::{self, Accumulate, Max, Mean, Min, Over, Real};
 use crate::settings::{shade_table_for, Interp, RenderSettings};
-use crate::shading::{DepthCue, ShadeTable};
+use crate::shading::{DepthCue, ShadeTable, ShadowShading};
 use crate::warp::{over, Image};
 
 /// Accumulation precision.
@@ -97,6 +99,9 @@ struct Setup<'a> {
     pre: Option<(&'a crate::classify::PreVoxels, &'a [u16])>,
     /// The step in unit distances.
     step_len: f64,
+    /// One-pass shadows' reference: the light's opacity grid, and the shading without the
+    /// shadow light and its share.
+    shadow: Option<(shadow::LightGrid, ShadowShading)>,
 }
 
 /// Casts `view` through `cv`.
@@ -123,6 +128,29 @@ pub fn raycast(
     // Rays start on the view plane z = 0, so depth(t) = 0.5 + t·dz.
     let dz = (f.view_matrix * step.extend(0.0)).z;
     let dense = cv.dense_voxels(settings.mode);
+    let clip = settings.clip.voxels(cv.dims(), cv.spacing())?;
+    let shadow = match (&settings.shadows, &settings.lighting) {
+        (Some(sh), Some(lighting)) if settings.mode == Mode::Composite => {
+            let light = f.light_shear(lighting.lights[sh.light].direction, cv.spacing())?;
+            // Grid points a few steps apart, marched at about the ray caster's step.
+            let h = (rc.step * 4.0).clamp(0.25, 1.0);
+            let sub = (h * light.sample_ratio / rc.step).ceil().max(1.0) as usize;
+            let table = cv.view_table(settings.mode, h / sub as f64 * light.sample_ratio);
+            let alpha: Vec<f32> = table.entries.iter().map(|e| e[3]).collect();
+            let grid = shadow::LightGrid::new(
+                cv,
+                dense.classes,
+                &alpha,
+                clip.as_ref(),
+                &f,
+                &light,
+                (h, sub, sh.bias),
+                settings.max_memory,
+            )?;
+            Some((grid, ShadowShading::new(lighting, sh.light, f.rotation)))
+        }
+        _ => None,
+    };
     let setup = Setup {
         cv,
         classes: dense.classes,
@@ -138,7 +166,8 @@ pub fn raycast(
         step,
         dz,
         dims: cv.dims(),
-        clip: settings.clip.voxels(cv.dims(), cv.spacing())?,
+        clip,
+        shadow,
         pre: (rc.preintegrated && settings.mode == Mode::Composite)
             .then(|| (cv.pre_voxels(), cv.scalar_classes())),
         step_len: rc.step,
@@ -156,6 +185,7 @@ pub fn raycast(
         for (x, o) in row.iter_mut().enumerate() {
             let p = match (settings.mode, near, f64p) {
                 (Mode::Composite, _, _) if setup.pre.is_some() => march_pre(&setup, x, y),
+                (Mode::Composite, _, _) if setup.shadow.is_some() => march_shadowed(&setup, x, y),
                 (Mode::Composite, false, false) => trace::<Over, f32, false>(&setup, x, y),
                 (Mode::Composite, true, false) => trace::<Over, f32, true>(&setup, x, y),
                 (Mode::Composite, false, true) => trace::<Over, f64, false>(&setup, x, y),
@@ -333,6 +363,40 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
         if early && px[3] >= s.max_opacity as f64 {
             break;
         }
+    }
+    px.map(|c| c as f32)
+}
+
+/// A ray with one-pass shadows' reference: each sample's colour without the shadow light,
+/// plus the light's share times its transmittance from the light grid (trilinear, f64).
+fn march_shadowed(s: &Setup, x: usize, y: usize) -> [f32; 4] {
+    let (grid, shading) = s.shadow.as_ref().expect("shadowed setup");
+    let mut px = Over::init::<f64>();
+    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
+    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+        return [0.0; 4];
+    };
+    let early = s.max_opacity < 1.0;
+    let mut t = lo.ceil();
+    while t <= hi {
+        let p = o + s.step * t;
+        let base = trilinear(s, &shading.base, p);
+        if base[3] > 0.0 {
+            let lit = trilinear(s, &shading.lit, p);
+            let tr = 1.0 - grid.occlusion(p);
+            let mut v: [f64; 4] = std::array::from_fn(|c| {
+                base[c] as f64 + if c < 3 { tr * lit[c] as f64 } else { 0.0 }
+            });
+            if let Some(dc) = s.depth_cue {
+                let k = dc.factor(0.5 + t * s.dz);
+                v = [v[0] * k, v[1] * k, v[2] * k, v[3]];
+            }
+            Over::add(&mut px, v);
+            if early && px[3] >= s.max_opacity as f64 {
+                break;
+            }
+        }
+        t += 1.0;
     }
     px.map(|c| c as f32)
 }

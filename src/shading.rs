@@ -473,6 +473,8 @@ pub struct ShadowShading {
     pub base: Vec<[[f32; 4]; 2]>,
     /// The shadow light's share of `D` and `S`.
     pub lit: Vec<[[f32; 4]; 2]>,
+    /// Whether every entry of both is grey (grey lights on a grey material).
+    pub grey: bool,
 }
 
 impl ShadowShading {
@@ -482,14 +484,16 @@ impl ShadowShading {
         let full = ShadeTable::new(lighting, rotation);
         let mut others = lighting.clone();
         others.lights.remove(light);
-        let base = ShadeTable::new(&others, rotation).entries().to_vec();
+        let others = ShadeTable::new(&others, rotation);
+        let grey = full.is_grey() && others.is_grey();
+        let base = others.entries().to_vec();
         let lit = full
             .entries()
             .iter()
             .zip(&base)
             .map(|(f, b)| std::array::from_fn(|r| std::array::from_fn(|c| f[r][c] - b[r][c])))
             .collect();
-        ShadowShading { base, lit }
+        ShadowShading { base, lit, grey }
     }
 }
 

@@ -101,7 +101,13 @@ fn shadows_match_the_ray_caster_with_shadow_rays() {
     let r = scene(true);
     let rc = RayCastSettings::reference();
     for (vi, v) in views().iter().enumerate() {
-        let (lit, plain) = (settings(&[SIDE], true), settings(&[SIDE], false));
+        let (mut lit, mut plain) = (settings(&[SIDE], true), settings(&[SIDE], false));
+        // The last view under a coloured light (three colour channels composited).
+        if vi == 2 {
+            for s in [&mut lit, &mut plain] {
+                s.lighting.as_mut().unwrap().lights[0].color = [1.0, 0.7, 0.4];
+            }
+        }
         let rc_lit = r.raycast(v, &lit, &rc).unwrap();
         let rc_plain = r.raycast(v, &plain, &rc).unwrap();
         // The shadow is there: the shadowed reference differs from the unshadowed one.
@@ -176,7 +182,8 @@ fn a_light_nothing_blocks_leaves_the_classic_image() {
     // cueing and a crop.
     let r = scene(true);
     for v in views() {
-        for (max_opacity, depth_cue, crop) in [
+        // Grey light (one colour channel composited) and coloured light (three).
+        for ((max_opacity, depth_cue, crop), colour) in [
             (1.0, None, false),
             (0.95, None, false),
             (
@@ -187,8 +194,12 @@ fn a_light_nothing_blocks_leaves_the_classic_image() {
                 }),
                 true,
             ),
-        ] {
+        ]
+        .into_iter()
+        .flat_map(|c| [(c, [1.0; 3]), (c, [1.0, 0.6, 0.3])])
+        {
             let mut base = settings(&[[-0.2, 0.1, 1.0], SIDE], false);
+            base.lighting.as_mut().unwrap().lights[0].color = colour;
             base.lighting.as_mut().unwrap().lights[1].color = [0.0; 3];
             base.max_opacity = max_opacity;
             base.depth_cue = depth_cue;
@@ -205,7 +216,7 @@ fn a_light_nothing_blocks_leaves_the_classic_image() {
             let a = r.render(&v, &shadowed).unwrap();
             let b = r.render(&v, &base).unwrap();
             let e = compare(&a, &b).unwrap();
-            assert!(e.max_abs < 2e-5, "{max_opacity} {crop}: {e:?}");
+            assert!(e.max_abs < 2e-5, "{max_opacity} {crop} {colour:?}: {e:?}");
             assert!(b.data.iter().filter(|p| p[3] > 0.5).count() > 1000);
         }
     }

@@ -33,6 +33,8 @@ pub(super) struct CompareArgs {
     /// The methods to run instead of the standard ones, comma-separated: `sw` or `rc`, then any
     /// of `-nearest`, `-early`, `-ssN` and `-zM` (shear-warp: samples per voxel within slices and
     /// per slice spacing, 1 to 8), `-stepS` (ray caster, in voxels): `sw-ss4-z8,rc-step0.25`.
+    /// With --shadows the standard ones are those shadows take (bilinear, one sample per
+    /// slice; the trilinear ray caster, whose reference has shadow rays).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub(super) methods: Option<Vec<String>>,
     /// The reference every error is measured against: the classic ray caster (trilinear, step
@@ -48,15 +50,15 @@ pub(super) struct CompareArgs {
 /// Runs `compare`.
 pub(super) fn compare(a: CompareArgs) -> Result<()> {
     use shearwarp::report;
+    let sc = a.scene.scene()?;
+    let settings = sc.settings()?;
     let methods = match &a.methods {
         Some(list) => list
             .iter()
             .map(|m| report::Method::parse(m.trim()))
             .collect::<Result<Vec<_>>>()?,
-        None => report::Method::standard(),
+        None => report::Method::standard_for(&settings),
     };
-    let sc = a.scene.scene()?;
-    let settings = sc.settings()?;
     sc.view()?; // (checked before the volume is read)
     let (vol, renderer) = sc.renderer()?;
     let views = report::standard_views(&sc.view_for(vol.direction())?)?;

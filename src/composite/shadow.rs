@@ -25,13 +25,17 @@ use rayon::prelude::*;
 
 use super::cut::{Cut, CutRows};
 use super::fog::Fog;
-use super::opaque::{next_open, opaque_words};
+use super::opaque::{next_open, opaque_words, stretch_end};
+use super::pairs::scan_pairs;
+use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
-use super::rows::{Cursor, FAR};
+use super::rows::{scan_rows, Cursor, FAR};
+use super::tables::Tables;
 use super::{content_bounds, IntermediateImage, Pixels};
 use crate::classify::{ClassifiedVolume, ViewTable};
 use crate::factor::{Factorization, LightShear};
-use crate::rle::{Encodings, RleVolume, Span};
+use crate::rle::{Encodings, PairRun, RleVolume, Span};
+use crate::sample;
 use crate::shading::{DepthCue, ShadowShading};
 
 /// Everything the shadowed compositor needs for one view besides the volume and the
@@ -56,30 +60,151 @@ pub struct ShadowParams<'a> {
     pub clip: Option<&'a Cut>,
 }
 
-/// A spread sample: the colour without the shadow light (premultiplied), the opacity, and
-/// the shadow light's share of the colour.
-type Acc = [f32; 8];
-const ZERO: Acc = [0.0; 8];
-
 /// What every band reads.
 struct Frame<'a> {
     rle: &'a RleVolume,
     cut: Option<&'a CutRows>,
-    t: &'a [[f32; 4]],
-    light_alpha: Vec<f32>,
-    base: &'a [[[f32; 4]; 2]],
-    lit: &'a [[[f32; 4]; 2]],
-    shaded: bool,
     max_opacity: f32,
 }
 
-/// A slice as the light sees it: its offset in the shadow buffer and its weights.
-struct LightSlice {
-    k: usize,
-    ui0: usize,
-    vj0: isize,
-    /// Weights of the left and right voxel of rows j − 1 and j.
-    w: [[f32; 2]; 2],
+/// How a voxel's colour is kept while compositing: grey scenes one colour channel, others
+/// three, each as the colour without the shadow light and the shadow light's share.
+trait Layout: Sync {
+    /// A voxel's premultiplied colour without the shadow light, its opacity and the shadow
+    /// light's share.
+    type Tap: Copy;
+    /// The intermediate pixel.
+    type Pixel: Px;
+    const ZERO: Self::Tap;
+    /// The tap of packed voxel `q` of `rle`.
+    #[inline(always)]
+    fn tap(&self, rle: &RleVolume, q: usize) -> Self::Tap {
+        debug_assert!(q < rle.classes().len() && q < rle.normals().len());
+        // SAFETY: `q` is a voxel of a span of `rle` (its spans lie inside its classes and
+        // normals, of the same length).
+        let (c, n) = unsafe {
+            (
+                *rle.classes().get_unchecked(q),
+                *rle.normals().get_unchecked(q),
+            )
+        };
+        self.decode(c, n)
+    }
+    /// The tap of a voxel of class `c` and normal `n` from the encoding (`composite_shadowed`
+    /// checked that the tables are longer than the largest class and normal index stored).
+    fn decode(&self, c: u16, n: u16) -> Self::Tap;
+    /// A pixel's sample from its left and right taps of rows j − 1 and j with the plane's
+    /// opacity and colour weights: RGBA without the shadow light, and its share.
+    fn sample(
+        l: &[Self::Tap; 2],
+        r: &[Self::Tap; 2],
+        aw: &[[f32; 2]; 4],
+        cw: &[[f32; 2]; 4],
+    ) -> ([f32; 4], [f32; 3]);
+}
+
+/// Grey classes under grey light: per class `[g·α, α]`, per normal `[D, S]` without the
+/// shadow light and the shadow light's `[D, S]`, in one entry.
+struct Grey1 {
+    t: Vec<[f32; 2]>,
+    shade: Vec<[f32; 4]>,
+}
+
+/// Colour: the classes' premultiplied RGBA, the shading without the shadow light and its
+/// share.
+struct Rgb<'a> {
+    t: &'a [[f32; 4]],
+    base: &'a [[[f32; 4]; 2]],
+    lit: &'a [[[f32; 4]; 2]],
+}
+
+/// `l[0]·w[0][0] + r[0]·w[0][1] + l[1]·w[1][0] + r[1]·w[1][1]` for channel `c`.
+#[inline(always)]
+fn bilerp<const N: usize>(
+    l: &[[f32; N]; 2],
+    r: &[[f32; N]; 2],
+    w: &[[f32; 2]; 4],
+    c: usize,
+) -> f32 {
+    l[0][c] * w[0][0] + r[0][c] * w[0][1] + l[1][c] * w[1][0] + r[1][c] * w[1][1]
+}
+
+impl Layout for Grey1 {
+    type Tap = [f32; 4];
+    type Pixel = Grey;
+    const ZERO: [f32; 4] = [0.0; 4];
+    #[inline(always)]
+    fn decode(&self, c: u16, n: u16) -> [f32; 4] {
+        debug_assert!((c as usize) < self.t.len() && (n as usize) < self.shade.len());
+        // SAFETY: as `Layout::decode` says, the tables are longer than the largest class
+        // and normal index stored.
+        let (e, s) = unsafe {
+            (
+                *self.t.get_unchecked(c as usize),
+                *self.shade.get_unchecked(n as usize),
+            )
+        };
+        [
+            e[0] * s[0] + e[1] * s[1],
+            e[1],
+            e[0] * s[2] + e[1] * s[3],
+            0.0,
+        ]
+    }
+    #[inline(always)]
+    fn sample(
+        l: &[[f32; 4]; 2],
+        r: &[[f32; 4]; 2],
+        aw: &[[f32; 2]; 4],
+        cw: &[[f32; 2]; 4],
+    ) -> ([f32; 4], [f32; 3]) {
+        (
+            [bilerp(l, r, cw, 0), 0.0, 0.0, bilerp(l, r, aw, 1)],
+            [bilerp(l, r, cw, 2), 0.0, 0.0],
+        )
+    }
+}
+
+impl Layout for Rgb<'_> {
+    type Tap = [f32; 8];
+    type Pixel = Rgba;
+    const ZERO: [f32; 8] = [0.0; 8];
+    #[inline(always)]
+    fn decode(&self, c: u16, n: u16) -> [f32; 8] {
+        let (c, n) = (c as usize, n as usize);
+        debug_assert!(c < self.t.len() && n < self.base.len() && n < self.lit.len());
+        // SAFETY: as for `Grey1::decode`.
+        let (e, b, l) = unsafe {
+            (
+                *self.t.get_unchecked(c),
+                self.base.get_unchecked(n),
+                self.lit.get_unchecked(n),
+            )
+        };
+        let (b, l) = (sample::shade(e, b), sample::shade(e, l));
+        [b[0], b[1], b[2], e[3], l[0], l[1], l[2], 0.0]
+    }
+    #[inline(always)]
+    fn sample(
+        l: &[[f32; 8]; 2],
+        r: &[[f32; 8]; 2],
+        aw: &[[f32; 2]; 4],
+        cw: &[[f32; 2]; 4],
+    ) -> ([f32; 4], [f32; 3]) {
+        (
+            [
+                bilerp(l, r, cw, 0),
+                bilerp(l, r, cw, 1),
+                bilerp(l, r, cw, 2),
+                bilerp(l, r, aw, 3),
+            ],
+            [
+                bilerp(l, r, cw, 4),
+                bilerp(l, r, cw, 5),
+                bilerp(l, r, cw, 6),
+            ],
+        )
+    }
 }
 
 /// Where an image slice reads the shadow buffer: pixel (u, v) reads buffer position
@@ -107,19 +232,18 @@ pub fn composite_shadowed(
         (rle.max_class() as usize) < t.len().min(p.light_table.entries.len()),
         "the view tables have fewer classes than the volume uses"
     );
-    let shaded = !rle.normals().is_empty();
+    let shading = p.shading;
     assert!(
-        !shaded || (rle.max_normal() as usize) < p.shading.base.len().min(p.shading.lit.len()),
+        !rle.normals().is_empty(),
+        "shadows need the volume's normals (a lit classification)"
+    );
+    assert!(
+        (rle.max_normal() as usize) < shading.base.len().min(shading.lit.len()),
         "the shading tables have fewer entries than the volume's normals"
     );
     let fr = Frame {
         rle,
         cut,
-        t,
-        light_alpha: p.light_table.entries.iter().map(|e| e[3]).collect(),
-        base: &p.shading.base,
-        lit: &p.shading.lit,
-        shaded,
         max_opacity: p.max_opacity,
     };
     let [w, h] = f.inter_size;
@@ -129,23 +253,55 @@ pub fn composite_shadowed(
     };
     let planes = sample_planes(f, 1, rle.n());
     let params = weigh_planes(&planes, f, rle, p.depth_cue, false);
-    let light: Vec<LightSlice> = params
+    // Each slice as the light sees it, as a plane of the classic compositor's (opacity
+    // only, no fog), one column right of its place: buffer column x is stored at x + 1.
+    let light: Vec<SliceParams> = params
         .iter()
         .map(|sp| {
             let o = p.light.slice_offset(sp.k);
             let (fi0, fj0) = (o[0].floor(), o[1].floor());
             let (fi, fj) = ((o[0] - fi0) as f32, (o[1] - fj0) as f32);
-            LightSlice {
+            let w = [
+                [fj * fi, fj * (1.0 - fi)],
+                [(1.0 - fj) * fi, (1.0 - fj) * (1.0 - fi)],
+            ];
+            let aw = [w[0], w[1], [0.0; 2], [0.0; 2]];
+            SliceParams {
                 k: sp.k,
-                ui0: fi0 as usize,
-                vj0: fj0 as isize,
-                w: [
-                    [fj * fi, fj * (1.0 - fi)],
-                    [(1.0 - fj) * fi, (1.0 - fj) * (1.0 - fi)],
-                ],
+                k2: None,
+                ui0: fi0 as usize + 1,
+                vj0: fj0 as usize,
+                rows: sp.rows,
+                aw,
+                cw: aw,
+                cf: 1.0,
+                ni_off: 0,
+                nj_off: 0,
+                near_k2: false,
             }
         })
         .collect();
+    // The light's opacity per class, as the classic compositor's grey tables (no colour).
+    let light_t: Vec<[f32; 4]> = p
+        .light_table
+        .entries
+        .iter()
+        .map(|e| [0.0, 0.0, 0.0, e[3]])
+        .collect();
+    let light_tb = Tables {
+        rle,
+        t: &light_t,
+        shade: &[],
+        shade_grey: &[],
+        t_grey: light_t.iter().map(|e| [0.0, e[3]]).collect(),
+        max_opacity: p.max_opacity,
+        slice_samples: 1,
+        pairs: rle.has_pairs()
+            && cut.is_none()
+            && light_t.first() == Some(&[0.0; 4])
+            && p.table.entries.first() == Some(&[0.0; 4]),
+        clip: cut,
+    };
     let lookups: Vec<Lookup> = params
         .iter()
         .map(|sp| {
@@ -169,60 +325,89 @@ pub fn composite_shadowed(
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
     let fog = p.depth_cue.map(|d| Fog::new(d, dcoef, k0, bounds));
-    let mut data = vec![[0.0f32; 4]; w * h];
-    let [_, _, v_lo, v_hi] = bounds;
-    if v_lo < v_hi {
-        // Few bands: each composites the light rows its scanlines read, and neighbouring
-        // bands' rows overlap by the drift of the two shears over the slices.
-        let bands = (rayon::current_num_threads() * 2).max(1);
-        let band = (v_hi - v_lo).div_ceil(bands).max(1);
-        let early = p.max_opacity < 1.0;
-        // Grey classes under grey light: one colour channel computed.
-        let grey = cv.is_grey() && grey_table(fr.base) && grey_table(fr.lit);
-        data[v_lo * w..v_hi * w]
-            .par_chunks_mut(band * w)
-            .enumerate()
-            .for_each(|(bi, chunk)| {
-                let v0 = v_lo + bi * band;
-                let args = (&fr, &params[..], &light[..], &lookups[..], &reach[..]);
-                match (early, grey) {
-                    (true, true) => run_band::<true, true>(args, p, chunk, w, v0),
-                    (true, false) => run_band::<true, false>(args, p, chunk, w, v0),
-                    (false, true) => run_band::<false, true>(args, p, chunk, w, v0),
-                    (false, false) => run_band::<false, false>(args, p, chunk, w, v0),
-                }
-                if let Some(fog) = &fog {
-                    fog.apply(chunk, w, v0);
-                }
-            });
-    }
+    let args = (
+        &fr,
+        &light_tb,
+        &params[..],
+        &light[..],
+        &lookups[..],
+        &reach[..],
+    );
+    let early = p.max_opacity < 1.0;
+    let run = (bounds, w, h, early, fog.as_ref());
+    let pixels = if cv.is_grey() && shading.grey {
+        // Grey classes under grey light: one colour channel.
+        let layout = Grey1 {
+            t: p.table.entries.iter().map(|e| [e[0], e[3]]).collect(),
+            shade: shading
+                .base
+                .iter()
+                .zip(&shading.lit)
+                .map(|(b, l)| [b[0][0], b[1][0], l[0][0], l[1][0]])
+                .collect(),
+        };
+        Pixels::Grey(bands(&layout, args, p, run))
+    } else {
+        let layout = Rgb {
+            t: &p.table.entries,
+            base: &shading.base,
+            lit: &shading.lit,
+        };
+        Pixels::Rgba(bands(&layout, args, p, run))
+    };
     IntermediateImage {
         width: w,
         height: h,
-        pixels: Pixels::Rgba(data),
+        pixels,
         bounds,
         sampling: (1, 0),
     }
 }
 
-/// What a band reads: the frame, the image slices, the light slices, the lookups and the
+/// The content box, the image size, early termination and the fog, for [`bands`].
+type Run<'a> = ([usize; 4], usize, usize, bool, Option<&'a Fog>);
+
+/// The intermediate image's pixels: bands of scanlines in parallel, each through every
+/// slice with its own shadow-buffer rows.
+fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L::Pixel> {
+    let ([_, _, v_lo, v_hi], w, h, early, fog) = run;
+    let mut data = vec![L::Pixel::ZERO; w * h];
+    if v_lo < v_hi {
+        // Few bands: each composites the light rows its scanlines read, and neighbouring
+        // bands' rows overlap by the drift of the two shears over the slices.
+        let bands = (rayon::current_num_threads() * 2).max(1);
+        let band = (v_hi - v_lo).div_ceil(bands).max(1);
+        data[v_lo * w..v_hi * w]
+            .par_chunks_mut(band * w)
+            .enumerate()
+            .for_each(|(bi, chunk)| {
+                let v0 = v_lo + bi * band;
+                if early {
+                    run_band::<L, true>(layout, args, p, chunk, w, v0);
+                } else {
+                    run_band::<L, false>(layout, args, p, chunk, w, v0);
+                }
+                if let Some(fog) = fog {
+                    fog.apply(chunk, w, v0);
+                }
+            });
+    }
+    data
+}
+
+/// What a band reads: the frame, the light's tables, the image slices, the light slices, the lookups and the
 /// rows they reach (see [`run_band`]).
 type Band<'a> = (
     &'a Frame<'a>,
+    &'a Tables<'a>,
     &'a [SliceParams],
-    &'a [LightSlice],
+    &'a [SliceParams],
     &'a [Lookup],
     &'a [(isize, isize)],
 );
 
-/// The shadow-buffer rows a scanline reads (None: outside the buffer).
-type LightRows<'a> = (Option<&'a [f32]>, Option<&'a [f32]>);
-
-/// Whether every entry of a shading table is grey.
-fn grey_table(t: &[[[f32; 4]; 2]]) -> bool {
-    t.iter()
-        .all(|e| e.iter().all(|c| c[0] == c[1] && c[1] == c[2]))
-}
+/// The shadow-buffer rows a scanline reads (a row of zeros outside the buffer).
+type LightRows<'a> = (&'a [Grey], &'a [Grey]);
 
 /// [`composite_shadowed`] supersampled within slices `s` times (as
 /// [`super::composite_supersampled`]): each phase composites its own shadow buffer, the
@@ -240,6 +425,9 @@ pub fn composite_shadowed_supersampled(
     super::supersample::supersampled(f, s, 1, |phase| composite_shadowed(cv, enc, phase, p))
 }
 
+/// Every pixel: the window of a scanline without a cut.
+const ALL: (usize, usize) = (0, FAR);
+
 /// The spans of row `j` (if it exists) of slice `k`, cut when there is a cut.
 fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &'s [Span] {
     let nj = fr.rle.n()[1] as isize;
@@ -256,10 +444,11 @@ fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &
 /// Composites the scanlines `v0 ..` of `chunk` (whole rows of width `w`) through every
 /// slice, with the band's own shadow-buffer rows. `reach[n]`: the least and greatest row
 /// shift `fy` of image slices `n ..` (the light rows the band still reads from slice n on).
-fn run_band<const EARLY: bool, const GREY: bool>(
-    (fr, params, light, lookups, reach): Band,
+fn run_band<L: Layout, const EARLY: bool>(
+    layout: &L,
+    (fr, light_tb, params, light, lookups, reach): Band,
     p: &ShadowParams,
-    chunk: &mut [[f32; 4]],
+    chunk: &mut [L::Pixel],
     w: usize,
     v0: usize,
 ) {
@@ -280,7 +469,11 @@ fn run_band<const EARLY: bool, const GREY: bool>(
     // Shadow-buffer rows l0 .. l1, one column of margin each side (column x + 1 holds
     // buffer column x), so that reads one pixel beyond the buffer find zero.
     let sw = lw + 2;
-    let mut shadow = vec![0.0f32; (l1 - l0).max(0) as usize * sw];
+    let mut shadow = vec![Grey::ZERO; (l1 - l0).max(0) as usize * sw];
+    let zeros = vec![Grey::ZERO; sw];
+    // The image's planes from the row pairs' pixel runs where there is no cut (the light's
+    // tables have the same condition).
+    let pairs = light_tb.pairs;
     let stride = opaque_words(w);
     let mut opaque = vec![0u64; if EARLY { rows * stride } else { 0 }];
     // The light's own early termination: buffer pixels past the threshold take no more.
@@ -298,25 +491,41 @@ fn run_band<const EARLY: bool, const GREY: bool>(
         if n >= p.bias {
             let ls = &light[n - p.bias];
             let (q0, q1) = window(n);
-            for q in q0.max(l0)..q1.min(l1) {
-                let b = q - ls.vj0;
-                let ra = row_spans(fr, b - 1, ls.k, &mut buf_a);
-                let rb = row_spans(fr, b, ls.k, &mut buf_b);
-                if ra.is_empty() && rb.is_empty() {
+            let (j0, j1) = ls.rows;
+            let (q0, q1) = (
+                q0.max(l0).max((ls.vj0 + j0) as isize),
+                q1.min(l1).min((ls.vj0 + j1 + 1) as isize),
+            );
+            for q in q0..q1 {
+                let b = q as usize - ls.vj0;
+                let r = (q - l0) as usize;
+                let srow = &mut shadow[r * sw..(r + 1) * sw];
+                let bits = if EARLY {
+                    &mut lopaque[r * lstride..(r + 1) * lstride]
+                } else {
+                    &mut []
+                };
+                if light_tb.pairs {
+                    let runs = fr.rle.pair_runs(b, ls.k);
+                    if !runs.0.is_empty() {
+                        scan_pairs::<false, Grey, EARLY, false>(
+                            light_tb, ls, srow, bits, runs, ALL,
+                        );
+                    }
                     continue;
                 }
-                let r = (q - l0) as usize;
-                shadow_row::<EARLY>(
-                    fr,
-                    ls,
-                    [ra, rb],
-                    &mut shadow[r * sw..(r + 1) * sw],
-                    if EARLY {
-                        &mut lopaque[r * lstride..(r + 1) * lstride]
-                    } else {
-                        &mut []
-                    },
-                );
+                let ra = row_spans(fr, b as isize - 1, ls.k, &mut buf_a);
+                let rb = row_spans(fr, b as isize, ls.k, &mut buf_b);
+                if !(ra.is_empty() && rb.is_empty()) {
+                    scan_rows::<false, Grey, EARLY, 2, false>(
+                        light_tb,
+                        ls,
+                        srow,
+                        bits,
+                        [ra, rb],
+                        ALL,
+                    );
+                }
             }
         }
         let lk = lookups[n];
@@ -325,24 +534,17 @@ fn run_band<const EARLY: bool, const GREY: bool>(
         let vhi = (v0 + rows).min(sp.vj0 + j1 + 1);
         for v in vlo..vhi {
             let b = (v - sp.vj0) as isize;
-            let ra = row_spans(fr, b - 1, sp.k, &mut buf_a);
-            let rb = row_spans(fr, b, sp.k, &mut buf_b);
-            if ra.is_empty() && rb.is_empty() {
-                continue;
-            }
             let r = v - v0;
             let srow = |q: isize| {
-                (l0..l1)
-                    .contains(&q)
-                    .then(|| &shadow[(q - l0) as usize * sw..][..sw])
+                if (l0..l1).contains(&q) {
+                    &shadow[(q - l0) as usize * sw..][..sw]
+                } else {
+                    &zeros[..]
+                }
             };
             let q = v as isize + lk.fy;
             let light_rows = (srow(q), srow(q + 1));
-            image_row::<EARLY, GREY>(
-                fr,
-                sp,
-                (lk, light_rows),
-                [ra, rb],
+            let (row, bits) = (
                 &mut chunk[r * w..(r + 1) * w],
                 if EARLY {
                     &mut opaque[r * stride..(r + 1) * stride]
@@ -350,6 +552,19 @@ fn run_band<const EARLY: bool, const GREY: bool>(
                     &mut []
                 },
             );
+            if pairs {
+                let runs = fr.rle.pair_runs(b as usize, sp.k);
+                if !runs.0.is_empty() {
+                    pair_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), runs, row, bits);
+                }
+                continue;
+            }
+            let ra = row_spans(fr, b - 1, sp.k, &mut buf_a);
+            let rb = row_spans(fr, b, sp.k, &mut buf_b);
+            if ra.is_empty() && rb.is_empty() {
+                continue;
+            }
+            image_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), [ra, rb], row, bits);
         }
     }
 }
@@ -424,116 +639,136 @@ fn walk<T: Copy, const EARLY: bool>(
     }
 }
 
-/// Composites the light opacity of one slice's voxel rows j − 1 and j into the
-/// shadow-buffer row `srow` (column x + 1 holds buffer column x), `S += (1 − S)·α`, setting
-/// the opaque bits (columns as stored) of pixels that pass the threshold.
-fn shadow_row<const EARLY: bool>(
-    fr: &Frame,
-    ls: &LightSlice,
-    rows: [&[Span]; 2],
-    srow: &mut [f32],
-    bits: &mut [u64],
-) {
-    let classes = fr.rle.classes();
-    let w = ls.w;
-    walk::<f32, EARLY>(
-        rows,
-        1 + ls.ui0,
-        bits,
-        0.0,
-        |q| fr.light_alpha[classes[q] as usize],
-        |u, l, r| {
-            let a = l[0] * w[0][0] + r[0] * w[0][1] + l[1] * w[1][0] + r[1] * w[1][1];
-            let s = &mut srow[u];
-            *s += (1.0 - *s) * a;
-            *s >= fr.max_opacity
-        },
-    );
-}
-
 /// Composites one slice's voxel rows j − 1 and j into intermediate scanline `row`, the
 /// shadow light's share of each sample scaled by its transmittance, read from the
-/// shadow-buffer rows `light_rows` (None: outside the buffer, unshadowed). `GREY`: only the
-/// first colour channel is computed (grey scenes).
+/// shadow-buffer rows `light_rows`.
 #[allow(clippy::too_many_arguments)]
-fn image_row<const EARLY: bool, const GREY: bool>(
+fn image_row<L: Layout, const EARLY: bool>(
+    layout: &L,
     fr: &Frame,
     sp: &SliceParams,
     (lk, light_rows): (Lookup, LightRows),
     rows: [&[Span]; 2],
-    row: &mut [[f32; 4]],
+    row: &mut [L::Pixel],
     opaque: &mut [u64],
 ) {
-    let (classes, normals) = (fr.rle.classes(), fr.rle.normals());
-    let tap = |q: usize| -> Acc {
-        let e = fr.t[classes[q] as usize];
-        if !fr.shaded {
-            return [e[0], e[1], e[2], e[3], 0.0, 0.0, 0.0, 0.0];
-        }
-        let n = normals[q] as usize;
-        let (b, l) = (&fr.base[n], &fr.lit[n]);
-        let sh = |s: &[[f32; 4]; 2], c: usize| e[c] * s[0][c] + e[3] * s[1][c];
-        if GREY {
-            [sh(b, 0), 0.0, 0.0, e[3], sh(l, 0), 0.0, 0.0, 0.0]
-        } else {
-            [
-                sh(b, 0),
-                sh(b, 1),
-                sh(b, 2),
-                e[3],
-                sh(l, 0),
-                sh(l, 1),
-                sh(l, 2),
-                0.0,
-            ]
-        }
-    };
+    let rle = fr.rle;
     // The buffer's opacity at (x, y) bilinearly, zero outside it.
     let (gx, gy) = (lk.gx, lk.gy);
-    let at = |r: Option<&[f32]>, x: isize| -> [f32; 2] {
-        match (r, usize::try_from(x + 1)) {
-            (Some(r), Ok(i)) => [
-                r.get(i).copied().unwrap_or(0.0),
-                r.get(i + 1).copied().unwrap_or(0.0),
-            ],
-            _ => [0.0; 2],
-        }
+    let at = |r: &[Grey], x: isize| -> [f32; 2] {
+        // x ≥ −1: buffer column −1 is stored at 0 (see `run_band`).
+        let i = (x + 1) as usize;
+        [r[i][1], r[i + 1][1]]
     };
-    let (aw, cw) = (sp.aw, sp.cw);
-    walk::<Acc, EARLY>(rows, sp.ui0, opaque, ZERO, tap, |u, l, r| {
-        let blend = |c: usize| {
-            let w = if c == 3 { &aw } else { &cw };
-            l[0][c] * w[0][0] + r[0][c] * w[0][1] + l[1][c] * w[1][0] + r[1][c] * w[1][1]
-        };
-        let alpha = blend(3);
-        if alpha <= 0.0 {
-            return false;
+    let (aw, cw) = (&sp.aw, &sp.cw);
+    walk::<L::Tap, EARLY>(
+        rows,
+        sp.ui0,
+        opaque,
+        L::ZERO,
+        |q| layout.tap(rle, q),
+        |u, l, r| {
+            let (mut smp, lit) = L::sample(&l, &r, aw, cw);
+            if smp[3] <= 0.0 {
+                return false;
+            }
+            if lit != [0.0; 3] {
+                let x = u as isize + lk.fx;
+                let (top, bottom) = (at(light_rows.0, x), at(light_rows.1, x));
+                let occ = (top[0] * (1.0 - gx) + top[1] * gx) * (1.0 - gy)
+                    + (bottom[0] * (1.0 - gx) + bottom[1] * gx) * gy;
+                let tr = 1.0 - occ;
+                for c in 0..3 {
+                    smp[c] += tr * lit[c];
+                }
+            }
+            row[u].over(smp) >= fr.max_opacity
+        },
+    );
+}
+
+/// [`image_row`] from the row pair's pixel runs (as the classic compositor's
+/// `scan_pairs`): each pixel of a run decodes its two right-hand taps from the rows' tap
+/// arrays and takes the previous pixel's as its left-hand ones; open pixels a stretch at a
+/// time.
+fn pair_row<L: Layout, const EARLY: bool>(
+    layout: &L,
+    fr: &Frame,
+    sp: &SliceParams,
+    (lk, (top, bottom)): (Lookup, LightRows),
+    (runs, base): (&[PairRun], [usize; 2]),
+    row: &mut [L::Pixel],
+    opaque: &mut [u64],
+) {
+    let taps = fr.rle.row_taps();
+    let dec = |(a, b): ([u16; 2], [u16; 2])| [layout.decode(a[0], a[1]), layout.decode(b[0], b[1])];
+    let (aw, cw) = (&sp.aw, &sp.cw);
+    let (gx, gy) = (lk.gx, lk.gy);
+    let mut a = 0usize;
+    for run in runs {
+        let (s, e) = (run.start as usize, (run.start + run.len) as usize);
+        if e <= a {
+            continue;
         }
-        let chans = if GREY { 1 } else { 3 };
-        let mut smp = [0.0f32; 4];
-        smp[3] = alpha;
-        let lit: [f32; 3] = std::array::from_fn(|c| if c < chans { blend(4 + c) } else { 0.0 });
-        let tr = if lit.iter().any(|&x| x != 0.0) {
-            let x = u as isize + lk.fx;
-            let (top, bottom) = (at(light_rows.0, x), at(light_rows.1, x));
-            let occ = (top[0] * (1.0 - gx) + top[1] * gx) * (1.0 - gy)
-                + (bottom[0] * (1.0 - gx) + bottom[1] * gx) * gy;
-            1.0 - occ
-        } else {
-            0.0
-        };
-        for c in 0..chans {
-            smp[c] = blend(c) + tr * lit[c];
+        let (t0, t1) = (
+            base[0] + run.taps[0] as usize,
+            base[1] + run.taps[1] as usize,
+        );
+        let n = e - s;
+        let (ru, rd) = (&taps[t0..t0 + n], &taps[t1..t1 + n]);
+        let tap = |x: usize| (ru[x - s], rd[x - s]);
+        let mut x = a.max(s);
+        let mut left = if x > s { dec(tap(x - 1)) } else { [L::ZERO; 2] };
+        while x < e {
+            let u = sp.ui0 + x;
+            let end = match stretch_end::<EARLY>(opaque, u, x, e) {
+                Ok(end) => end,
+                Err(o) => {
+                    x = o - sp.ui0;
+                    if x < e {
+                        left = dec(tap(x - 1));
+                    }
+                    continue;
+                }
+            };
+            let (wi, mut bit, mut newly) = (u / 64, 1u64 << (u % 64), 0u64);
+            // Buffer column u + fx is stored at u + fx + 1 (≥ 0, see `run_band`).
+            let i0 = (u as isize + lk.fx + 1) as usize;
+            for (k, x) in (x..end).enumerate() {
+                let right = dec(tap(x));
+                let (mut smp, lit) = L::sample(&left, &right, aw, cw);
+                left = right;
+                if lit != [0.0; 3] {
+                    let i = i0 + k;
+                    debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
+                    // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position
+                    // lies in [−1, n_i], the slice's light offset in [0, lw − n_i − 1]),
+                    // stored at 0 ..= lw + 1 of rows of lw + 2.
+                    let ([t0, t1], [b0, b1]) = unsafe {
+                        (
+                            [top.get_unchecked(i)[1], top.get_unchecked(i + 1)[1]],
+                            [bottom.get_unchecked(i)[1], bottom.get_unchecked(i + 1)[1]],
+                        )
+                    };
+                    let occ =
+                        (t0 * (1.0 - gx) + t1 * gx) * (1.0 - gy) + (b0 * (1.0 - gx) + b1 * gx) * gy;
+                    let tr = 1.0 - occ;
+                    for c in 0..3 {
+                        smp[c] += tr * lit[c];
+                    }
+                }
+                let alpha = row[sp.ui0 + x].over(smp);
+                if EARLY {
+                    let with = newly | bit;
+                    newly = if alpha >= fr.max_opacity { with } else { newly };
+                    bit <<= 1;
+                }
+            }
+            if EARLY {
+                opaque[wi] |= newly;
+            }
+            x = end;
         }
-        if GREY {
-            smp[1] = smp[0];
-            smp[2] = smp[0];
-        }
-        let px = &mut row[u];
-        let left = 1.0 - px[3];
-        for c in 0..4 {
-            px[c] += left * smp[c];
-        }
-        px[3] >= fr.max_opacity
-    });
+        a = x;
+    }
 }

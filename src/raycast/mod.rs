@@ -131,6 +131,11 @@ pub fn raycast(
     let clip = settings.clip.voxels(cv.dims(), cv.spacing())?;
     let shadow = match (&settings.shadows, &settings.lighting) {
         (Some(sh), Some(lighting)) if settings.mode == Mode::Composite => {
+            if rc.interp != Interp::Bilinear || rc.preintegrated {
+                return Err(Error::invalid(
+                    "the ray caster's shadows sample trilinearly, not pre-integrated",
+                ));
+            }
             let light = f.light_shear(lighting.lights[sh.light].direction, cv.spacing())?;
             // Grid points a few steps apart, marched at about the ray caster's step.
             let h = (rc.step * 4.0).clamp(0.25, 1.0);

@@ -465,35 +465,66 @@ impl ShadeTable {
 /// light but the shadow light (`base`, with the ambient term) and the shadow light's share
 /// (`lit`, the full table's entries minus `base`'s), so that a sample the light reaches
 /// unattenuated gets exactly the full table's colour, clamping included, and one in full
-/// shadow the other lights' alone.
-#[derive(Clone, Debug)]
+/// shadow the other lights' alone. Grey tables give the split in one channel without the
+/// RGB entries being made.
+#[derive(Debug)]
 #[doc(hidden)]
 pub struct ShadowShading {
-    /// `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]` without the shadow light.
-    pub base: Vec<[[f32; 4]; 2]>,
-    /// The shadow light's share of `D` and `S`.
-    pub lit: Vec<[[f32; 4]; 2]>,
-    /// Whether every entry of both is grey (grey lights on a grey material).
-    pub grey: bool,
+    full: ShadeTable,
+    others: ShadeTable,
+    lit: std::sync::OnceLock<Vec<[[f32; 4]; 2]>>,
 }
 
 impl ShadowShading {
     /// The split of `lighting` for shadow light `light` (an index into its lights) under
     /// object rotation `rotation`.
     pub fn new(lighting: &Lighting, light: usize, rotation: DMat3) -> ShadowShading {
-        let full = ShadeTable::new(lighting, rotation);
         let mut others = lighting.clone();
         others.lights.remove(light);
-        let others = ShadeTable::new(&others, rotation);
-        let grey = full.is_grey() && others.is_grey();
-        let base = others.entries().to_vec();
-        let lit = full
-            .entries()
-            .iter()
-            .zip(&base)
-            .map(|(f, b)| std::array::from_fn(|r| std::array::from_fn(|c| f[r][c] - b[r][c])))
-            .collect();
-        ShadowShading { base, lit, grey }
+        ShadowShading {
+            full: ShadeTable::new(lighting, rotation),
+            others: ShadeTable::new(&others, rotation),
+            lit: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// Number of entries (normal indices).
+    pub fn len(&self) -> usize {
+        self.full.len().min(self.others.len())
+    }
+
+    /// Never empty (for clippy's `len_without_is_empty`).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]` without the shadow light.
+    pub fn base(&self) -> &[[[f32; 4]; 2]] {
+        self.others.entries()
+    }
+
+    /// The shadow light's share of `D` and `S`.
+    pub fn lit(&self) -> &[[[f32; 4]; 2]] {
+        self.lit.get_or_init(|| {
+            self.full
+                .entries()
+                .iter()
+                .zip(self.base())
+                .map(|(f, b)| std::array::from_fn(|r| std::array::from_fn(|c| f[r][c] - b[r][c])))
+                .collect()
+        })
+    }
+
+    /// For grey lights on a grey material, per normal `[D, S]` without the shadow light and
+    /// the shadow light's `[D, S]`, in one entry; else none.
+    pub fn grey(&self) -> Option<Vec<[f32; 4]>> {
+        let (f, b) = (self.full.grey_entries()?, self.others.grey_entries()?);
+        Some(
+            f.iter()
+                .zip(b)
+                .map(|(f, b)| [b[0], b[1], f[0] - b[0], f[1] - b[1]])
+                .collect(),
+        )
     }
 }
 

@@ -238,7 +238,7 @@ pub fn composite_shadowed(
         "shadows need the volume's normals (a lit classification)"
     );
     assert!(
-        (rle.max_normal() as usize) < shading.base.len().min(shading.lit.len()),
+        (rle.max_normal() as usize) < shading.len(),
         "the shading tables have fewer entries than the volume's normals"
     );
     let fr = Frame {
@@ -281,19 +281,15 @@ pub fn composite_shadowed(
             }
         })
         .collect();
-    // The light's opacity per class, as the classic compositor's grey tables (no colour).
-    let light_t: Vec<[f32; 4]> = p
-        .light_table
-        .entries
-        .iter()
-        .map(|e| [0.0, 0.0, 0.0, e[3]])
-        .collect();
+    // The light's opacity per class, through the classic compositor's grey loops: the
+    // buffer's colour channel collects whatever the classes' colours give and is never read.
+    let light_t = &p.light_table.entries[..];
     let light_tb = Tables {
         rle,
-        t: &light_t,
+        t: light_t,
         shade: &[],
         shade_grey: &[],
-        t_grey: light_t.iter().map(|e| [0.0, e[3]]).collect(),
+        t_grey: light_t.iter().map(|e| [e[0], e[3]]).collect(),
         max_opacity: p.max_opacity,
         slice_samples: 1,
         pairs: rle.has_pairs()
@@ -335,23 +331,19 @@ pub fn composite_shadowed(
     );
     let early = p.max_opacity < 1.0;
     let run = (bounds, w, h, early, fog.as_ref());
-    let pixels = if cv.is_grey() && shading.grey {
+    let grey = cv.is_grey().then(|| shading.grey()).flatten();
+    let pixels = if let Some(shade) = grey {
         // Grey classes under grey light: one colour channel.
         let layout = Grey1 {
             t: p.table.entries.iter().map(|e| [e[0], e[3]]).collect(),
-            shade: shading
-                .base
-                .iter()
-                .zip(&shading.lit)
-                .map(|(b, l)| [b[0][0], b[1][0], l[0][0], l[1][0]])
-                .collect(),
+            shade,
         };
         Pixels::Grey(bands(&layout, args, p, run))
     } else {
         let layout = Rgb {
             t: &p.table.entries,
-            base: &shading.base,
-            lit: &shading.lit,
+            base: shading.base(),
+            lit: shading.lit(),
         };
         Pixels::Rgba(bands(&layout, args, p, run))
     };
@@ -701,9 +693,16 @@ fn pair_row<L: Layout, const EARLY: bool>(
     opaque: &mut [u64],
 ) {
     let taps = fr.rle.row_taps();
+    // The buffer's bilinear weights, the same for the whole slice.
+    let (gx, gy) = (lk.gx, lk.gy);
+    let g = [
+        (1.0 - gx) * (1.0 - gy),
+        gx * (1.0 - gy),
+        (1.0 - gx) * gy,
+        gx * gy,
+    ];
     let dec = |(a, b): ([u16; 2], [u16; 2])| [layout.decode(a[0], a[1]), layout.decode(b[0], b[1])];
     let (aw, cw) = (&sp.aw, &sp.cw);
-    let (gx, gy) = (lk.gx, lk.gy);
     let mut a = 0usize;
     for run in runs {
         let (s, e) = (run.start as usize, (run.start + run.len) as usize);
@@ -738,24 +737,22 @@ fn pair_row<L: Layout, const EARLY: bool>(
                 let right = dec(tap(x));
                 let (mut smp, lit) = L::sample(&left, &right, aw, cw);
                 left = right;
-                if lit != [0.0; 3] {
-                    let i = i0 + k;
-                    debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
-                    // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position
-                    // lies in [−1, n_i], the slice's light offset in [0, lw − n_i − 1]),
-                    // stored at 0 ..= lw + 1 of rows of lw + 2.
-                    let ([t0, t1], [b0, b1]) = unsafe {
-                        (
-                            [top.get_unchecked(i)[1], top.get_unchecked(i + 1)[1]],
-                            [bottom.get_unchecked(i)[1], bottom.get_unchecked(i + 1)[1]],
-                        )
-                    };
-                    let occ =
-                        (t0 * (1.0 - gx) + t1 * gx) * (1.0 - gy) + (b0 * (1.0 - gx) + b1 * gx) * gy;
-                    let tr = 1.0 - occ;
-                    for c in 0..3 {
-                        smp[c] += tr * lit[c];
-                    }
+                // Read whether or not the light's share is zero (a branch on it costs more
+                // than the reads where normals face both ways).
+                let i = i0 + k;
+                debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
+                // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position lies in
+                // [−1, n_i], the slice's light offset in [0, lw − n_i − 1]), stored at
+                // 0 ..= lw + 1 of rows of lw + 2.
+                let occ = unsafe {
+                    top.get_unchecked(i)[1] * g[0]
+                        + top.get_unchecked(i + 1)[1] * g[1]
+                        + bottom.get_unchecked(i)[1] * g[2]
+                        + bottom.get_unchecked(i + 1)[1] * g[3]
+                };
+                let tr = 1.0 - occ;
+                for c in 0..3 {
+                    smp[c] += tr * lit[c];
                 }
                 let alpha = row[sp.ui0 + x].over(smp);
                 if EARLY {

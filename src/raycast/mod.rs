@@ -385,9 +385,9 @@ fn march_shadowed(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     let mut t = lo.ceil();
     while t <= hi {
         let p = o + s.step * t;
-        let base = trilinear(s, &shading.base, p);
+        let base = trilinear(s, shading.base(), p);
         if base[3] > 0.0 {
-            let lit = trilinear(s, &shading.lit, p);
+            let lit = trilinear(s, shading.lit(), p);
             let tr = 1.0 - grid.occlusion(p);
             let mut v: [f64; 4] = std::array::from_fn(|c| {
                 base[c] as f64 + if c < 3 { tr * lit[c] as f64 } else { 0.0 }

@@ -464,7 +464,11 @@ pub struct LightShear {
 impl LightShear {
     /// Slice k's offset in the shadow buffer.
     pub fn slice_offset(&self, k: usize) -> [f64; 2] {
-        let k = k as f64;
+        self.offset_at(k as f64)
+    }
+
+    /// The offset in the shadow buffer of the plane at position `k` along the slice axis.
+    pub fn offset_at(&self, k: f64) -> [f64; 2] {
         [
             self.shear[0] * k + self.translation[0],
             self.shear[1] * k + self.translation[1],

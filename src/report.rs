@@ -84,37 +84,19 @@ impl Method {
         m
     }
     /// [`Method::standard`] for `settings`: with shadows, the methods they take (shear-warp
-    /// bilinear with one sample per slice, supersampled within slices up to 4×; the
-    /// trilinear ray caster), none pre-integrated.
+    /// bilinear, the trilinear ray caster), none pre-integrated.
     pub fn standard_for(settings: &RenderSettings) -> Vec<Method> {
         let all = Method::standard();
         if settings.shadows.is_none() {
             return all;
         }
-        let mut m: Vec<Method> = all
-            .into_iter()
+        all.into_iter()
             .filter(|m| match *m {
-                Method::ShearWarp {
-                    interp,
-                    slice_samples,
-                    ..
-                } => interp == Interp::Bilinear && slice_samples == 1,
-                Method::RayCast { interp, .. } => interp == Interp::Bilinear,
+                Method::ShearWarp { interp, .. } | Method::RayCast { interp, .. } => {
+                    interp == Interp::Bilinear
+                }
             })
-            .collect();
-        for early in [false, true] {
-            m.insert(
-                4 + usize::from(early),
-                Method::ShearWarp {
-                    interp: Interp::Bilinear,
-                    early,
-                    supersample: 4,
-                    slice_samples: 1,
-                    preintegrated: false,
-                },
-            );
-        }
-        m
+            .collect()
     }
 
     /// Parses a method as `compare --methods` takes it: `shear-warp` (or `sw`) or `raycast`

@@ -227,11 +227,6 @@ impl RenderSettings {
                 "shadows sample bilinearly: interpolation must be bilinear",
             ));
         }
-        if self.slice_samples != 1 {
-            return Err(Error::invalid(
-                "shadows composite one sample per slice: slice samples must be 1",
-            ));
-        }
         if self.preintegrated {
             return Err(Error::invalid(
                 "shadows and pre-integrated classification cannot be combined",

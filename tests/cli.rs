@@ -170,7 +170,6 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["render", "--shadows", "--light", "1,0,0.5"],
         &["render", "--shadow-bias", "0"],
         &["render", "--shadow-light", "3"],
-        &["render", "--shadows", "--slice-samples", "2"],
         &["render", "--shadows", "--light", "0.8,-0.4,1"],
         &["render", "--mode", "sideways"],
         &["render", "--bits", "12"],

@@ -116,12 +116,14 @@ fn shadows_match_the_ray_caster_with_shadow_rays() {
             shadow > 0.03,
             "view {vi}: the shadow changes little ({shadow})"
         );
-        for ss in [1, 2] {
+        let mut first = f64::INFINITY;
+        for (ss, zs) in [(1, 1), (2, 1), (2, 2)] {
             let sw = r
                 .render(
                     v,
                     &RenderSettings {
                         supersample: ss,
+                        slice_samples: zs,
                         ..lit.clone()
                     },
                 )
@@ -133,15 +135,27 @@ fn shadows_match_the_ray_caster_with_shadow_rays() {
                     v,
                     &RenderSettings {
                         supersample: ss,
+                        slice_samples: zs,
                         ..plain.clone()
                     },
                 )
                 .unwrap();
             let e_plain = rmse(&sw_plain, &rc_plain);
+            if zs > 1 {
+                // Planes between the slices sample the image more finely than the shadow
+                // buffer (one plane per slice, one sample per voxel): the shadow's own error
+                // stays, but refining never makes the image worse.
+                assert!(
+                    e < first,
+                    "view {vi} ss{ss}-z{zs}: error {e}, {first} at ss1"
+                );
+                continue;
+            }
+            first = first.min(e);
             // Shadows add at most a tenth of the shadow's own size to the error.
             assert!(
                 e < e_plain + 0.1 * shadow,
-                "view {vi} ss{ss}: error {e} against the shadow's {shadow}, unshadowed {e_plain}"
+                "view {vi} ss{ss}-z{zs}: error {e} against the shadow's {shadow}, unshadowed {e_plain}"
             );
         }
     }
@@ -203,6 +217,8 @@ fn a_light_nothing_blocks_leaves_the_classic_image() {
             base.lighting.as_mut().unwrap().lights[1].color = [0.0; 3];
             base.max_opacity = max_opacity;
             base.depth_cue = depth_cue;
+            // Planes between the slices (and beyond the outer ones) with the cut.
+            base.slice_samples = if crop { 2 } else { 1 };
             if crop {
                 base.clip = Clip {
                     crop: Some(Crop::parse("4:40,:,2:").unwrap()),
@@ -217,6 +233,20 @@ fn a_light_nothing_blocks_leaves_the_classic_image() {
             let b = r.render(&v, &base).unwrap();
             let e = compare(&a, &b).unwrap();
             assert!(e.max_abs < 2e-5, "{max_opacity} {crop} {colour:?}: {e:?}");
+            // And 2× within slices with three planes per slice spacing.
+            let [a, b] = [&shadowed, &base].map(|s| {
+                let s = RenderSettings {
+                    supersample: 2,
+                    slice_samples: 3,
+                    ..s.clone()
+                };
+                r.render(&v, &s).unwrap()
+            });
+            let e = compare(&a, &b).unwrap();
+            assert!(
+                e.max_abs < 2e-5,
+                "ss2-z3 {max_opacity} {crop} {colour:?}: {e:?}"
+            );
             assert!(b.data.iter().filter(|p| p[3] > 0.5).count() > 1000);
         }
     }
@@ -279,24 +309,11 @@ fn cut_away_voxels_cast_no_shadow() {
         let e = compare(&a, &b).unwrap();
         assert!(e.max_abs < 1e-6, "{e:?}");
         // And without the crop the ball's shadow is on that part of the wall.
-        let full = scene(true)
-            .render(
-                &v,
-                &RenderSettings {
-                    clip: Clip::default(),
-                    ..s.clone()
-                },
-            )
-            .unwrap();
-        let wall = scene(false)
-            .render(
-                &v,
-                &RenderSettings {
-                    clip: Clip::default(),
-                    ..s.clone()
-                },
-            )
-            .unwrap();
+        let uncut = RenderSettings {
+            clip: Clip::default(),
+            ..s.clone()
+        };
+        let [full, wall] = [true, false].map(|ball| scene(ball).render(&v, &uncut).unwrap());
         assert!(rmse(&full, &wall) > 0.02);
     }
 }
@@ -361,13 +378,6 @@ fn shadow_settings_are_refused_with_the_reason() {
             ..lit.clone()
         },
         "bilinear",
-    );
-    refused(
-        RenderSettings {
-            slice_samples: 2,
-            ..lit.clone()
-        },
-        "slice samples must be 1",
     );
     refused(
         RenderSettings {

@@ -33,8 +33,8 @@ pub(super) struct CompareArgs {
     /// The methods to run instead of the standard ones, comma-separated: `sw` or `rc`, then any
     /// of `-nearest`, `-early`, `-ssN` and `-zM` (shear-warp: samples per voxel within slices and
     /// per slice spacing, 1 to 8), `-stepS` (ray caster, in voxels): `sw-ss4-z8,rc-step0.25`.
-    /// With --shadows the standard ones are those shadows take (bilinear, one sample per
-    /// slice; the trilinear ray caster, whose reference has shadow rays).
+    /// With --shadows the standard ones are those shadows take (bilinear; the trilinear ray
+    /// caster, whose reference has shadow rays).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub(super) methods: Option<Vec<String>>,
     /// The reference every error is measured against: the classic ray caster (trilinear, step

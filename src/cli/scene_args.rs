@@ -141,8 +141,7 @@ pub(super) struct SceneArgs {
     #[arg(long)]
     pub(super) preintegrated: bool,
     /// One-pass shadows cast by the first light (or --shadow-light N), which must travel
-    /// within 45° of the viewing direction (composite mode, lit, bilinear, one sample per
-    /// slice)
+    /// within 45° of the viewing direction (composite mode, lit, bilinear)
     #[arg(long)]
     pub(super) shadows: bool,
     /// The light that casts shadows, numbered from 0 in the scene's lights (implies

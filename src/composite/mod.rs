@@ -101,11 +101,16 @@ impl IntermediateImage {
     }
 
     fn rgba(width: usize, height: usize, data: Vec<[f32; 4]>) -> Self {
+        Self::plain(width, height, Pixels::Rgba(data), [0, width, 0, height])
+    }
+
+    /// A plain (not supersampled) composite of `pixels` with content box `bounds`.
+    fn plain(width: usize, height: usize, pixels: Pixels, bounds: [usize; 4]) -> Self {
         IntermediateImage {
             width,
             height,
-            pixels: Pixels::Rgba(data),
-            bounds: [0, width, 0, height],
+            pixels,
+            bounds,
             sampling: (1, 0),
         }
     }
@@ -249,13 +254,7 @@ fn rle_dispatch<const EARLY: bool>(
     } else {
         Pixels::Rgba(rle_pixels::<Rgba, EARLY>(tb, f, dc, shaded, near, bounds))
     };
-    IntermediateImage {
-        width: w,
-        height: h,
-        pixels,
-        bounds,
-        sampling: (1, 0),
-    }
+    IntermediateImage::plain(w, h, pixels, bounds)
 }
 
 /// The shading × interpolation × cut part of the dispatch, for one pixel type.

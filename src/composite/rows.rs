@@ -45,6 +45,16 @@ impl Cursor {
     }
 }
 
+/// The last pixel the rows' spans feed (a span of voxels [s, e) feeds pixels [s, e]).
+#[inline(always)]
+pub(super) fn last_pixel(rows: &[&[Span]]) -> usize {
+    rows.iter()
+        .filter_map(|r| r.last())
+        .map(|s| (s.start + s.len) as usize)
+        .max()
+        .unwrap_or(0)
+}
+
 /// Composites one plane into intermediate scanline `row`, bilinearly: pixel `a` (relative to
 /// the plane's offset) blends voxels a − 1 and a of each of the `R` voxel rows (rows j − 1
 /// and j of slice k, and of slice k2 for an interpolated plane). The spans of all rows are
@@ -73,13 +83,7 @@ pub(super) fn scan_rows<
     // The right-hand taps (voxel `last` of every row) of the last pixel composited.
     let mut last = FAR;
     let mut carry = [ZERO; R];
-    // The last pixel the rows' spans feed.
-    let limit = rows
-        .iter()
-        .filter_map(|r| r.last())
-        .map(|s| (s.start + s.len) as usize)
-        .max()
-        .unwrap_or(0);
+    let limit = last_pixel(&rows);
     let tap = |c: &Cursor, i: usize| {
         if c.has(i) {
             tb.voxel::<SHADED, P>(c.off.wrapping_add(i))

@@ -29,7 +29,7 @@ use super::opaque::{next_open, opaque_words, stretch_end};
 use super::pairs::scan_pairs;
 use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
-use super::rows::{scan_rows, Cursor, FAR};
+use super::rows::{last_pixel, scan_rows, Cursor, FAR};
 use super::tables::Tables;
 use super::{content_bounds, IntermediateImage, Pixels};
 use crate::classify::{ClassifiedVolume, ViewTable};
@@ -51,6 +51,9 @@ pub struct ShadowParams<'a> {
     pub light: &'a LightShear,
     /// Slices between a sample and the nearest slice that shadows it (at least 1).
     pub bias: usize,
+    /// Sample planes per slice spacing along the ray (1: the slices only); `table`'s opacity
+    /// must be corrected for the shorter spacing.
+    pub planes: usize,
     /// Depth cueing.
     pub depth_cue: Option<DepthCue>,
     /// Early termination threshold; ≥ 1 never stops early.
@@ -93,11 +96,12 @@ trait Layout: Sync {
     /// The tap of a voxel of class `c` and normal `n` from the encoding (`composite_shadowed`
     /// checked that the tables are longer than the largest class and normal index stored).
     fn decode(&self, c: u16, n: u16) -> Self::Tap;
-    /// A pixel's sample from its left and right taps of rows j − 1 and j with the plane's
-    /// opacity and colour weights: RGBA without the shadow light, and its share.
-    fn sample(
-        l: &[Self::Tap; 2],
-        r: &[Self::Tap; 2],
+    /// A pixel's sample from its left and right taps of rows j − 1 and j (and of the next
+    /// slice's, R = 4) with the plane's opacity and colour weights: RGBA without the shadow
+    /// light, and its share.
+    fn sample<const R: usize>(
+        l: &[Self::Tap; R],
+        r: &[Self::Tap; R],
         aw: &[[f32; 2]; 4],
         cw: &[[f32; 2]; 4],
     ) -> ([f32; 4], [f32; 3]);
@@ -118,15 +122,21 @@ struct Rgb<'a> {
     lit: &'a [[[f32; 4]; 2]],
 }
 
-/// `l[0]·w[0][0] + r[0]·w[0][1] + l[1]·w[1][0] + r[1]·w[1][1]` for channel `c`.
+/// `Σ_r l[r]·w[r][0] + r[r]·w[r][1]` for channel `c`, row after row (R = 2: rows j − 1 and
+/// j of a slice; 4: and of the next slice, for a plane between them).
 #[inline(always)]
-fn bilerp<const N: usize>(
-    l: &[[f32; N]; 2],
-    r: &[[f32; N]; 2],
+fn bilerp<const N: usize, const R: usize>(
+    l: &[[f32; N]; R],
+    r: &[[f32; N]; R],
     w: &[[f32; 2]; 4],
     c: usize,
 ) -> f32 {
-    l[0][c] * w[0][0] + r[0][c] * w[0][1] + l[1][c] * w[1][0] + r[1][c] * w[1][1]
+    let mut acc = l[0][c] * w[0][0] + r[0][c] * w[0][1];
+    for k in 1..R {
+        acc += l[k][c] * w[k][0];
+        acc += r[k][c] * w[k][1];
+    }
+    acc
 }
 
 impl Layout for Grey1 {
@@ -152,9 +162,9 @@ impl Layout for Grey1 {
         ]
     }
     #[inline(always)]
-    fn sample(
-        l: &[[f32; 4]; 2],
-        r: &[[f32; 4]; 2],
+    fn sample<const R: usize>(
+        l: &[[f32; 4]; R],
+        r: &[[f32; 4]; R],
         aw: &[[f32; 2]; 4],
         cw: &[[f32; 2]; 4],
     ) -> ([f32; 4], [f32; 3]) {
@@ -185,9 +195,9 @@ impl Layout for Rgb<'_> {
         [b[0], b[1], b[2], e[3], l[0], l[1], l[2], 0.0]
     }
     #[inline(always)]
-    fn sample(
-        l: &[[f32; 8]; 2],
-        r: &[[f32; 8]; 2],
+    fn sample<const R: usize>(
+        l: &[[f32; 8]; R],
+        r: &[[f32; 8]; R],
         aw: &[[f32; 2]; 4],
         cw: &[[f32; 2]; 4],
     ) -> ([f32; 4], [f32; 3]) {
@@ -218,7 +228,8 @@ struct Lookup {
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image, with
-/// one-pass shadows (RGBA pixels, bilinear, one sample per slice).
+/// one-pass shadows (bilinear; `planes` sample planes per slice spacing, the shadow buffer
+/// one per slice).
 pub fn composite_shadowed(
     cv: &ClassifiedVolume,
     enc: &Encodings,
@@ -247,18 +258,26 @@ pub fn composite_shadowed(
         max_opacity: p.max_opacity,
     };
     let [w, h] = f.inter_size;
+    let zs = p.planes.max(1);
     let bounds = match cut {
-        None => content_bounds(f, false, |k| rle.slice_box(k).map(|x| x as usize)),
-        Some(c) => content_bounds(f, false, |k| c.slice_box(k)),
+        None => content_bounds(f, zs > 1, |k| rle.slice_box(k).map(|x| x as usize)),
+        Some(c) => content_bounds(f, zs > 1, |k| c.slice_box(k)),
     };
-    let planes = sample_planes(f, 1, rle.n());
+    let planes = sample_planes(f, zs, rle.n());
     let params = weigh_planes(&planes, f, rle, p.depth_cue, false);
-    // Each slice as the light sees it, as a plane of the classic compositor's (opacity
-    // only, no fog), one column right of its place: buffer column x is stored at x + 1.
-    let light: Vec<SliceParams> = params
-        .iter()
-        .map(|sp| {
-            let o = p.light.slice_offset(sp.k);
+    // Each slice as the light sees it, front to back, as a plane of the classic
+    // compositor's (opacity only, no fog), one column right of its place: buffer column x
+    // is stored at x + 1.
+    let light: Vec<SliceParams> = f
+        .slice_order()
+        .map(|k| {
+            let o = p.light.slice_offset(k);
+            let b = rle.slice_box(k);
+            let rows = if b[0] < b[1] {
+                (b[2] as usize, b[3] as usize)
+            } else {
+                (usize::MAX / 4, 0)
+            };
             let (fi0, fj0) = (o[0].floor(), o[1].floor());
             let (fi, fj) = ((o[0] - fi0) as f32, (o[1] - fj0) as f32);
             let w = [
@@ -267,11 +286,11 @@ pub fn composite_shadowed(
             ];
             let aw = [w[0], w[1], [0.0; 2], [0.0; 2]];
             SliceParams {
-                k: sp.k,
+                k,
                 k2: None,
                 ui0: fi0 as usize + 1,
                 vj0: fj0 as usize,
-                rows: sp.rows,
+                rows,
                 aw,
                 cw: aw,
                 cf: 1.0,
@@ -298,10 +317,26 @@ pub fn composite_shadowed(
             && p.table.entries.first() == Some(&[0.0; 4]),
         clip: cut,
     };
-    let lookups: Vec<Lookup> = params
+    // Per plane, the light slices in the buffer when it composites: those at least `bias`
+    // slices nearer the light, counting a slice as the half slice either side of it (a
+    // plane at fractional position s along the slice order takes the slices up to
+    // round(s − bias)).
+    let nk = rle.n()[2];
+    let need: Vec<usize> = planes
         .iter()
-        .map(|sp| {
-            let (o, lo) = (f.slice_offset(sp.k), p.light.slice_offset(sp.k));
+        .map(|pl| {
+            let s = if f.k_increases {
+                pl.pos
+            } else {
+                (nk - 1) as f64 - pl.pos
+            };
+            ((s - p.bias as f64 + 0.5).floor() + 1.0).clamp(0.0, nk as f64) as usize
+        })
+        .collect();
+    let lookups: Vec<Lookup> = planes
+        .iter()
+        .map(|pl| {
+            let (o, lo) = (f.shear_point(0.0, 0.0, pl.pos), p.light.offset_at(pl.pos));
             let (dx, dy) = (lo[0] - o[0], lo[1] - o[1]);
             Lookup {
                 fx: dx.floor() as isize,
@@ -326,7 +361,7 @@ pub fn composite_shadowed(
         &light_tb,
         &params[..],
         &light[..],
-        &lookups[..],
+        (&lookups[..], &need[..]),
         &reach[..],
     );
     let early = p.max_opacity < 1.0;
@@ -347,13 +382,7 @@ pub fn composite_shadowed(
         };
         Pixels::Rgba(bands(&layout, args, p, run))
     };
-    IntermediateImage {
-        width: w,
-        height: h,
-        pixels,
-        bounds,
-        sampling: (1, 0),
-    }
+    IntermediateImage::plain(w, h, pixels, bounds)
 }
 
 /// The content box, the image size, early termination and the fog, for [`bands`].
@@ -387,14 +416,15 @@ fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L
     data
 }
 
-/// What a band reads: the frame, the light's tables, the image slices, the light slices, the lookups and the
-/// rows they reach (see [`run_band`]).
+/// What a band reads: the frame, the light's tables, the image's planes, the light's slices
+/// front to back, per plane its lookup and the light slices in the buffer then, and the rows
+/// the lookups reach (see [`run_band`]).
 type Band<'a> = (
     &'a Frame<'a>,
     &'a Tables<'a>,
     &'a [SliceParams],
     &'a [SliceParams],
-    &'a [Lookup],
+    (&'a [Lookup], &'a [usize]),
     &'a [(isize, isize)],
 );
 
@@ -411,10 +441,17 @@ pub fn composite_shadowed_supersampled(
     p: &ShadowParams,
     s: usize,
 ) -> IntermediateImage {
-    if s <= 1 {
+    // As `composite_supersampled`: planes beyond the outer slices need a margin of two.
+    let margin = if p.planes > 1 {
+        2
+    } else if s > 1 {
+        1
+    } else {
         return composite_shadowed(cv, enc, f, p);
-    }
-    super::supersample::supersampled(f, s, 1, |phase| composite_shadowed(cv, enc, phase, p))
+    };
+    super::supersample::supersampled(f, s.max(1), margin, |phase| {
+        composite_shadowed(cv, enc, phase, p)
+    })
 }
 
 /// Every pixel: the window of a scanline without a cut.
@@ -438,7 +475,7 @@ fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &
 /// shift `fy` of image slices `n ..` (the light rows the band still reads from slice n on).
 fn run_band<L: Layout, const EARLY: bool>(
     layout: &L,
-    (fr, light_tb, params, light, lookups, reach): Band,
+    (fr, light_tb, params, light, (lookups, need), reach): Band,
     p: &ShadowParams,
     chunk: &mut [L::Pixel],
     w: usize,
@@ -478,10 +515,11 @@ fn run_band<L: Layout, const EARLY: bool>(
             0
         }
     ];
-    let (mut buf_a, mut buf_b) = (Vec::new(), Vec::new());
+    let (mut buf_a, mut buf_b, mut buf_c, mut buf_d) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut added = 0;
     for (n, sp) in params.iter().enumerate() {
-        if n >= p.bias {
-            let ls = &light[n - p.bias];
+        for ls in &light[added..need[n].max(added)] {
             let (q0, q1) = window(n);
             let (j0, j1) = ls.rows;
             let (q0, q1) = (
@@ -520,6 +558,7 @@ fn run_band<L: Layout, const EARLY: bool>(
                 }
             }
         }
+        added = added.max(need[n]);
         let lk = lookups[n];
         let (j0, j1) = sp.rows;
         let vlo = v0.max(sp.vj0 + j0);
@@ -544,6 +583,18 @@ fn run_band<L: Layout, const EARLY: bool>(
                     &mut []
                 },
             );
+            let ra = row_spans(fr, b - 1, sp.k, &mut buf_a);
+            let rb = row_spans(fr, b, sp.k, &mut buf_b);
+            if let Some(k2) = sp.k2 {
+                // A plane between two slices: rows j − 1 and j of both.
+                let rc = row_spans(fr, b - 1, k2, &mut buf_c);
+                let rd = row_spans(fr, b, k2, &mut buf_d);
+                if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
+                    let rows4 = [ra, rb, rc, rd];
+                    image_row::<L, EARLY, 4>(layout, fr, sp, (lk, light_rows), rows4, row, bits);
+                }
+                continue;
+            }
             if pairs {
                 let runs = fr.rle.pair_runs(b as usize, sp.k);
                 if !runs.0.is_empty() {
@@ -551,39 +602,33 @@ fn run_band<L: Layout, const EARLY: bool>(
                 }
                 continue;
             }
-            let ra = row_spans(fr, b - 1, sp.k, &mut buf_a);
-            let rb = row_spans(fr, b, sp.k, &mut buf_b);
             if ra.is_empty() && rb.is_empty() {
                 continue;
             }
-            image_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), [ra, rb], row, bits);
+            image_row::<L, EARLY, 2>(layout, fr, sp, (lk, light_rows), [ra, rb], row, bits);
         }
     }
 }
 
-/// Walks the pixels one slice's voxel rows j − 1 and j (`rows`) feed, as `scan_rows` does:
+/// Walks the pixels one plane's voxel rows (`rows`: j − 1 and j of a slice, and of the next
+/// slice for a plane between two) feed, as `scan_rows` does:
 /// pixel `a` (intermediate pixel `u0 + a`) has the left-hand taps of voxel a − 1 and the
 /// right-hand ones of voxel a of both rows (`tap` of a packed voxel, `zero` outside the
 /// spans), the right-hand ones carried over as the next pixel's left-hand ones; with
 /// `EARLY`, pixels whose bit is set in `bits` are jumped over a word at a time. `body` gets
 /// the intermediate pixel and the taps, and returns whether the pixel became opaque.
 #[inline(always)]
-fn walk<T: Copy, const EARLY: bool>(
-    rows: [&[Span]; 2],
+fn walk<T: Copy, const EARLY: bool, const R: usize>(
+    rows: [&[Span]; R],
     u0: usize,
     bits: &mut [u64],
     zero: T,
     tap: impl Fn(usize) -> T,
-    mut body: impl FnMut(usize, [T; 2], [T; 2]) -> bool,
+    mut body: impl FnMut(usize, [T; R], [T; R]) -> bool,
 ) {
-    let mut idx = [0usize; 2];
-    let mut cur = [Cursor::at(rows[0], 0), Cursor::at(rows[1], 0)];
-    let limit = rows
-        .iter()
-        .filter_map(|r| r.last())
-        .map(|s| (s.start + s.len) as usize)
-        .max()
-        .unwrap_or(0);
+    let mut idx = [0usize; R];
+    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0));
+    let limit = last_pixel(&rows);
     let at = |c: &Cursor, i: usize| {
         if c.has(i) {
             tap(c.off.wrapping_add(i))
@@ -591,15 +636,16 @@ fn walk<T: Copy, const EARLY: bool>(
             zero
         }
     };
-    let (mut a, mut last, mut carry) = (0usize, FAR, [zero; 2]);
+    let (mut a, mut last, mut carry) = (0usize, FAR, [zero; R]);
     loop {
-        for r in 0..2 {
+        let mut next = FAR;
+        for r in 0..R {
             while cur[r].end < a {
                 idx[r] += 1;
                 cur[r] = Cursor::at(rows[r], idx[r]);
             }
+            next = next.min(cur[r].start);
         }
-        let next = cur[0].start.min(cur[1].start);
         if next >= FAR {
             break;
         }
@@ -619,9 +665,9 @@ fn walk<T: Copy, const EARLY: bool>(
             carry
         } else {
             let l = a.wrapping_sub(1);
-            [at(&cur[0], l), at(&cur[1], l)]
+            std::array::from_fn(|r| at(&cur[r], l))
         };
-        let right = [at(&cur[0], a), at(&cur[1], a)];
+        let right: [T; R] = std::array::from_fn(|r| at(&cur[r], a));
         carry = right;
         last = a;
         if body(u, left, right) && EARLY {
@@ -635,12 +681,12 @@ fn walk<T: Copy, const EARLY: bool>(
 /// shadow light's share of each sample scaled by its transmittance, read from the
 /// shadow-buffer rows `light_rows`.
 #[allow(clippy::too_many_arguments)]
-fn image_row<L: Layout, const EARLY: bool>(
+fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     layout: &L,
     fr: &Frame,
     sp: &SliceParams,
     (lk, light_rows): (Lookup, LightRows),
-    rows: [&[Span]; 2],
+    rows: [&[Span]; R],
     row: &mut [L::Pixel],
     opaque: &mut [u64],
 ) {
@@ -653,7 +699,7 @@ fn image_row<L: Layout, const EARLY: bool>(
         [r[i][1], r[i + 1][1]]
     };
     let (aw, cw) = (&sp.aw, &sp.cw);
-    walk::<L::Tap, EARLY>(
+    walk::<L::Tap, EARLY, R>(
         rows,
         sp.ui0,
         opaque,

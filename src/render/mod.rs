@@ -237,7 +237,9 @@ impl Renderer {
                 limit: settings.max_memory,
             });
         }
-        let table = st.cv.view_table(settings.mode, f.sample_ratio);
+        // Planes between the slices shorten the distance between samples along a ray.
+        let zs = settings.slice_samples.max(1);
+        let table = st.cv.view_table(settings.mode, f.sample_ratio / zs as f64);
         let light_table = st.cv.view_table(settings.mode, light.sample_ratio);
         let shading = ShadowShading::new(lighting, sh.light, f.rotation);
         let clip = st.cut_for(settings)?;
@@ -251,6 +253,7 @@ impl Renderer {
                 shading: &shading,
                 light: &light,
                 bias: sh.bias,
+                planes: zs,
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 clip: clip.as_deref(),

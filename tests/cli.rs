@@ -1063,3 +1063,26 @@ fn shadows_render_and_are_kept_in_the_scene() {
         .count();
     assert_eq!(brighter, 0, "pixels brighter with shadows");
 }
+
+#[test]
+fn a_turntable_whose_shadow_light_fails_on_a_frame_writes_no_frame() {
+    // VolPack's view turning about y: by some frame this light, 36° from the view, runs
+    // nearly along the slices, which one-pass shadows refuse; the frames are checked first.
+    let d = tmpdir("shadow-turn");
+    let o = run(
+        &d,
+        &[
+            "render",
+            "--light",
+            "0.6,-0.4,1",
+            "--shadows",
+            "--frames",
+            "72",
+            "-o",
+            "f_%03d.png",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("principal axis"), "{}", stderr(&o));
+    assert!(files(&d).is_empty(), "left behind: {:?}", files(&d));
+}

@@ -335,12 +335,18 @@ impl Renderer {
 
     /// Builds the run-length encodings the given views will use (normally built on first use),
     /// so that rendering them is not charged for it, within `settings.max_memory`. Returns the
-    /// axes built.
+    /// axes built. With shadows, also checks that the shadow light crosses every view's
+    /// slices as one-pass shadows need, so that a sequence of frames fails before its first.
     pub fn prepare(&self, views: &[View], settings: &RenderSettings) -> Result<Vec<usize>> {
+        settings.validate()?;
         let st = self.stage(settings)?;
         let mut axes = Vec::new();
         for v in views {
-            let a = self.factorize(v)?.axis;
+            let f = self.factorize(v)?;
+            if let (Some(sh), Some(l)) = (&settings.shadows, &settings.lighting) {
+                f.light_shear(l.lights[sh.light].direction, st.cv.spacing())?;
+            }
+            let a = f.axis;
             if !axes.contains(&a) {
                 st.check_rle_memory(a, settings)?;
                 st.enc.axis(&st.cv, a);

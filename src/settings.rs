@@ -83,8 +83,10 @@ pub struct RenderSettings {
 /// light's transmittance there; the ambient term and the other lights are not.
 ///
 /// The light must travel within [`MAX_SHADOW_ANGLE`] degrees of the viewing direction (the
-/// light and the viewer then cross the slices in the same order); bilinear, one sample per
-/// slice along the ray (`slice_samples` 1), not pre-integrated.
+/// light and the viewer then cross the slices in the same order); bilinear, not
+/// pre-integrated. The shadow buffer has one plane per slice whatever the viewer's
+/// `slice_samples`. The light's rays stop where their opacity reaches `max_opacity`, or 0.999
+/// when that is 1 (early termination off).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shadows {
     /// The light that casts shadows: an index into the lighting's lights.

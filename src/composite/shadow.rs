@@ -309,7 +309,13 @@ pub fn composite_shadowed(
         shade: &[],
         shade_grey: &[],
         t_grey: light_t.iter().map(|e| [e[0], e[3]]).collect(),
-        max_opacity: p.max_opacity,
+        // The image's threshold, or with early termination off, LIGHT_OPAQUE: a light ray
+        // stopped there leaves out a transmittance under 1 − LIGHT_OPAQUE.
+        max_opacity: if p.max_opacity < 1.0 {
+            p.max_opacity
+        } else {
+            LIGHT_OPAQUE
+        },
         slice_samples: 1,
         pairs: rle.has_pairs()
             && cut.is_none()
@@ -454,6 +460,10 @@ pub fn composite_shadowed_supersampled(
     })
 }
 
+/// The light's early termination where the image has none: the opacity past which a light
+/// ray takes no more (what it leaves out of a sample's light is under 1/1000).
+pub const LIGHT_OPAQUE: f32 = 0.999;
+
 /// Every pixel: the window of a scanline without a cut.
 const ALL: (usize, usize) = (0, FAR);
 
@@ -505,16 +515,10 @@ fn run_band<L: Layout, const EARLY: bool>(
     let pairs = light_tb.pairs;
     let stride = opaque_words(w);
     let mut opaque = vec![0u64; if EARLY { rows * stride } else { 0 }];
-    // The light's own early termination: buffer pixels past the threshold take no more.
+    // The light's own early termination, always on: buffer pixels past its threshold
+    // (`light_tb.max_opacity`) take no more.
     let lstride = opaque_words(sw);
-    let mut lopaque = vec![
-        0u64;
-        if EARLY {
-            (l1 - l0).max(0) as usize * lstride
-        } else {
-            0
-        }
-    ];
+    let mut lopaque = vec![0u64; (l1 - l0).max(0) as usize * lstride];
     let (mut buf_a, mut buf_b, mut buf_c, mut buf_d) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut added = 0;
@@ -530,24 +534,18 @@ fn run_band<L: Layout, const EARLY: bool>(
                 let b = q as usize - ls.vj0;
                 let r = (q - l0) as usize;
                 let srow = &mut shadow[r * sw..(r + 1) * sw];
-                let bits = if EARLY {
-                    &mut lopaque[r * lstride..(r + 1) * lstride]
-                } else {
-                    &mut []
-                };
+                let bits = &mut lopaque[r * lstride..(r + 1) * lstride];
                 if light_tb.pairs {
                     let runs = fr.rle.pair_runs(b, ls.k);
                     if !runs.0.is_empty() {
-                        scan_pairs::<false, Grey, EARLY, false>(
-                            light_tb, ls, srow, bits, runs, ALL,
-                        );
+                        scan_pairs::<false, Grey, true, false>(light_tb, ls, srow, bits, runs, ALL);
                     }
                     continue;
                 }
                 let ra = row_spans(fr, b as isize - 1, ls.k, &mut buf_a);
                 let rb = row_spans(fr, b as isize, ls.k, &mut buf_b);
                 if !(ra.is_empty() && rb.is_empty()) {
-                    scan_rows::<false, Grey, EARLY, 2, false>(
+                    scan_rows::<false, Grey, true, 2, false>(
                         light_tb,
                         ls,
                         srow,

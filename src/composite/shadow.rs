@@ -18,8 +18,11 @@
 //! read, from the first slice to the last (the window of rows slides by the difference of
 //! the two shears per slice, so neighbouring bands' windows overlap by that drift).
 //!
-//! Voxels come from the run-length encoding (transparent ones are never touched) and are
-//! spread onto the pixels they feed; opaque pixels are skipped (early termination).
+//! Voxels come from the run-length encoding, transparent ones never touched: the light's
+//! slices through the classic compositor's row-pair loops (opacity only), the image's from
+//! the row pairs' pixel runs, planes between two slices from the four rows' spans. Opaque
+//! pixels are skipped (early termination), and the light's rays stop at their own threshold
+//! ([`LIGHT_OPAQUE`] where the image has none).
 
 use rayon::prelude::*;
 
@@ -675,9 +678,10 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
     }
 }
 
-/// Composites one slice's voxel rows j − 1 and j into intermediate scanline `row`, the
-/// shadow light's share of each sample scaled by its transmittance, read from the
-/// shadow-buffer rows `light_rows`.
+/// Composites one plane's voxel rows (j − 1 and j of its slice, R = 2; and of the next slice
+/// for a plane between two, R = 4) into intermediate scanline `row`, the shadow light's
+/// share of each sample scaled by its transmittance, read from the shadow-buffer rows
+/// `light_rows`.
 #[allow(clippy::too_many_arguments)]
 fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     layout: &L,
@@ -689,7 +693,7 @@ fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     opaque: &mut [u64],
 ) {
     let rle = fr.rle;
-    // The buffer's opacity at (x, y) bilinearly, zero outside it.
+    // The buffer's opacity at (x, y) bilinearly (rows outside it are a row of zeros).
     let (gx, gy) = (lk.gx, lk.gy);
     let at = |r: &[Grey], x: isize| -> [f32; 2] {
         // x ≥ −1: buffer column −1 is stored at 0 (see `run_band`).

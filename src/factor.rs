@@ -305,13 +305,9 @@ impl Factorization {
         let n = [dims[perm[0]], dims[perm[1]], dims[perm[2]]];
         let si = -dp[0] / dp[2];
         let sj = -dp[1] / dp[2];
-        let nk1 = (n[2] - 1) as f64;
-        let ti = if si >= 0.0 { 0.0 } else { -si * nk1 };
-        let tj = if sj >= 0.0 { 0.0 } else { -sj * nk1 };
-        let inter_size = [
-            n[0] + (si.abs() * nk1).ceil() as usize + 1,
-            n[1] + (sj.abs() * nk1).ceil() as usize + 1,
-        ];
+        let sp = [spacing[perm[0]], spacing[perm[1]], spacing[perm[2]]];
+        let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
+        let ([ti, tj], inter_size, sample_ratio) = sheared_space([si, sj], n, sp, d0);
         // Shear-and-permute: voxel (x, y, z) -> (u, v, k).
         let mut p = DMat4::ZERO;
         for (row, &col) in perm.iter().enumerate() {
@@ -339,9 +335,6 @@ impl Factorization {
             full.col(2).z,
             full.col(3).z + 0.5,
         ];
-        let sp = [spacing[perm[0]], spacing[perm[1]], spacing[perm[2]]];
-        let d0 = spacing[0].min(spacing[1]).min(spacing[2]);
-        let dist = ((si * sp[0]).powi(2) + (sj * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
         Ok(Factorization {
             axis: c,
             perm,
@@ -351,7 +344,7 @@ impl Factorization {
             k_increases: dp[2] > 0.0,
             inter_size,
             warp,
-            sample_ratio: dist / d0,
+            sample_ratio,
             view_matrix: m,
             direction: d,
             depth,
@@ -438,6 +431,21 @@ impl Factorization {
     }
 }
 
+/// What a shear `s` per slice gives a volume of `n` voxels (i, j, k) of spacing `sp` (in
+/// i, j, k): the translation that keeps every sheared position non-negative, the size of the
+/// sheared image that holds all slices, and the physical distance between slices along a
+/// sheared ray in units of `d0`.
+fn sheared_space(s: [f64; 2], n: [usize; 3], sp: [f64; 3], d0: f64) -> ([f64; 2], [usize; 2], f64) {
+    let nk1 = (n[2] - 1) as f64;
+    let t = s.map(|x| if x >= 0.0 { 0.0 } else { -x * nk1 });
+    let size = [
+        n[0] + (s[0].abs() * nk1).ceil() as usize + 1,
+        n[1] + (s[1].abs() * nk1).ceil() as usize + 1,
+    ];
+    let dist = ((s[0] * sp[0]).powi(2) + (s[1] * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
+    (t, size, dist / d0)
+}
+
 /// The largest shear of the shadow light's rays per slice (each of i and j).
 pub const MAX_LIGHT_SHEAR: f64 = 4.0;
 
@@ -505,20 +513,13 @@ impl Factorization {
                 }
             )));
         }
-        let nk1 = (self.n[2] - 1) as f64;
-        let ti = if si >= 0.0 { 0.0 } else { -si * nk1 };
-        let tj = if sj >= 0.0 { 0.0 } else { -sj * nk1 };
-        let size = [
-            self.n[0] + (si.abs() * nk1).ceil() as usize + 1,
-            self.n[1] + (sj.abs() * nk1).ceil() as usize + 1,
-        ];
         let sp = [spacing[p[0]], spacing[p[1]], spacing[p[2]]];
-        let dist = ((si * sp[0]).powi(2) + (sj * sp[1]).powi(2) + sp[2].powi(2)).sqrt();
+        let (translation, size, sample_ratio) = sheared_space([si, sj], self.n, sp, d0);
         Ok(LightShear {
             shear: [si, sj],
-            translation: [ti, tj],
+            translation,
             size,
-            sample_ratio: dist / d0,
+            sample_ratio,
             direction,
         })
     }

@@ -266,13 +266,20 @@ pub(crate) fn shade_table_for(
 ) -> Result<Option<ShadeTable>> {
     match &settings.lighting {
         Some(l) if settings.mode == Mode::Composite => {
-            if !cv.has_normals() {
-                return Err(Error::invalid(
-                    "lighting needs a renderer built with shading (ClassifyOptions::shading)",
-                ));
-            }
+            require_normals(cv)?;
             Ok(Some(ShadeTable::new(l, f.rotation)))
         }
         _ => Ok(None),
+    }
+}
+
+/// An error when `cv` was classified without normals, which lighting needs.
+pub(crate) fn require_normals(cv: &ClassifiedVolume) -> Result<()> {
+    if cv.has_normals() {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "lighting needs a renderer built with shading (ClassifyOptions::shading)",
+        ))
     }
 }

@@ -16,7 +16,7 @@ use crate::rle::{PairRun, Span};
 use crate::shading::DepthCue;
 
 /// Every pixel: the window of a scanline without a cut.
-const ALL: (usize, usize) = (0, FAR);
+pub(super) const ALL: (usize, usize) = (0, FAR);
 
 /// Composite mode over the run-length encoding: lists the sample planes, weighs them, then
 /// composites bands of intermediate scanlines in parallel, each band every plane front to

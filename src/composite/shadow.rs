@@ -26,6 +26,7 @@
 
 use rayon::prelude::*;
 
+use super::bands::ALL;
 use super::cut::{Cut, CutRows};
 use super::fog::Fog;
 use super::opaque::{next_open, opaque_words, stretch_end};
@@ -228,6 +229,55 @@ struct Lookup {
     fy: isize,
     gx: f32,
     gy: f32,
+}
+
+impl Lookup {
+    /// The buffer's bilinear weights (top left, top right, bottom left, bottom right), the
+    /// same for the whole plane.
+    fn weights(&self) -> [f32; 4] {
+        let (gx, gy) = (self.gx, self.gy);
+        [
+            (1.0 - gx) * (1.0 - gy),
+            gx * (1.0 - gy),
+            (1.0 - gx) * gy,
+            gx * gy,
+        ]
+    }
+
+    /// Where intermediate pixel `u`'s left-hand buffer column is stored in a buffer row:
+    /// buffer column u + fx is stored at u + fx + 1 (≥ 0, see `run_band`).
+    fn column(&self, u: usize) -> usize {
+        (u as isize + self.fx + 1) as usize
+    }
+}
+
+/// Sample `smp` (without the shadow light) plus the shadow light's share `lit` times the
+/// transmittance of the buffer rows `(top, bottom)` at stored column `i`, weights `g`
+/// ([`Lookup::weights`]). Read whether or not the light's share is zero: a branch on it
+/// costs more than the reads where normals face both ways.
+#[inline(always)]
+fn lit_by(
+    mut smp: [f32; 4],
+    lit: [f32; 3],
+    (top, bottom): LightRows,
+    i: usize,
+    g: &[f32; 4],
+) -> [f32; 4] {
+    debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
+    // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position lies in [−1, n_i],
+    // the plane's light offset in [0, lw − n_i − 1]), stored at 0 ..= lw + 1 of rows of
+    // lw + 2 (the zero row outside the buffer is as long).
+    let occ = unsafe {
+        top.get_unchecked(i)[1] * g[0]
+            + top.get_unchecked(i + 1)[1] * g[1]
+            + bottom.get_unchecked(i)[1] * g[2]
+            + bottom.get_unchecked(i + 1)[1] * g[3]
+    };
+    let tr = 1.0 - occ;
+    for c in 0..3 {
+        smp[c] += tr * lit[c];
+    }
+    smp
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image, with
@@ -467,9 +517,6 @@ pub fn composite_shadowed_supersampled(
 /// ray takes no more (what it leaves out of a sample's light is under 1/1000).
 pub const LIGHT_OPAQUE: f32 = 0.999;
 
-/// Every pixel: the window of a scanline without a cut.
-const ALL: (usize, usize) = (0, FAR);
-
 /// The spans of row `j` (if it exists) of slice `k`, cut when there is a cut.
 fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &'s [Span] {
     let nj = fr.rle.n()[1] as isize;
@@ -479,7 +526,7 @@ fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &
     let spans = fr.rle.row(j as usize, k);
     match fr.cut {
         None => spans,
-        Some(c) => c.cut(spans, j as usize, k, (0, FAR), buf),
+        Some(c) => c.cut(spans, j as usize, k, ALL, buf),
     }
 }
 
@@ -693,13 +740,7 @@ fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     opaque: &mut [u64],
 ) {
     let rle = fr.rle;
-    // The buffer's opacity at (x, y) bilinearly (rows outside it are a row of zeros).
-    let (gx, gy) = (lk.gx, lk.gy);
-    let at = |r: &[Grey], x: isize| -> [f32; 2] {
-        // x ≥ −1: buffer column −1 is stored at 0 (see `run_band`).
-        let i = (x + 1) as usize;
-        [r[i][1], r[i + 1][1]]
-    };
+    let g = lk.weights();
     let (aw, cw) = (&sp.aw, &sp.cw);
     walk::<L::Tap, EARLY, R>(
         rows,
@@ -708,20 +749,11 @@ fn image_row<L: Layout, const EARLY: bool, const R: usize>(
         L::ZERO,
         |q| layout.tap(rle, q),
         |u, l, r| {
-            let (mut smp, lit) = L::sample(&l, &r, aw, cw);
+            let (smp, lit) = L::sample(&l, &r, aw, cw);
             if smp[3] <= 0.0 {
                 return false;
             }
-            if lit != [0.0; 3] {
-                let x = u as isize + lk.fx;
-                let (top, bottom) = (at(light_rows.0, x), at(light_rows.1, x));
-                let occ = (top[0] * (1.0 - gx) + top[1] * gx) * (1.0 - gy)
-                    + (bottom[0] * (1.0 - gx) + bottom[1] * gx) * gy;
-                let tr = 1.0 - occ;
-                for c in 0..3 {
-                    smp[c] += tr * lit[c];
-                }
-            }
+            let smp = lit_by(smp, lit, light_rows, lk.column(u), &g);
             row[u].over(smp) >= fr.max_opacity
         },
     );
@@ -742,13 +774,7 @@ fn pair_row<L: Layout, const EARLY: bool>(
 ) {
     let taps = fr.rle.row_taps();
     // The buffer's bilinear weights, the same for the whole slice.
-    let (gx, gy) = (lk.gx, lk.gy);
-    let g = [
-        (1.0 - gx) * (1.0 - gy),
-        gx * (1.0 - gy),
-        (1.0 - gx) * gy,
-        gx * gy,
-    ];
+    let g = lk.weights();
     let dec = |(a, b): ([u16; 2], [u16; 2])| [layout.decode(a[0], a[1]), layout.decode(b[0], b[1])];
     let (aw, cw) = (&sp.aw, &sp.cw);
     let mut a = 0usize;
@@ -779,29 +805,12 @@ fn pair_row<L: Layout, const EARLY: bool>(
                 }
             };
             let (wi, mut bit, mut newly) = (u / 64, 1u64 << (u % 64), 0u64);
-            // Buffer column u + fx is stored at u + fx + 1 (≥ 0, see `run_band`).
-            let i0 = (u as isize + lk.fx + 1) as usize;
+            let i0 = lk.column(u);
             for (k, x) in (x..end).enumerate() {
                 let right = dec(tap(x));
-                let (mut smp, lit) = L::sample(&left, &right, aw, cw);
+                let (smp, lit) = L::sample(&left, &right, aw, cw);
                 left = right;
-                // Read whether or not the light's share is zero (a branch on it costs more
-                // than the reads where normals face both ways).
-                let i = i0 + k;
-                debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
-                // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position lies in
-                // [−1, n_i], the slice's light offset in [0, lw − n_i − 1]), stored at
-                // 0 ..= lw + 1 of rows of lw + 2.
-                let occ = unsafe {
-                    top.get_unchecked(i)[1] * g[0]
-                        + top.get_unchecked(i + 1)[1] * g[1]
-                        + bottom.get_unchecked(i)[1] * g[2]
-                        + bottom.get_unchecked(i + 1)[1] * g[3]
-                };
-                let tr = 1.0 - occ;
-                for c in 0..3 {
-                    smp[c] += tr * lit[c];
-                }
+                let smp = lit_by(smp, lit, (top, bottom), i0 + k, &g);
                 let alpha = row[sp.ui0 + x].over(smp);
                 if EARLY {
                     let with = newly | bit;

@@ -254,7 +254,7 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
         let mut v = if NEAREST {
             // p ≥ −1 on every axis, so truncating p + 1.5 floors p + 0.5 (no libm floor).
             let q = p + DVec3::splat(1.5);
-            voxel(s, shade, q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1)
+            voxel(s, shade, [q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1])
         } else {
             trilinear(s, shade, p)
         };
@@ -291,48 +291,33 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     while t <= hi {
         let p = o + s.step * t;
         t += 1.0;
-        let q = p + DVec3::ONE;
-        let (x0, y0, z0) = (q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1);
-        let f = p - DVec3::new(x0 as f64, y0 as f64, z0 as f64);
         let (mut w_in, mut ws, mut wg) = (0.0f64, 0.0f64, 0.0f64);
         let mut lit = [[0.0f64; 4]; 2];
-        for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
-            for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {
-                for (dx, wx) in [(0, 1.0 - f.x), (1, f.x)] {
-                    let w = wx * wy * wz;
-                    let (vx, vy, vz) = (x0 + dx, y0 + dy, z0 + dz);
-                    if w == 0.0
-                        || vx < 0
-                        || vy < 0
-                        || vz < 0
-                        || vx >= d[0] as i64
-                        || vy >= d[1] as i64
-                        || vz >= d[2] as i64
-                        || s.clip.as_ref().is_some_and(|c| !c.keeps([vx, vy, vz]))
-                    {
-                        continue;
-                    }
-                    let i = vx as usize + d[0] * (vy as usize + d[1] * vz as usize);
-                    let v = pre.class_values[classes[i] as usize];
-                    if v.is_nan() {
-                        continue;
-                    }
-                    w_in += w;
-                    ws += w * v as f64;
-                    if !pre.ramp.is_empty() {
-                        wg += w * pre.ramp[i] as f64;
-                    }
-                    if !shade.is_empty() {
-                        let e = &shade[s.normals[i] as usize];
-                        for k in 0..2 {
-                            for c in 0..4 {
-                                lit[k][c] += w * e[k][c] as f64;
-                            }
-                        }
+        corners(p, |v, w| {
+            if w == 0.0 {
+                return;
+            }
+            let Some(i) = kept(d, s.clip.as_ref(), v) else {
+                return;
+            };
+            let val = pre.class_values[classes[i] as usize];
+            if val.is_nan() {
+                return;
+            }
+            w_in += w;
+            ws += w * val as f64;
+            if !pre.ramp.is_empty() {
+                wg += w * pre.ramp[i] as f64;
+            }
+            if !shade.is_empty() {
+                let e = &shade[s.normals[i] as usize];
+                for k in 0..2 {
+                    for c in 0..4 {
+                        lit[k][c] += w * e[k][c] as f64;
                     }
                 }
             }
-        }
+        });
         if w_in <= 0.0 {
             front = None;
             continue;
@@ -406,16 +391,37 @@ fn march_shadowed(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     px.map(|c| c as f32)
 }
 
+/// The eight voxels around `p` (≥ −1 on every axis) and their trilinear weights, each
+/// passed to `f`, x fastest.
 #[inline(always)]
-fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], x: i64, y: i64, z: i64) -> [f32; 4] {
-    let d = s.dims;
-    if x < 0 || y < 0 || z < 0 || x >= d[0] as i64 || y >= d[1] as i64 || z >= d[2] as i64 {
-        return [0.0; 4];
+fn corners(p: DVec3, mut f: impl FnMut([i64; 3], f64)) {
+    // p ≥ −1 on every axis, so truncating p + 1 floors it (no libm floor).
+    let q = p + DVec3::ONE;
+    let (x, y, z) = (q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1);
+    let fr = p - DVec3::new(x as f64, y as f64, z as f64);
+    for (dz, wz) in [(0, 1.0 - fr.z), (1, fr.z)] {
+        for (dy, wy) in [(0, 1.0 - fr.y), (1, fr.y)] {
+            for (dx, wx) in [(0, 1.0 - fr.x), (1, fr.x)] {
+                f([x + dx, y + dy, z + dz], wx * wy * wz);
+            }
+        }
     }
-    if s.clip.as_ref().is_some_and(|c| !c.keeps([x, y, z])) {
-        return [0.0; 4];
+}
+
+/// The index of voxel `v` of a `dims` volume, unless it lies outside the volume or the cut.
+#[inline(always)]
+fn kept(dims: [usize; 3], clip: Option<&VoxelClip>, v: [i64; 3]) -> Option<usize> {
+    if (0..3).any(|c| v[c] < 0 || v[c] >= dims[c] as i64) || clip.is_some_and(|c| !c.keeps(v)) {
+        return None;
     }
-    let i = x as usize + d[0] * (y as usize + d[1] * z as usize);
+    Some(v[0] as usize + dims[0] * (v[1] as usize + dims[1] * v[2] as usize))
+}
+
+#[inline(always)]
+fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], v: [i64; 3]) -> [f32; 4] {
+    let Some(i) = kept(s.dims, s.clip.as_ref(), v) else {
+        return [0.0; 4];
+    };
     let c = s.table[s.classes[i] as usize];
     if shade.is_empty() {
         c
@@ -426,24 +432,16 @@ fn voxel(s: &Setup, shade: &[[[f32; 4]; 2]], x: i64, y: i64, z: i64) -> [f32; 4]
 
 #[inline(always)]
 fn trilinear(s: &Setup, shade: &[[[f32; 4]; 2]], p: DVec3) -> [f32; 4] {
-    // p ≥ −1 on every axis, so truncating p + 1 floors it (no libm floor).
-    let q = p + DVec3::ONE;
-    let (x, y, z) = (q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1);
-    let f = p - DVec3::new(x as f64, y as f64, z as f64);
     let mut out = [0.0f32; 4];
-    for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
-        for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {
-            for (dx, wx) in [(0, 1.0 - f.x), (1, f.x)] {
-                let w = (wx * wy * wz) as f32;
-                if w == 0.0 {
-                    continue;
-                }
-                let v = voxel(s, shade, x + dx, y + dy, z + dz);
-                for c in 0..4 {
-                    out[c] += w * v[c];
-                }
-            }
+    corners(p, |v, w| {
+        let w = w as f32;
+        if w == 0.0 {
+            return;
         }
-    }
+        let c = voxel(s, shade, v);
+        for ch in 0..4 {
+            out[ch] += w * c[ch];
+        }
+    });
     out
 }

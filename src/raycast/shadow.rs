@@ -160,24 +160,14 @@ fn trilinear_alpha(
     if p.x < -1.0 || p.y < -1.0 || p.z < -1.0 {
         return 0.0;
     }
-    let (x, y, z) = (p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64);
-    let f = p - DVec3::new(x as f64, y as f64, z as f64);
     let mut out = 0.0;
-    for (dz, wz) in [(0, 1.0 - f.z), (1, f.z)] {
-        for (dy, wy) in [(0, 1.0 - f.y), (1, f.y)] {
-            for (dx, wx) in [(0, 1.0 - f.x), (1, f.x)] {
-                let w = wx * wy * wz;
-                let v = [x + dx, y + dy, z + dz];
-                if w == 0.0
-                    || (0..3).any(|c| v[c] < 0 || v[c] >= dims[c] as i64)
-                    || clip.is_some_and(|c| !c.keeps(v))
-                {
-                    continue;
-                }
-                let i = v[0] as usize + dims[0] * (v[1] as usize + dims[1] * v[2] as usize);
-                out += w * alpha[classes[i] as usize] as f64;
-            }
+    super::corners(p, |v, w| {
+        if w == 0.0 {
+            return;
         }
-    }
+        if let Some(i) = super::kept(dims, clip, v) {
+            out += w * alpha[classes[i] as usize] as f64;
+        }
+    });
     out
 }

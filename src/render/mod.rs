@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::raycast::{raycast, RayCastSettings};
 use crate::rle::Encodings;
-use crate::settings::{shade_table_for, Progress, RenderSettings, Shadows};
+use crate::settings::{require_normals, shade_table_for, Progress, RenderSettings, Shadows};
 use crate::shading::{Lighting, ShadeTable, ShadowShading};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
@@ -226,10 +226,10 @@ impl Renderer {
         sh: &Shadows,
         lighting: &Lighting,
     ) -> Result<IntermediateImage> {
-        // The check for normals.
-        shade_table_for(&st.cv, f, settings)?;
+        require_normals(&st.cv)?;
         let light = f.light_shear(lighting.lights[sh.light].direction, st.cv.spacing())?;
-        let buffer = (light.size[0] as u64 + 2) * light.size[1] as u64 * 4;
+        // A row of the buffer: its columns and one either side, grey-and-opacity pixels.
+        let buffer = (light.size[0] as u64 + 2) * light.size[1] as u64 * 8;
         if buffer > settings.max_memory {
             return Err(Error::TooLarge {
                 what: format!("the {}x{} shadow buffer", light.size[0], light.size[1]),

@@ -65,6 +65,7 @@ fn main() -> ExitCode {
             max_opacity: s.max_opacity,
             slice_samples: 1,
             clip: None,
+            cancel: None,
         };
         let inter = composite(r.classified(), r.encodings(), &f, &p);
         let mut times = Vec::with_capacity(n);

@@ -114,13 +114,14 @@ impl AnatomicalView {
     }
 }
 
-/// An orthographic view: rotation of the volume, image size and zoom.
+/// An orthographic view: rotation of the volume, image size, zoom and pan.
 #[derive(Clone, Debug, PartialEq)]
 pub struct View {
     rotation: DMat3,
     width: usize,
     height: usize,
     zoom: f64,
+    pan: [f64; 2],
 }
 
 /// Builds a [`View`]: `View::builder().rotate(Axis::Y, 130.0).size(256, 256).build()`.
@@ -130,6 +131,7 @@ pub struct ViewBuilder {
     width: usize,
     height: usize,
     zoom: f64,
+    pan: [f64; 2],
     bad_angle: Option<f64>,
 }
 
@@ -144,6 +146,7 @@ impl View {
             width: 256,
             height: 256,
             zoom: 1.0,
+            pan: [0.0; 2],
             bad_angle: None,
         }
     }
@@ -162,6 +165,11 @@ impl View {
     /// Zoom factor.
     pub fn zoom(&self) -> f64 {
         self.zoom
+    }
+    /// Pan: how far the volume's centre sits right of and below the image's centre, in
+    /// units of the image's smaller side.
+    pub fn pan(&self) -> [f64; 2] {
+        self.pan
     }
     /// This view rotated further by `deg` degrees about `axis` (applied after its rotations).
     pub fn rotated(&self, axis: Axis, deg: f64) -> View {
@@ -212,6 +220,12 @@ impl ViewBuilder {
         self.zoom = zoom;
         self
     }
+    /// Moves the volume's centre `[right, down]` of the image's centre, in units of the
+    /// image's smaller side (so that a pan keeps its place at another image size).
+    pub fn pan(mut self, pan: [f64; 2]) -> Self {
+        self.pan = pan;
+        self
+    }
     /// Checks the parameters and builds the view.
     pub fn build(self) -> Result<View> {
         if let Some(a) = self.bad_angle {
@@ -237,6 +251,12 @@ impl ViewBuilder {
                 self.zoom
             )));
         }
+        if self.pan.iter().any(|p| !(p.is_finite() && p.abs() <= 1e3)) {
+            return Err(Error::invalid(format!(
+                "pan {},{} must be finite numbers of at most 1000 image sides",
+                self.pan[0], self.pan[1]
+            )));
+        }
         let r = self.rotation;
         let err = (r.transpose() * r - DMat3::IDENTITY).to_cols_array();
         if err.iter().any(|e| !e.is_finite() || e.abs() > 1e-9) {
@@ -247,6 +267,7 @@ impl ViewBuilder {
             width: self.width,
             height: self.height,
             zoom: self.zoom,
+            pan: self.pan,
         })
     }
 }
@@ -544,12 +565,18 @@ pub fn view_matrix(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> DMat4 {
     ));
     let scale = DMat4::from_scale(DVec3::from(spacing) / ext);
     let rot = DMat4::from_mat3(view.rotation);
-    let s = view.width.min(view.height) as f64 * view.zoom;
+    let side = view.width.min(view.height) as f64;
+    let s = side * view.zoom;
+    // (No pan adds exactly 0 to the centre.)
+    let (cx, cy) = (
+        view.width as f64 / 2.0 + view.pan[0] * side,
+        view.height as f64 / 2.0 + view.pan[1] * side,
+    );
     let window = DMat4::from_cols(
         DVec4::new(s, 0.0, 0.0, 0.0),
         DVec4::new(0.0, s, 0.0, 0.0),
         DVec4::new(0.0, 0.0, 1.0, 0.0),
-        DVec4::new(view.width as f64 / 2.0, view.height as f64 / 2.0, 0.0, 1.0),
+        DVec4::new(cx, cy, 0.0, 1.0),
     );
     window * rot * scale * centre
 }

@@ -22,6 +22,7 @@
 //! | error metrics, the error-against-time report | [`metrics`], [`report`] |
 //! | image output, atomic file writes | [`output`], [`files`] |
 //! | scene files (every render parameter in TOML) | [`scene`] |
+//! | the state of an interactive view (arcball, zoom, pan, quality schedule, keys) | [`viewer`] |
 //!
 //! [`Renderer`] ties them together:
 //!
@@ -78,6 +79,7 @@ pub mod scene;
 pub mod settings;
 pub mod shading;
 pub mod transfer;
+pub mod viewer;
 pub mod volume;
 #[doc(hidden)]
 pub mod warp;
@@ -99,6 +101,7 @@ pub use scene::Scene;
 pub use settings::{Interp, Progress, RenderSettings, Shadows};
 pub use shading::{DepthCue, Light, Lighting, Material};
 pub use transfer::{default_for, DefaultTransfer, Preset, TransferFunction};
+pub use viewer::ViewState;
 pub use volume::{anatomical_letters, Direction, SampleType, Samples, Volume};
 pub use warp::{FinalPixel, Image};
 

@@ -243,6 +243,10 @@ pub struct ViewSpec {
     pub size: [usize; 2],
     /// Zoom.
     pub zoom: f64,
+    /// Pan `[right, down]`: the volume's centre from the image's, in image sides
+    /// ([`crate::ViewBuilder::pan`]).
+    #[serde(skip_serializing_if = "is_no_pan")]
+    pub pan: [f64; 2],
     /// Turntable frames.
     pub frames: usize,
     /// Degrees about y between frames.
@@ -256,6 +260,7 @@ impl Default for ViewSpec {
             rotate: Vec::new(),
             size: [256, 256],
             zoom: 1.0,
+            pan: [0.0; 2],
             frames: 1,
             step_deg: 5.0,
         }
@@ -301,6 +306,10 @@ pub struct RenderSpec {
     /// Slices between a sample and the nearest slice that can shadow it.
     #[serde(skip_serializing_if = "is_default_bias")]
     pub shadow_bias: usize,
+}
+
+fn is_no_pan(p: &[f64; 2]) -> bool {
+    *p == [0.0; 2]
 }
 
 fn is_zero(x: &usize) -> bool {
@@ -601,7 +610,10 @@ impl Scene {
     /// (what an anatomical view needs; none: the stored axes are taken as RAS).
     pub fn view_for(&self, direction: Option<Direction>) -> Result<View> {
         let v = &self.view;
-        let mut b = View::builder().size(v.size[0], v.size[1]).zoom(v.zoom);
+        let mut b = View::builder()
+            .size(v.size[0], v.size[1])
+            .zoom(v.zoom)
+            .pan(v.pan);
         if let Some(a) = v.anatomical {
             b = b.rotation(a.rotation(direction));
         }

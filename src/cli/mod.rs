@@ -1,5 +1,5 @@
-//! The command line: `shearwarp render | info | phantom | diff | compare`, one file per
-//! subcommand.
+//! The command line: `shearwarp render | info | phantom | diff | compare | view`, one file
+//! per subcommand.
 //!
 //! Usage errors exit with code 2, data errors with code 1; nothing panics on bad input and no
 //! output is left half-written.
@@ -18,12 +18,16 @@ macro_rules! out {
 }
 
 mod animation;
+#[cfg(feature = "viewer")]
+mod command;
 mod compare;
 mod diff;
 mod info;
 mod phantom;
 mod render;
 mod scene_args;
+#[cfg(feature = "viewer")]
+mod view;
 
 #[derive(Parser)]
 #[command(
@@ -49,6 +53,10 @@ enum Cmd {
     /// Error against run time: shear-warp and ray-caster settings against the reference ray
     /// caster, on axis-aligned, 45° and oblique views and the scene's own; prints a table, writes CSV and SVG.
     Compare(Box<compare::CompareArgs>),
+    /// A window to turn the volume in by hand: drag to rotate, wheel to zoom; refined once
+    /// the view rests. `h` in the window (or `view --help`) lists the keys.
+    #[cfg(feature = "viewer")]
+    View(Box<view::ViewArgs>),
 }
 
 /// Runs the CLI and returns the process exit code.
@@ -66,6 +74,8 @@ pub fn main() -> i32 {
         Cmd::Phantom(a) => phantom::phantom(a),
         Cmd::Diff(a) => diff::diff(a),
         Cmd::Compare(a) => compare::compare(*a),
+        #[cfg(feature = "viewer")]
+        Cmd::View(a) => view::view(*a),
     };
     match res {
         Ok(()) => 0,

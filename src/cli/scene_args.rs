@@ -118,6 +118,10 @@ pub(super) struct SceneArgs {
     /// Zoom factor (1 = the volume's largest extent spans the image).
     #[arg(long, allow_hyphen_values = true)]
     pub(super) zoom: Option<f64>,
+    /// Pan DX,DY: the volume's centre moved right and down of the image's, in units of the
+    /// image's smaller side.
+    #[arg(long, value_name = "DX,DY", allow_hyphen_values = true)]
+    pub(super) pan: Option<String>,
     /// composite, mip, minip or average.
     #[arg(long)]
     pub(super) mode: Option<String>,
@@ -399,6 +403,17 @@ impl SceneArgs {
         }
         if let Some(z) = self.zoom {
             sc.view.zoom = z;
+        }
+        if let Some(p) = &self.pan {
+            let v: Vec<f64> = p
+                .split(',')
+                .map(|t| t.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| Error::invalid(format!("--pan '{p}' is not DX,DY")))?;
+            match v.as_slice() {
+                [x, y] => sc.view.pan = [*x, *y],
+                _ => return Err(Error::invalid(format!("--pan '{p}' is not DX,DY"))),
+            }
         }
         if let Some(f) = self.frames {
             sc.view.frames = f;

@@ -65,6 +65,9 @@ pub(super) fn run_rle<
             let chunk: &mut [P] = unsafe {
                 std::slice::from_raw_parts_mut(chunk.as_mut_ptr().cast::<P>(), chunk.len())
             };
+            if tb.cancelled() {
+                return;
+            }
             let v0 = bi * band;
             let rows = chunk.len() / w;
             let stride = opaque_words(w);

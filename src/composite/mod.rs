@@ -51,6 +51,8 @@ use intensity::accumulate_intensity;
 use pixel::{Grey, Px, Rgba};
 use tables::Tables;
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use crate::classify::{ClassifiedVolume, Mode, ViewTable};
 use crate::factor::Factorization;
 use crate::rle::Encodings;
@@ -147,6 +149,16 @@ pub struct CompositeParams<'a> {
     /// The cut (crop box and clip planes) in this volume's voxels, if any: voxels it does not
     /// keep count as transparent.
     pub clip: Option<&'a Cut>,
+    /// Set (by another thread) when the frame is no longer wanted: composite mode stops at
+    /// the next band of scanlines, leaving the rest of the image empty.
+    pub cancel: Option<&'a AtomicBool>,
+}
+
+impl CompositeParams<'_> {
+    /// Whether the frame has been abandoned ([`CompositeParams::cancel`]).
+    pub fn cancelled(&self) -> bool {
+        self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+    }
 }
 
 /// Composites every slice of `cv` for factorisation `f` into a new intermediate image.
@@ -203,6 +215,7 @@ fn composite_with(
             // The pair runs stand for a transparent voxel by class 0: it must be empty.
             pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
             clip: cut,
+            cancel: p.cancel,
         };
         // What `Tables::voxel` relies on to index without bounds checks.
         assert!(
@@ -366,6 +379,7 @@ mod tests {
                 max_opacity: 0.95,
                 slice_samples: 1,
                 clip: None,
+                cancel: None,
             };
             let rle = r.encodings().axis(r.classified(), 2);
             assert_eq!(rle.has_pairs(), ni < 65535, "n_i {ni}");
@@ -434,6 +448,7 @@ mod tests {
                     max_opacity,
                     slice_samples: 1,
                     clip: None,
+                    cancel: None,
                 };
                 let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
                 let b = composite_with(r.classified(), r.encodings(), &f, &p, false);

@@ -375,6 +375,7 @@ pub fn composite_shadowed(
             && light_t.first() == Some(&[0.0; 4])
             && p.table.entries.first() == Some(&[0.0; 4]),
         clip: cut,
+        cancel: None,
     };
     // Per plane, the light slices in the buffer when it composites: those at least `bias`
     // slices nearer the light, counting a slice as the half slice either side of it (a

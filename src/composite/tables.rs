@@ -25,9 +25,18 @@ pub(super) struct Tables<'a> {
     /// The cut, if any: each scanline's spans are clipped to the voxels it keeps (the pair
     /// runs, made for whole rows, serve only where it keeps both rows whole).
     pub(super) clip: Option<&'a CutRows>,
+    /// Set when the frame is no longer wanted ([`super::CompositeParams::cancel`]).
+    pub(super) cancel: Option<&'a std::sync::atomic::AtomicBool>,
 }
 
 impl Tables<'_> {
+    /// Whether the frame has been abandoned: checked once per band of scanlines.
+    #[inline]
+    pub(super) fn cancelled(&self) -> bool {
+        self.cancel
+            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+    }
+
     /// Premultiplied (and shaded) colour of the packed voxel `q`; grey scenes fill only
     /// channels 0 and 3.
     #[inline(always)]

@@ -1,6 +1,7 @@
 //! The renderer: owns a classified volume and renders views of it, tying the pipeline's
 //! stages together: classified volume → factorisation → intermediate image → final image.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
@@ -153,6 +154,16 @@ impl Renderer {
         f: &Factorization,
         settings: &RenderSettings,
     ) -> Result<IntermediateImage> {
+        self.intermediate_cancellable(f, settings, None)
+    }
+
+    /// [`Renderer::intermediate`], abandoned (part empty) once `cancel` is set.
+    fn intermediate_cancellable(
+        &self,
+        f: &Factorization,
+        settings: &RenderSettings,
+        cancel: Option<&AtomicBool>,
+    ) -> Result<IntermediateImage> {
         settings.validate()?;
         let ss = settings.supersample as u64;
         let need = (f.inter_size[0] as u64 + 3)
@@ -212,6 +223,7 @@ impl Renderer {
                 max_opacity: settings.max_opacity,
                 slice_samples: zs,
                 clip: clip.as_deref(),
+                cancel,
             },
             settings.supersample,
         ))
@@ -292,7 +304,23 @@ impl Renderer {
         settings: &RenderSettings,
     ) -> Result<Image<P>> {
         warm::touch(self.spin);
-        let img = self.render_frame(view, settings);
+        let img = self.render_frame(view, settings, None);
+        warm::touch(self.spin);
+        img.map(|i| i.expect("a frame without a cancel flag is never abandoned"))
+    }
+
+    /// [`Renderer::render_as`] for a frame that another thread may stop wanting (an
+    /// interactive viewer's refinement, once the view moves on): `None` when `cancel` was set
+    /// before the frame was done. Composite mode stops within a band of scanlines of its
+    /// slices; the other paths finish the image first.
+    pub fn render_cancellable<P: FinalPixel>(
+        &self,
+        view: &View,
+        settings: &RenderSettings,
+        cancel: &AtomicBool,
+    ) -> Result<Option<Image<P>>> {
+        warm::touch(self.spin);
+        let img = self.render_frame(view, settings, Some(cancel));
         warm::touch(self.spin);
         img
     }
@@ -301,7 +329,8 @@ impl Renderer {
         &self,
         view: &View,
         settings: &RenderSettings,
-    ) -> Result<Image<P>> {
+        cancel: Option<&AtomicBool>,
+    ) -> Result<Option<Image<P>>> {
         let px = std::mem::size_of::<P>() as u64;
         let out = (view.width() as u64 * view.height() as u64).saturating_mul(px);
         if out > settings.max_memory {
@@ -312,14 +341,17 @@ impl Renderer {
             });
         }
         let f = self.factorize(view)?;
-        let inter = self.intermediate(&f, settings)?;
-        Ok(warp_as(
+        let inter = self.intermediate_cancellable(&f, settings, cancel)?;
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Ok(None);
+        }
+        Ok(Some(warp_as(
             &inter,
             &f.supersampled_warp(inter.sampling.0, inter.sampling.1),
             view.width(),
             view.height(),
             settings.background,
-        ))
+        )))
     }
 
     /// Ray-casts `view` with the same classification, shading and settings (the reference

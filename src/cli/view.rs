@@ -65,7 +65,7 @@ enum Event {
 
 /// A rendered frame, as the window's pixels (0RGB).
 struct Frame {
-    pixels: Vec<u32>,
+    pixels: Vec<WindowPx>,
     size: [usize; 2],
     quality: Quality,
     mode: Mode,
@@ -74,6 +74,8 @@ struct Frame {
     last: bool,
     /// The view moved when it was asked for (a drag or a wheel turn).
     moving: bool,
+    /// Its rotations, as `--rotate` takes them (for `--stats`).
+    rotate: String,
 }
 
 /// A frame asked of the render thread.
@@ -126,6 +128,13 @@ impl Model {
     /// The scene of `st`: the start scene with the view, mode, sampling and transfer
     /// function the viewer has changed, as `p` prints it and `s` renders it.
     fn scene_of(&self, st: &ViewState) -> Result<Scene> {
+        let mut sc = self.view_scene_of(st);
+        sc.transfer = self.transfer_of(st)?;
+        Ok(sc)
+    }
+
+    /// [`Model::scene_of`] but for the transfer function (the start scene's).
+    fn view_scene_of(&self, st: &ViewState) -> Scene {
         let mut sc = self.scene.clone();
         let v = &mut sc.view;
         v.rotate = st
@@ -152,6 +161,15 @@ impl Model {
             r.shadow_light = 0;
             r.shadow_bias = shearwarp::Shadows::default().bias;
         }
+        sc
+    }
+
+    /// The transfer function of `st`: the scene's, or the preset chosen, moved by the window
+    /// and level (as points, so that a printed command says it). Costs a pass over the volume
+    /// (its value range) where the scene's transfer function is relative to it.
+    fn transfer_of(&self, st: &ViewState) -> Result<shearwarp::scene::TransferSpec> {
+        let mut sc = self.scene.clone();
+        sc.render.mode = st.mode;
         if let Some(p) = st.preset {
             let t = &mut sc.transfer;
             t.preset = Some(p);
@@ -173,7 +191,7 @@ impl Model {
             );
             t.window = None;
         }
-        Ok(sc)
+        Ok(sc.transfer)
     }
 
     fn settings_of(&self, sc: &Scene) -> Result<RenderSettings> {
@@ -272,7 +290,15 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
     let proxy = event_loop.create_proxy();
     let worker = {
         let (m, mb) = (model.clone(), mailbox.clone());
-        std::thread::spawn(move || render_loop(&m, renderer, tf, &mb, &proxy))
+        std::thread::spawn(move || {
+            // The main thread, a worker of the global pool (see main.rs), runs the window
+            // and never takes rayon's work: the render thread joins a pool of its own as its
+            // first worker instead, so that every parallel stage starts on it at once.
+            match rayon::ThreadPoolBuilder::new().use_current_thread().build() {
+                Ok(pool) => pool.install(|| render_loop(&m, renderer, tf, &mb, &proxy)),
+                Err(_) => render_loop(&m, renderer, tf, &mb, &proxy),
+            }
+        })
     };
     let mut app = App {
         state,
@@ -310,10 +336,15 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
 fn render_loop(
     m: &Model,
     mut renderer: Renderer,
-    mut tf: TransferFunction,
+    tf: TransferFunction,
     mb: &Mailbox,
     proxy: &EventLoopProxy<Event>,
 ) {
+    let mut tf = Transfer {
+        key: None,
+        spec: m.scene.transfer.clone(),
+        tf,
+    };
     loop {
         let job = {
             let mut j = mb.jobs.lock().expect("mailbox");
@@ -339,21 +370,43 @@ fn render_loop(
     }
 }
 
+/// The transfer function the renderer classified with, and what chose it.
+struct Transfer {
+    /// The preset, window and level, and mode it was made for (none: the scene's own).
+    key: Option<(Option<shearwarp::Preset>, viewer::WindowLevel, Mode)>,
+    spec: shearwarp::scene::TransferSpec,
+    tf: TransferFunction,
+}
+
 fn run_job(
     m: &Model,
     renderer: &mut Renderer,
-    tf: &mut TransferFunction,
+    tf: &mut Transfer,
     mb: &Mailbox,
     proxy: &EventLoopProxy<Event>,
     job: &Job,
 ) -> Result<()> {
     let st = &job.state;
-    let sc = m.scene_of(st)?;
-    let new_tf = sc.transfer_for(&m.vol)?;
-    if new_tf != *tf {
-        renderer.set_transfer_function(&new_tf)?;
-        *tf = new_tf;
+    // The transfer function only when what chooses it changed: a new one costs a pass over
+    // the volume, and a classification when it differs.
+    let key = (st.preset, st.window_level, st.mode);
+    let start = st.preset.is_none() && st.window_level.is_identity() && st.mode == m.scene.render.mode;
+    if tf.key != Some(key) && !(tf.key.is_none() && start) {
+        let spec = m.transfer_of(st)?;
+        let mut sc = m.view_scene_of(st);
+        sc.transfer = spec.clone();
+        let new_tf = sc.transfer_for(&m.vol)?;
+        if new_tf != tf.tf {
+            renderer.set_transfer_function(&new_tf)?;
+        }
+        *tf = Transfer {
+            key: Some(key),
+            spec,
+            tf: new_tf,
+        };
     }
+    let mut sc = m.view_scene_of(st);
+    sc.transfer = tf.spec.clone();
     let view = st.view()?;
     let base = m.settings_of(&sc)?;
     if let Some(path) = &job.save {
@@ -378,33 +431,90 @@ fn run_job(
         let s = st.settings(&base, q);
         let t = Instant::now();
         // The first stage is always finished (a drag's frames would otherwise never show);
-        // refinements give way to a newer view.
-        let img: Option<Image<[u8; 4]>> = if i == 0 {
-            Some(renderer.render_as(&view, &s)?)
+        // refinements give way to a newer view. A grey scene is warped into grey pixels, as
+        // `render` writes it (a quarter of the colour warp's work).
+        let cancel = (i > 0).then_some(&mb.cancel);
+        let frame = if sc.render.grey {
+            render_pixels::<GreyPx>(renderer, &view, &s, cancel)?
         } else {
-            renderer.render_cancellable(&view, &s, &mb.cancel)?
+            render_pixels::<ColourPx>(renderer, &view, &s, cancel)?
         };
-        let Some(img) = img else { break };
+        let Some((pixels, size)) = frame else { break };
         let ms = t.elapsed().as_secs_f64() * 1e3;
-        let pixels = img
-            .data
-            .iter()
-            .map(|p| (p[0] as u32) << 16 | (p[1] as u32) << 8 | p[2] as u32)
-            .collect();
         let f = Frame {
             pixels,
-            size: [img.width, img.height],
+            size,
             quality: q,
             mode: st.mode,
             ms,
             last: i + 1 == job.stages.len(),
             moving: job.moving,
+            rotate: sc.view.rotate.join(" "),
         };
         if proxy.send_event(Event::Frame(f)).is_err() {
             return Ok(());
         }
     }
     Ok(())
+}
+
+/// A window pixel, 0RGB, made by the warp itself (in parallel, with no pass of its own).
+#[derive(Clone, Copy)]
+struct WindowPx(u32);
+
+fn xrgb([r, g, b]: [u8; 3]) -> WindowPx {
+    WindowPx((r as u32) << 16 | (g as u32) << 8 | b as u32)
+}
+
+/// The pixel an 8-bit grey PNG stores, as a window pixel.
+#[derive(Clone, Copy)]
+struct GreyPx(WindowPx);
+
+impl shearwarp::FinalPixel for GreyPx {
+    #[inline(always)]
+    fn from_rgba(p: [f32; 4]) -> Self {
+        let g = <u8 as shearwarp::FinalPixel>::from_rgba(p);
+        GreyPx(xrgb([g; 3]))
+    }
+}
+
+/// The colour an 8-bit RGBA PNG stores (straight), as a window pixel.
+#[derive(Clone, Copy)]
+struct ColourPx(WindowPx);
+
+impl shearwarp::FinalPixel for ColourPx {
+    #[inline(always)]
+    fn from_rgba(p: [f32; 4]) -> Self {
+        let [r, g, b, _] = <[u8; 4] as shearwarp::FinalPixel>::from_rgba(p);
+        ColourPx(xrgb([r, g, b]))
+    }
+}
+
+impl From<GreyPx> for WindowPx {
+    fn from(p: GreyPx) -> Self {
+        p.0
+    }
+}
+
+impl From<ColourPx> for WindowPx {
+    fn from(p: ColourPx) -> Self {
+        p.0
+    }
+}
+
+/// Renders a frame in window pixels; `None` when `cancel` was set before it was done.
+fn render_pixels<P: shearwarp::FinalPixel + Into<WindowPx>>(
+    r: &Renderer,
+    view: &shearwarp::View,
+    s: &RenderSettings,
+    cancel: Option<&AtomicBool>,
+) -> Result<Option<(Vec<WindowPx>, [usize; 2])>> {
+    let img: Option<Image<P>> = match cancel {
+        None => Some(r.render_as(view, s)?),
+        Some(c) => r.render_cancellable(view, s, c)?,
+    };
+    // (A move of the same bytes, which the compiler makes a no-op or a copy.)
+    Ok(img.map(|i| (i.data.into_iter().map(Into::into).collect(), [i.width, i.height])))
 }
 
 /// Frames shown while the view moved, for `--stats`.
@@ -559,15 +669,16 @@ impl App {
         };
         let (bw, bh) = (size.width as usize, size.height as usize);
         let [fw, fh] = f.size;
+        let copy = |d: &mut [u32], s: &[WindowPx]| d.iter_mut().zip(s).for_each(|(d, s)| *d = s.0);
         if [bw, bh] == f.size {
-            buf.copy_from_slice(&f.pixels);
+            copy(&mut buf, &f.pixels);
         } else {
             // A resize in flight: what overlaps, black around it.
             for y in 0..bh {
                 let row = &mut buf[y * bw..(y + 1) * bw];
                 if y < fh {
                     let n = bw.min(fw);
-                    row[..n].copy_from_slice(&f.pixels[y * fw..y * fw + n]);
+                    copy(&mut row[..n], &f.pixels[y * fw..y * fw + n]);
                     row[n..].fill(0);
                 } else {
                     row.fill(0);
@@ -582,12 +693,13 @@ impl App {
         }
         if self.stats {
             println!(
-                "frame {} {} render_ms {:.3} present_ms {:.3} size {}x{}{}",
+                "frame {} {} render_ms {:.3} present_ms {:.3} rotate {} size {}x{}{}",
                 toml::Value::try_from(f.mode)
                     .map_or(String::new(), |v| v.as_str().unwrap_or("").to_string()),
                 f.quality.name(),
                 f.ms,
                 t.elapsed().as_secs_f64() * 1e3,
+                f.rotate,
                 fw,
                 fh,
                 if f.last && !f.moving { " rest" } else { "" }

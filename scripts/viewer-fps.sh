@@ -40,7 +40,12 @@ moves=$(awk -v n="$steps" -v c="$((size / 2))" -v r="$((size / 4))" -v w="$wid" 
   }
 }')
 # shellcheck disable=SC2086
+# HOLD=ctrl drags the transfer function's window and level instead (a reclassification
+# per frame), HOLD=shift pans.
+hold=${HOLD:-}
+[ -n "$hold" ] && xdotool windowfocus --sync "$wid" keydown "$hold"
 xdotool mousemove --window "$wid" "$((size / 2 + size / 4))" "$((size / 2))" mousedown 1 $moves mouseup 1
+[ -n "$hold" ] && xdotool keyup "$hold"
 sleep 1
 xdotool windowfocus --sync "$wid" key q
 wait "$pid"

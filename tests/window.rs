@@ -32,7 +32,7 @@ impl Xvfb {
             if Path::new(&format!("/tmp/.X{n}-lock")).exists() {
                 continue;
             }
-            let child = Command::new("Xvfb")
+            let mut child = Command::new("Xvfb")
                 .args([
                     &format!(":{n}"),
                     "-screen",
@@ -56,6 +56,8 @@ impl Xvfb {
                     display: format!(":{n}"),
                 };
             }
+            let _ = child.kill();
+            let _ = child.wait();
         }
         panic!("no free display for Xvfb");
     }
@@ -152,6 +154,58 @@ fn the_viewer_saves_what_its_printed_command_renders() {
     });
     wait_for(&lines, "a refined frame after the drag", rest("200x160"));
 
+    // The wheel zooms, shift + drag pans, ctrl + drag moves the transfer function: each
+    // ends in a refined frame (and the saved image below must still be the printed one).
+    xdotool(&x.display, &["windowfocus", "--sync", &w]);
+    xdotool(
+        &x.display,
+        &[
+            "mousemove",
+            "--window",
+            &w,
+            "100",
+            "80",
+            "click",
+            "4",
+            "click",
+            "4",
+        ],
+    );
+    wait_for(&lines, "a refined frame after the wheel", rest("200x160"));
+    for hold in ["shift", "ctrl"] {
+        xdotool(
+            &x.display,
+            &[
+                "keydown",
+                hold,
+                "mousemove",
+                "--window",
+                &w,
+                "60",
+                "60",
+                "mousedown",
+                "1",
+                "mousemove",
+                "--window",
+                &w,
+                "90",
+                "70",
+                "sleep",
+                "0.05",
+                "mousemove",
+                "--window",
+                &w,
+                "110",
+                "50",
+                "mouseup",
+                "1",
+                "keyup",
+                hold,
+            ],
+        );
+        wait_for(&lines, "a refined frame after the drag", rest("200x160"));
+    }
+
     // A resize resizes the image.
     xdotool(&x.display, &["windowsize", &w, "240", "180"]);
     wait_for(&lines, "a frame at the new size", rest("240x180"));
@@ -165,10 +219,15 @@ fn the_viewer_saves_what_its_printed_command_renders() {
     let cmd = wait_for(&lines, "the command", |l| {
         l.starts_with("shearwarp render ")
     });
-    assert!(
-        cmd.contains("--size 240,180") && cmd.contains("--rotate x:"),
-        "{cmd}"
-    );
+    for part in [
+        "--size 240,180",
+        "--rotate x:",
+        "--zoom 1.",
+        "--pan ",
+        "--opacity ",
+    ] {
+        assert!(cmd.contains(part), "{part}: {cmd}");
+    }
     xdotool(&x.display, &["key", "q"]);
     let t = Instant::now();
     let status = loop {

@@ -19,6 +19,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy}
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
+use shearwarp::scene::TransferSpec;
 use shearwarp::viewer::{self, Action, Button, Modifiers, Quality, Start, ViewState, QUALITIES};
 use shearwarp::{
     save_image, Bits, Error, Image, Mode, RenderSettings, Renderer, Result, Scene,
@@ -122,14 +123,23 @@ struct Model {
     scene: Scene,
     range: (f64, f64),
     max_memory: u64,
+    /// The last base transfer function ([`Model::base_transfer`]).
+    base: Mutex<Option<BaseTransfer>>,
 }
+
+/// A base transfer function, with the preset and mode it is for.
+type BaseTransfer = (
+    (Option<shearwarp::Preset>, Mode),
+    TransferSpec,
+    TransferFunction,
+);
 
 impl Model {
     /// The scene of `st`: the start scene with the view, mode, sampling and transfer
     /// function the viewer has changed, as `p` prints it and `s` renders it.
     fn scene_of(&self, st: &ViewState) -> Result<Scene> {
         let mut sc = self.view_scene_of(st);
-        sc.transfer = self.transfer_of(st)?;
+        sc.transfer = self.transfer_of(st)?.0;
         Ok(sc)
     }
 
@@ -167,7 +177,38 @@ impl Model {
     /// The transfer function of `st`: the scene's, or the preset chosen, moved by the window
     /// and level (as points, so that a printed command says it). Costs a pass over the volume
     /// (its value range) where the scene's transfer function is relative to it.
-    fn transfer_of(&self, st: &ViewState) -> Result<shearwarp::scene::TransferSpec> {
+    fn transfer_of(&self, st: &ViewState) -> Result<(TransferSpec, TransferFunction)> {
+        let (spec, base) = self.base_transfer(st)?;
+        if st.window_level.is_identity() {
+            return Ok((spec, base));
+        }
+        let tf = st.window_level.apply(&base, self.range.0, self.range.1)?;
+        let mut t = spec;
+        // The moved points replace the base's wholesale (whatever preset is named then only
+        // lends its gradient ramp and minimum, which presets leave unset).
+        t.preset = Some(t.preset.unwrap_or(shearwarp::Preset::Mr));
+        t.opacity = Some(tf.opacity_points().iter().map(|p| [p.0, p.1]).collect());
+        t.color = Some(
+            tf.color_points()
+                .iter()
+                .map(|p| [p.0, p.1[0], p.1[1], p.1[2]])
+                .collect(),
+        );
+        t.window = None;
+        Ok((t, tf))
+    }
+
+    /// The transfer function before the window and level: the scene's, or the preset
+    /// chosen, for the mode. Kept for the last preset and mode, so that a window-and-level
+    /// drag costs a classification per frame and no pass over the volume.
+    fn base_transfer(&self, st: &ViewState) -> Result<(TransferSpec, TransferFunction)> {
+        let key = (st.preset, st.mode);
+        let mut cache = self.base.lock().expect("transfer cache");
+        if let Some((k, spec, tf)) = cache.as_ref() {
+            if *k == key {
+                return Ok((spec.clone(), tf.clone()));
+            }
+        }
         let mut sc = self.scene.clone();
         sc.render.mode = st.mode;
         if let Some(p) = st.preset {
@@ -177,21 +218,9 @@ impl Model {
             t.color = None;
             t.window = None;
         }
-        if !st.window_level.is_identity() {
-            let base = sc.transfer_for(&self.vol)?;
-            let tf = st.window_level.apply(&base, self.range.0, self.range.1)?;
-            let t = &mut sc.transfer;
-            t.preset = Some(t.preset.unwrap_or(shearwarp::Preset::Mr));
-            t.opacity = Some(tf.opacity_points().iter().map(|p| [p.0, p.1]).collect());
-            t.color = Some(
-                tf.color_points()
-                    .iter()
-                    .map(|p| [p.0, p.1[0], p.1[1], p.1[2]])
-                    .collect(),
-            );
-            t.window = None;
-        }
-        Ok(sc.transfer)
+        let tf = sc.transfer_for(&self.vol)?;
+        *cache = Some((key, sc.transfer.clone(), tf.clone()));
+        Ok((sc.transfer, tf))
     }
 
     fn settings_of(&self, sc: &Scene) -> Result<RenderSettings> {
@@ -280,6 +309,7 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
         scene: sc,
         range: (stats.min, stats.max),
         max_memory,
+        base: Mutex::new(None),
     });
     let mailbox = Arc::new(Mailbox {
         jobs: Mutex::new(Pending::default()),
@@ -374,7 +404,7 @@ fn render_loop(
 struct Transfer {
     /// The preset, window and level, and mode it was made for (none: the scene's own).
     key: Option<(Option<shearwarp::Preset>, viewer::WindowLevel, Mode)>,
-    spec: shearwarp::scene::TransferSpec,
+    spec: TransferSpec,
     tf: TransferFunction,
 }
 
@@ -390,12 +420,10 @@ fn run_job(
     // The transfer function only when what chooses it changed: a new one costs a pass over
     // the volume, and a classification when it differs.
     let key = (st.preset, st.window_level, st.mode);
-    let start = st.preset.is_none() && st.window_level.is_identity() && st.mode == m.scene.render.mode;
+    let start =
+        st.preset.is_none() && st.window_level.is_identity() && st.mode == m.scene.render.mode;
     if tf.key != Some(key) && !(tf.key.is_none() && start) {
-        let spec = m.transfer_of(st)?;
-        let mut sc = m.view_scene_of(st);
-        sc.transfer = spec.clone();
-        let new_tf = sc.transfer_for(&m.vol)?;
+        let (spec, new_tf) = m.transfer_of(st)?;
         if new_tf != tf.tf {
             renderer.set_transfer_function(&new_tf)?;
         }
@@ -514,7 +542,12 @@ fn render_pixels<P: shearwarp::FinalPixel + Into<WindowPx>>(
         Some(c) => r.render_cancellable(view, s, c)?,
     };
     // (A move of the same bytes, which the compiler makes a no-op or a copy.)
-    Ok(img.map(|i| (i.data.into_iter().map(Into::into).collect(), [i.width, i.height])))
+    Ok(img.map(|i| {
+        (
+            i.data.into_iter().map(Into::into).collect(),
+            [i.width, i.height],
+        )
+    }))
 }
 
 /// Frames shown while the view moved, for `--stats`.
@@ -848,6 +881,81 @@ impl ApplicationHandler<Event> for App {
                 }
             } else {
                 el.set_control_flow(ControlFlow::WaitUntil(t));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shearwarp::viewer::WindowLevel;
+    use shearwarp::{Phantom, Preset, SampleType};
+
+    fn model(vol: Volume, scene: Scene) -> Model {
+        let st = vol.stats(0);
+        Model {
+            vol,
+            scene,
+            range: (st.min, st.max),
+            max_memory: 1 << 30,
+            base: Mutex::new(None),
+        }
+    }
+
+    fn state(sc: &Scene) -> ViewState {
+        let start = Start {
+            anatomical: glam::DMat3::IDENTITY,
+            rotate: vec![],
+            zoom: 1.0,
+            pan: [0.0; 2],
+            mode: sc.render.mode,
+            interp: sc.render.interp,
+            rest: QUALITIES[1],
+        };
+        ViewState::new(start, [64, 64])
+    }
+
+    #[test]
+    fn the_transfer_function_rendered_is_the_one_the_printed_scene_makes() {
+        let ct = Phantom::SheppLogan.volume(24, SampleType::I16).unwrap();
+        for m in [
+            model(shearwarp::demo_volume().unwrap(), Scene::demo()),
+            model(ct, Scene::default()),
+        ] {
+            for preset in [
+                None,
+                Some(Preset::Grey),
+                Some(Preset::CtBone),
+                Some(Preset::Mr),
+            ] {
+                for mode in [Mode::Composite, Mode::Mip] {
+                    for wl in [
+                        WindowLevel::default(),
+                        WindowLevel {
+                            shift: 12.5,
+                            scale: 0.7,
+                        },
+                    ] {
+                        let mut st = state(&m.scene);
+                        st.preset = preset;
+                        st.mode = mode;
+                        st.window_level = wl;
+                        let (spec, tf) = m.transfer_of(&st).unwrap();
+                        let mut sc = m.scene_of(&st).unwrap();
+                        assert_eq!(sc.transfer, spec);
+                        sc.render.mode = mode;
+                        assert_eq!(
+                            sc.transfer_for(&m.vol).unwrap(),
+                            tf,
+                            "{preset:?} {mode:?} {wl:?}"
+                        );
+                        if !wl.is_identity() {
+                            let (_, base) = m.base_transfer(&st).unwrap();
+                            assert_ne!(tf, base, "the window and level moved it");
+                        }
+                    }
+                }
             }
         }
     }

@@ -150,7 +150,7 @@ fn the_viewer_saves_what_its_printed_command_renders() {
     drag.extend(["mouseup", "1"]);
     xdotool(&x.display, &drag);
     wait_for(&lines, "a frame while dragging", |l| {
-        l.starts_with("frame composite ss1-z1") && !l.ends_with("rest")
+        l.starts_with("frame composite ss1-z1") && l.ends_with(" moving")
     });
     wait_for(&lines, "a refined frame after the drag", rest("200x160"));
 

@@ -43,7 +43,8 @@ pub(super) struct ViewArgs {
     /// Memory limit for the volume and one frame's buffers (as for `render`).
     #[arg(long, default_value = "4G", value_name = "SIZE")]
     pub(super) max_memory: String,
-    /// Print a line per frame shown (its stage, render and presentation times) and, at
+    /// Print a line per frame shown (its stage, render and presentation times, the time from
+    /// the input to the screen, its rotations, and whether the view moved or rests) and, at
     /// quit, the frame rate while the view moved: for scripts that measure the viewer.
     #[arg(long)]
     pub(super) stats: bool,
@@ -77,6 +78,8 @@ struct Frame {
     moving: bool,
     /// Its rotations, as `--rotate` takes them (for `--stats`).
     rotate: String,
+    /// When the view it shows was asked for (the input that moved it).
+    asked: Instant,
 }
 
 /// A frame asked of the render thread.
@@ -86,6 +89,8 @@ struct Job {
     moving: bool,
     /// Save the rest quality to this file instead of showing frames.
     save: Option<PathBuf>,
+    /// When it was posted.
+    asked: Instant,
 }
 
 /// The render thread's mailbox: the saves asked for, in order, and the newest view (one not
@@ -478,6 +483,7 @@ fn run_job(
             last: i + 1 == job.stages.len(),
             moving: job.moving,
             rotate: sc.view.rotate.join(" "),
+            asked: job.asked,
         };
         if proxy.send_event(Event::Frame(f)).is_err() {
             return Ok(());
@@ -556,6 +562,8 @@ struct Moving {
     shown: Vec<Instant>,
     render_ms: Vec<f64>,
     present_ms: Vec<f64>,
+    /// From the input that asked for a frame to the frame on the screen.
+    latency_ms: Vec<f64>,
 }
 
 impl Moving {
@@ -578,12 +586,15 @@ impl Moving {
         } else {
             gaps.len() as f64 / gaps.iter().sum::<f64>()
         };
+        let max = self.latency_ms.iter().copied().fold(f64::NAN, f64::max);
         out!(
-            "moving_frames {} fps {:.1} render_ms_median {:.3} present_ms_median {:.3}",
+            "moving_frames {} fps {:.1} render_ms_median {:.3} present_ms_median {:.3} latency_ms_median {:.3} latency_ms_max {:.3}",
             self.shown.len(),
             fps,
             med(&self.render_ms),
-            med(&self.present_ms)
+            med(&self.present_ms),
+            med(&self.latency_ms),
+            max
         );
         Ok(())
     }
@@ -621,6 +632,7 @@ impl App {
             stages,
             moving,
             save: None,
+            asked: Instant::now(),
         });
     }
 
@@ -636,6 +648,7 @@ impl App {
                     stages: Vec::new(),
                     moving: false,
                     save: Some(path),
+                    asked: Instant::now(),
                 }),
                 Err(e) => self.note = e.to_string(),
             },
@@ -719,23 +732,30 @@ impl App {
             }
         }
         let _ = buf.present();
+        let latency = f.asked.elapsed().as_secs_f64() * 1e3;
         if f.moving {
+            self.moving.latency_ms.push(latency);
             self.moving.shown.push(Instant::now());
             self.moving.render_ms.push(f.ms);
             self.moving.present_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         if self.stats {
             println!(
-                "frame {} {} render_ms {:.3} present_ms {:.3} rotate {} size {}x{}{}",
+                "frame {} {} render_ms {:.3} present_ms {:.3} latency_ms {:.3} rotate {} size {}x{}{}",
                 toml::Value::try_from(f.mode)
                     .map_or(String::new(), |v| v.as_str().unwrap_or("").to_string()),
                 f.quality.name(),
                 f.ms,
                 t.elapsed().as_secs_f64() * 1e3,
+                latency,
                 f.rotate,
                 fw,
                 fh,
-                if f.last && !f.moving { " rest" } else { "" }
+                match (f.moving, f.last) {
+                    (true, _) => " moving",
+                    (false, true) => " rest",
+                    (false, false) => "",
+                }
             );
         }
     }

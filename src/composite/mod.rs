@@ -117,6 +117,12 @@ impl IntermediateImage {
         }
     }
 
+    /// What an abandoned frame's compositing returns ([`CompositeParams::cancel`]): no
+    /// pixels, never warped.
+    fn abandoned() -> Self {
+        IntermediateImage::plain(0, 0, Pixels::Rgba(Vec::new()), [0; 4])
+    }
+
     fn rgba_mut(&mut self) -> &mut [[f32; 4]] {
         match &mut self.pixels {
             Pixels::Rgba(d) => d,
@@ -150,7 +156,8 @@ pub struct CompositeParams<'a> {
     /// keep count as transparent.
     pub clip: Option<&'a Cut>,
     /// Set (by another thread) when the frame is no longer wanted: composite mode stops at
-    /// the next band of scanlines, leaving the rest of the image empty.
+    /// the next band of scanlines, and no further supersampling phase starts (the image
+    /// returned is then not to be used).
     pub cancel: Option<&'a AtomicBool>,
 }
 
@@ -184,6 +191,9 @@ fn composite_with(
     p: &CompositeParams,
     pairs: bool,
 ) -> IntermediateImage {
+    if p.cancelled() {
+        return IntermediateImage::abandoned();
+    }
     let near = p.interp == Interp::Nearest;
     let t = &p.table.entries[..];
     if p.mode == Mode::Composite {

@@ -417,7 +417,8 @@ pub fn composite_preintegrated_supersampled(
     if s <= 1 {
         return composite_preintegrated(cv, f, p);
     }
-    super::supersample::supersampled(f, s, 1, |phase| composite_preintegrated(cv, phase, p))
+    super::supersample::supersampled(f, s, 1, |phase| Some(composite_preintegrated(cv, phase, p)))
+        .expect("a pre-integrated frame is never abandoned")
 }
 
 /// Composites every slice of `cv` pre-integrated for factorisation `f`.

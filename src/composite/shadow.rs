@@ -510,8 +510,9 @@ pub fn composite_shadowed_supersampled(
         return composite_shadowed(cv, enc, f, p);
     };
     super::supersample::supersampled(f, s.max(1), margin, |phase| {
-        composite_shadowed(cv, enc, phase, p)
+        Some(composite_shadowed(cv, enc, phase, p))
     })
+    .expect("a shadowed frame is never abandoned")
 }
 
 /// The light's early termination where the image has none: the opacity past which a light

@@ -30,24 +30,28 @@ pub fn composite_supersampled(
     } else {
         return composite(cv, enc, f, p);
     };
-    supersampled(f, s, margin, |phase| composite(cv, enc, phase, p))
+    supersampled(f, s, margin, |phase| {
+        (!p.cancelled()).then(|| composite(cv, enc, phase, p))
+    })
+    .unwrap_or_else(IntermediateImage::abandoned)
 }
 
 /// The `s²` phases of factorisation `f` (with `margin` pixels around each), each composited
 /// by `composite`, interleaved into one image `s` times finer (as
-/// [`composite_supersampled`] describes).
+/// [`composite_supersampled`] describes); `None` as soon as a phase gives none (the frame
+/// was abandoned).
 pub(super) fn supersampled(
     f: &Factorization,
     s: usize,
     margin: usize,
-    composite: impl Fn(&Factorization) -> IntermediateImage,
-) -> IntermediateImage {
+    composite: impl Fn(&Factorization) -> Option<IntermediateImage>,
+) -> Option<IntermediateImage> {
     let grow = 2 * margin - 1;
     let [w, h] = [(f.inter_size[0] + grow) * s, (f.inter_size[1] + grow) * s];
     let mut phases = Vec::with_capacity(s * s);
     for b in 0..s {
         for a in 0..s {
-            phases.push((a, b, composite(&f.phase(s, a, b, margin))));
+            phases.push((a, b, composite(&f.phase(s, a, b, margin))?));
         }
     }
     let mut bounds = [usize::MAX, 0, usize::MAX, 0];
@@ -95,11 +99,11 @@ pub(super) fn supersampled(
             Pixels::Grey(_) => None,
         })),
     };
-    IntermediateImage {
+    Some(IntermediateImage {
         width: w,
         height: h,
         pixels,
         bounds,
         sampling: (s, margin),
-    }
+    })
 }

@@ -311,8 +311,9 @@ impl Renderer {
 
     /// [`Renderer::render_as`] for a frame that another thread may stop wanting (an
     /// interactive viewer's refinement, once the view moves on): `None` when `cancel` was set
-    /// before the frame was done. Composite mode stops within a band of scanlines of its
-    /// slices; the other paths finish the image first.
+    /// before the frame was done. Composite mode stops within a band of scanlines, the
+    /// intensity modes at the next supersampling phase; shadowed and pre-integrated frames
+    /// are finished first. An abandoned frame is never warped.
     pub fn render_cancellable<P: FinalPixel>(
         &self,
         view: &View,

@@ -283,3 +283,24 @@ fn no_display_is_a_clear_error() {
     );
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn bad_view_options_are_refused_before_any_window() {
+    for (args, says) in [
+        (&["view", "--frames", "3"][..], "--frames"),
+        (&["view", "--save-dir", "/nonexistent/shearwarp"][..], "--save-dir"),
+        (&["view", "--max-memory", "lots"][..], "--max-memory"),
+        (&["view", "--size", "0"][..], "size"),
+        (&["view", "--mode", "sideways"][..], "sideways"),
+    ] {
+        let out = Command::new(BIN)
+            .args(args)
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says) && !err.contains("no display"), "{args:?}: {err}");
+    }
+}

@@ -255,8 +255,10 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
         ));
     }
     let max_memory = parse_size(&a.max_memory)?;
-    let mut settings = sc.settings()?;
-    settings.max_memory = max_memory;
+    // Every option checked before the window and the volume.
+    sc.settings()?;
+    sc.view()?;
+    sc.classify_options()?;
     if !a.save_dir.is_dir() {
         return Err(Error::invalid(format!(
             "--save-dir {} is not a folder",

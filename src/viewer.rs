@@ -4,11 +4,11 @@
 //! events and renders the frames it asks for; everything here is tested without a display.
 //!
 //! The rotation is kept as one rotation after the scene's anatomical one and handed out as
-//! three turns about x, y and z ([`ViewState::rotations`]), and the view is built from those
-//! three numbers ([`ViewState::view`]) exactly as a scene's `rotate` list is: so the view on
-//! the screen is the one a `shearwarp render --rotate x:A --rotate y:B --rotate z:C` command
-//! renders, to the bit, when the angles are printed in full (Rust's `{}` prints the shortest
-//! text that reads back as the same number).
+//! three turns about x, y and z ([`ViewState::rotations`]; the scene's own list until the
+//! first turn), and the view is built from those numbers ([`ViewState::view`]) exactly as a
+//! scene's `rotate` list is: so the view on the screen is the one a `shearwarp render
+//! --rotate x:A --rotate y:B --rotate z:C` command renders, to the bit, when the angles are
+//! printed in full (Rust's `{}` prints the shortest text that reads back as the same number).
 
 use glam::{DMat3, DQuat, DVec3};
 
@@ -217,6 +217,8 @@ pub struct ViewState {
     start: Start,
     /// The rotation after the anatomical one (eye space: x right, y down, z into the screen).
     turn: DQuat,
+    /// Whether the view was turned since the start (or the last reset).
+    turned: bool,
     zoom: f64,
     pan: [f64; 2],
     size: [usize; 2],
@@ -252,6 +254,7 @@ impl ViewState {
     pub fn new(start: Start, size: [usize; 2]) -> ViewState {
         let mut s = ViewState {
             turn: DQuat::IDENTITY,
+            turned: false,
             zoom: start.zoom,
             pan: start.pan,
             size,
@@ -277,6 +280,7 @@ impl ViewState {
                 crate::factor::rotation(ax, deg) * m
             });
         self.turn = DQuat::from_mat3(&m).normalize();
+        self.turned = false;
         self.zoom = self.start.zoom;
         self.pan = self.start.pan;
     }
@@ -312,9 +316,13 @@ impl ViewState {
         self.drag.is_some()
     }
 
-    /// The rotation after the anatomical one as turns about x, then y, then z, in degrees,
-    /// the order a scene's `rotate` list applies them.
-    pub fn rotations(&self) -> [(Axis, f64); 3] {
+    /// The rotation after the anatomical one, `(axis, degrees)` in the order a scene's
+    /// `rotate` list applies them: the start's own list until the view is first turned (so
+    /// that a printed command says what the scene said), then three turns about x, y and z.
+    pub fn rotations(&self) -> Vec<(Axis, f64)> {
+        if !self.turned {
+            return self.start.rotate.clone();
+        }
         let m = DMat3::from_quat(self.turn);
         // m = rotation(z, c) · rotation(y, b) · rotation(x, a), each `rotation(axis, d)` the
         // textbook rotation by −d: m = Rz(γ) Ry(β) Rx(α) with (α, β, γ) = −(a, b, c).
@@ -337,7 +345,7 @@ impl ViewState {
                 d
             }
         };
-        [
+        vec![
             (Axis::X, deg(alpha)),
             (Axis::Y, deg(beta)),
             (Axis::Z, deg(gamma)),
@@ -431,6 +439,7 @@ impl ViewState {
             DragKind::Rotate => {
                 let q = arcball(self.size, [x0, y0], [x, y]);
                 self.turn = (q * self.turn).normalize();
+                self.turned = true;
             }
             DragKind::Pan => {
                 self.pan[0] += (x - x0) / side;
@@ -605,6 +614,7 @@ mod tests {
                 * crate::factor::rotation(Axis::Y, b)
                 * crate::factor::rotation(Axis::X, a);
             s.turn = DQuat::from_mat3(&m);
+            s.turned = true;
             let err = (total(&s) - m).abs().to_cols_array();
             assert!(
                 err.iter().all(|e| *e < 1e-9),

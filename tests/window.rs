@@ -288,7 +288,10 @@ fn no_display_is_a_clear_error() {
 fn bad_view_options_are_refused_before_any_window() {
     for (args, says) in [
         (&["view", "--frames", "3"][..], "--frames"),
-        (&["view", "--save-dir", "/nonexistent/shearwarp"][..], "--save-dir"),
+        (
+            &["view", "--save-dir", "/nonexistent/shearwarp"][..],
+            "--save-dir",
+        ),
         (&["view", "--max-memory", "lots"][..], "--max-memory"),
         (&["view", "--size", "0"][..], "size"),
         (&["view", "--mode", "sideways"][..], "sideways"),
@@ -301,6 +304,75 @@ fn bad_view_options_are_refused_before_any_window() {
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(says) && !err.contains("no display"), "{args:?}: {err}");
+        assert!(
+            err.contains(says) && !err.contains("no display"),
+            "{args:?}: {err}"
+        );
     }
+}
+
+/// Under Weston's headless backend (Wayland), where it is installed: the window opens and a
+/// refined frame reaches the screen. (Weston's headless backend takes no input from a test
+/// driver, so the drags and keys are the X11 test's.)
+#[test]
+fn the_viewer_opens_on_wayland() {
+    if !have("weston") {
+        assert!(
+            std::env::var_os("SHEARWARP_REQUIRE_WINDOW_TEST").is_none(),
+            "weston is needed for the Wayland test"
+        );
+        eprintln!("skipped: weston is not installed");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("shearwarp-wayland-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut perms = std::fs::metadata(&dir).unwrap().permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o700);
+    std::fs::set_permissions(&dir, perms).unwrap();
+    let mut weston = Command::new("weston")
+        .args([
+            "--backend=headless-backend.so",
+            "--socket=shearwarp-test",
+            "--width=400",
+            "--height=300",
+        ])
+        .env("XDG_RUNTIME_DIR", &dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("weston starts");
+    let sock = dir.join("shearwarp-test");
+    let t = Instant::now();
+    while !sock.exists() && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut viewer = Command::new(BIN)
+        .args(["view", "--size", "120,100", "--stats"])
+        .current_dir(&dir)
+        .env("XDG_RUNTIME_DIR", &dir)
+        .env("WAYLAND_DISPLAY", "shearwarp-test")
+        .env_remove("DISPLAY")
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("the viewer starts");
+    let (tx, lines) = channel();
+    let out = viewer.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(|l| l.ok()) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let shown = std::panic::catch_unwind(|| {
+        wait_for(&lines, "a refined frame", |l| {
+            l.starts_with("frame ") && l.ends_with("size 120x100 rest")
+        })
+    });
+    let _ = viewer.kill();
+    let _ = viewer.wait();
+    let _ = weston.kill();
+    let _ = weston.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(shown.is_ok(), "no frame reached the Wayland window");
 }

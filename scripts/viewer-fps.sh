@@ -12,25 +12,13 @@
 #       --volume /tmp/volpack-bench/brain-x4.raw --dims 512,512,336 --type u8
 # Needs Xvfb and xdotool (apt-get install xvfb xdotool libxkbcommon-x11-0).
 set -euo pipefail
-here=$(cd "$(dirname "$0")/.." && pwd)
 size=$1
 shift
 drag_s=${DRAG_S:-4}
 step_s=${STEP_S:-0.004}
-cargo build --release --quiet --manifest-path "$here/Cargo.toml"
-sw=$here/target/release/shearwarp
-n=150
-while [ -e "/tmp/.X$n-lock" ]; do n=$((n + 1)); done
-Xvfb ":$n" -screen 0 "$((size + 64))x$((size + 64))x24" -nolisten tcp >/dev/null 2>&1 &
-xvfb=$!
-log=$(mktemp)
-trap 'kill $xvfb 2>/dev/null; rm -f "$log"' EXIT
-for _ in $(seq 50); do [ -e "/tmp/.X11-unix/X$n" ] && break; sleep 0.1; done
-export DISPLAY=:$n
-"$sw" view --size "$size" --stats "$@" >"$log" &
-pid=$!
-wid=$(xdotool search --sync --name "shearwarp view" | head -1)
-for _ in $(seq 600); do grep -q ' rest$' "$log" && break; sleep 0.1; done
+# shellcheck source=scripts/viewer-xvfb.sh
+. "$(dirname "$0")/viewer-xvfb.sh"
+start_viewer "$@"
 # A circle of radius size/4 about the centre, one turn a second.
 steps=$(awk -v d="$drag_s" -v s="$step_s" 'BEGIN { print int(d / s) }')
 moves=$(awk -v n="$steps" -v c="$((size / 2))" -v r="$((size / 4))" -v w="$wid" -v dt="$step_s" 'BEGIN {
@@ -39,11 +27,11 @@ moves=$(awk -v n="$steps" -v c="$((size / 2))" -v r="$((size / 4))" -v w="$wid" 
     printf "mousemove --window %s %d %d sleep %s ", w, c + r * cos(a), c + r * sin(a), dt
   }
 }')
-# shellcheck disable=SC2086
 # HOLD=ctrl drags the transfer function's window and level instead (a reclassification
 # per frame), HOLD=shift pans.
 hold=${HOLD:-}
 [ -n "$hold" ] && xdotool windowfocus --sync "$wid" keydown "$hold"
+# shellcheck disable=SC2086
 xdotool mousemove --window "$wid" "$((size / 2 + size / 4))" "$((size / 2))" mousedown 1 $moves mouseup 1
 [ -n "$hold" ] && xdotool keyup "$hold"
 sleep 1

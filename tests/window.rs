@@ -84,6 +84,34 @@ fn xdotool(display: &str, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
+/// The lines `child` prints, as they come.
+fn lines_of(child: &mut Child) -> Receiver<String> {
+    let (tx, lines) = channel();
+    let out = child.stdout.take().expect("stdout piped");
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(|l| l.ok()) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    lines
+}
+
+/// Whether the tools a test needs are installed; where they are not, the test is skipped,
+/// unless `SHEARWARP_REQUIRE_WINDOW_TEST` is set.
+fn tools(names: &[&str]) -> bool {
+    if names.iter().all(|n| have(n)) {
+        return true;
+    }
+    assert!(
+        std::env::var_os("SHEARWARP_REQUIRE_WINDOW_TEST").is_none(),
+        "{names:?} are needed for the window tests"
+    );
+    eprintln!("skipped: one of {names:?} is not installed");
+    false
+}
+
 /// The next line of the viewer's output that satisfies `want`, within 30 s.
 fn wait_for(lines: &Receiver<String>, what: &str, want: impl Fn(&str) -> bool) -> String {
     let end = Instant::now() + Duration::from_secs(30);
@@ -99,12 +127,7 @@ fn wait_for(lines: &Receiver<String>, what: &str, want: impl Fn(&str) -> bool) -
 
 #[test]
 fn the_viewer_saves_what_its_printed_command_renders() {
-    if !(have("Xvfb") && have("xdotool")) {
-        assert!(
-            std::env::var_os("SHEARWARP_REQUIRE_WINDOW_TEST").is_none(),
-            "Xvfb and xdotool are needed for the window test"
-        );
-        eprintln!("skipped: Xvfb or xdotool is not installed");
+    if !tools(&["Xvfb", "xdotool"]) {
         return;
     }
     let x = Xvfb::start();
@@ -119,15 +142,7 @@ fn the_viewer_saves_what_its_printed_command_renders() {
         .stdout(Stdio::piped())
         .spawn()
         .expect("the viewer starts");
-    let (tx, lines) = channel();
-    let out = viewer.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in BufReader::new(out).lines().map_while(|l| l.ok()) {
-            if tx.send(l).is_err() {
-                break;
-            }
-        }
-    });
+    let lines = lines_of(&mut viewer);
     let rest = |size: &'static str| {
         move |l: &str| l.starts_with("frame ") && l.ends_with(&format!("size {size} rest"))
     };
@@ -316,12 +331,7 @@ fn bad_view_options_are_refused_before_any_window() {
 /// driver, so the drags and keys are the X11 test's.)
 #[test]
 fn the_viewer_opens_on_wayland() {
-    if !have("weston") {
-        assert!(
-            std::env::var_os("SHEARWARP_REQUIRE_WINDOW_TEST").is_none(),
-            "weston is needed for the Wayland test"
-        );
-        eprintln!("skipped: weston is not installed");
+    if !tools(&["weston"]) {
         return;
     }
     let dir = std::env::temp_dir().join(format!("shearwarp-wayland-{}", std::process::id()));
@@ -355,15 +365,7 @@ fn the_viewer_opens_on_wayland() {
         .stdout(Stdio::piped())
         .spawn()
         .expect("the viewer starts");
-    let (tx, lines) = channel();
-    let out = viewer.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in BufReader::new(out).lines().map_while(|l| l.ok()) {
-            if tx.send(l).is_err() {
-                break;
-            }
-        }
-    });
+    let lines = lines_of(&mut viewer);
     let shown = std::panic::catch_unwind(|| {
         wait_for(&lines, "a refined frame", |l| {
             l.starts_with("frame ") && l.ends_with("size 120x100 rest")

@@ -340,14 +340,9 @@ impl SceneArgs {
             t.min_opacity = Some(m);
         }
         if let Some(w) = &self.window {
-            let v: Vec<f64> = w
-                .split(',')
-                .map(|x| x.trim().parse::<f64>())
-                .collect::<std::result::Result<_, _>>()
-                .map_err(|_| Error::invalid(format!("--window '{w}' is not CENTER,WIDTH")))?;
-            match v.as_slice() {
-                [c, wd] if c.is_finite() && wd.is_finite() && *wd > 0.0 => {
-                    t.window = Some([*c, *wd]);
+            match pair(w, "--window", "CENTER,WIDTH")? {
+                [c, wd] if c.is_finite() && wd.is_finite() && wd > 0.0 => {
+                    t.window = Some([c, wd]);
                 }
                 _ => {
                     return Err(Error::invalid(format!(
@@ -405,15 +400,7 @@ impl SceneArgs {
             sc.view.zoom = z;
         }
         if let Some(p) = &self.pan {
-            let v: Vec<f64> = p
-                .split(',')
-                .map(|t| t.trim().parse::<f64>())
-                .collect::<std::result::Result<_, _>>()
-                .map_err(|_| Error::invalid(format!("--pan '{p}' is not DX,DY")))?;
-            match v.as_slice() {
-                [x, y] => sc.view.pan = [*x, *y],
-                _ => return Err(Error::invalid(format!("--pan '{p}' is not DX,DY"))),
-            }
+            sc.view.pan = pair(p, "--pan", "DX,DY")?;
         }
         if let Some(f) = self.frames {
             sc.view.frames = f;
@@ -472,6 +459,17 @@ impl SceneArgs {
         }
         Ok(())
     }
+}
+
+/// Two comma-separated numbers, as option `flag` takes them (`form`, e.g. `DX,DY`).
+fn pair(s: &str, flag: &str, form: &str) -> Result<[f64; 2]> {
+    let bad = || Error::invalid(format!("{flag} '{s}' is not {form}"));
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad())?;
+    <[f64; 2]>::try_from(v).map_err(|_| bad())
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {

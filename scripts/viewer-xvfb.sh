@@ -1,0 +1,22 @@
+# Sourced by the viewer's measuring scripts: builds shearwarp, starts an Xvfb server on a free
+# display for a SIZE² window (stopped on exit), sets DISPLAY, and defines
+# `start_viewer ARGS...`, which starts `shearwarp view --size SIZE --stats ARGS` writing to
+# $log, waits for its window ($wid) and its first refined frame, and leaves its pid in $pid.
+# Needs Xvfb and xdotool (apt-get install xvfb xdotool libxkbcommon-x11-0).
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cargo build --release --quiet --manifest-path "$here/Cargo.toml"
+sw=$here/target/release/shearwarp
+n=150
+while [ -e "/tmp/.X$n-lock" ]; do n=$((n + 1)); done
+Xvfb ":$n" -screen 0 "$((size + 64))x$((size + 64))x24" -nolisten tcp >/dev/null 2>&1 &
+xvfb=$!
+log=$(mktemp)
+trap 'kill $xvfb 2>/dev/null; rm -f "$log"' EXIT
+for _ in $(seq 50); do [ -e "/tmp/.X11-unix/X$n" ] && break; sleep 0.1; done
+export DISPLAY=:$n
+start_viewer() {
+  "$sw" view --size "$size" --stats "$@" >"$log" &
+  pid=$!
+  wid=$(xdotool search --sync --name "shearwarp view" | head -1)
+  for _ in $(seq 600); do grep -q ' rest$' "$log" && break; sleep 0.1; done
+}

@@ -4,8 +4,11 @@
 # $log, waits for its window ($wid) and its first refined frame, and leaves its pid in $pid.
 # Needs Xvfb and xdotool (apt-get install xvfb xdotool libxkbcommon-x11-0).
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-cargo build --release --quiet --manifest-path "$here/Cargo.toml"
-sw=$here/target/release/shearwarp
+# SW=BINARY measures another build (for A/B rounds); else this tree's, built now.
+if [ -z "${SW:-}" ]; then
+  cargo build --release --quiet --manifest-path "$here/Cargo.toml"
+fi
+sw=${SW:-$here/target/release/shearwarp}
 n=150
 while [ -e "/tmp/.X$n-lock" ]; do n=$((n + 1)); done
 Xvfb ":$n" -screen 0 "$((size + 64))x$((size + 64))x24" -nolisten tcp >/dev/null 2>&1 &

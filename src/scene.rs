@@ -683,6 +683,17 @@ impl Scene {
     }
 }
 
+/// `AXIS:DEGREES` as [`parse_rotation`] reads it, the angle in full (it reads back as the
+/// same number).
+pub fn rotation_text(axis: Axis, deg: f64) -> String {
+    let a = match axis {
+        Axis::X => "x",
+        Axis::Y => "y",
+        Axis::Z => "z",
+    };
+    format!("{a}:{deg}")
+}
+
 /// Parses `AXIS:DEGREES`.
 pub fn parse_rotation(r: &str) -> Result<(Axis, f64)> {
     let (ax, deg) = r

@@ -368,17 +368,34 @@ impl ViewState {
     /// `base` with this view's mode, interpolation and sampling `q` (slices samples only in
     /// composite mode, which alone has them; pre-integration and shadows only there too).
     pub fn settings(&self, base: &RenderSettings, q: Quality) -> RenderSettings {
-        let composite = self.mode == Mode::Composite;
+        let q = self.sampling(q);
         let mut s = base.clone();
         s.mode = self.mode;
         s.interp = self.interp;
         s.supersample = q.supersample;
-        s.slice_samples = if composite { q.slice_samples } else { 1 };
-        if !composite || self.interp != Interp::Bilinear {
+        s.slice_samples = q.slice_samples;
+        if !self.composite_bilinear() {
             s.preintegrated = false;
             s.shadows = None;
         }
         s
+    }
+
+    /// `q` as this view's mode takes it: samples between slices only in composite mode.
+    pub fn sampling(&self, q: Quality) -> Quality {
+        Quality {
+            slice_samples: if self.mode == Mode::Composite {
+                q.slice_samples
+            } else {
+                1
+            },
+            ..q
+        }
+    }
+
+    /// Whether pre-integration and shadows apply: composite mode, bilinear.
+    pub fn composite_bilinear(&self) -> bool {
+        self.mode == Mode::Composite && self.interp == Interp::Bilinear
     }
 
     /// The stages a frame goes through: classic alone while the view moves; at rest, classic

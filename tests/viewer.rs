@@ -103,7 +103,7 @@ fn the_view_state_renders_what_its_scene_prints() {
     sc.view.rotate = st
         .rotations()
         .iter()
-        .map(|(a, d)| format!("{}:{d}", ["x", "y", "z"][*a as usize]))
+        .map(|&(a, d)| shearwarp::scene::rotation_text(a, d))
         .collect();
     sc.view.size = st.size();
     sc.view.zoom = st.zoom();

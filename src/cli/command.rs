@@ -7,7 +7,7 @@ use serde::Serialize;
 use shearwarp::Scene;
 
 /// The name a scene file gives an option's value (`composite`, `ct-bone`, `left`).
-fn name<T: Serialize>(t: &T) -> String {
+pub(super) fn name<T: Serialize>(t: &T) -> String {
     match toml::Value::try_from(t) {
         Ok(toml::Value::String(s)) => s,
         _ => String::new(),
@@ -65,28 +65,21 @@ pub(super) fn render_args(sc: &Scene) -> (Vec<String>, Vec<String>) {
     if let Some(p) = t.preset {
         opt(&mut a, "--preset", p.name().to_string());
     }
-    let points = |p: &[Vec<f64>], sep: &str| {
+    /// Points `V:A,V:A` (or `V:R:G:B,...`).
+    fn points<const N: usize>(p: &[[f64; N]]) -> String {
         p.iter()
-            .map(|q| {
-                q.iter()
-                    .map(|x| x.to_string())
-                    .collect::<Vec<_>>()
-                    .join(sep)
-            })
+            .map(|q| q.map(|x| x.to_string()).join(":"))
             .collect::<Vec<_>>()
             .join(",")
-    };
+    }
     if let Some(o) = &t.opacity {
-        let o: Vec<Vec<f64>> = o.iter().map(|p| p.to_vec()).collect();
-        opt(&mut a, "--opacity", points(&o, ":"));
+        opt(&mut a, "--opacity", points(o));
     }
     if let Some(c) = &t.color {
-        let c: Vec<Vec<f64>> = c.iter().map(|p| p.to_vec()).collect();
-        opt(&mut a, "--color", points(&c, ":"));
+        opt(&mut a, "--color", points(c));
     }
     if let Some(g) = &t.gradient_opacity {
-        let g: Vec<Vec<f64>> = g.iter().map(|p| p.to_vec()).collect();
-        opt(&mut a, "--gradient-opacity", points(&g, ":"));
+        opt(&mut a, "--gradient-opacity", points(g));
     }
     if let Some(m) = t.min_opacity {
         opt(&mut a, "--min-opacity", m.to_string());

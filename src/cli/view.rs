@@ -26,7 +26,7 @@ use shearwarp::{
     TransferFunction, Volume,
 };
 
-use super::command::{render_args, shell_line};
+use super::command::{name, render_args, shell_line};
 use super::render::parse_size;
 use super::scene_args::SceneArgs;
 
@@ -154,23 +154,20 @@ impl Model {
         let v = &mut sc.view;
         v.rotate = st
             .rotations()
-            .iter()
-            .map(|(ax, deg)| format!("{}:{deg}", axis_name(*ax)))
+            .into_iter()
+            .map(|(ax, deg)| shearwarp::scene::rotation_text(ax, deg))
             .collect();
         v.size = st.size();
         v.zoom = st.zoom();
         v.pan = st.pan();
         v.frames = 1;
         let r = &mut sc.render;
+        let rest = st.sampling(st.rest);
         r.mode = st.mode;
         r.interp = st.interp;
-        r.supersample = st.rest.supersample;
-        r.slice_samples = if st.mode == Mode::Composite {
-            st.rest.slice_samples
-        } else {
-            1
-        };
-        if st.mode != Mode::Composite || st.interp != shearwarp::Interp::Bilinear {
+        r.supersample = rest.supersample;
+        r.slice_samples = rest.slice_samples;
+        if !st.composite_bilinear() {
             r.preintegrated = false;
             r.shadows = false;
             r.shadow_light = 0;
@@ -204,8 +201,9 @@ impl Model {
     }
 
     /// The transfer function before the window and level: the scene's, or the preset
-    /// chosen, for the mode. Kept for the last preset and mode, so that a window-and-level
-    /// drag costs a classification per frame and no pass over the volume.
+    /// chosen, for the mode. Kept for the last preset and mode (from the start, the scene's),
+    /// so that a frame costs no pass over the volume, and a window-and-level drag one
+    /// classification per frame.
     fn base_transfer(&self, st: &ViewState) -> Result<(TransferSpec, TransferFunction)> {
         let key = (st.preset, st.mode);
         let mut cache = self.base.lock().expect("transfer cache");
@@ -232,14 +230,6 @@ impl Model {
         let mut s = sc.settings()?;
         s.max_memory = self.max_memory;
         Ok(s)
-    }
-}
-
-fn axis_name(a: shearwarp::Axis) -> &'static str {
-    match a {
-        shearwarp::Axis::X => "x",
-        shearwarp::Axis::Y => "y",
-        shearwarp::Axis::Z => "z",
     }
 }
 
@@ -311,12 +301,13 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
         },
     };
     let state = ViewState::new(start, [view0.width(), view0.height()]);
+    let (start_mode, start_transfer) = (sc.render.mode, sc.transfer.clone());
     let model = Arc::new(Model {
         vol,
         scene: sc,
         range: (stats.min, stats.max),
         max_memory,
-        base: Mutex::new(None),
+        base: Mutex::new(Some(((None, start_mode), start_transfer, tf.clone()))),
     });
     let mailbox = Arc::new(Mailbox {
         jobs: Mutex::new(Pending::default()),
@@ -377,11 +368,7 @@ fn render_loop(
     mb: &Mailbox,
     proxy: &EventLoopProxy<Event>,
 ) {
-    let mut tf = Transfer {
-        key: None,
-        spec: m.scene.transfer.clone(),
-        tf,
-    };
+    let mut tf = tf;
     loop {
         let job = {
             let mut j = mb.jobs.lock().expect("mailbox");
@@ -407,41 +394,23 @@ fn render_loop(
     }
 }
 
-/// The transfer function the renderer classified with, and what chose it.
-struct Transfer {
-    /// The preset, window and level, and mode it was made for (none: the scene's own).
-    key: Option<(Option<shearwarp::Preset>, viewer::WindowLevel, Mode)>,
-    spec: TransferSpec,
-    tf: TransferFunction,
-}
-
 fn run_job(
     m: &Model,
     renderer: &mut Renderer,
-    tf: &mut Transfer,
+    tf: &mut TransferFunction,
     mb: &Mailbox,
     proxy: &EventLoopProxy<Event>,
     job: &Job,
 ) -> Result<()> {
     let st = &job.state;
-    // The transfer function only when what chooses it changed: a new one costs a pass over
-    // the volume, and a classification when it differs.
-    let key = (st.preset, st.window_level, st.mode);
-    let start =
-        st.preset.is_none() && st.window_level.is_identity() && st.mode == m.scene.render.mode;
-    if tf.key != Some(key) && !(tf.key.is_none() && start) {
-        let (spec, new_tf) = m.transfer_of(st)?;
-        if new_tf != tf.tf {
-            renderer.set_transfer_function(&new_tf)?;
-        }
-        *tf = Transfer {
-            key: Some(key),
-            spec,
-            tf: new_tf,
-        };
+    // A classification only when the transfer function changed.
+    let (_, new_tf) = m.transfer_of(st)?;
+    if new_tf != *tf {
+        renderer.set_transfer_function(&new_tf)?;
+        *tf = new_tf;
     }
-    let mut sc = m.view_scene_of(st);
-    sc.transfer = tf.spec.clone();
+    // (The transfer function plays no part in the settings.)
+    let sc = m.view_scene_of(st);
     let view = st.view()?;
     let base = m.settings_of(&sc)?;
     if let Some(path) = &job.save {
@@ -680,13 +649,7 @@ impl App {
     fn title(&self) -> String {
         let mut t = String::from("shearwarp view");
         if let Some(f) = &self.frame {
-            t += &format!(
-                " — {} {} {:.1} ms",
-                toml::Value::try_from(f.mode)
-                    .map_or(String::new(), |v| v.as_str().unwrap_or("").to_string()),
-                f.quality.name(),
-                f.ms
-            );
+            t += &format!(" — {} {} {:.1} ms", name(&f.mode), f.quality.name(), f.ms);
             if !f.last && !f.moving {
                 t += " (refining)";
             }
@@ -744,8 +707,7 @@ impl App {
         if self.stats {
             println!(
                 "frame {} {} render_ms {:.3} present_ms {:.3} latency_ms {:.3} rotate {} size {}x{}{}",
-                toml::Value::try_from(f.mode)
-                    .map_or(String::new(), |v| v.as_str().unwrap_or("").to_string()),
+                name(&f.mode),
                 f.quality.name(),
                 f.ms,
                 t.elapsed().as_secs_f64() * 1e3,

@@ -23,8 +23,8 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool, const CUT
     (runs, base): (&[PairRun], [usize; 2]),
     window: (usize, usize),
 ) {
-    if P::GREY {
-        return scan_pairs_grey::<SHADED, P, EARLY, CUT>(tb, p, row, opaque, (runs, base), window);
+    if let Some(row) = P::as_grey(row) {
+        return scan_pairs_grey::<SHADED, EARLY, CUT>(tb, p, row, opaque, (runs, base), window);
     }
     const ZERO: [f32; 4] = [0.0; 4];
     let taps = tb.rle.row_taps();

@@ -1,9 +1,9 @@
 //! Compositing one slice into one intermediate scanline from the row pair's pixel runs, grey
-//! pixels: both channels blended together, on SSE lanes on x86-64.
+//! pixels: both channels blended together, two pixels at a time on SSE lanes on x86-64.
 
 use super::opaque::stretch_end;
 use super::pairs::runs_from;
-use super::pixel::Px;
+use super::pixel::Grey;
 use super::planes::SliceParams;
 use super::tables::Tables;
 use crate::rle::PairRun;
@@ -13,38 +13,25 @@ use crate::rle::PairRun;
 /// Its run walk repeats `scan_pairs`' on purpose: one walk generic over the tap type measured
 /// slower (`docs/performance.md`, "tried and dropped").
 #[inline(always)]
-pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, const CUT: bool>(
+pub(super) fn scan_pairs_grey<const SHADED: bool, const EARLY: bool, const CUT: bool>(
     tb: &Tables,
     p: &SliceParams,
-    row: &mut [P],
+    row: &mut [Grey],
     opaque: &mut [u64],
     (runs, base): (&[PairRun], [usize; 2]),
     window: (usize, usize),
 ) {
     let taps = tb.rle.row_taps();
     let max_opacity = tb.max_opacity;
-    // A pixel's right-hand taps in rows b − 1 and b, each (class, normal), decoded (the
-    // tables as locals: read through `tb`, their addresses were reloaded for every pixel).
-    let (t_grey, shade_grey) = (&tb.t_grey[..], tb.shade_grey);
-    let dec = |(a, b): ([u16; 2], [u16; 2])| {
-        // SAFETY: `a` and `b` are row taps of the encoding, and `composite` checked that the
-        // tables cover the largest class and normal index it stores (`t_grey` is as long as
-        // `t`; `shade_grey`, read only when shading, has `shade_len` entries).
-        let look = |t: &[[f32; 2]], i: u16| {
-            debug_assert!((i as usize) < t.len());
-            // SAFETY: as above.
-            unsafe { *t.get_unchecked(i as usize) }
-        };
-        let e = [look(t_grey, a[0]), look(t_grey, b[0])];
-        let s = if SHADED {
-            [look(shade_grey, a[1]), look(shade_grey, b[1])]
-        } else {
-            [[0.0; 2]; 2]
-        };
-        grey_lanes::Taps::new::<SHADED>(e, s)
+    // The tables as locals: read through `tb`, their addresses were reloaded for every pixel.
+    // SAFETY (of every decoding below): the taps are the encoding's row taps, and `composite`
+    // checked that the tables cover the largest class and normal index it stores (`t_grey` is
+    // as long as `t`; `shade_grey`, read only when shading, has `shade_len` entries).
+    let tables = grey_lanes::Tables {
+        classes: &tb.t_grey[..],
+        shades: tb.shade_grey,
     };
     let w = grey_lanes::Weights::new(&p.cw, &p.aw);
-    let zero = grey_lanes::Taps::zero();
     let mut a = 0usize;
     let runs = if CUT { runs_from(runs, window.0) } else { runs };
     for run in runs {
@@ -66,8 +53,6 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, cons
         let n = e - s;
         let (ru, rd) = (&taps[t0..t0 + n], &taps[t1..t1 + n]);
         let rpx = &mut row[p.ui0 + s..p.ui0 + e];
-        // Pixel x's right-hand taps, both rows.
-        let tap = |x: usize| (ru[x - s], rd[x - s]);
         let mut x = a.max(s);
         // With a cut, only the pixels of `window`.
         let e = if CUT {
@@ -79,7 +64,16 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, cons
         if CUT && x >= e {
             continue;
         }
-        let mut left = if x > s { dec(tap(x - 1)) } else { zero };
+        // Pixel x's left-hand taps: zero at the run's start, else pixel x − 1's right-hand ones.
+        // SAFETY: as above.
+        let left_of = |x: usize| unsafe {
+            if x > s {
+                grey_lanes::Left::of::<SHADED>(&tables, ru[x - s - 1], rd[x - s - 1])
+            } else {
+                grey_lanes::Left::zero()
+            }
+        };
+        let mut left = left_of(x);
         while x < e {
             // The stretch x..end of open pixels within one word of opaque bits (the rest of
             // the run without early termination): composited with no per-pixel test, the
@@ -90,29 +84,26 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, cons
                 Err(o) => {
                     x = o - p.ui0;
                     if x < e {
-                        left = dec(tap(x - 1));
+                        left = left_of(x);
                     }
                     continue;
                 }
             };
-            let (wi, mut bit, mut newly) = (u / 64, 1u64 << (u % 64), 0u64);
             let (q0, q1) = (x - s, end - s);
-            let (up, down, px) = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
-            for ((a, b), px) in up.iter().zip(down).zip(px.iter_mut()) {
-                let right = dec((*a, *b));
-                let [g, o] = grey_lanes::sample(left, right, &w);
-                let alpha = px.over([g, 0.0, 0.0, o]);
-                if EARLY {
-                    // The pixel's bit when it became opaque: a select and a doubling, not a
-                    // shift by a variable count.
-                    let with = newly | bit;
-                    newly = if alpha >= max_opacity { with } else { newly };
-                    bit <<= 1;
-                }
-                left = right;
-            }
+            let stretch = (&ru[q0..q1], &rd[q0..q1], &mut rpx[q0..q1]);
+            // SAFETY: as above.
+            let newly = unsafe {
+                grey_lanes::stretch::<SHADED, EARLY>(
+                    &tables,
+                    &w,
+                    &mut left,
+                    stretch,
+                    max_opacity,
+                    1u64 << (u % 64),
+                )
+            };
             if EARLY {
-                opaque[wi] |= newly;
+                opaque[u / 64] |= newly;
             }
             x = end;
         }
@@ -120,13 +111,13 @@ pub(super) fn scan_pairs_grey<const SHADED: bool, P: Px, const EARLY: bool, cons
     }
 }
 
-// `grey_lanes`: the arithmetic of `scan_pairs_grey`'s pixels: a pixel's two right-hand taps
-// decoded as (grey, opacity) of rows b − 1 and b, and its bilinear sample from its left and
-// right taps, summed in the order of `scan_rows` (row b − 1's left and right, then row b's
-// left, then its right; each tap's grey `g·D + a·S` when shaded), so that both give the same
-// bits. On x86-64 the four values of a pixel's taps are one SSE register, `[g_(b−1), g_b,
-// a_(b−1), a_b]`: fewer instructions per pixel than the compiler's code for the arrays
-// (`docs/performance.md`).
+// `grey_lanes`: the arithmetic of `scan_pairs_grey`'s pixels. A tap decodes to (grey,
+// opacity), the grey `g·D + a·S` when shaded; a pixel's sample sums its four taps in the order
+// of `scan_rows` (row b − 1's left and right, then row b's left, then its right) and is
+// composited "over" as `Px::over` does it, so that every route gives the same bits. On x86-64
+// two pixels are composited at once on SSE lanes: a row's taps of two neighbouring pixels are
+// one register `[g, a, g', a']`, as are the two pixels' (grey, opacity) in the intermediate
+// image (`docs/performance.md`).
 #[cfg(target_arch = "x86_64")]
 use grey_sse as grey_lanes;
 
@@ -134,20 +125,51 @@ use grey_sse as grey_lanes;
 #[cfg(not(target_arch = "x86_64"))]
 use grey_arrays as grey_lanes;
 
+/// A stretch of open pixels: its right-hand taps in rows b − 1 and b, and its pixels.
+type Stretch<'a, 'b> = (&'a [[u16; 2]], &'a [[u16; 2]], &'b mut [Grey]);
+
+/// The classes' (premultiplied grey, opacity) and the normals' shading (D, S), grey.
+pub(super) struct GreyTables<'a> {
+    pub(super) classes: &'a [[f32; 2]],
+    pub(super) shades: &'a [[f32; 2]],
+}
+
+impl GreyTables<'_> {
+    /// Tap `t`'s (grey, opacity), shaded when `SHADED`.
+    ///
+    /// # Safety
+    /// `t`'s class indexes `classes` and, when shading, its normal `shades`.
+    #[inline(always)]
+    unsafe fn tap<const SHADED: bool>(&self, t: [u16; 2]) -> [f32; 2] {
+        debug_assert!((t[0] as usize) < self.classes.len());
+        // SAFETY: the caller's.
+        let e = unsafe { *self.classes.get_unchecked(t[0] as usize) };
+        if SHADED {
+            debug_assert!((t[1] as usize) < self.shades.len());
+            // SAFETY: the caller's.
+            let s = unsafe { *self.shades.get_unchecked(t[1] as usize) };
+            [e[0] * s[0] + e[1] * s[1], e[1]]
+        } else {
+            e
+        }
+    }
+}
+
 /// `grey_lanes` on x86-64.
 #[cfg(target_arch = "x86_64")]
 mod grey_sse {
     use std::arch::x86_64::*;
 
-    /// A pixel's taps, `[g_(b−1), g_b, a_(b−1), a_b]`.
-    #[derive(Clone, Copy)]
-    pub(super) struct Taps(__m128);
+    pub(super) use super::GreyTables as Tables;
+    use super::Stretch;
 
-    /// The left and right taps' weights in the lanes of [`Taps`] (colour weights for the grey
-    /// lanes, opacity weights for the opacity lanes).
+    /// Two pixels' weights for row b − 1's left and right taps and row b's, each
+    /// `[colour, opacity, colour, opacity]`.
     pub(super) struct Weights {
-        l: __m128,
-        r: __m128,
+        ul: __m128,
+        ur: __m128,
+        dl: __m128,
+        dr: __m128,
     }
 
     impl Weights {
@@ -155,65 +177,180 @@ mod grey_sse {
         #[inline(always)]
         pub(super) fn new(cw: &[[f32; 2]; 4], aw: &[[f32; 2]; 4]) -> Weights {
             // SAFETY: SSE is part of x86-64 (no CPU feature needed beyond the target's).
-            unsafe {
-                Weights {
-                    l: _mm_setr_ps(cw[0][0], cw[1][0], aw[0][0], aw[1][0]),
-                    r: _mm_setr_ps(cw[0][1], cw[1][1], aw[0][1], aw[1][1]),
-                }
+            let lanes =
+                |r: usize, x: usize| unsafe { _mm_setr_ps(cw[r][x], aw[r][x], cw[r][x], aw[r][x]) };
+            Weights {
+                ul: lanes(0, 0),
+                ur: lanes(0, 1),
+                dl: lanes(1, 0),
+                dr: lanes(1, 1),
             }
         }
     }
 
-    impl Taps {
+    /// The next pixel's left-hand taps, rows b − 1 and b, in the upper halves (lanes 2, 3).
+    #[derive(Clone, Copy)]
+    pub(super) struct Left {
+        up: __m128,
+        down: __m128,
+    }
+
+    impl Left {
         /// No voxel in either row.
         #[inline(always)]
-        pub(super) fn zero() -> Taps {
+        pub(super) fn zero() -> Left {
             // SAFETY: as in `Weights::new`.
-            Taps(unsafe { _mm_setzero_ps() })
+            let z = unsafe { _mm_setzero_ps() };
+            Left { up: z, down: z }
         }
 
-        /// From each row's class (premultiplied grey, opacity) `e` and, when shaded, its
-        /// normal's (D, S) `s`.
+        /// The taps `up` and `down`.
+        ///
+        /// # Safety
+        /// As [`Tables::tap`].
         #[inline(always)]
-        pub(super) fn new<const SHADED: bool>(e: [[f32; 2]; 2], s: [[f32; 2]; 2]) -> Taps {
-            // SAFETY: as in `Weights::new`.
+        pub(super) unsafe fn of<const SHADED: bool>(
+            t: &Tables,
+            up: [u16; 2],
+            down: [u16; 2],
+        ) -> Left {
+            // SAFETY: the caller's; SSE as in `Weights::new`.
             unsafe {
-                let ev = _mm_setr_ps(e[0][0], e[0][1], e[1][0], e[1][1]);
-                if SHADED {
-                    let sv = _mm_setr_ps(s[0][0], s[0][1], s[1][0], s[1][1]);
-                    // [g·D, a·S] per row; lanes 0 and 2 of m + swapped m: g·D + a·S.
-                    let m = _mm_mul_ps(ev, sv);
-                    let sum = _mm_add_ps(m, _mm_shuffle_ps::<0b10_11_00_01>(m, m));
-                    Taps(_mm_shuffle_ps::<0b11_01_10_00>(sum, ev))
-                } else {
-                    Taps(_mm_shuffle_ps::<0b11_01_10_00>(ev, ev))
+                let (u, d) = (one::<SHADED>(t, up), one::<SHADED>(t, down));
+                Left {
+                    up: _mm_movelh_ps(u, u),
+                    down: _mm_movelh_ps(d, d),
                 }
             }
         }
     }
 
-    /// The pixel's (grey, opacity) from its left and right taps.
+    /// Tap `a` decoded into lanes 0, 1 (lanes 2, 3 zero).
     #[inline(always)]
-    pub(super) fn sample(l: Taps, r: Taps, w: &Weights) -> [f32; 2] {
-        // SAFETY: as in `Weights::new`.
+    unsafe fn one<const SHADED: bool>(t: &Tables, a: [u16; 2]) -> __m128 {
+        // SAFETY: the caller's (`Tables::tap`); SSE as in `Weights::new`.
         unsafe {
-            let (pl, pr) = (_mm_mul_ps(l.0, w.l), _mm_mul_ps(r.0, w.r));
-            // Lanes 0 and 2: row b − 1's left + right, then + row b's left, then its right.
-            let mut t = _mm_add_ps(pl, pr);
-            t = _mm_add_ps(t, _mm_shuffle_ps::<0b11_11_01_01>(pl, pl));
-            t = _mm_add_ps(t, _mm_shuffle_ps::<0b11_11_01_01>(pr, pr));
-            [_mm_cvtss_f32(t), _mm_cvtss_f32(_mm_movehl_ps(t, t))]
+            let [g, o] = t.tap::<SHADED>(a);
+            _mm_setr_ps(g, o, 0.0, 0.0)
         }
+    }
+
+    /// Taps `a` and `b` decoded, `[g_a, a_a, g_b, a_b]`.
+    #[inline(always)]
+    unsafe fn two<const SHADED: bool>(t: &Tables, a: [u16; 2], b: [u16; 2]) -> __m128 {
+        debug_assert!((a[0] as usize) < t.classes.len() && (b[0] as usize) < t.classes.len());
+        // SAFETY: the caller's (`Tables::tap`); SSE as in `Weights::new`.
+        unsafe {
+            let c = t.classes;
+            let (ea, eb) = (
+                *c.get_unchecked(a[0] as usize),
+                *c.get_unchecked(b[0] as usize),
+            );
+            let e = _mm_setr_ps(ea[0], ea[1], eb[0], eb[1]);
+            if !SHADED {
+                return e;
+            }
+            debug_assert!((a[1] as usize) < t.shades.len() && (b[1] as usize) < t.shades.len());
+            let n = t.shades;
+            let (sa, sb) = (
+                *n.get_unchecked(a[1] as usize),
+                *n.get_unchecked(b[1] as usize),
+            );
+            let s = _mm_setr_ps(sa[0], sa[1], sb[0], sb[1]);
+            // [g·D, a·S] per tap; lanes 0 and 2 of m + swapped m: g·D + a·S.
+            let m = _mm_mul_ps(e, s);
+            let sum = _mm_add_ps(m, _mm_shuffle_ps::<0b10_11_00_01>(m, m));
+            // [sum_a, sum_b, a_a, a_b], then [sum_a, a_a, sum_b, a_b].
+            let t = _mm_shuffle_ps::<0b11_01_10_00>(sum, e);
+            _mm_shuffle_ps::<0b11_01_10_00>(t, t)
+        }
+    }
+
+    /// Composites the stretch of open pixels `px` (one word of opaque bits at most, the first
+    /// pixel's bit `bit`) from its right-hand taps `up`, `down`, two pixels at a time; `left`
+    /// holds the first pixel's left-hand taps and is left holding the pixel after the last's.
+    /// Returns the bits of the pixels that reached `max_opacity` (`EARLY`).
+    ///
+    /// # Safety
+    /// Every tap of `up` and `down` as [`Tables::tap`] asks.
+    #[inline(always)]
+    pub(super) unsafe fn stretch<const SHADED: bool, const EARLY: bool>(
+        t: &Tables,
+        w: &Weights,
+        left: &mut Left,
+        (up, down, px): Stretch,
+        max_opacity: f32,
+        mut bit: u64,
+    ) -> u64 {
+        let n = px.len().min(up.len()).min(down.len());
+        let mut newly = 0u64;
+        // SAFETY: every index below is under `n`; the taps as the caller promises; SSE as in
+        // `Weights::new`. `[f32; 2]` pixels are contiguous, so two of them are four floats.
+        unsafe {
+            let one_v = _mm_set1_ps(1.0);
+            let max_v = _mm_set1_ps(max_opacity);
+            // The pixel's sample from its left taps (lanes 2, 3 of `left`, as lanes 0, 1) and
+            // right taps (`ru`, `rd`, lanes 0, 1): for the pixel pair, lanes 2, 3 too.
+            let sample = |left: &Left, ru: __m128, rd: __m128| {
+                let lu = _mm_shuffle_ps::<0b01_00_11_10>(left.up, ru);
+                let ld = _mm_shuffle_ps::<0b01_00_11_10>(left.down, rd);
+                let mut acc = _mm_add_ps(_mm_mul_ps(lu, w.ul), _mm_mul_ps(ru, w.ur));
+                acc = _mm_add_ps(acc, _mm_mul_ps(ld, w.dl));
+                _mm_add_ps(acc, _mm_mul_ps(rd, w.dr))
+            };
+            // Over: pixel + (1 − its opacity) · sample, lane by lane.
+            let over = |p: __m128, smp: __m128| {
+                let tr = _mm_sub_ps(one_v, _mm_shuffle_ps::<0b11_11_01_01>(p, p));
+                _mm_add_ps(p, _mm_mul_ps(tr, smp))
+            };
+            // The two pixels' opacities reaching the threshold, as bits 0 and 1.
+            let reached = |p: __m128| {
+                let a = _mm_shuffle_ps::<0b11_01_11_01>(p, p);
+                (_mm_movemask_ps(_mm_cmpge_ps(a, max_v)) & 3) as u64
+            };
+            let out = px.as_mut_ptr().cast::<f32>();
+            let mut i = 0;
+            while i + 2 <= n {
+                let ru = two::<SHADED>(t, *up.get_unchecked(i), *up.get_unchecked(i + 1));
+                let rd = two::<SHADED>(t, *down.get_unchecked(i), *down.get_unchecked(i + 1));
+                let smp = sample(left, ru, rd);
+                let p = over(_mm_loadu_ps(out.add(2 * i)), smp);
+                _mm_storeu_ps(out.add(2 * i), p);
+                if EARLY {
+                    // `bit` is a power of two: the product is the two bits shifted to it.
+                    newly |= reached(p) * bit;
+                    bit <<= 2;
+                }
+                *left = Left { up: ru, down: rd };
+                i += 2;
+            }
+            if i < n {
+                // The last pixel of an odd stretch: lanes 0, 1 only.
+                let ru = one::<SHADED>(t, *up.get_unchecked(i));
+                let rd = one::<SHADED>(t, *down.get_unchecked(i));
+                let smp = sample(left, ru, rd);
+                let q = px.get_unchecked_mut(i);
+                let p = over(_mm_setr_ps(q[0], q[1], 0.0, 0.0), smp);
+                _mm_storel_epi64((q as *mut [f32; 2]).cast(), _mm_castps_si128(p));
+                if EARLY {
+                    newly |= (reached(p) & 1) * bit;
+                }
+                *left = Left {
+                    up: _mm_movelh_ps(ru, ru),
+                    down: _mm_movelh_ps(rd, rd),
+                };
+            }
+        }
+        newly
     }
 }
 
-/// `grey_lanes` on arrays, for other targets (and the tests): the same operations in the
-/// same order.
+/// `grey_lanes` on arrays, one pixel at a time, for other targets (and the tests): the same
+/// operations in the same order.
 #[cfg(any(test, not(target_arch = "x86_64")))]
 mod grey_arrays {
-    /// A pixel's taps, (grey, opacity) of rows b − 1 and b.
-    #[derive(Clone, Copy)]
-    pub(super) struct Taps([[f32; 2]; 2]);
+    pub(super) use super::GreyTables as Tables;
+    use super::Stretch;
 
     /// (colour, opacity) weights of the left and right taps, `[row][left, right]`.
     pub(super) struct Weights([[[f32; 2]; 2]; 2]);
@@ -227,33 +364,67 @@ mod grey_arrays {
         }
     }
 
-    impl Taps {
+    /// The next pixel's left-hand taps, (grey, opacity) of rows b − 1 and b.
+    #[derive(Clone, Copy)]
+    pub(super) struct Left([[f32; 2]; 2]);
+
+    impl Left {
         /// No voxel in either row.
-        pub(super) fn zero() -> Taps {
-            Taps([[0.0; 2]; 2])
+        pub(super) fn zero() -> Left {
+            Left([[0.0; 2]; 2])
         }
 
-        /// From each row's class (premultiplied grey, opacity) `e` and, when shaded, its
-        /// normal's (D, S) `s`.
-        #[inline(always)]
-        pub(super) fn new<const SHADED: bool>(e: [[f32; 2]; 2], s: [[f32; 2]; 2]) -> Taps {
-            Taps(if SHADED {
-                std::array::from_fn(|r| [e[r][0] * s[r][0] + e[r][1] * s[r][1], e[r][1]])
-            } else {
-                e
-            })
+        /// The taps `up` and `down`.
+        ///
+        /// # Safety
+        /// As [`Tables::tap`].
+        pub(super) unsafe fn of<const SHADED: bool>(
+            t: &Tables,
+            up: [u16; 2],
+            down: [u16; 2],
+        ) -> Left {
+            // SAFETY: the caller's.
+            unsafe { Left([t.tap::<SHADED>(up), t.tap::<SHADED>(down)]) }
         }
     }
 
-    /// The pixel's (grey, opacity) from its left and right taps.
+    /// `grey_sse::stretch`, one pixel at a time.
+    ///
+    /// # Safety
+    /// Every tap of `up` and `down` as [`Tables::tap`] asks.
     #[inline(always)]
-    pub(super) fn sample(l: Taps, r: Taps, w: &Weights) -> [f32; 2] {
+    pub(super) unsafe fn stretch<const SHADED: bool, const EARLY: bool>(
+        t: &Tables,
+        w: &Weights,
+        left: &mut Left,
+        (up, down, px): Stretch,
+        max_opacity: f32,
+        mut bit: u64,
+    ) -> u64 {
         let mul = |a: [f32; 2], b: [f32; 2]| [a[0] * b[0], a[1] * b[1]];
         let add = |a: [f32; 2], b: [f32; 2]| [a[0] + b[0], a[1] + b[1]];
         let w = &w.0;
-        let mut acc = add(mul(l.0[0], w[0][0]), mul(r.0[0], w[0][1]));
-        acc = add(acc, mul(l.0[1], w[1][0]));
-        add(acc, mul(r.0[1], w[1][1]))
+        let mut newly = 0u64;
+        for ((a, b), px) in up.iter().zip(down).zip(px.iter_mut()) {
+            // SAFETY: the caller's.
+            let right = unsafe { Left::of::<SHADED>(t, *a, *b) };
+            let (l, r) = (left.0, right.0);
+            let mut acc = add(mul(l[0], w[0][0]), mul(r[0], w[0][1]));
+            acc = add(acc, mul(l[1], w[1][0]));
+            let [g, o] = add(acc, mul(r[1], w[1][1]));
+            let tr = 1.0 - px[1];
+            px[0] += tr * g;
+            px[1] += tr * o;
+            if EARLY {
+                // The pixel's bit when it became opaque: a select and a doubling, not a
+                // shift by a variable count.
+                let with = newly | bit;
+                newly = if px[1] >= max_opacity { with } else { newly };
+                bit <<= 1;
+            }
+            *left = right;
+        }
+        newly
     }
 }
 
@@ -263,52 +434,126 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn the_sse_grey_pixels_have_the_bits_of_the_array_ones() {
+    fn the_sse_stretches_have_the_bits_of_the_one_pixel_ones() {
         let mut seed = 11u64;
-        let mut rnd = || {
+        let mut next = || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
-            // Values in [0, 1), a few exactly 0 or 1, and some tiny ones.
-            match seed >> 60 {
+            seed >> 11
+        };
+        // Values in [0, 1), a few exactly 0 or 1, and some tiny ones.
+        let mut rnd = move || {
+            let s = next();
+            match s >> 49 {
                 0 => 0.0,
                 1 => 1.0,
-                2 => ((seed >> 11) as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
-                _ => ((seed >> 11) as f64 / (1u64 << 53) as f64) as f32,
+                2 => (s as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
+                _ => (s as f64 / (1u64 << 53) as f64) as f32,
             }
         };
-        let bits = |v: [f32; 2]| v.map(f32::to_bits);
-        for _ in 0..20_000 {
-            let mut pair = || [[rnd(), rnd()], [rnd(), rnd()]];
-            let (el, sl, er, sr) = (pair(), pair(), pair(), pair());
+        let (mut pairs, mut opaque_bits) = (0, 0u32);
+        for round in 0..3000 {
+            let classes: Vec<[f32; 2]> = (0..37).map(|_| [rnd(), rnd()]).collect();
+            let shades: Vec<[f32; 2]> = (0..23).map(|_| [rnd(), rnd()]).collect();
+            let t = GreyTables {
+                classes: &classes,
+                shades: &shades,
+            };
+            let idx = |v: f32, n: usize| ((v * n as f32) as usize).min(n - 1) as u16;
+            let n = 1 + round % 13;
+            let mut tap = || [idx(rnd(), 37), idx(rnd(), 23)];
+            let up: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
+            let down: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
+            let (lu, ld) = (tap(), tap());
             let mut w4 = || std::array::from_fn(|_| [rnd(), rnd()]);
             let (cw, aw): ([[f32; 2]; 4], [[f32; 2]; 4]) = (w4(), w4());
-            let (ws, wa) = (
-                grey_sse::Weights::new(&cw, &aw),
-                grey_arrays::Weights::new(&cw, &aw),
-            );
-            let sse = grey_sse::sample(
-                grey_sse::Taps::new::<true>(el, sl),
-                grey_sse::Taps::new::<true>(er, sr),
-                &ws,
-            );
-            let arr = grey_arrays::sample(
-                grey_arrays::Taps::new::<true>(el, sl),
-                grey_arrays::Taps::new::<true>(er, sr),
-                &wa,
-            );
-            assert_eq!(bits(sse), bits(arr), "shaded {el:?} {sl:?} {er:?} {sr:?}");
-            let sse = grey_sse::sample(
-                grey_sse::Taps::zero(),
-                grey_sse::Taps::new::<false>(er, sr),
-                &ws,
-            );
-            let arr = grey_arrays::sample(
-                grey_arrays::Taps::zero(),
-                grey_arrays::Taps::new::<false>(er, sr),
-                &wa,
-            );
-            assert_eq!(bits(sse), bits(arr), "unshaded {er:?}");
+            let px0: Vec<[f32; 2]> = (0..n).map(|_| [rnd() * 0.5, rnd() * 0.9]).collect();
+            let max_opacity = 0.5 + rnd() * 0.5;
+            let bit = 1u64 << (round % (64 - n));
+            let bits =
+                |v: &[[f32; 2]]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+            for shaded in [false, true] {
+                for zero_left in [false, true] {
+                    let (mut a, mut b) = (px0.clone(), px0.clone());
+                    // SAFETY: every tap indexes the tables (made above within their lengths).
+                    let (na, nb) = unsafe {
+                        let (sw, aw_) = (
+                            grey_sse::Weights::new(&cw, &aw),
+                            grey_arrays::Weights::new(&cw, &aw),
+                        );
+                        let (mut ls, mut la) = if zero_left {
+                            (grey_sse::Left::zero(), grey_arrays::Left::zero())
+                        } else if shaded {
+                            (
+                                grey_sse::Left::of::<true>(&t, lu, ld),
+                                grey_arrays::Left::of::<true>(&t, lu, ld),
+                            )
+                        } else {
+                            (
+                                grey_sse::Left::of::<false>(&t, lu, ld),
+                                grey_arrays::Left::of::<false>(&t, lu, ld),
+                            )
+                        };
+                        let run = |ls: &mut grey_sse::Left,
+                                   la: &mut grey_arrays::Left,
+                                   a: &mut [[f32; 2]],
+                                   b: &mut [[f32; 2]]| {
+                            if shaded {
+                                (
+                                    grey_sse::stretch::<true, true>(
+                                        &t,
+                                        &sw,
+                                        ls,
+                                        (&up, &down, a),
+                                        max_opacity,
+                                        bit,
+                                    ),
+                                    grey_arrays::stretch::<true, true>(
+                                        &t,
+                                        &aw_,
+                                        la,
+                                        (&up, &down, b),
+                                        max_opacity,
+                                        bit,
+                                    ),
+                                )
+                            } else {
+                                (
+                                    grey_sse::stretch::<false, true>(
+                                        &t,
+                                        &sw,
+                                        ls,
+                                        (&up, &down, a),
+                                        max_opacity,
+                                        bit,
+                                    ),
+                                    grey_arrays::stretch::<false, true>(
+                                        &t,
+                                        &aw_,
+                                        la,
+                                        (&up, &down, b),
+                                        max_opacity,
+                                        bit,
+                                    ),
+                                )
+                            }
+                        };
+                        let first = run(&mut ls, &mut la, &mut a, &mut b);
+                        // The left taps each leaves behind: a second pass over the same
+                        // pixels starts from them.
+                        let second = run(&mut ls, &mut la, &mut a, &mut b);
+                        ([first.0, second.0], [first.1, second.1])
+                    };
+                    assert_eq!(bits(&a), bits(&b), "round {round} shaded {shaded}");
+                    assert_eq!(na, nb, "round {round} shaded {shaded}: opaque bits");
+                    assert_ne!(bits(&a), bits(&px0), "round {round}: nothing composited");
+                    pairs += 1;
+                    opaque_bits += na[1].count_ones();
+                }
+            }
         }
+        // Both outcomes of the threshold were met often.
+        assert!(pairs == 12_000 && opaque_bits > 10_000, "{opaque_bits}");
     }
 }

@@ -10,6 +10,8 @@ pub(super) trait Px: Copy + Send + Sync {
     fn over(&mut self, smp: [f32; 4]) -> f32;
     /// Multiplies the colour (not the opacity) by `c`.
     fn scale_colour(&mut self, c: f32);
+    /// The pixels as grey ones, when they are ([`Self::GREY`]).
+    fn as_grey(px: &mut [Self]) -> Option<&mut [Grey]>;
 }
 
 pub(super) type Rgba = [f32; 4];
@@ -32,6 +34,9 @@ impl Px for Rgba {
         self[1] *= c;
         self[2] *= c;
     }
+    fn as_grey(_: &mut [Self]) -> Option<&mut [Grey]> {
+        None
+    }
 }
 
 impl Px for Grey {
@@ -47,5 +52,9 @@ impl Px for Grey {
     #[inline(always)]
     fn scale_colour(&mut self, c: f32) {
         self[0] *= c;
+    }
+    #[inline(always)]
+    fn as_grey(px: &mut [Self]) -> Option<&mut [Grey]> {
+        Some(px)
     }
 }

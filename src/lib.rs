@@ -62,6 +62,7 @@ pub mod classify;
 pub mod clip;
 #[doc(hidden)]
 pub mod composite;
+mod cpu;
 pub mod error;
 pub mod factor;
 pub mod files;

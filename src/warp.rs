@@ -307,6 +307,19 @@ pub fn warp_as<P: FinalPixel>(
     height: usize,
     background: [f32; 4],
 ) -> Image<P> {
+    warp_by(inter, m, (width, height), background, crate::cpu::avx2())
+}
+
+/// [`warp_as`], its rows by the loop compiled for AVX2 when `avx2` (only where the CPU has
+/// it, [`crate::cpu::avx2`]).
+fn warp_by<P: FinalPixel>(
+    inter: &IntermediateImage,
+    m: &DMat3,
+    (width, height): (usize, usize),
+    background: [f32; 4],
+    avx2: bool,
+) -> Image<P> {
+    debug_assert!(!avx2 || crate::cpu::avx2());
     let over = |p: [f32; 4]| P::from_rgba(over(p, background));
     let n = width * height;
     // The image is written once, pixel by pixel: left uninitialised rather than zeroed first
@@ -373,10 +386,12 @@ pub fn warp_as<P: FinalPixel>(
         let vf = fix(v0 + xa as f64 * dv);
         let step = (fix(du), fix(dv));
         let out = &mut row[xa..=xb];
-        match &inter.pixels {
-            Pixels::Rgba(d) => warp_row(inter, d, out, (uf, vf), step, background),
-            Pixels::Grey(d) => warp_row(inter, d, out, (uf, vf), step, background),
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2, BMI1 and BMI2.
+            return unsafe { pixels_row_avx2(inter, out, (uf, vf), step, background) };
         }
+        pixels_row(inter, out, (uf, vf), step, background)
     });
     // SAFETY: every row above wrote all its pixels: the background before `xa` and after `xb`
     // (or the whole row) and `warp_row` every pixel from `xa` to `xb`.
@@ -386,6 +401,38 @@ pub fn warp_as<P: FinalPixel>(
         height,
         data,
     }
+}
+
+/// [`warp_row`] for the intermediate image's pixel type.
+#[inline(always)]
+fn pixels_row<O: FinalPixel>(
+    inter: &IntermediateImage,
+    out: &mut [MaybeUninit<O>],
+    start: (i64, i64),
+    step: (i64, i64),
+    bg: [f32; 4],
+) {
+    match &inter.pixels {
+        Pixels::Rgba(d) => warp_row(inter, d, out, start, step, bg),
+        Pixels::Grey(d) => warp_row(inter, d, out, start, step, bg),
+    }
+}
+
+/// [`pixels_row`] compiled for AVX2 (with BMI1 and BMI2): the same operations in the same
+/// order, the compiler's vectorised taps gathered in fewer instructions ([`crate::cpu`]).
+///
+/// # Safety
+/// The CPU has AVX2, BMI1 and BMI2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2")]
+unsafe fn pixels_row_avx2<O: FinalPixel>(
+    inter: &IntermediateImage,
+    out: &mut [MaybeUninit<O>],
+    start: (i64, i64),
+    step: (i64, i64),
+    bg: [f32; 4],
+) {
+    pixels_row(inter, out, start, step, bg)
 }
 
 fn fill<P: Copy>(row: &mut [MaybeUninit<P>], v: P) {
@@ -492,6 +539,61 @@ mod tests {
             }
         }
         assert!(compared > 2000, "too few covered pixels: {compared}");
+    }
+
+    /// The rows warped by the loop compiled for AVX2 have the baseline's bits, for RGBA and
+    /// grey intermediate images, into float and 8-bit pixels (skipped without AVX2).
+    #[test]
+    fn the_avx2_rows_warp_the_bits_of_the_baseline_ones() {
+        if !crate::cpu::avx2() {
+            eprintln!("no AVX2 here: nothing to compare");
+            return;
+        }
+        let (w, h) = (37usize, 29usize);
+        let grey: Vec<[f32; 2]> = (0..w * h)
+            .map(|i| {
+                let a = ((i * 37 % 101) as f32 / 100.0).min(1.0);
+                [a * ((i * 53 % 97) as f32 / 96.0), a]
+            })
+            .collect();
+        let rgba: Vec<[f32; 4]> = grey
+            .iter()
+            .enumerate()
+            .map(|(i, &[g, a])| [g, g * ((i % 7) as f32 / 7.0), a * 0.3, a])
+            .collect();
+        let img = |pixels| IntermediateImage {
+            width: w,
+            height: h,
+            pixels,
+            bounds: [2, w - 3, 1, h - 2],
+            sampling: (1, 0),
+        };
+        let mut compared = 0;
+        for inter in [img(Pixels::Grey(grey)), img(Pixels::Rgba(rgba))] {
+            for (ang, scale) in [(0.4f64, 1.9), (-2.2, 0.7), (1.0, 3.1)] {
+                let (c, sn) = (ang.cos() * scale, ang.sin() * scale);
+                let m = DMat3::from_cols(
+                    DVec3::new(c, sn, 0.0),
+                    DVec3::new(-sn, c, 0.0),
+                    DVec3::new(40.0, 35.0, 1.0),
+                );
+                let bg = [0.1, 0.25, 0.2, 1.0];
+                let size = (90, 80);
+                let a: Image = warp_by(&inter, &m, size, bg, false);
+                let b: Image = warp_by(&inter, &m, size, bg, true);
+                let bits = |i: &Image| -> Vec<u32> {
+                    i.data.iter().flatten().map(|x| x.to_bits()).collect()
+                };
+                assert!(bits(&a) == bits(&b), "float pixels differ ({ang}, {scale})");
+                let (a8, b8): (Image<u8>, Image<u8>) = (
+                    warp_by(&inter, &m, size, bg, false),
+                    warp_by(&inter, &m, size, bg, true),
+                );
+                assert!(a8.data == b8.data, "8-bit pixels differ ({ang}, {scale})");
+                compared += a.data.iter().filter(|p| **p != bg).count();
+            }
+        }
+        assert!(compared > 5_000, "{compared}");
     }
 
     /// The grey warp (both rows' taps blended as one 4-lane lerp) gives the bits of the RGBA

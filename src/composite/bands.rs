@@ -1,6 +1,8 @@
 //! Composite mode over the run-length encoding: the sample planes, then bands of
 //! intermediate scanlines in parallel, each band compositing every plane front to back.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::cut::{edge_pixel, CutRows};
@@ -39,7 +41,6 @@ pub(super) fn run_rle<
     let zs = tb.slice_samples.max(1);
     let rle = tb.rle;
     let [w, h] = f.inter_size;
-    let [_, nj, _] = rle.n();
     let dcoef = f.depth_coefficients();
     let k0 = f.slice_order().next().unwrap_or(0) as f64;
     let planes = sample_planes(f, zs, rle.n());
@@ -53,132 +54,190 @@ pub(super) fn run_rle<
     let mut data: Vec<P> = Vec::with_capacity(n);
     // Bands: enough for load balancing across threads.
     let band = (h / (rayon::current_num_threads() * 8)).clamp(4, 64);
+    let frame = Frame {
+        tb,
+        params: &params,
+        fog: fog.as_ref(),
+        w,
+        band,
+    };
     data.spare_capacity_mut()[..n]
         .par_chunks_mut(band * w)
         .enumerate()
         .for_each(|(bi, chunk)| {
-            for px in chunk.iter_mut() {
-                px.write(P::ZERO);
+            #[cfg(target_arch = "x86_64")]
+            if tb.avx2 {
+                // SAFETY: `Tables::avx2` is set only where the CPU has AVX2, BMI1 and BMI2.
+                return unsafe { band_avx2::<SHADED, NEAREST, P, EARLY, CUT>(&frame, bi, chunk) };
             }
-            // SAFETY: every element of `chunk` was written just above, and `MaybeUninit<P>`
-            // has the layout of `P`.
-            let chunk: &mut [P] = unsafe {
-                std::slice::from_raw_parts_mut(chunk.as_mut_ptr().cast::<P>(), chunk.len())
-            };
-            if tb.cancelled() {
-                return;
-            }
-            let v0 = bi * band;
-            let rows = chunk.len() / w;
-            let stride = opaque_words(w);
-            // With a cut, each scanline's spans clipped to the voxels it keeps.
-            let mut cut: [Vec<Span>; 4] = Default::default();
-            debug_assert_eq!(CUT, tb.clip.is_some());
-            let mut opaque_bits: Vec<u64> = if EARLY {
-                vec![0; rows * stride]
-            } else {
-                Vec::new()
-            };
-            for p in &params {
-                // Scanlines that non-empty voxel rows j0..j1 feed: vj0 + j0 ..= vj0 + j1.
-                let (mut j0, mut j1) = p.rows;
-                if let (true, Some(c)) = (CUT, tb.clip) {
-                    // Planes of slices outside the crop, and rows outside it, hold nothing.
-                    if !(c.slice_in(p.k) || p.k2.is_some_and(|k| c.slice_in(k))) {
-                        continue;
-                    }
-                    let (ja, jb) = c.rows_in();
-                    (j0, j1) = (j0.max(ja), j1.min(jb));
-                    if j0 >= j1 {
-                        continue;
-                    }
-                }
-                let vlo = v0.max(p.vj0 + j0);
-                let vhi = (v0 + rows).min(p.vj0 + j1 + 1);
-                for v in vlo..vhi {
-                    // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
-                    let b = v - p.vj0;
-                    let rows_of = |k: usize| -> [&[Span]; 2] {
-                        [
-                            if b > 0 { rle.row(b - 1, k) } else { &[] },
-                            if b < nj { rle.row(b, k) } else { &[] },
-                        ]
-                    };
-                    let r = v - v0;
-                    let row = &mut chunk[r * w..(r + 1) * w];
-                    let opaque = if EARLY {
-                        &mut opaque_bits[r * stride..(r + 1) * stride]
-                    } else {
-                        &mut []
-                    };
-                    if !NEAREST && p.k2.is_none() && tb.pairs {
-                        let runs = rle.pair_runs(b, p.k);
-                        if runs.0.is_empty() {
-                            continue;
-                        }
-                        match tb.clip.filter(|_| CUT) {
-                            None => {
-                                scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL)
-                            }
-                            Some(c) => {
-                                let rows = (b, rows_of(p.k));
-                                cut_pair::<SHADED, P, EARLY>(
-                                    tb,
-                                    c,
-                                    p,
-                                    (row, opaque),
-                                    runs,
-                                    rows,
-                                    &mut cut,
-                                )
-                            }
-                        }
-                        continue;
-                    }
-                    let k = if NEAREST && p.near_k2 {
-                        p.k2.unwrap_or(p.k)
-                    } else {
-                        p.k
-                    };
-                    let [mut ra, mut rb] = rows_of(k);
-                    let [c0, c1, c2, c3] = &mut cut;
-                    if let (true, Some(c)) = (CUT, tb.clip) {
-                        ra = c.cut(ra, b.wrapping_sub(1), k, ALL, c0);
-                        rb = c.cut(rb, b, k, ALL, c1);
-                    }
-                    if NEAREST {
-                        let src = if p.nj_off == 1 { rb } else { ra };
-                        if !src.is_empty() {
-                            scan_nearest::<SHADED, P, EARLY>(tb, p, row, opaque, src);
-                        }
-                    } else if let Some(k2) = p.k2 {
-                        let [mut rc, mut rd] = rows_of(k2);
-                        if let (true, Some(c)) = (CUT, tb.clip) {
-                            rc = c.cut(rc, b.wrapping_sub(1), k2, ALL, c2);
-                            rd = c.cut(rd, b, k2, ALL, c3);
-                        }
-                        if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
-                            scan_rows::<SHADED, P, EARLY, 4, false>(
-                                tb,
-                                p,
-                                row,
-                                opaque,
-                                [ra, rb, rc, rd],
-                                ALL,
-                            );
-                        }
-                    } else if !(ra.is_empty() && rb.is_empty()) {
-                        scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
-                    }
-                }
-            }
-            if let Some(fog) = &fog {
-                fog.apply(chunk, w, v0);
-            }
+            composite_band::<SHADED, NEAREST, P, EARLY, CUT>(&frame, bi, chunk)
         });
     // SAFETY: the bands cover the first n elements, and each band wrote all of its own.
     unsafe { data.set_len(n) };
     data
+}
+
+/// What every band of a frame reads.
+struct Frame<'a, 'b> {
+    tb: &'a Tables<'b>,
+    params: &'a [SliceParams],
+    fog: Option<&'a Fog>,
+    /// Intermediate image width.
+    w: usize,
+    /// Scanlines per band.
+    band: usize,
+}
+
+/// [`composite_band`] compiled for AVX2 (with BMI1 and BMI2): the same operations, in the same
+/// order, as the baseline's, in fewer instructions ([`crate::cpu`]).
+///
+/// # Safety
+/// The CPU has AVX2, BMI1 and BMI2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2")]
+unsafe fn band_avx2<
+    const SHADED: bool,
+    const NEAREST: bool,
+    P: Px,
+    const EARLY: bool,
+    const CUT: bool,
+>(
+    frame: &Frame,
+    bi: usize,
+    chunk: &mut [MaybeUninit<P>],
+) {
+    composite_band::<SHADED, NEAREST, P, EARLY, CUT>(frame, bi, chunk)
+}
+
+/// Band `bi` of [`run_rle`]'s image, `chunk` (its rows, uninitialised): zeroed, then every
+/// plane composited into it front to back.
+#[inline(always)]
+fn composite_band<
+    const SHADED: bool,
+    const NEAREST: bool,
+    P: Px,
+    const EARLY: bool,
+    const CUT: bool,
+>(
+    &Frame {
+        tb,
+        params,
+        fog,
+        w,
+        band,
+    }: &Frame,
+    bi: usize,
+    chunk: &mut [MaybeUninit<P>],
+) {
+    let rle = tb.rle;
+    let [_, nj, _] = rle.n();
+    for px in chunk.iter_mut() {
+        px.write(P::ZERO);
+    }
+    // SAFETY: every element of `chunk` was written just above, and `MaybeUninit<P>`
+    // has the layout of `P`.
+    let chunk: &mut [P] =
+        unsafe { std::slice::from_raw_parts_mut(chunk.as_mut_ptr().cast::<P>(), chunk.len()) };
+    if tb.cancelled() {
+        return;
+    }
+    let v0 = bi * band;
+    let rows = chunk.len() / w;
+    let stride = opaque_words(w);
+    // With a cut, each scanline's spans clipped to the voxels it keeps.
+    let mut cut: [Vec<Span>; 4] = Default::default();
+    debug_assert_eq!(CUT, tb.clip.is_some());
+    let mut opaque_bits: Vec<u64> = if EARLY {
+        vec![0; rows * stride]
+    } else {
+        Vec::new()
+    };
+    for p in params {
+        // Scanlines that non-empty voxel rows j0..j1 feed: vj0 + j0 ..= vj0 + j1.
+        let (mut j0, mut j1) = p.rows;
+        if let (true, Some(c)) = (CUT, tb.clip) {
+            // Planes of slices outside the crop, and rows outside it, hold nothing.
+            if !(c.slice_in(p.k) || p.k2.is_some_and(|k| c.slice_in(k))) {
+                continue;
+            }
+            let (ja, jb) = c.rows_in();
+            (j0, j1) = (j0.max(ja), j1.min(jb));
+            if j0 >= j1 {
+                continue;
+            }
+        }
+        let vlo = v0.max(p.vj0 + j0);
+        let vhi = (v0 + rows).min(p.vj0 + j1 + 1);
+        for v in vlo..vhi {
+            // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
+            let b = v - p.vj0;
+            let rows_of = |k: usize| -> [&[Span]; 2] {
+                [
+                    if b > 0 { rle.row(b - 1, k) } else { &[] },
+                    if b < nj { rle.row(b, k) } else { &[] },
+                ]
+            };
+            let r = v - v0;
+            let row = &mut chunk[r * w..(r + 1) * w];
+            let opaque = if EARLY {
+                &mut opaque_bits[r * stride..(r + 1) * stride]
+            } else {
+                &mut []
+            };
+            if !NEAREST && p.k2.is_none() && tb.pairs {
+                let runs = rle.pair_runs(b, p.k);
+                if runs.0.is_empty() {
+                    continue;
+                }
+                match tb.clip.filter(|_| CUT) {
+                    None => scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL),
+                    Some(c) => {
+                        let rows = (b, rows_of(p.k));
+                        cut_pair::<SHADED, P, EARLY>(tb, c, p, (row, opaque), runs, rows, &mut cut)
+                    }
+                }
+                continue;
+            }
+            let k = if NEAREST && p.near_k2 {
+                p.k2.unwrap_or(p.k)
+            } else {
+                p.k
+            };
+            let [mut ra, mut rb] = rows_of(k);
+            let [c0, c1, c2, c3] = &mut cut;
+            if let (true, Some(c)) = (CUT, tb.clip) {
+                ra = c.cut(ra, b.wrapping_sub(1), k, ALL, c0);
+                rb = c.cut(rb, b, k, ALL, c1);
+            }
+            if NEAREST {
+                let src = if p.nj_off == 1 { rb } else { ra };
+                if !src.is_empty() {
+                    scan_nearest::<SHADED, P, EARLY>(tb, p, row, opaque, src);
+                }
+            } else if let Some(k2) = p.k2 {
+                let [mut rc, mut rd] = rows_of(k2);
+                if let (true, Some(c)) = (CUT, tb.clip) {
+                    rc = c.cut(rc, b.wrapping_sub(1), k2, ALL, c2);
+                    rd = c.cut(rd, b, k2, ALL, c3);
+                }
+                if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
+                    scan_rows::<SHADED, P, EARLY, 4, false>(
+                        tb,
+                        p,
+                        row,
+                        opaque,
+                        [ra, rb, rc, rd],
+                        ALL,
+                    );
+                }
+            } else if !(ra.is_empty() && rb.is_empty()) {
+                scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
+            }
+        }
+    }
+    if let Some(fog) = fog {
+        fog.apply(chunk, w, v0);
+    }
 }
 
 /// [`run_rle`]'s pair path for one scanline under a cut: the pair's runs where the cut

@@ -179,18 +179,32 @@ pub fn composite(
     f: &Factorization,
     p: &CompositeParams,
 ) -> IntermediateImage {
-    composite_with(cv, enc, f, p, true)
+    let route = Route {
+        pairs: true,
+        avx2: crate::cpu::avx2(),
+    };
+    composite_with(cv, enc, f, p, route)
 }
 
-/// [`composite`], optionally without the row pairs' pixel runs (`pairs = false`: the spans of
-/// both rows are walked instead; the tests compare the two).
+/// Which of the loops that give the same result [`composite_with`] takes (the tests compare
+/// them).
+#[derive(Clone, Copy)]
+struct Route {
+    /// The row pairs' pixel runs (else the spans of both rows are walked).
+    pairs: bool,
+    /// The bands compiled for AVX2; only where the CPU has it ([`crate::cpu::avx2`]).
+    avx2: bool,
+}
+
+/// [`composite`] by the loops of `route`.
 fn composite_with(
     cv: &ClassifiedVolume,
     enc: &Encodings,
     f: &Factorization,
     p: &CompositeParams,
-    pairs: bool,
+    Route { pairs, avx2 }: Route,
 ) -> IntermediateImage {
+    debug_assert!(!avx2 || crate::cpu::avx2());
     if p.cancelled() {
         return IntermediateImage::abandoned();
     }
@@ -226,6 +240,7 @@ fn composite_with(
             pairs: pairs && rle.has_pairs() && t.first() == Some(&[0.0; 4]),
             clip: cut,
             cancel: p.cancel,
+            avx2,
         };
         // What `Tables::voxel` relies on to index without bounds checks.
         assert!(
@@ -400,25 +415,31 @@ mod tests {
                     .max();
                 assert_eq!(last, Some(ni + 1), "a run ends at the last pixel");
             }
-            let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
-            let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
+            let a = composite_with(r.classified(), r.encodings(), &f, &p, BASELINE_PAIRS);
+            let b = composite_with(r.classified(), r.encodings(), &f, &p, BASELINE_SPANS);
             let (a, b) = (bits(&a), bits(&b));
             assert!(a == b, "n_i {ni}: pair runs and spans differ");
             assert!(a.iter().filter(|&&x| x != 0).count() > 100_000);
         }
     }
 
-    #[test]
-    fn row_pair_runs_composite_exactly_what_the_spans_do() {
+    /// The demo scene, its volume and renderer (grey, shaded), and a renderer of a colour
+    /// transfer function without lights on the same volume, for the RGBA loops.
+    fn demo_grey_and_colour() -> (Scene, crate::Volume, Renderer, Renderer) {
         let sc = Scene::demo();
         let (vol, shaded) = sc.renderer().unwrap();
-        // A colour scene without lights, for the RGBA loops.
         let rgb = TransferFunction::new(
             vec![(0.0, 0.0), (30.0, 0.0), (150.0, 0.7)],
             vec![(0.0, [0.9, 0.3, 0.2]), (255.0, [0.2, 0.6, 0.9])],
         )
         .unwrap();
         let plain = Renderer::new(&vol, &rgb, NanPolicy::Error).unwrap();
+        (sc, vol, shaded, plain)
+    }
+
+    #[test]
+    fn row_pair_runs_composite_exactly_what_the_spans_do() {
+        let (sc, _, shaded, plain) = demo_grey_and_colour();
         let base = sc.settings().unwrap();
         // VolPack's view turned about y (principal axes x and z, both slice orders), and one
         // looking down y.
@@ -460,8 +481,8 @@ mod tests {
                     clip: None,
                     cancel: None,
                 };
-                let a = composite_with(r.classified(), r.encodings(), &f, &p, true);
-                let b = composite_with(r.classified(), r.encodings(), &f, &p, false);
+                let a = composite_with(r.classified(), r.encodings(), &f, &p, BASELINE_PAIRS);
+                let b = composite_with(r.classified(), r.encodings(), &f, &p, BASELINE_SPANS);
                 assert_eq!(a.bounds, b.bounds);
                 let (a, b) = (bits(&a), bits(&b));
                 assert!(a == b, "pair runs and spans differ");
@@ -471,6 +492,85 @@ mod tests {
         assert!(
             compared > 10_000,
             "too few non-zero pixels compared: {compared}"
+        );
+    }
+
+    const BASELINE_PAIRS: Route = Route {
+        pairs: true,
+        avx2: false,
+    };
+    const BASELINE_SPANS: Route = Route {
+        pairs: false,
+        avx2: false,
+    };
+
+    /// The bands compiled for AVX2 give the baseline's bits: grey and colour, shaded and not,
+    /// bilinear and nearest, early termination on and off, with and without depth cueing,
+    /// supersampled between slices, under a cut (skipped where the CPU has no AVX2).
+    #[test]
+    fn the_avx2_bands_composite_the_bits_of_the_baseline_ones() {
+        if !crate::cpu::avx2() {
+            eprintln!("no AVX2 here: nothing to compare");
+            return;
+        }
+        let (sc, vol, shaded, plain) = demo_grey_and_colour();
+        let base = sc.settings().unwrap();
+        let v0 = sc.view().unwrap();
+        let views: Vec<View> = (0..3)
+            .map(|i| v0.rotated(Axis::Y, 35.0 + 110.0 * i as f64))
+            .collect();
+        let clip = crate::clip::Clip {
+            crop: Some(crate::clip::Crop::parse("10:100,:,20:").unwrap()),
+            planes: vec![crate::clip::ClipPlane::parse("1,0.5,0.2,60").unwrap()],
+        };
+        let dims = vol.dims();
+        let vc = clip.voxels(dims, vol.spacing()).unwrap().unwrap();
+        let cut = cut::Cut::new(vc);
+        let unlit = crate::settings::RenderSettings::default();
+        let (mut compared, mut runs) = (0, 0);
+        for (r, settings) in [(&shaded, &base), (&plain, &unlit)] {
+            for v in &views {
+                let f = r.factorize(v).unwrap();
+                let table = r.classified().view_table(settings.mode, f.sample_ratio);
+                let shade = r.shade_table(&f, settings).unwrap();
+                for (interp, max_opacity, depth_cue, slice_samples, clip) in [
+                    (Interp::Bilinear, 0.95, settings.depth_cue, 1, None),
+                    (Interp::Bilinear, 1.0, None, 1, None),
+                    (Interp::Nearest, 0.95, settings.depth_cue, 1, None),
+                    (Interp::Bilinear, 0.95, settings.depth_cue, 2, None),
+                    (Interp::Bilinear, 0.95, None, 1, Some(&cut)),
+                ] {
+                    let p = CompositeParams {
+                        mode: settings.mode,
+                        interp,
+                        table: &table,
+                        shade: shade.as_ref(),
+                        depth_cue,
+                        max_opacity,
+                        slice_samples,
+                        clip,
+                        cancel: None,
+                    };
+                    let a = composite_with(r.classified(), r.encodings(), &f, &p, BASELINE_PAIRS);
+                    let avx2 = Route {
+                        pairs: true,
+                        avx2: true,
+                    };
+                    let b = composite_with(r.classified(), r.encodings(), &f, &p, avx2);
+                    assert_eq!(a.bounds, b.bounds);
+                    let (a, b) = (bits(&a), bits(&b));
+                    assert!(
+                        a == b,
+                        "AVX2 and baseline bands differ ({interp:?}, {max_opacity})"
+                    );
+                    compared += a.iter().filter(|&&x| x != 0).count();
+                    runs += 1;
+                }
+            }
+        }
+        assert!(
+            runs == 30 && compared > 50_000,
+            "{runs} runs, {compared} pixels"
         );
     }
 }

@@ -432,6 +432,49 @@ mod grey_arrays {
 mod tests {
     use super::*;
 
+    /// Pixels and opaque bits after two passes over one stretch (the second starting from the
+    /// left taps the first leaves), from left taps `left` (none: zero).
+    type Passes = (Vec<[f32; 2]>, [u64; 2]);
+
+    /// The SSE route and the one-pixel route over the same stretch.
+    ///
+    /// # Safety
+    /// Every tap indexes `t`.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn both<const SHADED: bool>(
+        t: &GreyTables,
+        (cw, aw): (&[[f32; 2]; 4], &[[f32; 2]; 4]),
+        left: Option<([u16; 2], [u16; 2])>,
+        (up, down, px): (&[[u16; 2]], &[[u16; 2]], &[Grey]),
+        (max_opacity, bit): (f32, u64),
+    ) -> (Passes, Passes) {
+        // SAFETY: the caller's.
+        unsafe {
+            let (sw, aw) = (
+                grey_sse::Weights::new(cw, aw),
+                grey_arrays::Weights::new(cw, aw),
+            );
+            let (mut ls, mut la) = match left {
+                None => (grey_sse::Left::zero(), grey_arrays::Left::zero()),
+                Some((u, d)) => (
+                    grey_sse::Left::of::<SHADED>(t, u, d),
+                    grey_arrays::Left::of::<SHADED>(t, u, d),
+                ),
+            };
+            let (mut a, mut b) = (px.to_vec(), px.to_vec());
+            let mut na = [0; 2];
+            let mut nb = [0; 2];
+            for pass in 0..2 {
+                let sa = (up, down, &mut a[..]);
+                na[pass] = grey_sse::stretch::<SHADED, true>(t, &sw, &mut ls, sa, max_opacity, bit);
+                let sb = (up, down, &mut b[..]);
+                nb[pass] =
+                    grey_arrays::stretch::<SHADED, true>(t, &aw, &mut la, sb, max_opacity, bit);
+            }
+            ((a, na), (b, nb))
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_sse_stretches_have_the_bits_of_the_one_pixel_ones() {
@@ -452,7 +495,8 @@ mod tests {
                 _ => (s as f64 / (1u64 << 53) as f64) as f32,
             }
         };
-        let (mut pairs, mut opaque_bits) = (0, 0u32);
+        let bits = |v: &[Grey]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+        let (mut compared, mut opaque_bits) = (0, 0u32);
         for round in 0..3000 {
             let classes: Vec<[f32; 2]> = (0..37).map(|_| [rnd(), rnd()]).collect();
             let shades: Vec<[f32; 2]> = (0..23).map(|_| [rnd(), rnd()]).collect();
@@ -461,99 +505,39 @@ mod tests {
                 shades: &shades,
             };
             let idx = |v: f32, n: usize| ((v * n as f32) as usize).min(n - 1) as u16;
+            // Stretches of 1 to 13 pixels: odd and even, with and without pairs.
             let n = 1 + round % 13;
             let mut tap = || [idx(rnd(), 37), idx(rnd(), 23)];
             let up: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
             let down: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
-            let (lu, ld) = (tap(), tap());
+            let left = (tap(), tap());
             let mut w4 = || std::array::from_fn(|_| [rnd(), rnd()]);
             let (cw, aw): ([[f32; 2]; 4], [[f32; 2]; 4]) = (w4(), w4());
-            let px0: Vec<[f32; 2]> = (0..n).map(|_| [rnd() * 0.5, rnd() * 0.9]).collect();
-            let max_opacity = 0.5 + rnd() * 0.5;
-            let bit = 1u64 << (round % (64 - n));
-            let bits =
-                |v: &[[f32; 2]]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
-            for shaded in [false, true] {
-                for zero_left in [false, true] {
-                    let (mut a, mut b) = (px0.clone(), px0.clone());
-                    // SAFETY: every tap indexes the tables (made above within their lengths).
-                    let (na, nb) = unsafe {
-                        let (sw, aw_) = (
-                            grey_sse::Weights::new(&cw, &aw),
-                            grey_arrays::Weights::new(&cw, &aw),
-                        );
-                        let (mut ls, mut la) = if zero_left {
-                            (grey_sse::Left::zero(), grey_arrays::Left::zero())
-                        } else if shaded {
-                            (
-                                grey_sse::Left::of::<true>(&t, lu, ld),
-                                grey_arrays::Left::of::<true>(&t, lu, ld),
-                            )
-                        } else {
-                            (
-                                grey_sse::Left::of::<false>(&t, lu, ld),
-                                grey_arrays::Left::of::<false>(&t, lu, ld),
-                            )
-                        };
-                        let run = |ls: &mut grey_sse::Left,
-                                   la: &mut grey_arrays::Left,
-                                   a: &mut [[f32; 2]],
-                                   b: &mut [[f32; 2]]| {
-                            if shaded {
-                                (
-                                    grey_sse::stretch::<true, true>(
-                                        &t,
-                                        &sw,
-                                        ls,
-                                        (&up, &down, a),
-                                        max_opacity,
-                                        bit,
-                                    ),
-                                    grey_arrays::stretch::<true, true>(
-                                        &t,
-                                        &aw_,
-                                        la,
-                                        (&up, &down, b),
-                                        max_opacity,
-                                        bit,
-                                    ),
-                                )
-                            } else {
-                                (
-                                    grey_sse::stretch::<false, true>(
-                                        &t,
-                                        &sw,
-                                        ls,
-                                        (&up, &down, a),
-                                        max_opacity,
-                                        bit,
-                                    ),
-                                    grey_arrays::stretch::<false, true>(
-                                        &t,
-                                        &aw_,
-                                        la,
-                                        (&up, &down, b),
-                                        max_opacity,
-                                        bit,
-                                    ),
-                                )
-                            }
-                        };
-                        let first = run(&mut ls, &mut la, &mut a, &mut b);
-                        // The left taps each leaves behind: a second pass over the same
-                        // pixels starts from them.
-                        let second = run(&mut ls, &mut la, &mut a, &mut b);
-                        ([first.0, second.0], [first.1, second.1])
-                    };
-                    assert_eq!(bits(&a), bits(&b), "round {round} shaded {shaded}");
-                    assert_eq!(na, nb, "round {round} shaded {shaded}: opaque bits");
-                    assert_ne!(bits(&a), bits(&px0), "round {round}: nothing composited");
-                    pairs += 1;
-                    opaque_bits += na[1].count_ones();
-                }
+            let px: Vec<Grey> = (0..n).map(|_| [rnd() * 0.5, rnd() * 0.9]).collect();
+            let threshold = (0.5 + rnd() * 0.5, 1u64 << (round % (64 - n)));
+            for (shaded, left) in [
+                (false, None),
+                (false, Some(left)),
+                (true, None),
+                (true, Some(left)),
+            ] {
+                let stretch = (&up[..], &down[..], &px[..]);
+                // SAFETY: every tap indexes the tables (made above within their lengths).
+                let ((a, na), (b, nb)) = unsafe {
+                    if shaded {
+                        both::<true>(&t, (&cw, &aw), left, stretch, threshold)
+                    } else {
+                        both::<false>(&t, (&cw, &aw), left, stretch, threshold)
+                    }
+                };
+                assert_eq!(bits(&a), bits(&b), "round {round} shaded {shaded}");
+                assert_eq!(na, nb, "round {round} shaded {shaded}: opaque bits");
+                assert_ne!(bits(&a), bits(&px), "round {round}: nothing composited");
+                compared += 1;
+                opaque_bits += na[1].count_ones();
             }
         }
         // Both outcomes of the threshold were met often.
-        assert!(pairs == 12_000 && opaque_bits > 10_000, "{opaque_bits}");
+        assert!(compared == 12_000 && opaque_bits > 10_000, "{opaque_bits}");
     }
 }

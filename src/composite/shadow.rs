@@ -376,6 +376,8 @@ pub fn composite_shadowed(
             && p.table.entries.first() == Some(&[0.0; 4]),
         clip: cut,
         cancel: None,
+        // (Its rows are composited by the loops themselves, not by bands.)
+        avx2: false,
     };
     // Per plane, the light slices in the buffer when it composites: those at least `bias`
     // slices nearer the light, counting a slice as the half slice either side of it (a

@@ -27,6 +27,9 @@ pub(super) struct Tables<'a> {
     pub(super) clip: Option<&'a CutRows>,
     /// Set when the frame is no longer wanted ([`super::CompositeParams::cancel`]).
     pub(super) cancel: Option<&'a std::sync::atomic::AtomicBool>,
+    /// Composite the bands with the loops compiled for AVX2: set only where the CPU has it
+    /// ([`crate::cpu::avx2`]).
+    pub(super) avx2: bool,
 }
 
 impl Tables<'_> {

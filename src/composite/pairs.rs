@@ -102,7 +102,8 @@ pub(super) fn scan_pairs<const SHADED: bool, P: Px, const EARLY: bool, const CUT
                 let smp = [blend(0, cw), blend(1, cw), blend(2, cw), blend(3, w)];
                 let alpha = px.over(smp);
                 if EARLY {
-                    // As in `scan_pairs_grey`.
+                    // The pixel's bit when it became opaque: a select and a doubling, not a
+                    // shift by a variable count.
                     let with = newly | bit;
                     newly = if alpha >= tb.max_opacity { with } else { newly };
                     bit <<= 1;

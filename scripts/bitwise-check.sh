@@ -55,6 +55,16 @@ r ml-lights.png "$d/marschner-lobb-41.nrrd" --preset mr --light 1,0,0.3,1,0.5,0.
 r sphere-rgba.png "$d/sphere-32.nrrd" --preset mr --background transparent --rotate x:-100 --slice-samples 3
 r sphere-noshade.png "$d/sphere-32.nrrd" --preset grey --no-shading --grey --size 77,131
 r turn.png --scene "$scene" --frames 8 --step-deg 47
+# One-pass shadows: grey and colour light, with and without early termination, supersampled,
+# cut.
+sh=(--shadows --light -0.5,-0.3,1)
+r vp-shadow.png --scene "$scene" "${sh[@]}" --bits 16
+r vp-shadow-noet.png --scene "$scene" "${sh[@]}" --max-opacity 1 --bits 16
+r vp-shadow-ss2.png --scene "$scene" "${sh[@]}" --size 512 --supersample 2 --slice-samples 2
+r vp-shadow-crop.png --scene "$scene" "${sh[@]}" --crop 10:70,:,: --bits 16
+r vp-shadow-turn.png --scene "$scene" --shadows --light 0.4,-0.6,1 --frames 6 --step-deg 7
+r ml-shadow.png "$d/marschner-lobb-41.nrrd" --preset mr --light 0.3,0.2,1,1,0.5,0.5 \
+  --light -1,0.2,1,0.2,0.4,1 --shadows --rotate y:20 --bits 16
 if [ -n "$vols" ]; then
   r x2.png --scene "$scene" --volume "$vols/brain-x2.raw" --dims 256,256,168 --type u8 \
     --size 512 --frames 6 --step-deg 30

@@ -20,7 +20,7 @@ for r in $(seq 1 "$rounds"); do
   for w in $order; do
     extra=()
     [ "$w" = shadows ] && extra=(--shadows)
-    "$bin" render "$@" "${extra[@]}" --frames 24 --timing --no-write 2>/dev/null |
+    "$bin" render "$@" "${extra[@]}" --frames "${FRAMES:-24}" --timing --no-write 2>/dev/null |
       sed -n 's/.*ms_per_frame median \([0-9.]*\).*/\1/p' >> "$out/$w"
   done
 done

@@ -39,6 +39,8 @@ mod planes;
 pub mod preintegrated;
 mod rows;
 pub mod shadow;
+#[cfg(target_arch = "x86_64")]
+mod shadow_grey;
 mod supersample;
 mod tables;
 

@@ -34,6 +34,8 @@ use super::pairs::scan_pairs;
 use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
 use super::rows::{last_pixel, scan_rows, Cursor, FAR};
+#[cfg(target_arch = "x86_64")]
+use super::shadow_grey;
 use super::tables::Tables;
 use super::{content_bounds, IntermediateImage, Pixels};
 use crate::classify::{ClassifiedVolume, ViewTable};
@@ -65,6 +67,9 @@ pub struct ShadowParams<'a> {
     /// The cut in this volume's voxels, if any: voxels it does not keep are transparent to
     /// the viewer and to the light.
     pub clip: Option<&'a Cut>,
+    /// Whether to run the bands compiled for AVX2 (the same bits in fewer instructions);
+    /// only where the CPU has AVX2, BMI1 and BMI2.
+    pub avx2: bool,
 }
 
 /// What every band reads.
@@ -109,6 +114,54 @@ trait Layout: Sync {
         aw: &[[f32; 2]; 4],
         cw: &[[f32; 2]; 4],
     ) -> ([f32; 4], [f32; 3]);
+    /// Composites the stretch of open pixels `px` (within one word of opaque bits when
+    /// `EARLY`, the first pixel's bit `bit`) from its right-hand taps; `left` holds the first
+    /// pixel's left-hand taps and is left holding the last's right-hand ones. Returns the
+    /// bits of the pixels that reached `max_opacity` (`EARLY`).
+    #[inline(always)]
+    fn stretch<const EARLY: bool>(
+        &self,
+        left: &mut [Self::Tap; 2],
+        stretch: Stretch<Self::Pixel>,
+        light: (LightRows, usize, &[f32; 4]),
+        weights: (&[[f32; 2]; 4], &[[f32; 2]; 4]),
+        max_opacity: f32,
+        bit: u64,
+    ) -> u64 {
+        one_by_one::<Self, EARLY>(self, left, stretch, light, weights, max_opacity, bit)
+    }
+}
+
+/// A stretch of open pixels: its right-hand taps (class, normal) in rows b − 1 and b, and
+/// its pixels.
+type Stretch<'a, 'b, P> = (&'a [[u16; 2]], &'a [[u16; 2]], &'b mut [P]);
+
+/// [`Layout::stretch`] a pixel at a time: `light` is the shadow-buffer rows, the stored
+/// column of the first pixel's left-hand light ray and the buffer's weights.
+#[inline(always)]
+fn one_by_one<L: Layout + ?Sized, const EARLY: bool>(
+    layout: &L,
+    left: &mut [L::Tap; 2],
+    (up, down, px): Stretch<L::Pixel>,
+    (rows, i0, g): (LightRows, usize, &[f32; 4]),
+    (aw, cw): (&[[f32; 2]; 4], &[[f32; 2]; 4]),
+    max_opacity: f32,
+    mut bit: u64,
+) -> u64 {
+    let mut newly = 0u64;
+    for (k, ((u, d), p)) in up.iter().zip(down).zip(px).enumerate() {
+        let right = [layout.decode(u[0], u[1]), layout.decode(d[0], d[1])];
+        let (smp, lit) = L::sample(left, &right, aw, cw);
+        *left = right;
+        let smp = lit_by(smp, lit, rows, i0 + k, g);
+        let alpha = p.over(smp);
+        if EARLY {
+            let with = newly | bit;
+            newly = if alpha >= max_opacity { with } else { newly };
+            bit <<= 1;
+        }
+    }
+    newly
 }
 
 /// Grey classes under grey light: per class `[g·α, α]`, per normal `[D, S]` without the
@@ -176,6 +229,39 @@ impl Layout for Grey1 {
             [bilerp(l, r, cw, 0), 0.0, 0.0, bilerp(l, r, aw, 1)],
             [bilerp(l, r, cw, 2), 0.0, 0.0],
         )
+    }
+    /// Two pixels at a time on SSE lanes (`shadow_grey`).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn stretch<const EARLY: bool>(
+        &self,
+        left: &mut [[f32; 4]; 2],
+        (up, down, px): Stretch<Grey>,
+        ((top, bottom), i0, g): (LightRows, usize, &[f32; 4]),
+        (aw, cw): (&[[f32; 2]; 4], &[[f32; 2]; 4]),
+        max_opacity: f32,
+        bit: u64,
+    ) -> u64 {
+        let t = shadow_grey::Tables {
+            classes: &self.t,
+            shades: &self.shade,
+        };
+        let w = shadow_grey::Weights::new(cw, aw, g);
+        debug_assert!(up.len() == px.len() && down.len() == px.len());
+        debug_assert!(i0 + px.len() < top.len() && i0 + px.len() < bottom.len());
+        // SAFETY: the taps are the encoding's, whose classes and normals the tables cover
+        // (`Layout::decode`); the stretch's light columns are those `lit_by` reads.
+        unsafe {
+            shadow_grey::stretch::<EARLY>(
+                &t,
+                &w,
+                left,
+                (up, down, px),
+                (top, bottom, i0),
+                max_opacity,
+                bit,
+            )
+        }
     }
 }
 
@@ -465,17 +551,58 @@ fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L
             .enumerate()
             .for_each(|(bi, chunk)| {
                 let v0 = v_lo + bi * band;
-                if early {
-                    run_band::<L, true>(layout, args, p, chunk, w, v0);
+                #[cfg(target_arch = "x86_64")]
+                if p.avx2 {
+                    assert!(
+                        crate::cpu::avx2(),
+                        "AVX2 bands asked for on a CPU without AVX2"
+                    );
+                    // SAFETY: the CPU has AVX2, BMI1 and BMI2 (just checked).
+                    unsafe { band_avx2(layout, args, p, (chunk, w, v0), early) };
                 } else {
-                    run_band::<L, false>(layout, args, p, chunk, w, v0);
+                    each_band(layout, args, p, (chunk, w, v0), early);
                 }
+                #[cfg(not(target_arch = "x86_64"))]
+                each_band(layout, args, p, (chunk, w, v0), early);
                 if let Some(fog) = fog {
                     fog.apply(chunk, w, v0);
                 }
             });
     }
     data
+}
+
+/// [`run_band`] with or without early termination.
+#[inline(always)]
+fn each_band<L: Layout>(
+    layout: &L,
+    args: Band,
+    p: &ShadowParams,
+    (chunk, w, v0): (&mut [L::Pixel], usize, usize),
+    early: bool,
+) {
+    if early {
+        run_band::<L, true>(layout, args, p, chunk, w, v0);
+    } else {
+        run_band::<L, false>(layout, args, p, chunk, w, v0);
+    }
+}
+
+/// [`each_band`] compiled for AVX2 (with BMI1 and BMI2): the same operations, in the same order,
+/// as the baseline's, in fewer instructions (`crate::cpu`).
+///
+/// # Safety
+/// The CPU has AVX2, BMI1 and BMI2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2")]
+unsafe fn band_avx2<L: Layout>(
+    layout: &L,
+    args: Band,
+    p: &ShadowParams,
+    run: (&mut [L::Pixel], usize, usize),
+    early: bool,
+) {
+    each_band(layout, args, p, run, early)
 }
 
 /// What a band reads: the frame, the light's tables, the image's planes, the light's slices
@@ -522,6 +649,7 @@ pub fn composite_shadowed_supersampled(
 pub const LIGHT_OPAQUE: f32 = 0.999;
 
 /// The spans of row `j` (if it exists) of slice `k`, cut when there is a cut.
+#[inline(always)]
 fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &'s [Span] {
     let nj = fr.rle.n()[1] as isize;
     if j < 0 || j >= nj {
@@ -537,6 +665,7 @@ fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &
 /// Composites the scanlines `v0 ..` of `chunk` (whole rows of width `w`) through every
 /// slice, with the band's own shadow-buffer rows. `reach[n]`: the least and greatest row
 /// shift `fy` of image slices `n ..` (the light rows the band still reads from slice n on).
+#[inline(always)]
 fn run_band<L: Layout, const EARLY: bool>(
     layout: &L,
     (fr, light_tb, params, light, (lookups, need), reach): Band,
@@ -635,6 +764,13 @@ fn run_band<L: Layout, const EARLY: bool>(
                     &mut []
                 },
             );
+            if pairs && sp.k2.is_none() {
+                let runs = fr.rle.pair_runs(b as usize, sp.k);
+                if !runs.0.is_empty() {
+                    pair_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), runs, row, bits);
+                }
+                continue;
+            }
             let ra = row_spans(fr, b - 1, sp.k, &mut buf_a);
             let rb = row_spans(fr, b, sp.k, &mut buf_b);
             if let Some(k2) = sp.k2 {
@@ -644,13 +780,6 @@ fn run_band<L: Layout, const EARLY: bool>(
                 if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
                     let rows4 = [ra, rb, rc, rd];
                     image_row::<L, EARLY, 4>(layout, fr, sp, (lk, light_rows), rows4, row, bits);
-                }
-                continue;
-            }
-            if pairs {
-                let runs = fr.rle.pair_runs(b as usize, sp.k);
-                if !runs.0.is_empty() {
-                    pair_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), runs, row, bits);
                 }
                 continue;
             }
@@ -734,6 +863,7 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
 /// share of each sample scaled by its transmittance, read from the shadow-buffer rows
 /// `light_rows`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     layout: &L,
     fr: &Frame,
@@ -767,6 +897,7 @@ fn image_row<L: Layout, const EARLY: bool, const R: usize>(
 /// `scan_pairs`): each pixel of a run decodes its two right-hand taps from the rows' tap
 /// arrays and takes the previous pixel's as its left-hand ones; open pixels a stretch at a
 /// time.
+#[inline(always)]
 fn pair_row<L: Layout, const EARLY: bool>(
     layout: &L,
     fr: &Frame,
@@ -808,25 +939,215 @@ fn pair_row<L: Layout, const EARLY: bool>(
                     continue;
                 }
             };
-            let (wi, mut bit, mut newly) = (u / 64, 1u64 << (u % 64), 0u64);
-            let i0 = lk.column(u);
-            for (k, x) in (x..end).enumerate() {
-                let right = dec(tap(x));
-                let (smp, lit) = L::sample(&left, &right, aw, cw);
-                left = right;
-                let smp = lit_by(smp, lit, (top, bottom), i0 + k, &g);
-                let alpha = row[sp.ui0 + x].over(smp);
-                if EARLY {
-                    let with = newly | bit;
-                    newly = if alpha >= fr.max_opacity { with } else { newly };
-                    bit <<= 1;
-                }
-            }
+            let (q0, q1) = (x - s, end - s);
+            let stretch = (&ru[q0..q1], &rd[q0..q1], &mut row[u..sp.ui0 + end]);
+            let light = ((top, bottom), lk.column(u), &g);
+            let bit = 1u64 << (u % 64);
+            let newly =
+                layout.stretch::<EARLY>(&mut left, stretch, light, (aw, cw), fr.max_opacity, bit);
             if EARLY {
-                opaque[wi] |= newly;
+                opaque[u / 64] |= newly;
             }
             x = end;
         }
         a = x;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shading::Light;
+    use crate::{Axis, Scene};
+
+    /// Bit patterns of an intermediate image's pixels.
+    fn bits(img: &IntermediateImage) -> Vec<u32> {
+        match &img.pixels {
+            Pixels::Rgba(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
+            Pixels::Grey(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
+        }
+    }
+
+    /// The grey layout's stretches (two pixels at a time on SSE lanes on x86-64) give the
+    /// bits of the one-pixel loop: the pixels, the opaque bits and the carried taps, on
+    /// random tables, weights, buffer rows and stretches of 1 to 13 pixels.
+    #[test]
+    fn the_grey_stretches_have_the_bits_of_the_one_pixel_loop() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            seed >> 11
+        };
+        // Values in [0, 1), a few exactly 0 or 1, and some tiny ones.
+        let mut rnd = move || {
+            let s = next();
+            match s >> 49 {
+                0 => 0.0,
+                1 => 1.0,
+                2 => (s as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
+                _ => (s as f64 / (1u64 << 53) as f64) as f32,
+            }
+        };
+        let flat = |v: &[Grey]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+        let (mut compared, mut opaque_bits) = (0, 0u32);
+        for round in 0..4000 {
+            let layout = Grey1 {
+                t: (0..37).map(|_| [rnd(), rnd()]).collect(),
+                shade: (0..23).map(|_| [rnd(), rnd(), rnd(), rnd()]).collect(),
+            };
+            let idx = |v: f32, n: usize| ((v * n as f32) as usize).min(n - 1) as u16;
+            let n = 1 + round % 13;
+            let mut tap = || [idx(rnd(), 37), idx(rnd(), 23)];
+            let up: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
+            let down: Vec<[u16; 2]> = (0..n).map(|_| tap()).collect();
+            let (lu, ld) = (tap(), tap());
+            let mut w4 = || std::array::from_fn(|_| [rnd(), rnd()]);
+            let (cw, aw): ([[f32; 2]; 4], [[f32; 2]; 4]) = (w4(), w4());
+            let g: [f32; 4] = std::array::from_fn(|_| rnd() * 0.5);
+            // Buffer rows with a few columns either side of the stretch's.
+            let i0 = round % 3;
+            let mut row = || -> Vec<Grey> { (0..n + 4).map(|_| [rnd(), rnd()]).collect() };
+            let (top, bottom) = (row(), row());
+            let px: Vec<Grey> = (0..n).map(|_| [rnd() * 0.5, rnd() * 0.9]).collect();
+            let (max_opacity, bit) = (0.5 + rnd() * 0.5, 1u64 << (round % (64 - n)));
+            for left in [None, Some((lu, ld))] {
+                let left0 = match left {
+                    None => [[0.0; 4]; 2],
+                    Some((a, b)) => [layout.decode(a[0], a[1]), layout.decode(b[0], b[1])],
+                };
+                let light = ((&top[..], &bottom[..]), i0, &g);
+                let (mut la, mut lb) = (left0, left0);
+                let (mut a, mut b) = (px.clone(), px.clone());
+                let sa = (&up[..], &down[..], &mut a[..]);
+                let na = layout.stretch::<true>(&mut la, sa, light, (&aw, &cw), max_opacity, bit);
+                let sb = (&up[..], &down[..], &mut b[..]);
+                let nb = one_by_one::<Grey1, true>(
+                    &layout,
+                    &mut lb,
+                    sb,
+                    light,
+                    (&aw, &cw),
+                    max_opacity,
+                    bit,
+                );
+                assert_eq!(flat(&a), flat(&b), "round {round}: pixels");
+                assert_eq!(na, nb, "round {round}: opaque bits");
+                let lbits = |l: &[[f32; 4]; 2]| {
+                    l.as_flattened()
+                        .iter()
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(lbits(&la), lbits(&lb), "round {round}: carried taps");
+                assert_ne!(flat(&a), flat(&px), "round {round}: nothing composited");
+                // Without early termination: the same pixels, no bits.
+                let mut c = px.clone();
+                let mut lc = left0;
+                let sc = (&up[..], &down[..], &mut c[..]);
+                let nc = layout.stretch::<false>(&mut lc, sc, light, (&aw, &cw), max_opacity, bit);
+                assert_eq!(
+                    (flat(&c), nc),
+                    (flat(&a), 0),
+                    "round {round}: no early termination"
+                );
+                compared += 1;
+                opaque_bits += na.count_ones();
+            }
+        }
+        // Both outcomes of the threshold were met often.
+        assert!(compared == 8000 && opaque_bits > 5_000, "{opaque_bits}");
+    }
+
+    /// A shadowed frame's parts for `composite_shadowed`, as the renderer makes them.
+    struct Parts {
+        table: ViewTable,
+        light_table: ViewTable,
+        shading: ShadowShading,
+        light: LightShear,
+    }
+
+    /// The bands compiled for AVX2 give the baseline's bits: grey and colour light, early
+    /// termination on and off, planes between slices, supersampled, under a crop (skipped
+    /// where the CPU has no AVX2).
+    #[test]
+    fn the_avx2_shadowed_bands_composite_the_bits_of_the_baseline_ones() {
+        if !crate::cpu::avx2() {
+            eprintln!("no AVX2 here: nothing to compare");
+            return;
+        }
+        let sc = Scene::demo();
+        let (vol, r) = sc.renderer().unwrap();
+        let settings = sc.settings().unwrap();
+        let mut lighting = settings.lighting.clone().expect("the demo is lit");
+        lighting.lights = vec![Light {
+            direction: [-0.5, -0.3, 1.0],
+            color: [1.0; 3],
+        }];
+        let mut coloured = lighting.clone();
+        coloured.lights[0].color = [1.0, 0.6, 0.3];
+        let cut = Cut::new(
+            crate::clip::Clip {
+                crop: Some(crate::clip::Crop::parse("10:100,:,20:").unwrap()),
+                planes: vec![],
+            }
+            .voxels(vol.dims(), vol.spacing())
+            .unwrap()
+            .unwrap(),
+        );
+        let v0 = sc.view().unwrap();
+        let (mut compared, mut runs) = (0, 0);
+        for v in [v0.clone(), v0.rotated(Axis::Y, 20.0)] {
+            let f = r.factorize(&v).unwrap();
+            for lit in [&lighting, &coloured] {
+                let light = f
+                    .light_shear(lit.lights[0].direction, r.classified().spacing())
+                    .unwrap();
+                for (max_opacity, planes, ss, clip) in [
+                    (0.95, 1, 1, None),
+                    (1.0, 1, 1, None),
+                    (0.95, 2, 1, None),
+                    (0.95, 1, 2, None),
+                    (0.95, 1, 1, Some(&cut)),
+                ] {
+                    let parts = Parts {
+                        table: r
+                            .classified()
+                            .view_table(settings.mode, f.sample_ratio / planes as f64),
+                        light_table: r.classified().view_table(settings.mode, light.sample_ratio),
+                        shading: ShadowShading::new(lit, 0, f.rotation),
+                        light: light.clone(),
+                    };
+                    let p = |avx2| ShadowParams {
+                        table: &parts.table,
+                        light_table: &parts.light_table,
+                        shading: &parts.shading,
+                        light: &parts.light,
+                        bias: 2,
+                        planes,
+                        depth_cue: settings.depth_cue,
+                        max_opacity,
+                        clip,
+                        avx2,
+                    };
+                    let (cv, enc) = (r.classified(), r.encodings());
+                    let a = composite_shadowed_supersampled(cv, enc, &f, &p(false), ss);
+                    let b = composite_shadowed_supersampled(cv, enc, &f, &p(true), ss);
+                    assert_eq!(a.bounds, b.bounds);
+                    let (a, b) = (bits(&a), bits(&b));
+                    assert!(
+                        a == b,
+                        "AVX2 and baseline differ ({max_opacity}, {planes}, {ss})"
+                    );
+                    compared += a.iter().filter(|&&x| x != 0).count();
+                    runs += 1;
+                }
+            }
+        }
+        assert!(
+            runs == 20 && compared > 50_000,
+            "{runs} runs, {compared} pixels"
+        );
     }
 }

@@ -269,6 +269,7 @@ impl Renderer {
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 clip: clip.as_deref(),
+                avx2: crate::cpu::avx2(),
             },
             settings.supersample,
         ))

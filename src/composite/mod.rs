@@ -41,6 +41,7 @@ mod rows;
 pub mod shadow;
 #[cfg(target_arch = "x86_64")]
 mod shadow_grey;
+mod shadow_light;
 mod supersample;
 mod tables;
 

@@ -19,8 +19,8 @@
 //! the two shears per slice, so neighbouring bands' windows overlap by that drift).
 //!
 //! Voxels come from the run-length encoding, transparent ones never touched: the light's
-//! slices through the classic compositor's row-pair loops (opacity only), the image's from
-//! the row pairs' pixel runs, planes between two slices from the four rows' spans. Opaque
+//! slices from the row pairs' pixel runs into a buffer of opacities alone (`shadow_light`),
+//! the image's from the same runs, planes between two slices from the four rows' spans. Opaque
 //! pixels are skipped (early termination), and the light's rays stop at their own threshold
 //! ([`LIGHT_OPAQUE`] where the image has none).
 
@@ -30,12 +30,12 @@ use super::bands::ALL;
 use super::cut::{Cut, CutRows};
 use super::fog::Fog;
 use super::opaque::{next_open, opaque_words, stretch_end};
-use super::pairs::scan_pairs;
 use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
-use super::rows::{last_pixel, scan_rows, Cursor, FAR};
+use super::rows::{last_pixel, Cursor, FAR};
 #[cfg(target_arch = "x86_64")]
 use super::shadow_grey;
+use super::shadow_light;
 use super::tables::Tables;
 use super::{content_bounds, IntermediateImage, Pixels};
 use crate::classify::{ClassifiedVolume, ViewTable};
@@ -248,9 +248,10 @@ impl Layout for Grey1 {
         };
         let w = shadow_grey::Weights::new(cw, aw, g);
         debug_assert!(up.len() == px.len() && down.len() == px.len());
-        debug_assert!(i0 + px.len() < top.len() && i0 + px.len() < bottom.len());
+        debug_assert!(i0 + px.len() + 3 < top.len() && i0 + px.len() + 3 < bottom.len());
         // SAFETY: the taps are the encoding's, whose classes and normals the tables cover
-        // (`Layout::decode`); the stretch's light columns are those `lit_by` reads.
+        // (`Layout::decode`); the stretch's light columns are those `lit_by` reads, and the
+        // rows are `ROW_PAD` longer than the buffer's columns.
         unsafe {
             shadow_grey::stretch::<EARLY>(
                 &t,
@@ -352,12 +353,12 @@ fn lit_by(
     debug_assert!(i + 1 < top.len() && i + 1 < bottom.len());
     // SAFETY: a pixel reads buffer columns −1 ..= lw (its voxel position lies in [−1, n_i],
     // the plane's light offset in [0, lw − n_i − 1]), stored at 0 ..= lw + 1 of rows of
-    // lw + 2 (the zero row outside the buffer is as long).
+    // lw + ROW_PAD (the zero row outside the buffer is as long).
     let occ = unsafe {
-        top.get_unchecked(i)[1] * g[0]
-            + top.get_unchecked(i + 1)[1] * g[1]
-            + bottom.get_unchecked(i)[1] * g[2]
-            + bottom.get_unchecked(i + 1)[1] * g[3]
+        top.get_unchecked(i) * g[0]
+            + top.get_unchecked(i + 1) * g[1]
+            + bottom.get_unchecked(i) * g[2]
+            + bottom.get_unchecked(i + 1) * g[3]
     };
     let tr = 1.0 - occ;
     for c in 0..3 {
@@ -439,15 +440,16 @@ pub fn composite_shadowed(
             }
         })
         .collect();
-    // The light's opacity per class, through the classic compositor's grey loops: the
-    // buffer's colour channel collects whatever the classes' colours give and is never read.
+    // The light's opacity per class (`shadow_light`); these tables give its threshold and
+    // whether its slices come from the row pairs' runs.
     let light_t = &p.light_table.entries[..];
     let light_tb = Tables {
         rle,
         t: light_t,
         shade: &[],
         shade_grey: &[],
-        t_grey: light_t.iter().map(|e| [e[0], e[3]]).collect(),
+        // (Read through `shadow_light`'s opacities instead.)
+        t_grey: Vec::new(),
         // The image's threshold, or with early termination off, LIGHT_OPAQUE: a light ray
         // stopped there leaves out a transmittance under 1 − LIGHT_OPAQUE.
         max_opacity: if p.max_opacity < 1.0 {
@@ -542,9 +544,10 @@ fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L
     let ([_, _, v_lo, v_hi], w, h, early, fog) = run;
     let mut data = vec![L::Pixel::ZERO; w * h];
     if v_lo < v_hi {
-        // Few bands: each composites the light rows its scanlines read, and neighbouring
-        // bands' rows overlap by the drift of the two shears over the slices.
-        let bands = (rayon::current_num_threads() * 2).max(1);
+        // One band per thread: each composites the light rows its scanlines read, and
+        // neighbouring bands' rows overlap by the drift of the two shears over the slices,
+        // so that more bands composite more light rows.
+        let bands = rayon::current_num_threads().max(1);
         let band = (v_hi - v_lo).div_ceil(bands).max(1);
         data[v_lo * w..v_hi * w]
             .par_chunks_mut(band * w)
@@ -617,8 +620,14 @@ type Band<'a> = (
     &'a [(isize, isize)],
 );
 
-/// The shadow-buffer rows a scanline reads (a row of zeros outside the buffer).
-type LightRows<'a> = (&'a [Grey], &'a [Grey]);
+/// The shadow-buffer rows a scanline reads (a row of zeros outside the buffer): the light's
+/// opacity per ray.
+type LightRows<'a> = (&'a [f32], &'a [f32]);
+
+/// A shadow-buffer row holds its `lw` columns and this many more: one either side (buffer
+/// column x is stored at x + 1, so that reads one ray beyond the buffer find zero) and four
+/// more floats that the image's SSE loads of four floats may read past the last.
+pub(super) const ROW_PAD: usize = 6;
 
 /// [`composite_shadowed`] supersampled within slices `s` times (as
 /// [`super::composite_supersampled`]): each phase composites its own shadow buffer, the
@@ -688,11 +697,13 @@ fn run_band<L: Layout, const EARLY: bool>(
         )
     };
     let (l0, l1) = window(0);
-    // Shadow-buffer rows l0 .. l1, one column of margin each side (column x + 1 holds
-    // buffer column x), so that reads one pixel beyond the buffer find zero.
-    let sw = lw + 2;
-    let mut shadow = vec![Grey::ZERO; (l1 - l0).max(0) as usize * sw];
-    let zeros = vec![Grey::ZERO; sw];
+    // Shadow-buffer rows l0 .. l1 (see `ROW_PAD`).
+    let sw = lw + ROW_PAD;
+    let mut shadow = vec![0f32; (l1 - l0).max(0) as usize * sw];
+    let zeros = vec![0f32; sw];
+    // The light's opacity per class.
+    let alpha: Vec<f32> = light_tb.t.iter().map(|e| e[3]).collect();
+    let taps = fr.rle.row_taps();
     // The image's planes from the row pairs' pixel runs where there is no cut (the light's
     // tables have the same condition).
     let pairs = light_tb.pairs;
@@ -718,24 +729,20 @@ fn run_band<L: Layout, const EARLY: bool>(
                 let r = (q - l0) as usize;
                 let srow = &mut shadow[r * sw..(r + 1) * sw];
                 let bits = &mut lopaque[r * lstride..(r + 1) * lstride];
+                let m = light_tb.max_opacity;
                 if light_tb.pairs {
                     let runs = fr.rle.pair_runs(b, ls.k);
                     if !runs.0.is_empty() {
-                        scan_pairs::<false, Grey, true, false>(light_tb, ls, srow, bits, runs, ALL);
+                        // SAFETY: `composite_shadowed` checked that the light's table covers
+                        // the largest class stored.
+                        unsafe { shadow_light::pairs_row(&alpha, taps, ls, srow, bits, runs, m) };
                     }
                     continue;
                 }
                 let ra = row_spans(fr, b as isize - 1, ls.k, &mut buf_a);
                 let rb = row_spans(fr, b as isize, ls.k, &mut buf_b);
                 if !(ra.is_empty() && rb.is_empty()) {
-                    scan_rows::<false, Grey, true, 2, false>(
-                        light_tb,
-                        ls,
-                        srow,
-                        bits,
-                        [ra, rb],
-                        ALL,
-                    );
+                    light_row(fr, &alpha, ls, srow, bits, [ra, rb], m);
                 }
             }
         }
@@ -856,6 +863,38 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
         }
         a += 1;
     }
+}
+
+/// One light slice's voxel rows b − 1 and b (`rows`, cut) into shadow-buffer row `row`
+/// from their spans, as [`shadow_light::pairs_row`] does from the pixel runs: the same sums
+/// in the same order, rays past `max_opacity` skipped (and their bits set in `opaque`).
+#[inline(always)]
+fn light_row(
+    fr: &Frame,
+    alpha: &[f32],
+    p: &SliceParams,
+    row: &mut [f32],
+    opaque: &mut [u64],
+    rows: [&[Span]; 2],
+    max_opacity: f32,
+) {
+    let classes = fr.rle.classes();
+    let w = &p.aw;
+    walk::<f32, true, 2>(
+        rows,
+        p.ui0,
+        opaque,
+        0.0,
+        |q| alpha[classes[q] as usize],
+        |u, l, r| {
+            let mut s = l[0] * w[0][0] + r[0] * w[0][1];
+            s += l[1] * w[1][0];
+            s += r[1] * w[1][1];
+            let o = &mut row[u];
+            *o += (1.0 - *o) * s;
+            *o >= max_opacity
+        },
+    );
 }
 
 /// Composites one plane's voxel rows (j − 1 and j of its slice, R = 2; and of the next slice
@@ -991,7 +1030,7 @@ mod tests {
             }
         };
         let flat = |v: &[Grey]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
-        let (mut compared, mut opaque_bits) = (0, 0u32);
+        let (mut compared, mut changed, mut opaque_bits) = (0, 0, 0u32);
         for round in 0..4000 {
             let layout = Grey1 {
                 t: (0..37).map(|_| [rnd(), rnd()]).collect(),
@@ -1006,9 +1045,10 @@ mod tests {
             let mut w4 = || std::array::from_fn(|_| [rnd(), rnd()]);
             let (cw, aw): ([[f32; 2]; 4], [[f32; 2]; 4]) = (w4(), w4());
             let g: [f32; 4] = std::array::from_fn(|_| rnd() * 0.5);
-            // Buffer rows with a few columns either side of the stretch's.
+            // Buffer rows with a few columns either side of the stretch's (and the padding
+            // the SSE loads read).
             let i0 = round % 3;
-            let mut row = || -> Vec<Grey> { (0..n + 4).map(|_| [rnd(), rnd()]).collect() };
+            let mut row = || -> Vec<f32> { (0..i0 + n + ROW_PAD).map(|_| rnd()).collect() };
             let (top, bottom) = (row(), row());
             let px: Vec<Grey> = (0..n).map(|_| [rnd() * 0.5, rnd() * 0.9]).collect();
             let (max_opacity, bit) = (0.5 + rnd() * 0.5, 1u64 << (round % (64 - n)));
@@ -1041,7 +1081,7 @@ mod tests {
                         .collect::<Vec<_>>()
                 };
                 assert_eq!(lbits(&la), lbits(&lb), "round {round}: carried taps");
-                assert_ne!(flat(&a), flat(&px), "round {round}: nothing composited");
+                changed += usize::from(flat(&a) != flat(&px));
                 // Without early termination: the same pixels, no bits.
                 let mut c = px.clone();
                 let mut lc = left0;
@@ -1057,7 +1097,11 @@ mod tests {
             }
         }
         // Both outcomes of the threshold were met often.
-        assert!(compared == 8000 && opaque_bits > 5_000, "{opaque_bits}");
+        // Nearly every stretch composited something (a sample can be zero by chance).
+        assert!(
+            compared == 8000 && changed > 7_900 && opaque_bits > 5_000,
+            "{changed} {opaque_bits}"
+        );
     }
 
     /// A shadowed frame's parts for `composite_shadowed`, as the renderer makes them.

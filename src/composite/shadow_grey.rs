@@ -5,8 +5,9 @@
 //! A grey tap has three numbers: the premultiplied grey without the shadow light, the
 //! opacity, and the shadow light's grey. Two neighbouring pixels' taps of one voxel row are
 //! two registers, `[g, a, g', a']` (the layout of the two pixels in the intermediate image)
-//! and `[l, ·, l', ·]`; their light transmittances come from two unaligned loads of each
-//! shadow-buffer row, whose opacities fall on lanes 1 and 3.
+//! and `[l, ·, l', ·]`; their light transmittances come from two unaligned loads of four
+//! floats from each shadow-buffer row, at the two pixels' left-hand light rays and one
+//! further, whose lanes 0 and 1 are the two pixels' bilinear taps.
 
 use std::arch::x86_64::*;
 
@@ -16,9 +17,9 @@ use super::pixel::Grey;
 /// its pixels.
 pub(super) type Stretch<'a, 'b> = (&'a [[u16; 2]], &'a [[u16; 2]], &'b mut [Grey]);
 
-/// The shadow-buffer rows above and below a stretch's light rays, and the stored column of
-/// its first pixel's left-hand one.
-pub(super) type Light<'a> = (&'a [Grey], &'a [Grey], usize);
+/// The shadow-buffer rows above and below a stretch's light rays (the light's opacity per
+/// ray), and the stored column of its first pixel's left-hand one.
+pub(super) type Light<'a> = (&'a [f32], &'a [f32], usize);
 
 /// The grey layout's tables: per class `[g·α, α]`, per normal `[D, S]` without the shadow
 /// light and the shadow light's `[D, S]`.
@@ -96,7 +97,7 @@ unsafe fn two(t: &Tables, a: [u16; 2], b: [u16; 2]) -> (__m128, __m128) {
 ///
 /// # Safety
 /// Every tap of `up` and `down` as [`two`] asks; the light rows hold stored columns
-/// `light.2 ..= light.2 + px.len()`.
+/// `light.2 ..= light.2 + px.len() + 3` (the last three are loaded, not used).
 #[inline(always)]
 pub(super) unsafe fn stretch<const EARLY: bool>(
     t: &Tables,
@@ -108,12 +109,11 @@ pub(super) unsafe fn stretch<const EARLY: bool>(
     mut bit: u64,
 ) -> u64 {
     let n = px.len().min(up.len()).min(down.len());
-    debug_assert!(n == 0 || (i0 + n < top.len() && i0 + n < bottom.len()));
+    debug_assert!(n == 0 || (i0 + n + 3 < top.len() && i0 + n + 3 < bottom.len()));
     let mut newly = 0u64;
     // SAFETY: every tap and pixel index below is under `n` (rounded down to even), every
-    // light column under `i0 + n + 1`; the taps and columns as the caller promises; SSE as in
-    // `Weights::new`. `[f32; 2]` pixels and buffer entries are contiguous, so two of them are
-    // four floats.
+    // light column under `i0 + n + 4`; the taps and columns as the caller promises; SSE as in
+    // `Weights::new`. `[f32; 2]` pixels are contiguous, so two of them are four floats.
     unsafe {
         let one_v = _mm_set1_ps(1.0);
         let max_v = _mm_set1_ps(max_opacity);
@@ -137,17 +137,17 @@ pub(super) unsafe fn stretch<const EARLY: bool>(
             acc = _mm_add_ps(acc, _mm_mul_ps(ld, w.dl));
             _mm_add_ps(acc, _mm_mul_ps(rd, w.dr))
         };
-        let (top, bottom) = (top.as_ptr().cast::<f32>(), bottom.as_ptr().cast::<f32>());
-        // The buffer's opacity at two pixels (lanes 1 and 3) from the loads of columns c, c + 1
-        // of both rows, summed as `lit_by` does; the sample plus the shadow light's share
-        // scaled by its transmittance.
+        let (top, bottom) = (top.as_ptr(), bottom.as_ptr());
+        // The buffer's opacity at two pixels (lanes 0 and 1) from the loads at columns c and
+        // c + 1 of both rows, summed as `lit_by` does; the sample plus the shadow light's
+        // share scaled by its transmittance (lanes 0 and 1 spread onto the pixels' lanes).
         let lit_by = |smp: __m128, lit: __m128, [t0, t1, b0, b1]: [__m128; 4]| {
             let mut occ = _mm_mul_ps(t0, w.g[0]);
             occ = _mm_add_ps(occ, _mm_mul_ps(t1, w.g[1]));
             occ = _mm_add_ps(occ, _mm_mul_ps(b0, w.g[2]));
             occ = _mm_add_ps(occ, _mm_mul_ps(b1, w.g[3]));
             let tr = _mm_sub_ps(one_v, occ);
-            let tr = _mm_shuffle_ps::<0b11_11_01_01>(tr, tr);
+            let tr = _mm_unpacklo_ps(tr, tr);
             _mm_add_ps(smp, _mm_and_ps(_mm_mul_ps(tr, lit), colour))
         };
         // Over: pixel + (1 − its opacity) · sample, lane by lane.
@@ -167,9 +167,8 @@ pub(super) unsafe fn stretch<const EARLY: bool>(
             let (rdb, rdl) = two(t, *down.get_unchecked(i), *down.get_unchecked(i + 1));
             let smp = sample(lub, rub, ldb, rdb);
             let lit = sample(lul, rul, ldl, rdl);
-            let c = 2 * (i0 + i);
-            let (tp, bp) = (top.add(c), bottom.add(c));
-            let light = [tp, tp.add(2), bp, bp.add(2)].map(|q| _mm_loadu_ps(q));
+            let (tp, bp) = (top.add(i0 + i), bottom.add(i0 + i));
+            let light = [tp, tp.add(1), bp, bp.add(1)].map(|q| _mm_loadu_ps(q));
             let p = over(_mm_loadu_ps(out.add(2 * i)), lit_by(smp, lit, light));
             _mm_storeu_ps(out.add(2 * i), p);
             if EARLY {
@@ -189,15 +188,14 @@ pub(super) unsafe fn stretch<const EARLY: bool>(
         };
         if i < n {
             // The last pixel of an odd stretch: lanes 0 and 1 (its taps decoded twice, the
-            // light columns and the pixel loaded as two floats each).
+            // pixel loaded as two floats).
             let (u, d) = (*up.get_unchecked(i), *down.get_unchecked(i));
             let ((rub, rul), (rdb, rdl)) = (two(t, u, u), two(t, d, d));
             let smp = sample(lub, rub, ldb, rdb);
             let lit = sample(lul, rul, ldl, rdl);
-            let c = 2 * (i0 + i);
-            let (tp, bp) = (top.add(c), bottom.add(c));
+            let (tp, bp) = (top.add(i0 + i), bottom.add(i0 + i));
+            let light = [tp, tp.add(1), bp, bp.add(1)].map(|q| _mm_loadu_ps(q));
             let two_floats = |q: *const f32| _mm_castpd_ps(_mm_load_sd(q.cast::<f64>()));
-            let light = [tp, tp.add(2), bp, bp.add(2)].map(two_floats);
             let p = over(two_floats(out.add(2 * i)), lit_by(smp, lit, light));
             _mm_store_sd(out.add(2 * i).cast::<f64>(), _mm_castps_pd(p));
             if EARLY {

@@ -4,6 +4,8 @@
 # INSTRUCTIONS=1, callgrind's instructions per frame on one thread (11 frames minus 1,
 # divided by 10), which the machine's noise does not move.
 #
+# Each round renders FRAMES frames (default 24) of each.
+#
 # usage: scripts/shadow-cost.sh ROUNDS [render arguments...]
 #   e.g. scripts/shadow-cost.sh 9 --scene data/volpack-example.toml --light -0.5,-0.3,1
 #        INSTRUCTIONS=1 scripts/shadow-cost.sh 5 --scene data/volpack-example.toml \

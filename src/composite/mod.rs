@@ -356,18 +356,42 @@ fn content_bounds(
     ]
 }
 
+/// What the compositor's tests share.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::{Axis, NanPolicy, Renderer, Scene, TransferFunction, View};
+mod test_support {
+    use super::{IntermediateImage, Pixels};
 
     /// Bit patterns of an intermediate image's pixels.
-    fn bits(img: &IntermediateImage) -> Vec<u32> {
+    pub(super) fn bits(img: &IntermediateImage) -> Vec<u32> {
         match &img.pixels {
             Pixels::Rgba(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
             Pixels::Grey(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
         }
     }
+
+    /// A reproducible stream of values in [0, 1) from `seed`, a few exactly 0 or 1 and some
+    /// tiny ones.
+    pub(super) fn values(mut seed: u64) -> impl FnMut() -> f32 {
+        move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let s = seed >> 11;
+            match s >> 49 {
+                0 => 0.0,
+                1 => 1.0,
+                2 => (s as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
+                _ => (s as f64 / (1u64 << 53) as f64) as f32,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_support::bits;
+    use super::*;
+    use crate::{Axis, NanPolicy, Renderer, Scene, TransferFunction, View};
 
     #[test]
     fn pair_runs_are_built_up_to_the_longest_scanline_their_16_bits_hold() {

@@ -478,23 +478,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_sse_stretches_have_the_bits_of_the_one_pixel_ones() {
-        let mut seed = 11u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            seed >> 11
-        };
-        // Values in [0, 1), a few exactly 0 or 1, and some tiny ones.
-        let mut rnd = move || {
-            let s = next();
-            match s >> 49 {
-                0 => 0.0,
-                1 => 1.0,
-                2 => (s as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
-                _ => (s as f64 / (1u64 << 53) as f64) as f32,
-            }
-        };
+        let mut rnd = super::super::test_support::values(11);
         let bits = |v: &[Grey]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
         let (mut compared, mut opaque_bits) = (0, 0u32);
         for round in 0..3000 {

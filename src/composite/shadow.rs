@@ -995,40 +995,17 @@ fn pair_row<L: Layout, const EARLY: bool>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_support::{self, bits};
     use super::*;
     use crate::shading::Light;
     use crate::{Axis, Scene};
-
-    /// Bit patterns of an intermediate image's pixels.
-    fn bits(img: &IntermediateImage) -> Vec<u32> {
-        match &img.pixels {
-            Pixels::Rgba(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
-            Pixels::Grey(d) => d.iter().flatten().map(|x| x.to_bits()).collect(),
-        }
-    }
 
     /// The grey layout's stretches (two pixels at a time on SSE lanes on x86-64) give the
     /// bits of the one-pixel loop: the pixels, the opaque bits and the carried taps, on
     /// random tables, weights, buffer rows and stretches of 1 to 13 pixels.
     #[test]
     fn the_grey_stretches_have_the_bits_of_the_one_pixel_loop() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            seed >> 11
-        };
-        // Values in [0, 1), a few exactly 0 or 1, and some tiny ones.
-        let mut rnd = move || {
-            let s = next();
-            match s >> 49 {
-                0 => 0.0,
-                1 => 1.0,
-                2 => (s as f64 / (1u64 << 53) as f64 * 1e-30) as f32,
-                _ => (s as f64 / (1u64 << 53) as f64) as f32,
-            }
-        };
+        let mut rnd = test_support::values(7);
         let flat = |v: &[Grey]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
         let (mut compared, mut changed, mut opaque_bits) = (0, 0, 0u32);
         for round in 0..4000 {

@@ -14,7 +14,8 @@ use crate::rle::PairRun;
 /// One light slice's voxel rows b − 1 and b into shadow-buffer row `row`, from the row
 /// pair's pixel runs (as the classic compositor's `scan_pairs`): `alpha` is the light's
 /// opacity per class, `opaque` the row's bits of rays past `max_opacity`, which take no
-/// more (and get their bits set here).
+/// more (and get their bits set here). Its run walk repeats `scan_pairs_grey`'s on purpose,
+/// as that one repeats `scan_pairs`' (a walk generic over the tap type measured slower).
 ///
 /// # Safety
 /// Every class in `taps` indexes `alpha`.
@@ -182,21 +183,7 @@ mod tests {
     /// the carried taps, on random tables, weights and stretches of 1 to 17 rays.
     #[test]
     fn four_rays_at_a_time_have_the_bits_of_one_at_a_time() {
-        let mut seed = 5u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            seed >> 11
-        };
-        let mut rnd = move || {
-            let s = next();
-            match s >> 49 {
-                0 => 0.0,
-                1 => 1.0,
-                _ => (s as f64 / (1u64 << 53) as f64) as f32,
-            }
-        };
+        let mut rnd = super::super::test_support::values(5);
         // One at a time: the scalar loop alone (a stretch under four rays never reaches
         // the lanes), ray by ray.
         fn one_by_one(

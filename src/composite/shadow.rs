@@ -1089,6 +1089,56 @@ mod tests {
         light: LightShear,
     }
 
+    /// The image does not depend on how the scanlines are cut into bands: one to five
+    /// threads (bands) give the same bits, each band compositing the light rows it reads.
+    #[test]
+    fn the_bands_cut_anywhere_give_the_same_image() {
+        let sc = Scene::demo();
+        let (_, r) = sc.renderer().unwrap();
+        let settings = sc.settings().unwrap();
+        let mut lighting = settings.lighting.clone().expect("the demo is lit");
+        lighting.lights = vec![Light {
+            direction: [0.4, -0.6, 1.0],
+            color: [1.0; 3],
+        }];
+        let f = r
+            .factorize(&sc.view().unwrap().rotated(Axis::X, 25.0))
+            .unwrap();
+        let light = f
+            .light_shear(lighting.lights[0].direction, r.classified().spacing())
+            .unwrap();
+        let parts = Parts {
+            table: r.classified().view_table(settings.mode, f.sample_ratio),
+            light_table: r.classified().view_table(settings.mode, light.sample_ratio),
+            shading: ShadowShading::new(&lighting, 0, f.rotation),
+            light,
+        };
+        let p = ShadowParams {
+            table: &parts.table,
+            light_table: &parts.light_table,
+            shading: &parts.shading,
+            light: &parts.light,
+            bias: 2,
+            planes: 1,
+            depth_cue: settings.depth_cue,
+            max_opacity: 0.95,
+            clip: None,
+            avx2: crate::cpu::avx2(),
+        };
+        let image = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| bits(&composite_shadowed(r.classified(), r.encodings(), &f, &p)))
+        };
+        let one = image(1);
+        assert!(one.iter().filter(|&&x| x != 0).count() > 10_000);
+        for threads in 2..=5 {
+            assert!(image(threads) == one, "{threads} bands differ from one");
+        }
+    }
+
     /// The bands compiled for AVX2 give the baseline's bits: grey and colour light, early
     /// termination on and off, planes between slices, supersampled, under a crop (skipped
     /// where the CPU has no AVX2).

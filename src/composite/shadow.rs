@@ -36,7 +36,6 @@ use super::rows::{last_pixel, Cursor, FAR};
 #[cfg(target_arch = "x86_64")]
 use super::shadow_grey;
 use super::shadow_light;
-use super::tables::Tables;
 use super::{content_bounds, IntermediateImage, Pixels};
 use crate::classify::{ClassifiedVolume, ViewTable};
 use crate::factor::{Factorization, LightShear};
@@ -76,6 +75,17 @@ pub struct ShadowParams<'a> {
 struct Frame<'a> {
     rle: &'a RleVolume,
     cut: Option<&'a CutRows>,
+    max_opacity: f32,
+    /// Whether the light's and the image's slices come from the row pairs' pixel runs (no
+    /// cut, and both tables' class 0 transparent).
+    pairs: bool,
+}
+
+/// What the light's slices need: its opacity per class and its threshold.
+struct LightPass {
+    alpha: Vec<f32>,
+    /// The image's threshold, or with early termination off, [`LIGHT_OPAQUE`]: a light ray
+    /// stopped there leaves out a transmittance under 1 − `LIGHT_OPAQUE`.
     max_opacity: f32,
 }
 
@@ -396,6 +406,10 @@ pub fn composite_shadowed(
         rle,
         cut,
         max_opacity: p.max_opacity,
+        pairs: rle.has_pairs()
+            && cut.is_none()
+            && p.light_table.entries.first() == Some(&[0.0; 4])
+            && p.table.entries.first() == Some(&[0.0; 4]),
     };
     let [w, h] = f.inter_size;
     let zs = p.planes.max(1);
@@ -440,32 +454,14 @@ pub fn composite_shadowed(
             }
         })
         .collect();
-    // The light's opacity per class (`shadow_light`); these tables give its threshold and
-    // whether its slices come from the row pairs' runs.
     let light_t = &p.light_table.entries[..];
-    let light_tb = Tables {
-        rle,
-        t: light_t,
-        shade: &[],
-        shade_grey: &[],
-        // (Read through `shadow_light`'s opacities instead.)
-        t_grey: Vec::new(),
-        // The image's threshold, or with early termination off, LIGHT_OPAQUE: a light ray
-        // stopped there leaves out a transmittance under 1 − LIGHT_OPAQUE.
+    let light_pass = LightPass {
+        alpha: light_t.iter().map(|e| e[3]).collect(),
         max_opacity: if p.max_opacity < 1.0 {
             p.max_opacity
         } else {
             LIGHT_OPAQUE
         },
-        slice_samples: 1,
-        pairs: rle.has_pairs()
-            && cut.is_none()
-            && light_t.first() == Some(&[0.0; 4])
-            && p.table.entries.first() == Some(&[0.0; 4]),
-        clip: cut,
-        cancel: None,
-        // (Its rows are composited by the loops themselves, not by bands.)
-        avx2: false,
     };
     // Per plane, the light slices in the buffer when it composites: those at least `bias`
     // slices nearer the light, counting a slice as the half slice either side of it (a
@@ -508,7 +504,7 @@ pub fn composite_shadowed(
     let fog = p.depth_cue.map(|d| Fog::new(d, dcoef, k0, bounds));
     let args = (
         &fr,
-        &light_tb,
+        &light_pass,
         &params[..],
         &light[..],
         (&lookups[..], &need[..]),
@@ -608,12 +604,12 @@ unsafe fn band_avx2<L: Layout>(
     each_band(layout, args, p, run, early)
 }
 
-/// What a band reads: the frame, the light's tables, the image's planes, the light's slices
+/// What a band reads: the frame, the light's opacities, the image's planes, the light's slices
 /// front to back, per plane its lookup and the light slices in the buffer then, and the rows
 /// the lookups reach (see [`run_band`]).
 type Band<'a> = (
     &'a Frame<'a>,
-    &'a Tables<'a>,
+    &'a LightPass,
     &'a [SliceParams],
     &'a [SliceParams],
     (&'a [Lookup], &'a [usize]),
@@ -677,7 +673,7 @@ fn row_spans<'s>(fr: &'s Frame, j: isize, k: usize, buf: &'s mut Vec<Span>) -> &
 #[inline(always)]
 fn run_band<L: Layout, const EARLY: bool>(
     layout: &L,
-    (fr, light_tb, params, light, (lookups, need), reach): Band,
+    (fr, light_pass, params, light, (lookups, need), reach): Band,
     p: &ShadowParams,
     chunk: &mut [L::Pixel],
     w: usize,
@@ -701,16 +697,13 @@ fn run_band<L: Layout, const EARLY: bool>(
     let sw = lw + ROW_PAD;
     let mut shadow = vec![0f32; (l1 - l0).max(0) as usize * sw];
     let zeros = vec![0f32; sw];
-    // The light's opacity per class.
-    let alpha: Vec<f32> = light_tb.t.iter().map(|e| e[3]).collect();
     let taps = fr.rle.row_taps();
-    // The image's planes from the row pairs' pixel runs where there is no cut (the light's
-    // tables have the same condition).
-    let pairs = light_tb.pairs;
+    // The light's and the image's slices from the row pairs' pixel runs where there is no cut.
+    let pairs = fr.pairs;
     let stride = opaque_words(w);
     let mut opaque = vec![0u64; if EARLY { rows * stride } else { 0 }];
     // The light's own early termination, always on: buffer pixels past its threshold
-    // (`light_tb.max_opacity`) take no more.
+    // (`light_pass.max_opacity`) take no more.
     let lstride = opaque_words(sw);
     let mut lopaque = vec![0u64; (l1 - l0).max(0) as usize * lstride];
     let (mut buf_a, mut buf_b, mut buf_c, mut buf_d) =
@@ -729,20 +722,20 @@ fn run_band<L: Layout, const EARLY: bool>(
                 let r = (q - l0) as usize;
                 let srow = &mut shadow[r * sw..(r + 1) * sw];
                 let bits = &mut lopaque[r * lstride..(r + 1) * lstride];
-                let m = light_tb.max_opacity;
-                if light_tb.pairs {
+                let (alpha, m) = (&light_pass.alpha[..], light_pass.max_opacity);
+                if pairs {
                     let runs = fr.rle.pair_runs(b, ls.k);
                     if !runs.0.is_empty() {
                         // SAFETY: `composite_shadowed` checked that the light's table covers
                         // the largest class stored.
-                        unsafe { shadow_light::pairs_row(&alpha, taps, ls, srow, bits, runs, m) };
+                        unsafe { shadow_light::pairs_row(alpha, taps, ls, srow, bits, runs, m) };
                     }
                     continue;
                 }
                 let ra = row_spans(fr, b as isize - 1, ls.k, &mut buf_a);
                 let rb = row_spans(fr, b as isize, ls.k, &mut buf_b);
                 if !(ra.is_empty() && rb.is_empty()) {
-                    light_row(fr, &alpha, ls, srow, bits, [ra, rb], m);
+                    light_row(fr, alpha, ls, srow, bits, [ra, rb], m);
                 }
             }
         }

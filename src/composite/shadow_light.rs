@@ -14,8 +14,9 @@ use crate::rle::PairRun;
 /// One light slice's voxel rows b − 1 and b into shadow-buffer row `row`, from the row
 /// pair's pixel runs (as the classic compositor's `scan_pairs`): `alpha` is the light's
 /// opacity per class, `opaque` the row's bits of rays past `max_opacity`, which take no
-/// more (and get their bits set here). Its run walk repeats `scan_pairs_grey`'s on purpose,
-/// as that one repeats `scan_pairs`' (a walk generic over the tap type measured slower).
+/// more (and get their bits set here). Its run walk repeats `scan_pairs_grey`'s and the
+/// shadowed image's `pair_row`'s on purpose: one walk shared through closures measured more
+/// instructions (`docs/performance.md`, shadows).
 ///
 /// # Safety
 /// Every class in `taps` indexes `alpha`.

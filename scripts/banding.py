@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Banding across image rows in a box of a PNG: the mean absolute second difference of the
 luminance down each column (horizontal bands one or a few pixels apart make it large; a
-smooth shading gradient leaves it near zero), beside the mean luminance of the box.
+smooth shading gradient leaves it near zero), the same along each row (vertical stripes),
+and the mean luminance of the box.
 
 usage: scripts/banding.py IMAGE.png X0 X1 Y0 Y1 [IMAGE.png ...]
   e.g. scripts/banding.py before.png 180 330 110 170 after.png
@@ -62,8 +63,12 @@ def main():
         _, _, lum = read_png(path)
         d2 = [abs(lum[y - 1][x] - 2 * lum[y][x] + lum[y + 1][x])
               for y in range(y0 + 1, y1 - 1) for x in range(x0, x1)]
+        d2x = [abs(lum[y][x - 1] - 2 * lum[y][x] + lum[y][x + 1])
+               for y in range(y0, y1) for x in range(x0 + 1, x1 - 1)]
         mean = sum(lum[y][x] for y in range(y0, y1) for x in range(x0, x1)) / ((y1 - y0) * (x1 - x0))
-        print(f"{path}: banding {sum(d2) / len(d2):.3f} grey levels, mean {mean:.1f}")
+        print(f"{path}: banding {sum(d2) / len(d2):.3f} grey levels, "
+              f"across columns {sum(d2x) / len(d2x):.3f}, mean {mean:.1f}")
 
 
-main()
+if __name__ == "__main__":
+    main()

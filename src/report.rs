@@ -84,10 +84,12 @@ impl Method {
         m
     }
     /// [`Method::standard`] for `settings`: with shadows, the methods they take (shear-warp
-    /// bilinear, the trilinear ray caster), none pre-integrated.
+    /// bilinear, the trilinear ray caster), none pre-integrated; with normals per sample
+    /// (and lighting), the bilinear ones, shear-warp's pre-integrated (the path that has them).
     pub fn standard_for(settings: &RenderSettings) -> Vec<Method> {
         let all = Method::standard();
-        if settings.shadows.is_none() {
+        let sample_normals = settings.sample_normals && settings.lighting.is_some();
+        if settings.shadows.is_none() && !sample_normals {
             return all;
         }
         all.into_iter()
@@ -95,6 +97,22 @@ impl Method {
                 Method::ShearWarp { interp, .. } | Method::RayCast { interp, .. } => {
                     interp == Interp::Bilinear
                 }
+            })
+            .map(|m| match m {
+                Method::ShearWarp {
+                    interp,
+                    early,
+                    supersample,
+                    slice_samples,
+                    ..
+                } if sample_normals => Method::ShearWarp {
+                    interp,
+                    early,
+                    supersample,
+                    slice_samples,
+                    preintegrated: true,
+                },
+                m => m,
             })
             .collect()
     }

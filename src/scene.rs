@@ -296,6 +296,9 @@ pub struct RenderSpec {
     /// Pre-integrated classification ([`RenderSettings::preintegrated`]).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub preintegrated: bool,
+    /// Normals per sample ([`RenderSettings::sample_normals`]).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub sample_normals: bool,
     /// One-pass shadows ([`RenderSettings::shadows`]), cast by light `shadow_light` with
     /// bias `shadow_bias` slices.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
@@ -370,6 +373,7 @@ impl Default for RenderSpec {
             crop: None,
             clip: Vec::new(),
             preintegrated: false,
+            sample_normals: false,
             shadows: false,
             shadow_light: 0,
             shadow_bias: crate::settings::Shadows::default().bias,
@@ -673,6 +677,7 @@ impl Scene {
                 planes: r.clip.iter().map(|p| p.plane()).collect(),
             },
             preintegrated: r.preintegrated,
+            sample_normals: r.sample_normals,
             shadows: r.shadows.then_some(crate::settings::Shadows {
                 light: r.shadow_light,
                 bias: r.shadow_bias,

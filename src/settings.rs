@@ -70,6 +70,12 @@ pub struct RenderSettings {
     /// along the ray as asked (`slice_samples` segments between two slices); composites every
     /// voxel of the blocks a segment can be seen in, several times the classic frame's time.
     pub preintegrated: bool,
+    /// Composite mode, lit: shade each sample with the normal of the voxels' gradients
+    /// interpolated at the sample, instead of interpolating colours each voxel was shaded
+    /// with by its own normal. Thin or sharp surfaces then shade smoothly between voxels
+    /// rather than in a grain one voxel wide. Shear-warp does it with `preintegrated` (the
+    /// path that samples scalars); the ray caster with either of its classifications.
+    pub sample_normals: bool,
     /// Composite mode, lit: one-pass shadows cast by one light ([`Shadows`]); none by
     /// default.
     pub shadows: Option<Shadows>,
@@ -129,6 +135,7 @@ impl Default for RenderSettings {
             slice_samples: 1,
             clip: Clip::default(),
             preintegrated: false,
+            sample_normals: false,
             shadows: None,
         }
     }
@@ -175,6 +182,23 @@ impl RenderSettings {
             if self.interp != Interp::Bilinear {
                 return Err(Error::invalid(
                     "pre-integration samples bilinearly: interpolation must be bilinear",
+                ));
+            }
+        }
+        if self.sample_normals {
+            if self.mode != Mode::Composite {
+                return Err(Error::invalid(
+                    "normals per sample apply to composite mode only",
+                ));
+            }
+            if self.interp != Interp::Bilinear {
+                return Err(Error::invalid(
+                    "normals per sample interpolate the gradients: interpolation must be bilinear",
+                ));
+            }
+            if self.shadows.is_some() {
+                return Err(Error::invalid(
+                    "shadows and normals per sample cannot be combined",
                 ));
             }
         }
@@ -271,6 +295,27 @@ pub(crate) fn shade_table_for(
         }
         _ => Ok(None),
     }
+}
+
+/// An error when the voxels' gradients for normals per sample (kept once in the volume's order
+/// and once in the slice order of the view's principal axis) would pass the memory limit.
+pub(crate) fn check_gradient_memory(
+    cv: &ClassifiedVolume,
+    settings: &RenderSettings,
+) -> Result<()> {
+    let [x, y, z] = cv.dims().map(|d| d as u64);
+    let need = x
+        .saturating_mul(y)
+        .saturating_mul(z)
+        .saturating_mul(2 * std::mem::size_of::<crate::classify::Gradient>() as u64);
+    if need > settings.max_memory {
+        return Err(Error::TooLarge {
+            what: "the voxels' gradients for normals per sample".into(),
+            need,
+            limit: settings.max_memory,
+        });
+    }
+    Ok(())
 }
 
 /// An error when `cv` was classified without normals, which lighting needs.

@@ -155,6 +155,65 @@ pub fn normal_index(g: [f32; 3]) -> u16 {
     (1 + q(py) * GRID + q(px)) as u16
 }
 
+/// The four normal indices around gradient `g`'s direction on the octahedral map and their
+/// bilinear weights, so that a table over the indices can be read smoothly in the direction
+/// (normals per sample, whose directions vary continuously: rounding them to the nearest
+/// index would add a noise no sampling rate removes). Index 0 with weight 1 when `g` is zero
+/// or not finite.
+#[inline]
+pub(crate) fn normal_corners(g: [f32; 3]) -> ([u16; 4], [f32; 4]) {
+    let s = g[0].abs() + g[1].abs() + g[2].abs();
+    if s.is_nan() || s <= 1e-12 || !s.is_finite() {
+        return ([0; 4], [1.0, 0.0, 0.0, 0.0]);
+    }
+    let (mut px, mut py) = (g[0] / s, g[1] / s);
+    if g[2] < 0.0 {
+        let (ax, ay) = (px.abs(), py.abs());
+        px = (1.0 - ay).copysign(if px >= 0.0 { 1.0 } else { -1.0 });
+        py = (1.0 - ax).copysign(if py >= 0.0 { 1.0 } else { -1.0 });
+    }
+    let top = (GRID - 1) as f32;
+    let cell = |p: f32| {
+        let t = ((p * 0.5 + 0.5) * top).clamp(0.0, top);
+        // t ≥ 0: truncation floors it; the last cell ends at the grid's last node.
+        let i = (t as usize).min(GRID - 2);
+        (i, t - i as f32)
+    };
+    let ((ix, fx), (iy, fy)) = (cell(px), cell(py));
+    let at = |x: usize, y: usize| (1 + y * GRID + x) as u16;
+    (
+        [
+            at(ix, iy),
+            at(ix + 1, iy),
+            at(ix, iy + 1),
+            at(ix + 1, iy + 1),
+        ],
+        [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ],
+    )
+}
+
+/// A shading table's entry read smoothly at gradient `g`'s direction
+/// ([`normal_corners`]).
+#[inline]
+pub(crate) fn shade_at(entries: &[[[f32; 4]; 2]], g: [f32; 3]) -> [[f32; 4]; 2] {
+    let (idx, w) = normal_corners(g);
+    let mut out = [[0.0f32; 4]; 2];
+    for (&i, &wt) in idx.iter().zip(&w) {
+        let e = &entries[i as usize];
+        for (o, e) in out.iter_mut().zip(e) {
+            for (x, y) in o.iter_mut().zip(e) {
+                *x += wt * y;
+            }
+        }
+    }
+    out
+}
+
 /// The unit normal an index stands for (zero for index 0).
 pub fn normal_of(index: u16) -> [f64; 3] {
     if index == 0 || index as usize >= NORMAL_COUNT {
@@ -567,6 +626,49 @@ pub(crate) fn gradient_scale(spacing: [f64; 3]) -> [f32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_normal_is_read_between_the_four_nodes_around_it() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut r = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        // The map's node spacing, 2·90°/64 of arc where it is finest; its cells are stretched
+        // up to about twice that by the fold at the square's edges.
+        let cell = (2.0 * 90.0f64 / 64.0).to_radians();
+        for _ in 0..20_000 {
+            let g = [r() as f32, r() as f32, r() as f32];
+            let (idx, w) = normal_corners(g);
+            assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{w:?}");
+            assert!(w.iter().all(|&x| (0.0..=1.0).contains(&x)));
+            let len = g.iter().map(|&c| c as f64 * c as f64).sum::<f64>().sqrt();
+            let u: Vec<f64> = g.iter().map(|&c| c as f64 / len).collect();
+            for (&i, &wt) in idx.iter().zip(&w) {
+                if wt > 0.0 {
+                    let n = normal_of(i);
+                    let cos = (0..3).map(|c| n[c] * u[c]).sum::<f64>().clamp(-1.0, 1.0);
+                    assert!(cos.acos() < 3.0 * cell, "{g:?}: node {i} {n:?}");
+                }
+            }
+            // The node it rounds to carries the largest weight.
+            let nearest = normal_index(g);
+            let heaviest = idx[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap()];
+            let (a, b) = (normal_of(nearest), normal_of(heaviest));
+            let cos = (0..3).map(|c| a[c] * b[c]).sum::<f64>().clamp(-1.0, 1.0);
+            assert!(cos.acos() < 1e-6 || w.iter().filter(|&&x| x >= 0.25 - 1e-4).count() > 1);
+        }
+        // A node's own direction reads that node alone.
+        for i in [1u16, 200, 2112, NORMAL_COUNT as u16 - 1] {
+            let n = normal_of(i).map(|c| c as f32);
+            let (idx, w) = normal_corners(n);
+            let k = (0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap();
+            assert!(w[k] > 0.999, "{i}: {idx:?} {w:?}");
+        }
+        assert_eq!(normal_corners([0.0; 3]), ([0; 4], [1.0, 0.0, 0.0, 0.0]));
+    }
 
     #[test]
     fn the_lane_wise_table_has_the_bits_of_the_normal_by_normal_one() {

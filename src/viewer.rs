@@ -376,6 +376,7 @@ impl ViewState {
         s.slice_samples = q.slice_samples;
         if !self.composite_bilinear() {
             s.preintegrated = false;
+            s.sample_normals = false;
             s.shadows = None;
         }
         s

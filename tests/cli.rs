@@ -166,6 +166,15 @@ fn nonsense_options_exit_2_and_write_nothing() {
         &["compare", "--reference", "bogus"],
         &["render", "--preintegrated", "--interp", "nearest"],
         &["render", "--preintegrated", "--mode", "mip"],
+        &["render", "--sample-normals"],
+        &[
+            "render",
+            "--sample-normals",
+            "--preintegrated",
+            "--mode",
+            "mip",
+        ],
+        &["render", "--sample-normals", "--preintegrated", "--shadows"],
         &["render", "--shadows", "--no-shading"],
         &["render", "--shadows", "--light", "1,0,0.5"],
         &["render", "--shadow-bias", "0"],
@@ -1017,6 +1026,36 @@ fn preintegrated_renders_and_is_kept_in_the_scene() {
         image::open(d.join("classic.png")).unwrap().to_luma8(),
     );
     // The demo's head, pre-integrated: as bright a picture, not the same one.
+    let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
+    assert!(
+        (mean(&a) - mean(&b)).abs() < 0.2 * mean(&b),
+        "{} {}",
+        mean(&a),
+        mean(&b)
+    );
+    assert!(a.pixels().zip(b.pixels()).any(|(p, q)| p[0] != q[0]));
+}
+
+#[test]
+fn normals_per_sample_render_and_are_kept_in_the_scene() {
+    let d = tmpdir("sample-normals");
+    let pre = ["render", "--preintegrated"];
+    let o = run(
+        &d,
+        &[&pre[..], &["--sample-normals", "--write-scene", "s.toml"]].concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let scene = std::fs::read_to_string(d.join("s.toml")).unwrap();
+    assert!(scene.contains("sample_normals = true"), "{scene}");
+    let o = run(&d, &["render", "--scene", "s.toml", "-o", "sample.png"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&d, &[&pre[..], &["-o", "voxel.png"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (
+        image::open(d.join("sample.png")).unwrap().to_luma8(),
+        image::open(d.join("voxel.png")).unwrap().to_luma8(),
+    );
+    // The demo's head shaded by other normals: as bright a picture, not the same one.
     let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
     assert!(
         (mean(&a) - mean(&b)).abs() < 0.2 * mean(&b),

@@ -360,10 +360,11 @@ fn shear_warp_pre_integrated_axis_aligned_is_the_pre_integrated_ray_caster_at_st
     )
     .unwrap();
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
-    for lit in [false, true] {
+    for (lit, sample_normals) in [(false, false), (true, false), (true, true)] {
         let s = RenderSettings {
             lighting: lit.then(lighting),
             preintegrated: true,
+            sample_normals,
             background: [0.0; 4],
             ..Default::default()
         };
@@ -371,7 +372,7 @@ fn shear_warp_pre_integrated_axis_aligned_is_the_pre_integrated_ray_caster_at_st
         let sw = r.render(&view, &s).unwrap();
         let rc = r.raycast(&view, &s, &rc(1.0, true)).unwrap();
         let e = worst(&sw, &rc);
-        assert!(e < 1e-4, "lit {lit}: {e}");
+        assert!(e < 1e-4, "lit {lit} sample normals {sample_normals}: {e}");
         assert!(sw.data.iter().any(|p| p[3] > 0.3));
     }
 }
@@ -397,10 +398,16 @@ fn shear_warp_pre_integrated_planes_are_the_ray_caster_at_the_planes_step() {
         )
         .unwrap();
         let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
-        for (lit, m) in [(false, 2), (true, 2), (true, 3)] {
+        for (lit, m, sample_normals) in [
+            (false, 2, false),
+            (true, 2, false),
+            (true, 3, false),
+            (true, 3, true),
+        ] {
             let s = RenderSettings {
                 lighting: lit.then(lighting),
                 preintegrated: true,
+                sample_normals,
                 slice_samples: m,
                 background: [0.0; 4],
                 ..Default::default()

@@ -521,6 +521,8 @@ pub(super) fn assemble(
         occupied,
         pre: OnceLock::new(),
         pre_axes: Default::default(),
+        gradients: OnceLock::new(),
+        gradient_axes: Default::default(),
     }
 }
 

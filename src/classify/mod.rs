@@ -155,7 +155,16 @@ pub struct ClassifiedVolume {
     /// Per principal axis, the normals and ramp factors in the slice order and padding of
     /// [`ClassifiedVolume::axis`], for pre-integrated compositing.
     pre_axes: [OnceLock<PreAxis>; 3],
+    /// Every voxel's gradient, for normals per sample, made on first use.
+    gradients: OnceLock<Vec<Gradient>>,
+    /// The same per principal axis, in the layout of [`ClassifiedVolume::axis`].
+    gradient_axes: [OnceLock<Vec<Gradient>>; 3],
 }
+
+/// A voxel's gradient, quantised to 16 bits per component on one scale for the whole
+/// volume (normals per sample read only its direction after interpolation, so the scale
+/// drops out).
+pub(crate) type Gradient = [i16; 3];
 
 /// Normal indices and gradient-ramp factors laid out as [`AxisVolume::class`] (empty when
 /// the volume has no normals or no ramp), so that a slice's samples read them as its
@@ -460,6 +469,56 @@ impl ClassifiedVolume {
         })
     }
 
+    /// Every voxel's gradient (x fastest), as the voxels' own normals take it (central
+    /// differences of the values, zero on the volume's outer layer and where a value is
+    /// padding), quantised ([`Gradient`]); made on first use.
+    pub(crate) fn gradients(&self) -> &[Gradient] {
+        self.gradients.get_or_init(|| {
+            let dims = self.dims;
+            let scale = crate::shading::gradient_scale(self.spacing);
+            let pre = self.pre_voxels();
+            let classes = self.scalar_classes();
+            let value = |i: usize| {
+                let v = pre.class_values[classes[i] as usize];
+                if v.is_nan() {
+                    0.0
+                } else {
+                    v
+                }
+            };
+            let at = |i: usize| {
+                let (x, y, z) = (
+                    i % dims[0],
+                    (i / dims[0]) % dims[1],
+                    i / (dims[0] * dims[1]),
+                );
+                crate::shading::gradient_at(dims, scale, &value, x, y, z)
+            };
+            let top = (0..classes.len())
+                .into_par_iter()
+                .map(|i| {
+                    let g = at(i);
+                    g[0].abs().max(g[1].abs()).max(g[2].abs())
+                })
+                .reduce(|| 0.0f32, f32::max);
+            let q = if top.is_finite() && top > 0.0 {
+                32767.0 / top
+            } else {
+                0.0
+            };
+            (0..classes.len())
+                .into_par_iter()
+                .map(|i| at(i).map(|c| (c * q).round() as i16))
+                .collect()
+        })
+    }
+
+    /// [`ClassifiedVolume::gradients`] in the slice order and padding of
+    /// [`ClassifiedVolume::axis`] for principal axis `axis`, made on first use.
+    pub(crate) fn gradient_axis(&self, axis: usize) -> &[Gradient] {
+        self.gradient_axes[axis].get_or_init(|| self.permute(axis, self.gradients(), [0; 3]))
+    }
+
     /// Per [`BLOCK`]³ block (x fastest), false only where every voxel is transparent.
     pub(crate) fn occupied_blocks(&self) -> &[bool] {
         &self.occupied
@@ -531,7 +590,15 @@ impl ClassifiedVolume {
             .map(|a| a.class.len() * 2)
             .sum();
         let dense = self.dense.get().map_or(0, |[c, n]| 2 * (c.len() + n.len()));
-        axes + self.scalars.classes.get().map_or(0, |s| s.len() * 2) + self.store.bytes() + dense
+        let gradients: usize = std::iter::once(&self.gradients)
+            .chain(&self.gradient_axes)
+            .filter_map(|g| g.get())
+            .map(|g| g.len() * std::mem::size_of::<Gradient>())
+            .sum();
+        axes + self.scalars.classes.get().map_or(0, |s| s.len() * 2)
+            + self.store.bytes()
+            + dense
+            + gradients
     }
 
     fn build_axis(&self, axis: usize) -> AxisVolume {

@@ -141,6 +141,9 @@ pub(super) fn render_args(sc: &Scene) -> (Vec<String>, Vec<String>) {
     if r.preintegrated {
         a.push("--preintegrated".into());
     }
+    if r.sample_normals {
+        a.push("--sample-normals".into());
+    }
     if r.shadows {
         opt(&mut a, "--shadow-light", r.shadow_light.to_string());
         opt(&mut a, "--shadow-bias", r.shadow_bias.to_string());

@@ -144,6 +144,11 @@ pub(super) struct SceneArgs {
     /// steep transfer function, several times slower; composite mode, bilinear)
     #[arg(long)]
     pub(super) preintegrated: bool,
+    /// Shade each sample with the normal of the gradient interpolated there, not with colours
+    /// shaded per voxel: thin and sharp surfaces shade smoothly instead of in a one-voxel
+    /// grain (composite mode, lit, bilinear; shear-warp needs --preintegrated with it)
+    #[arg(long)]
+    pub(super) sample_normals: bool,
     /// One-pass shadows cast by the first light (or --shadow-light N), which must travel
     /// within 45° of the viewing direction (composite mode, lit, bilinear)
     #[arg(long)]
@@ -431,6 +436,9 @@ impl SceneArgs {
         }
         if self.preintegrated {
             r.preintegrated = true;
+        }
+        if self.sample_normals {
+            r.sample_normals = true;
         }
         if self.shadows || self.shadow_light.is_some() || self.shadow_bias.is_some() {
             r.shadows = true;

@@ -169,6 +169,7 @@ impl Model {
         r.slice_samples = rest.slice_samples;
         if !st.composite_bilinear() {
             r.preintegrated = false;
+            r.sample_normals = false;
             r.shadows = false;
             r.shadow_light = 0;
             r.shadow_bias = shearwarp::Shadows::default().bias;

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 
 use super::fog::Fog;
 use super::IntermediateImage;
-use crate::classify::{ClassifiedVolume, PreIntegration, BLOCK};
+use crate::classify::{ClassifiedVolume, Gradient, PreIntegration, BLOCK};
 use crate::clip::VoxelClip;
 use crate::factor::Factorization;
 use crate::shading::DepthCue;
@@ -39,6 +39,9 @@ pub struct PreParams<'a> {
     /// `m` splits it into `m` (the value, the non-empty share, the ramp factor and the
     /// shading blended linearly between the two slices' samples), each `length` long.
     pub planes: usize,
+    /// Shade each sample by the normal of its voxels' gradients interpolated with its
+    /// weights, not by the interpolated shading of each voxel's own normal.
+    pub sample_normals: bool,
 }
 
 /// One slice's placement: the integer offset of its padded voxel (0, 0) in the intermediate
@@ -73,6 +76,8 @@ struct Ctx<'a> {
     pv: &'a crate::classify::PreVoxels,
     /// Normals and ramp factors in the layout of `av.class`.
     extra: &'a crate::classify::PreAxis,
+    /// The voxels' gradients in the same layout, for normals per sample; empty otherwise.
+    gradients: &'a [Gradient],
     clip: Option<&'a VoxelClip>,
     shade: &'a [[[f32; 4]; 2]],
     /// Volume axes of the slice axes i, j and the principal axis k.
@@ -141,10 +146,20 @@ impl Ctx<'_> {
         t
     }
 
-    /// The weighted sums of the ramp factors and of the shading `[D, S]` over `t`.
+    /// The weighted sums of the ramp factors and of the shading `[D, S]` over `t`; with
+    /// normals per sample, the shading of the taps' interpolated gradient times their weight.
     #[inline(always)]
     fn extras<const SHADED: bool, const RAMP: bool>(&self, t: &Taps) -> (f32, [[f32; 4]; 2]) {
         let (mut g, mut lit) = (0.0, [[0.0f32; 4]; 2]);
+        if SHADED && !self.gradients.is_empty() {
+            if RAMP {
+                for &(i, wt) in &t.at[..t.n] {
+                    g += wt * self.extra.ramp[i];
+                }
+            }
+            let (w, grad) = self.gradient(t);
+            return (g, self.lit(grad, w));
+        }
         for &(i, wt) in &t.at[..t.n] {
             if RAMP {
                 g += wt * self.extra.ramp[i];
@@ -160,6 +175,51 @@ impl Ctx<'_> {
         }
         (g, lit)
     }
+}
+
+impl Ctx<'_> {
+    /// The taps' total weight and their gradients' mean (normals per sample).
+    #[inline(always)]
+    fn gradient(&self, t: &Taps) -> (f32, [f32; 3]) {
+        let (mut w, mut grad) = (0.0f32, [0.0f32; 3]);
+        for &(i, wt) in &t.at[..t.n] {
+            w += wt;
+            for (s, &c) in grad.iter_mut().zip(&self.gradients[i]) {
+                *s += wt * c as f32;
+            }
+        }
+        let inv = if w > 0.0 { 1.0 / w } else { 0.0 };
+        (w, grad.map(|c| c * inv))
+    }
+
+    /// The shading `[D, S]` of gradient `grad`'s normal, times weight `w` (as
+    /// [`Ctx::extras`] sums it).
+    #[inline(always)]
+    fn lit(&self, grad: [f32; 3], w: f32) -> [[f32; 4]; 2] {
+        crate::shading::shade_at(self.shade, grad).map(|l| l.map(|c| c * w))
+    }
+
+    /// The mean gradient of slice `fp`'s sample at intermediate pixel `(u, v)`, if it has
+    /// voxels there.
+    #[inline(always)]
+    fn front_gradient<const CUT: bool>(
+        &self,
+        fp: &Place,
+        (u, v): (usize, usize),
+    ) -> Option<[f32; 3]> {
+        if u < fp.u0 || v < fp.v0 || u - fp.u0 > self.ni || v - fp.v0 > self.nj {
+            return None;
+        }
+        let (w, g) = self.gradient(&self.taps::<CUT>(fp, u - fp.u0, v - fp.v0));
+        (w > 0.0).then_some(g)
+    }
+}
+
+/// The mean of two gradients: the one at a segment's middle, between its front and back
+/// samples.
+#[inline(always)]
+fn mid(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|c| 0.5 * (a[c] + b[c]))
 }
 
 /// One frame's compositing, band by band.
@@ -269,7 +329,15 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                             }
                             continue;
                         }
-                        let (gs, lit) = ctx.extras::<SHADED, RAMP>(&taps);
+                        let (gs, mut lit) = ctx.extras::<SHADED, RAMP>(&taps);
+                        if SHADED && !ctx.gradients.is_empty() {
+                            // The segment's normal from the gradient at its middle.
+                            let (_, gb) = ctx.gradient(&taps);
+                            let gf = front
+                                .and_then(|fp| ctx.front_gradient::<CUT>(fp, (u, v)))
+                                .unwrap_or(gb);
+                            lit = ctx.lit(mid(gf, gb), bw);
+                        }
                         let c = self.segment::<SHADED, RAMP>(fv, bv, bw, gs, lit);
                         over(px, c, bw, cf);
                     }
@@ -328,6 +396,13 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
         let ctx = self.ctx;
         let (bw, bsum) = taps.value(ctx);
         let (bg, blit) = ctx.extras::<SHADED, RAMP>(taps);
+        let normals = SHADED && !ctx.gradients.is_empty();
+        let gb = if normals {
+            ctx.gradient(taps).1
+        } else {
+            [0.0; 3]
+        };
+        let mut gf = gb;
         let back = (bw, bsum / bw, bg, blit, pl.k as f64);
         let mut fr = back;
         // No sample in front: the ray enters the volume at this slice, and the planes in
@@ -341,6 +416,9 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                 if fw > 0.0 {
                     let (fg, flit) = ctx.extras::<SHADED, RAMP>(&ft);
                     fr = (fw, fsum / fw, fg, flit, fp.k as f64);
+                    if normals {
+                        gf = ctx.gradient(&ft).1;
+                    }
                     entering = false;
                 }
             }
@@ -356,9 +434,13 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                 lerp(fr.0, back.0, t1)
             };
             let sum_w = lerp(fr.0, back.0, t1);
-            let lit: [[f32; 4]; 2] = std::array::from_fn(|l| {
-                std::array::from_fn(|i| lerp(fr.3[l][i], back.3[l][i], t1))
-            });
+            let lit: [[f32; 4]; 2] = if normals {
+                // The plane's segment's normal from the gradient at its middle.
+                let tm = 0.5 * (t0 + t1);
+                ctx.lit(std::array::from_fn(|c| lerp(gf[c], gb[c], tm)), sum_w)
+            } else {
+                std::array::from_fn(|l| std::array::from_fn(|i| lerp(fr.3[l][i], back.3[l][i], t1)))
+            };
             let c = self.segment::<SHADED, RAMP>(va, vb, sum_w, lerp(fr.2, back.2, t1), lit);
             let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
                 let pos = fr.4 + (back.4 - fr.4) * t1 as f64;
@@ -457,6 +539,11 @@ pub fn composite_preintegrated(
         av,
         pv,
         extra: cv.pre_axis(f.axis),
+        gradients: if p.sample_normals && !p.shade.is_empty() {
+            cv.gradient_axis(f.axis)
+        } else {
+            &[]
+        },
         clip: p.clip,
         shade: p.shade,
         axes: [ci, cj, ax],

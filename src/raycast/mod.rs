@@ -20,7 +20,7 @@ mod shadow;
 use glam::{DVec3, DVec4};
 use rayon::prelude::*;
 
-use crate::classify::{ClassifiedVolume, Mode};
+use crate::classify::{ClassifiedVolume, Gradient, Mode};
 use crate::clip::VoxelClip;
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
@@ -99,6 +99,9 @@ struct Setup<'a> {
     pre: Option<(&'a crate::classify::PreVoxels, &'a [u16])>,
     /// The step in unit distances.
     step_len: f64,
+    /// Every voxel's gradient when samples are shaded by their interpolated gradient's
+    /// normal ([`RenderSettings::sample_normals`]); empty otherwise.
+    gradients: &'a [Gradient],
     /// One-pass shadows' reference: the light's opacity grid, and the shading without the
     /// shadow light and its share.
     shadow: Option<(shadow::LightGrid, ShadowShading)>,
@@ -156,7 +159,12 @@ pub fn raycast(
         }
         _ => None,
     };
+    let sample_normals = settings.sample_normals && shade.is_some();
+    if sample_normals {
+        crate::settings::check_gradient_memory(cv, settings)?;
+    }
     let setup = Setup {
+        gradients: if sample_normals { cv.gradients() } else { &[] },
         cv,
         classes: dense.classes,
         normals: if shade.is_some() { dense.normals } else { &[] },
@@ -255,8 +263,10 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
             // p ≥ −1 on every axis, so truncating p + 1.5 floors p + 0.5 (no libm floor).
             let q = p + DVec3::splat(1.5);
             voxel(s, shade, [q.x as i64 - 1, q.y as i64 - 1, q.z as i64 - 1])
-        } else {
+        } else if s.gradients.is_empty() {
             trilinear(s, shade, p)
+        } else {
+            trilinear_sample_normal(s, shade, p)
         };
         if let Some(dc) = s.depth_cue {
             let f = dc.factor(0.5 + t * s.dz) as f32;
@@ -287,12 +297,16 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     let early = s.max_opacity < 1.0;
     let d = s.dims;
     let mut front: Option<f64> = None;
+    // The previous sample's mean gradient (normals per sample).
+    let mut front_grad: Option<[f64; 3]> = None;
     let mut t = lo.ceil();
     while t <= hi {
         let p = o + s.step * t;
         t += 1.0;
         let (mut w_in, mut ws, mut wg) = (0.0f64, 0.0f64, 0.0f64);
         let mut lit = [[0.0f64; 4]; 2];
+        let mut grad = [0.0f64; 3];
+        let per_sample = !s.gradients.is_empty();
         corners(p, |v, w| {
             if w == 0.0 {
                 return;
@@ -309,7 +323,11 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
             if !pre.ramp.is_empty() {
                 wg += w * pre.ramp[i] as f64;
             }
-            if !shade.is_empty() {
+            if per_sample {
+                for (g, &c) in grad.iter_mut().zip(&s.gradients[i]) {
+                    *g += w * c as f64;
+                }
+            } else if !shade.is_empty() {
                 let e = &shade[s.normals[i] as usize];
                 for k in 0..2 {
                     for c in 0..4 {
@@ -320,7 +338,19 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
         });
         if w_in <= 0.0 {
             front = None;
+            front_grad = None;
             continue;
+        }
+        if per_sample {
+            // The segment's normal from the gradient at its middle, as shear-warp takes it.
+            let gb = grad.map(|c| c / w_in);
+            let gf = front_grad.unwrap_or(gb);
+            front_grad = Some(gb);
+            let e = crate::shading::shade_at(
+                shade,
+                std::array::from_fn(|c| (0.5 * (gf[c] + gb[c])) as f32),
+            );
+            lit = e.map(|l| l.map(|c| c as f64 * w_in));
         }
         let back = ws / w_in;
         let g = if pre.ramp.is_empty() { 1.0 } else { wg / w_in };
@@ -444,4 +474,34 @@ fn trilinear(s: &Setup, shade: &[[[f32; 4]; 2]], p: DVec3) -> [f32; 4] {
         }
     });
     out
+}
+
+/// A trilinear sample of the classified colours, shaded once with the normal of the eight
+/// voxels' gradients interpolated with the same weights (normals per sample).
+#[inline(always)]
+fn trilinear_sample_normal(s: &Setup, shade: &[[[f32; 4]; 2]], p: DVec3) -> [f32; 4] {
+    let mut out = [0.0f32; 4];
+    let mut grad = [0.0f64; 3];
+    corners(p, |v, w| {
+        if w == 0.0 {
+            return;
+        }
+        let Some(i) = kept(s.dims, s.clip.as_ref(), v) else {
+            return;
+        };
+        let c = s.table[s.classes[i] as usize];
+        for ch in 0..4 {
+            out[ch] += w as f32 * c[ch];
+        }
+        for (g, &c) in grad.iter_mut().zip(&s.gradients[i]) {
+            *g += w * c as f64;
+        }
+    });
+    if out[3] <= 0.0 {
+        return out;
+    }
+    sample::shade(
+        out,
+        &crate::shading::shade_at(shade, grad.map(|c| c as f32)),
+    )
 }

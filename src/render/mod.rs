@@ -13,7 +13,9 @@ use crate::error::{Error, Result};
 use crate::factor::{Factorization, View};
 use crate::raycast::{raycast, RayCastSettings};
 use crate::rle::Encodings;
-use crate::settings::{require_normals, shade_table_for, Progress, RenderSettings, Shadows};
+use crate::settings::{
+    check_gradient_memory, require_normals, shade_table_for, Progress, RenderSettings, Shadows,
+};
 use crate::shading::{Lighting, ShadeTable, ShadowShading};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
@@ -181,8 +183,18 @@ impl Renderer {
             });
         }
         let st = self.stage(settings)?;
+        let sample_normals = settings.sample_normals && settings.lighting.is_some();
+        if sample_normals && !settings.preintegrated {
+            return Err(Error::invalid(
+                "shear-warp shades with normals per sample only when pre-integrated (add \
+                 --preintegrated, or `preintegrated = true` in the scene's [render])",
+            ));
+        }
         if settings.preintegrated {
             let shade = shade_table_for(&st.cv, f, settings)?;
+            if sample_normals {
+                check_gradient_memory(&st.cv, settings)?;
+            }
             let planes = settings.slice_samples.max(1);
             let clip = settings.clip.voxels(st.cv.dims(), st.cv.spacing())?;
             return Ok(composite_preintegrated_supersampled(
@@ -195,6 +207,7 @@ impl Renderer {
                     max_opacity: settings.max_opacity,
                     clip: clip.as_ref(),
                     planes,
+                    sample_normals,
                 },
                 settings.supersample,
             ));

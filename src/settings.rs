@@ -71,9 +71,10 @@ pub struct RenderSettings {
     /// voxel of the blocks a segment can be seen in, several times the classic frame's time.
     pub preintegrated: bool,
     /// Composite mode, lit: shade each sample with the normal of the voxels' gradients
-    /// interpolated at the sample, instead of interpolating colours each voxel was shaded
-    /// with by its own normal. Thin or sharp surfaces then shade smoothly between voxels
-    /// rather than in a grain one voxel wide. Shear-warp does it with `preintegrated` (the
+    /// (central differences smoothed by ¼ ½ ¼ along each axis) interpolated at the sample,
+    /// instead of interpolating colours each voxel was shaded with by its own normal. Thin or
+    /// sharp surfaces then shade smoothly between voxels rather than in a grain one voxel
+    /// wide, and values that alternate from slice to slice no longer band the shading. Shear-warp does it with `preintegrated` (the
     /// path that samples scalars); the ray caster with either of its classifications.
     pub sample_normals: bool,
     /// Composite mode, lit: one-pass shadows cast by one light ([`Shadows`]); none by
@@ -298,7 +299,8 @@ pub(crate) fn shade_table_for(
 }
 
 /// An error when the voxels' gradients for normals per sample (kept once in the volume's order
-/// and once in the slice order of the view's principal axis) would pass the memory limit.
+/// and once in the slice order of the view's principal axis, and smoothed in two f32 copies
+/// before that) would pass the memory limit.
 pub(crate) fn check_gradient_memory(
     cv: &ClassifiedVolume,
     settings: &RenderSettings,
@@ -307,7 +309,7 @@ pub(crate) fn check_gradient_memory(
     let need = x
         .saturating_mul(y)
         .saturating_mul(z)
-        .saturating_mul(2 * std::mem::size_of::<crate::classify::Gradient>() as u64);
+        .saturating_mul(2 * std::mem::size_of::<crate::classify::Gradient>() as u64 + 24);
     if need > settings.max_memory {
         return Err(Error::TooLarge {
             what: "the voxels' gradients for normals per sample".into(),

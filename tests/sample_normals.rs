@@ -61,9 +61,9 @@ fn view() -> View {
         .unwrap()
 }
 
-/// The standard deviation of the luminance over the pixels whose 7×7 neighbourhood is all
-/// nearly opaque: the plate's face away from its rim, which a constant normal would shade
-/// evenly.
+/// The grain over the plate's face away from its rim (the pixels whose 7×7 neighbourhood is
+/// all nearly opaque): the mean absolute second difference of the luminance across and down
+/// the image, which a shading that varies smoothly leaves near zero.
 fn grain(img: &shearwarp::Image) -> f64 {
     let (w, h) = (img.width, img.height);
     let lum = |x: usize, y: usize| {
@@ -71,17 +71,18 @@ fn grain(img: &shearwarp::Image) -> f64 {
         (p[0] + p[1] + p[2]) as f64 / 3.0
     };
     let opaque = |x: usize, y: usize| img.data[y * w + x][3] > 0.9;
-    let mut v = Vec::new();
+    let (mut sum, mut n) = (0.0, 0usize);
     for y in 3..h - 3 {
         for x in 3..w - 3 {
             if (0..7).all(|dy| (0..7).all(|dx| opaque(x + dx - 3, y + dy - 3))) {
-                v.push(lum(x, y));
+                sum += (lum(x - 1, y) - 2.0 * lum(x, y) + lum(x + 1, y)).abs();
+                sum += (lum(x, y - 1) - 2.0 * lum(x, y) + lum(x, y + 1)).abs();
+                n += 2;
             }
         }
     }
-    assert!(v.len() > 1000, "the plate's face covers {} pixels", v.len());
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
-    (v.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    assert!(n > 2000, "the plate's face covers {} pixel pairs", n);
+    sum / n as f64
 }
 
 #[test]

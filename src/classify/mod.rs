@@ -469,9 +469,12 @@ impl ClassifiedVolume {
         })
     }
 
-    /// Every voxel's gradient (x fastest), as the voxels' own normals take it (central
-    /// differences of the values, zero on the volume's outer layer and where a value is
-    /// padding), quantised ([`Gradient`]); made on first use.
+    /// Every voxel's gradient (x fastest) for normals per sample: the central differences the
+    /// voxels' own normals take (zero on the volume's outer layer and where a value is
+    /// padding), smoothed by ¼ ½ ¼ along each axis, quantised ([`Gradient`]); made on first
+    /// use. The smoothing is the derivative of a smoother reconstruction than the trilinear
+    /// one: it takes out differences that alternate from voxel to voxel, which on a CT's
+    /// slices shade a surface in bands one slice apart.
     pub(crate) fn gradients(&self) -> &[Gradient] {
         self.gradients.get_or_init(|| {
             let dims = self.dims;
@@ -494,21 +497,32 @@ impl ClassifiedVolume {
                 );
                 crate::shading::gradient_at(dims, scale, &value, x, y, z)
             };
-            let top = (0..classes.len())
-                .into_par_iter()
-                .map(|i| {
-                    let g = at(i);
-                    g[0].abs().max(g[1].abs()).max(g[2].abs())
-                })
+            let mut g: Vec<[f32; 3]> = (0..classes.len()).into_par_iter().map(at).collect();
+            let stride = [1, dims[0], dims[0] * dims[1]];
+            for (axis, &s) in stride.iter().enumerate() {
+                g = (0..g.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        let c = (i / s) % dims[axis];
+                        if c == 0 || c + 1 >= dims[axis] {
+                            return g[i];
+                        }
+                        let (a, b, d) = (g[i - s], g[i], g[i + s]);
+                        std::array::from_fn(|k| 0.25 * a[k] + 0.5 * b[k] + 0.25 * d[k])
+                    })
+                    .collect();
+            }
+            let top = g
+                .par_iter()
+                .map(|g| g[0].abs().max(g[1].abs()).max(g[2].abs()))
                 .reduce(|| 0.0f32, f32::max);
             let q = if top.is_finite() && top > 0.0 {
                 32767.0 / top
             } else {
                 0.0
             };
-            (0..classes.len())
-                .into_par_iter()
-                .map(|i| at(i).map(|c| (c * q).round() as i16))
+            g.par_iter()
+                .map(|g| g.map(|c| (c * q).round() as i16))
                 .collect()
         })
     }
@@ -647,6 +661,42 @@ fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gradients_for_normals_per_sample_lose_what_alternates_from_slice_to_slice() {
+        // The x slope alternates 3, 7, 3, … from slice to slice (as the CT's bone edges move
+        // between neighbouring slices); ¼ ½ ¼ along z leaves its mean, 5, on every slice.
+        let n = 12;
+        let mut v = Vec::new();
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let odd = z % 2;
+                    v.push(100 + 3 * x + 2 * y + 5 * z + odd * 4 * x);
+                }
+            }
+        }
+        let vol = Volume::new([n as usize; 3], [1.0; 3], Samples::U16(v)).unwrap();
+        let tf = TransferFunction::preset(crate::Preset::Grey, 0.0, 400.0);
+        let cv = ClassifiedVolume::new(&vol, &tf, ClassifyOptions::default()).unwrap();
+        let g = cv.gradients();
+        let n = n as usize;
+        let mut seen = 0;
+        // Two voxels in from the faces, where no zero gradient of the outer layer is mixed in.
+        for z in 2..n - 2 {
+            for y in 2..n - 2 {
+                for x in 2..n - 2 {
+                    let [gx, gy, gz] = g[x + n * (y + n * z)].map(f64::from);
+                    assert!((gx / gy - 2.5).abs() < 1e-3, "{x} {y} {z}: {gx} {gy} {gz}");
+                    assert!((gz / gx - 1.0).abs() < 1e-3, "{x} {y} {z}: {gx} {gy} {gz}");
+                    seen += 1;
+                }
+            }
+        }
+        assert_eq!(seen, 8 * 8 * 8);
+        // The volume's outer layer keeps a zero gradient.
+        assert_eq!(g[0], [0; 3]);
+    }
 
     /// Classes and normals with and without the block bounds, and how many blocks the
     /// bounds skip that hold a voxel whose value alone is visible (so that only the gradient

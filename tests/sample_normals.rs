@@ -210,3 +210,32 @@ fn normals_per_sample_refuse_what_they_do_not_do() {
         r.render(&v, &unlit(false)).unwrap().data
     );
 }
+
+#[test]
+fn the_compare_report_runs_what_normals_per_sample_take() {
+    use shearwarp::report::Method;
+    let all = Method::standard_for(&lit(true));
+    assert!(all.iter().any(|m| m.family() == "raycast"));
+    assert!(all.iter().any(|m| m.family() == "shear-warp"));
+    for m in &all {
+        match *m {
+            Method::ShearWarp {
+                interp,
+                preintegrated,
+                ..
+            } => assert!(
+                interp == shearwarp::Interp::Bilinear && preintegrated,
+                "{m:?}"
+            ),
+            Method::RayCast { interp, .. } => {
+                assert_eq!(interp, shearwarp::Interp::Bilinear, "{m:?}")
+            }
+        }
+    }
+    // Unlit, the flag changes nothing: the standard list.
+    let unlit = RenderSettings {
+        lighting: None,
+        ..lit(true)
+    };
+    assert_eq!(Method::standard_for(&unlit), Method::standard());
+}

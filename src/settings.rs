@@ -175,28 +175,16 @@ impl RenderSettings {
         }
         self.clip.validate()?;
         if self.preintegrated {
-            if self.mode != Mode::Composite {
-                return Err(Error::invalid(
-                    "pre-integration applies to composite mode only",
-                ));
-            }
-            if self.interp != Interp::Bilinear {
-                return Err(Error::invalid(
-                    "pre-integration samples bilinearly: interpolation must be bilinear",
-                ));
-            }
+            self.composite_bilinear(
+                "pre-integration applies",
+                "pre-integration samples bilinearly",
+            )?;
         }
         if self.sample_normals {
-            if self.mode != Mode::Composite {
-                return Err(Error::invalid(
-                    "normals per sample apply to composite mode only",
-                ));
-            }
-            if self.interp != Interp::Bilinear {
-                return Err(Error::invalid(
-                    "normals per sample interpolate the gradients: interpolation must be bilinear",
-                ));
-            }
+            self.composite_bilinear(
+                "normals per sample apply",
+                "normals per sample interpolate the gradients",
+            )?;
             if self.shadows.is_some() {
                 return Err(Error::invalid(
                     "shadows and normals per sample cannot be combined",
@@ -217,6 +205,20 @@ impl RenderSettings {
 }
 
 impl RenderSettings {
+    /// An error unless the mode is composite and the interpolation bilinear, each naming
+    /// the feature that needs it.
+    fn composite_bilinear(&self, applies: &str, samples: &str) -> Result<()> {
+        if self.mode != Mode::Composite {
+            return Err(Error::invalid(format!("{applies} to composite mode only")));
+        }
+        if self.interp != Interp::Bilinear {
+            return Err(Error::invalid(format!(
+                "{samples}: interpolation must be bilinear"
+            )));
+        }
+        Ok(())
+    }
+
     /// What one-pass shadows need of the other settings and of the light.
     fn validate_shadows(&self, sh: &Shadows) -> Result<()> {
         if self.mode != Mode::Composite {

@@ -1007,25 +1007,26 @@ fn compare_runs_the_methods_asked_for_against_the_reference_asked_for() {
     );
 }
 
-#[test]
-fn preintegrated_renders_and_is_kept_in_the_scene() {
-    let d = tmpdir("preintegrated");
+/// Renders the demo with `flags` (written to a scene, then rendered from it) and with `base`
+/// alone, and checks that the scene records `line` and that the two pictures are as bright
+/// and not the same.
+fn a_flag_kept_in_the_scene(tag: &str, base: &[&str], flags: &[&str], line: &str) {
+    let d = tmpdir(tag);
     let o = run(
         &d,
-        &["render", "--preintegrated", "--write-scene", "s.toml"],
+        &[&["render"], base, flags, &["--write-scene", "s.toml"]].concat(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let scene = std::fs::read_to_string(d.join("s.toml")).unwrap();
-    assert!(scene.contains("preintegrated = true"), "{scene}");
-    let o = run(&d, &["render", "--scene", "s.toml", "-o", "pre.png"]);
+    assert!(scene.contains(line), "{scene}");
+    let o = run(&d, &["render", "--scene", "s.toml", "-o", "with.png"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(&d, &["render", "-o", "classic.png"]);
+    let o = run(&d, &[&["render"], base, &["-o", "without.png"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     let (a, b) = (
-        image::open(d.join("pre.png")).unwrap().to_luma8(),
-        image::open(d.join("classic.png")).unwrap().to_luma8(),
+        image::open(d.join("with.png")).unwrap().to_luma8(),
+        image::open(d.join("without.png")).unwrap().to_luma8(),
     );
-    // The demo's head, pre-integrated: as bright a picture, not the same one.
     let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
     assert!(
         (mean(&a) - mean(&b)).abs() < 0.2 * mean(&b),
@@ -1037,33 +1038,25 @@ fn preintegrated_renders_and_is_kept_in_the_scene() {
 }
 
 #[test]
+fn preintegrated_renders_and_is_kept_in_the_scene() {
+    // The demo's head, pre-integrated: as bright a picture as the classic one, not the same.
+    a_flag_kept_in_the_scene(
+        "preintegrated",
+        &[],
+        &["--preintegrated"],
+        "preintegrated = true",
+    );
+}
+
+#[test]
 fn normals_per_sample_render_and_are_kept_in_the_scene() {
-    let d = tmpdir("sample-normals");
-    let pre = ["render", "--preintegrated"];
-    let o = run(
-        &d,
-        &[&pre[..], &["--sample-normals", "--write-scene", "s.toml"]].concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let scene = std::fs::read_to_string(d.join("s.toml")).unwrap();
-    assert!(scene.contains("sample_normals = true"), "{scene}");
-    let o = run(&d, &["render", "--scene", "s.toml", "-o", "sample.png"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(&d, &[&pre[..], &["-o", "voxel.png"]].concat());
-    assert!(o.status.success(), "{}", stderr(&o));
-    let (a, b) = (
-        image::open(d.join("sample.png")).unwrap().to_luma8(),
-        image::open(d.join("voxel.png")).unwrap().to_luma8(),
-    );
     // The demo's head shaded by other normals: as bright a picture, not the same one.
-    let mean = |i: &image::GrayImage| i.pixels().map(|p| p[0] as f64).sum::<f64>() / i.len() as f64;
-    assert!(
-        (mean(&a) - mean(&b)).abs() < 0.2 * mean(&b),
-        "{} {}",
-        mean(&a),
-        mean(&b)
+    a_flag_kept_in_the_scene(
+        "sample-normals",
+        &["--preintegrated"],
+        &["--sample-normals"],
+        "sample_normals = true",
     );
-    assert!(a.pixels().zip(b.pixels()).any(|(p, q)| p[0] != q[0]));
 }
 
 #[test]

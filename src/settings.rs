@@ -205,6 +205,19 @@ impl RenderSettings {
 }
 
 impl RenderSettings {
+    /// What shear-warp needs beyond [`RenderSettings::validate`] (which the ray caster's
+    /// settings pass too): normals per sample, when lit, only with pre-integration.
+    pub fn validate_shear_warp(&self) -> Result<()> {
+        self.validate()?;
+        if self.sample_normals && self.lighting.is_some() && !self.preintegrated {
+            return Err(Error::invalid(
+                "shear-warp shades with normals per sample only when pre-integrated (add \
+                 --preintegrated, or `preintegrated = true` in the scene's [render])",
+            ));
+        }
+        Ok(())
+    }
+
     /// An error unless the mode is composite and the interpolation bilinear, each naming
     /// the feature that needs it.
     fn composite_bilinear(&self, applies: &str, samples: &str) -> Result<()> {

@@ -310,6 +310,7 @@ fn bad_view_options_are_refused_before_any_window() {
         (&["view", "--max-memory", "lots"][..], "--max-memory"),
         (&["view", "--size", "0"][..], "size"),
         (&["view", "--mode", "sideways"][..], "sideways"),
+        (&["view", "--sample-normals"][..], "--preintegrated"),
     ] {
         let out = Command::new(BIN)
             .args(args)

@@ -86,6 +86,7 @@ pub(super) fn render(a: RenderArgs) -> Result<()> {
         shearwarp::files::check_output_dir(&a.output)?;
     }
     let mut settings = sc.settings()?;
+    settings.validate_shear_warp()?;
     settings.max_memory = parse_size(&a.max_memory)?;
     // (Validated now; made again for the volume's orientation once it is loaded.)
     let frames = sc.views()?.len();

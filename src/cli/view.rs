@@ -247,7 +247,7 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
     }
     let max_memory = parse_size(&a.max_memory)?;
     // Every option checked before the window and the volume.
-    sc.settings()?;
+    sc.settings()?.validate_shear_warp()?;
     sc.view()?;
     sc.classify_options()?;
     if !a.save_dir.is_dir() {

@@ -166,7 +166,7 @@ impl Renderer {
         settings: &RenderSettings,
         cancel: Option<&AtomicBool>,
     ) -> Result<IntermediateImage> {
-        settings.validate()?;
+        settings.validate_shear_warp()?;
         let ss = settings.supersample as u64;
         let need = (f.inter_size[0] as u64 + 3)
             .saturating_mul(f.inter_size[1] as u64 + 3)
@@ -184,12 +184,6 @@ impl Renderer {
         }
         let st = self.stage(settings)?;
         let sample_normals = settings.sample_normals && settings.lighting.is_some();
-        if sample_normals && !settings.preintegrated {
-            return Err(Error::invalid(
-                "shear-warp shades with normals per sample only when pre-integrated (add \
-                 --preintegrated, or `preintegrated = true` in the scene's [render])",
-            ));
-        }
         if settings.preintegrated {
             let shade = shade_table_for(&st.cv, f, settings)?;
             if sample_normals {

@@ -136,11 +136,13 @@ const GRID: usize = 65;
 /// Number of normal indices, including index 0 for the zero normal.
 pub const NORMAL_COUNT: usize = GRID * GRID + 1;
 
-/// The normal index of gradient `g` (0 when `g` is zero or not finite).
-pub fn normal_index(g: [f32; 3]) -> u16 {
+/// Gradient `g`'s direction on the octahedral map, both coordinates in [−1, 1] (None when
+/// `g` is zero or not finite).
+#[inline(always)]
+fn octahedral(g: [f32; 3]) -> Option<(f32, f32)> {
     let s = g[0].abs() + g[1].abs() + g[2].abs();
     if s.is_nan() || s <= 1e-12 || !s.is_finite() {
-        return 0;
+        return None;
     }
     let (mut px, mut py) = (g[0] / s, g[1] / s);
     if g[2] < 0.0 {
@@ -148,6 +150,14 @@ pub fn normal_index(g: [f32; 3]) -> u16 {
         px = (1.0 - ay).copysign(if px >= 0.0 { 1.0 } else { -1.0 });
         py = (1.0 - ax).copysign(if py >= 0.0 { 1.0 } else { -1.0 });
     }
+    Some((px, py))
+}
+
+/// The normal index of gradient `g` (0 when `g` is zero or not finite).
+pub fn normal_index(g: [f32; 3]) -> u16 {
+    let Some((px, py)) = octahedral(g) else {
+        return 0;
+    };
     // Round half up of a value in [0, GRID − 1] by truncation (no libm round, no u64 cast).
     let q = |p: f32| {
         ((((p * 0.5 + 0.5) * (GRID - 1) as f32) + 0.5) as i32).clamp(0, GRID as i32 - 1) as usize
@@ -162,16 +172,9 @@ pub fn normal_index(g: [f32; 3]) -> u16 {
 /// or not finite.
 #[inline]
 pub(crate) fn normal_corners(g: [f32; 3]) -> ([u16; 4], [f32; 4]) {
-    let s = g[0].abs() + g[1].abs() + g[2].abs();
-    if s.is_nan() || s <= 1e-12 || !s.is_finite() {
+    let Some((px, py)) = octahedral(g) else {
         return ([0; 4], [1.0, 0.0, 0.0, 0.0]);
-    }
-    let (mut px, mut py) = (g[0] / s, g[1] / s);
-    if g[2] < 0.0 {
-        let (ax, ay) = (px.abs(), py.abs());
-        px = (1.0 - ay).copysign(if px >= 0.0 { 1.0 } else { -1.0 });
-        py = (1.0 - ax).copysign(if py >= 0.0 { 1.0 } else { -1.0 });
-    }
+    };
     let top = (GRID - 1) as f32;
     let cell = |p: f32| {
         let t = ((p * 0.5 + 0.5) * top).clamp(0.0, top);

@@ -396,25 +396,11 @@ impl ClassifiedVolume {
             class_values[0] = f32::NAN;
             let classes = self.scalar_classes();
             let ramp = if self.tf.gradient_points().is_some() {
-                let dims = self.dims;
-                let scale = crate::shading::gradient_scale(self.spacing);
-                let value = |i: usize| {
-                    let v = class_values[classes[i] as usize];
-                    if v.is_nan() {
-                        0.0
-                    } else {
-                        v
-                    }
-                };
+                let at = self.value_gradient(&class_values, classes);
                 (0..classes.len())
                     .into_par_iter()
                     .map(|i| {
-                        let (x, y, z) = (
-                            i % dims[0],
-                            (i / dims[0]) % dims[1],
-                            i / (dims[0] * dims[1]),
-                        );
-                        let g = crate::shading::gradient_at(dims, scale, &value, x, y, z);
+                        let g = at(i);
                         let m = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() as f64;
                         self.tf.gradient_factor(m) as f32
                     })
@@ -478,25 +464,8 @@ impl ClassifiedVolume {
     pub(crate) fn gradients(&self) -> &[Gradient] {
         self.gradients.get_or_init(|| {
             let dims = self.dims;
-            let scale = crate::shading::gradient_scale(self.spacing);
-            let pre = self.pre_voxels();
             let classes = self.scalar_classes();
-            let value = |i: usize| {
-                let v = pre.class_values[classes[i] as usize];
-                if v.is_nan() {
-                    0.0
-                } else {
-                    v
-                }
-            };
-            let at = |i: usize| {
-                let (x, y, z) = (
-                    i % dims[0],
-                    (i / dims[0]) % dims[1],
-                    i / (dims[0] * dims[1]),
-                );
-                crate::shading::gradient_at(dims, scale, &value, x, y, z)
-            };
+            let at = self.value_gradient(&self.pre_voxels().class_values, classes);
             let mut g: Vec<[f32; 3]> = (0..classes.len()).into_par_iter().map(at).collect();
             let stride = [1, dims[0], dims[0] * dims[1]];
             for (axis, &s) in stride.iter().enumerate() {
@@ -525,6 +494,33 @@ impl ClassifiedVolume {
                 .map(|g| g.map(|c| (c * q).round() as i16))
                 .collect()
         })
+    }
+
+    /// The gradient of voxel `i` (x fastest) from the values of its scalar classes
+    /// (`class_values`, NaN for padding, which counts as 0), as [`crate::shading::gradient_at`]
+    /// takes it: the gradient-opacity ramp's and the normals per sample's.
+    fn value_gradient<'a>(
+        &self,
+        class_values: &'a [f32],
+        classes: &'a [u16],
+    ) -> impl Fn(usize) -> [f32; 3] + Sync + 'a {
+        let (dims, scale) = (self.dims, crate::shading::gradient_scale(self.spacing));
+        let value = move |i: usize| {
+            let v = class_values[classes[i] as usize];
+            if v.is_nan() {
+                0.0
+            } else {
+                v
+            }
+        };
+        move |i: usize| {
+            let (x, y, z) = (
+                i % dims[0],
+                (i / dims[0]) % dims[1],
+                i / (dims[0] * dims[1]),
+            );
+            crate::shading::gradient_at(dims, scale, &value, x, y, z)
+        }
     }
 
     /// [`ClassifiedVolume::gradients`] in the slice order and padding of

@@ -150,16 +150,11 @@ impl Ctx<'_> {
     /// normals per sample, the shading of the taps' interpolated gradient times their weight.
     #[inline(always)]
     fn extras<const SHADED: bool, const RAMP: bool>(&self, t: &Taps) -> (f32, [[f32; 4]; 2]) {
-        let (mut g, mut lit) = (0.0, [[0.0f32; 4]; 2]);
         if SHADED && !self.gradients.is_empty() {
-            if RAMP {
-                for &(i, wt) in &t.at[..t.n] {
-                    g += wt * self.extra.ramp[i];
-                }
-            }
             let (w, grad) = self.gradient(t);
-            return (g, self.lit(grad, w));
+            return (self.ramp::<RAMP>(t), self.lit(grad, w));
         }
+        let (mut g, mut lit) = (0.0, [[0.0f32; 4]; 2]);
         for &(i, wt) in &t.at[..t.n] {
             if RAMP {
                 g += wt * self.extra.ramp[i];
@@ -178,6 +173,18 @@ impl Ctx<'_> {
 }
 
 impl Ctx<'_> {
+    /// The weighted sum of the taps' ramp factors (0 without a ramp).
+    #[inline(always)]
+    fn ramp<const RAMP: bool>(&self, t: &Taps) -> f32 {
+        let mut g = 0.0;
+        if RAMP {
+            for &(i, wt) in &t.at[..t.n] {
+                g += wt * self.extra.ramp[i];
+            }
+        }
+        g
+    }
+
     /// The taps' total weight and their gradients' mean (normals per sample).
     #[inline(always)]
     fn gradient(&self, t: &Taps) -> (f32, [f32; 3]) {
@@ -329,15 +336,16 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                             }
                             continue;
                         }
-                        let (gs, mut lit) = ctx.extras::<SHADED, RAMP>(&taps);
-                        if SHADED && !ctx.gradients.is_empty() {
+                        let (gs, lit) = if SHADED && !ctx.gradients.is_empty() {
                             // The segment's normal from the gradient at its middle.
                             let (_, gb) = ctx.gradient(&taps);
                             let gf = front
                                 .and_then(|fp| ctx.front_gradient::<CUT>(fp, (u, v)))
                                 .unwrap_or(gb);
-                            lit = ctx.lit(mid(gf, gb), bw);
-                        }
+                            (ctx.ramp::<RAMP>(&taps), ctx.lit(mid(gf, gb), bw))
+                        } else {
+                            ctx.extras::<SHADED, RAMP>(&taps)
+                        };
                         let c = self.segment::<SHADED, RAMP>(fv, bv, bw, gs, lit);
                         over(px, c, bw, cf);
                     }
@@ -395,8 +403,16 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
     ) {
         let ctx = self.ctx;
         let (bw, bsum) = taps.value(ctx);
-        let (bg, blit) = ctx.extras::<SHADED, RAMP>(taps);
         let normals = SHADED && !ctx.gradients.is_empty();
+        // With normals per sample the planes' shading comes from the gradients below.
+        let extras = |t: &Taps| {
+            if normals {
+                (ctx.ramp::<RAMP>(t), [[0.0; 4]; 2])
+            } else {
+                ctx.extras::<SHADED, RAMP>(t)
+            }
+        };
+        let (bg, blit) = extras(taps);
         let gb = if normals {
             ctx.gradient(taps).1
         } else {
@@ -414,7 +430,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                 let ft = ctx.taps::<CUT>(fp, u - fp.u0, v - fp.v0);
                 let (fw, fsum) = ft.value(ctx);
                 if fw > 0.0 {
-                    let (fg, flit) = ctx.extras::<SHADED, RAMP>(&ft);
+                    let (fg, flit) = extras(&ft);
                     fr = (fw, fsum / fw, fg, flit, fp.k as f64);
                     if normals {
                         gf = ctx.gradient(&ft).1;

@@ -430,3 +430,40 @@ fn shear_warp_pre_integrated_planes_are_the_ray_caster_at_the_planes_step() {
         }
     }
 }
+
+#[test]
+fn shear_warp_pre_integrated_planes_stay_finite_where_a_sample_has_almost_no_weight() {
+    // At 45° the shear moves a slice by a whole voxel, give or take a rounding: a pixel at a
+    // slice's edge then has one voxel of almost zero bilinear weight, and a plane's weight
+    // lerped from the slice in front's to that one can round to zero at the back slice
+    // (before the guard, thousands of NaN pixels in each of these images).
+    let tf = TransferFunction::new(
+        vec![(0.0, 0.0), (60.0, 0.0), (61.0, 0.2), (255.0, 0.4)],
+        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
+    )
+    .unwrap();
+    let vol = volume_u8([21, 17, 13], |x, y, z| {
+        (90 + (x * 7 + y * 3 + z * 5) % 120) as u8
+    });
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    for (axis, deg) in [(Axis::Y, 45.0), (Axis::X, -45.0)] {
+        let view = View::builder()
+            .rotate(axis, deg)
+            .size(96, 96)
+            .build()
+            .unwrap();
+        for m in [2, 3] {
+            let s = RenderSettings {
+                lighting: Some(lighting()),
+                preintegrated: true,
+                slice_samples: m,
+                background: [0.0; 4],
+                ..Default::default()
+            };
+            let img = r.render(&view, &s).unwrap();
+            let bad = img.data.iter().filter(|p| !p.iter().all(|c| c.is_finite()));
+            assert_eq!(bad.count(), 0, "{axis:?} {deg}° with {m} planes");
+            assert!(img.data.iter().any(|p| p[3] > 0.5), "the volume shows");
+        }
+    }
+}

@@ -44,6 +44,9 @@ pub struct PreParams<'a> {
     pub sample_normals: bool,
 }
 
+/// Sample weights under this composite nothing (see [`Job::segment`]).
+const TINY_WEIGHT: f32 = 1e-20;
+
 /// One slice's placement: the integer offset of its padded voxel (0, 0) in the intermediate
 /// image and the bilinear weights of the voxels (a − 1, a) and (b − 1, b) for padded pixel
 /// (a, b).
@@ -478,6 +481,12 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
         g: f32,
         lit: [[f32; 4]; 2],
     ) -> [f32; 4] {
+        // Voxels of so little weight composite nothing visible (the caller scales by about
+        // `w`), and dividing by it could overflow: a plane's weight lerped between a front
+        // sample's and a back sample's of a tiny weight can round to zero.
+        if w < TINY_WEIGHT {
+            return [0.0; 4];
+        }
         let g = if RAMP { g / w } else { 1.0 };
         let c = self.pre.segment_rgba(front, back, self.length, g);
         if !SHADED {

@@ -180,11 +180,6 @@ pub(crate) struct PreVoxels {
     pub class_values: Vec<f32>,
     /// Gradient-ramp factor per voxel, x fastest; empty without a ramp.
     pub ramp: Vec<f32>,
-    /// Per block (x fastest, `blocks` of them per axis), whether a segment between values of
-    /// it or of its neighbour blocks, grown by one voxel, can have opacity.
-    pub active: Vec<bool>,
-    /// Blocks per axis.
-    pub blocks: [usize; 3],
     /// The integral tables.
     pub pre: PreIntegration,
 }
@@ -386,8 +381,7 @@ impl ClassifiedVolume {
 
     /// What pre-integrated classification reads of the voxels, made on first use: each
     /// scalar class's value (NaN for class 0, empty), each voxel's gradient-ramp factor (x
-    /// fastest; empty without a ramp), and per [`BLOCK`]³ block whether a segment between
-    /// values of the block grown by one voxel can have opacity.
+    /// fastest; empty without a ramp) and the integral tables.
     pub(crate) fn pre_voxels(&self) -> &PreVoxels {
         self.pre.get_or_init(|| {
             let pre = self.preintegration();
@@ -408,30 +402,9 @@ impl ClassifiedVolume {
             } else {
                 Vec::new()
             };
-            let b = &self.scalars.blocks;
-            let own: Vec<bool> = b
-                .min
-                .iter()
-                .zip(&b.max)
-                .map(|(&lo, &hi)| {
-                    pre.max_opacity_over(self.class_value(lo), self.class_value(hi)) > 0.0
-                })
-                .collect();
-            // Grown by a block on every side: a shear-warp segment's front sample lies up to a
-            // voxel further along the slice than its back sample's voxels.
-            let nb = b.nb;
-            let active = (0..own.len())
-                .map(|i| {
-                    let p = [i % nb[0], (i / nb[0]) % nb[1], i / (nb[0] * nb[1])];
-                    let r = |c: usize| p[c].saturating_sub(1)..(p[c] + 2).min(nb[c]);
-                    r(2).any(|z| r(1).any(|y| r(0).any(|x| own[x + nb[0] * (y + nb[1] * z)])))
-                })
-                .collect();
             PreVoxels {
                 class_values,
                 ramp,
-                active,
-                blocks: b.nb,
                 pre,
             }
         })

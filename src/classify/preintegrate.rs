@@ -197,19 +197,6 @@ impl PreIntegration {
         let before = if i0 == 0 { 0 } else { self.seen[i0 - 1] };
         self.seen[i1] == before
     }
-
-    /// The largest opacity the transfer function gives over `[a, b]` (its ends and the
-    /// control points between them).
-    pub fn max_opacity_over(&self, a: f64, b: f64) -> f64 {
-        let (a, b) = (a.min(b), a.max(b));
-        self.tf
-            .opacity_points()
-            .iter()
-            .filter(|(v, _)| (a..=b).contains(v))
-            .fold(self.tf.opacity(a).max(self.tf.opacity(b)), |m, &(_, o)| {
-                m.max(o)
-            })
-    }
 }
 
 #[cfg(test)]

@@ -11,16 +11,18 @@
 //! transparent, voxels a cut removes) take no part in a sample: the value, the shading and
 //! the gradient-ramp factor are averaged over the others, and the segment is weighted by
 //! their share, so that a constant transfer function composites exactly what the classic
-//! compositor does. Blocks of 8³ voxels in which no segment can have opacity (the transfer
-//! function is zero over the block's value range grown by one voxel) are skipped whole.
+//! compositor does. Only the pixels of each slice at which a segment can have opacity are
+//! visited ([`SegmentRuns`], view-independent, as the classic compositor's run-length
+//! encoding).
 
 use rayon::prelude::*;
 
 use super::fog::Fog;
 use super::IntermediateImage;
-use crate::classify::{ClassifiedVolume, Gradient, PreIntegration, BLOCK};
+use crate::classify::{ClassifiedVolume, Gradient, PreIntegration};
 use crate::clip::VoxelClip;
 use crate::factor::Factorization;
+use crate::rle::SegmentRuns;
 use crate::shading::DepthCue;
 
 /// What one frame of pre-integrated compositing reads.
@@ -42,6 +44,9 @@ pub struct PreParams<'a> {
     /// Shade each sample by the normal of its voxels' gradients interpolated with its
     /// weights, not by the interpolated shading of each voxel's own normal.
     pub sample_normals: bool,
+    /// The pixels of each slice where a segment can have opacity (for the factorisation's
+    /// principal axis).
+    pub runs: &'a SegmentRuns,
 }
 
 /// Sample weights under this composite nothing (see [`Job::segment`]).
@@ -233,7 +238,7 @@ fn mid(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 }
 
 /// One frame's compositing, band by band.
-struct Job<'a, F: Fn(usize, usize, usize) -> usize> {
+struct Job<'a> {
     ctx: &'a Ctx<'a>,
     places: &'a [Place],
     cue: &'a [f32],
@@ -244,15 +249,14 @@ struct Job<'a, F: Fn(usize, usize, usize) -> usize> {
     /// Depth cueing's `ρ·dk` and first slice, for the planes' factors.
     cue_k: Option<(f64, f64)>,
     w: usize,
-    blocks_i: usize,
-    block_of: &'a F,
+    runs: &'a SegmentRuns,
 }
 
-impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
+impl Job<'_> {
     /// Composites every slice into the band of rows from `v_lo` (`chunk`, zeroed). Each
     /// pixel keeps the value of the last slice that sampled it and that slice's number, so
     /// that the next slice's front value is read back rather than sampled again; where the
-    /// slice in front skipped the pixel (a block that cannot be seen), it is sampled afresh.
+    /// slice in front skipped the pixel (outside its runs, or opaque), it is sampled afresh.
     fn band<const SHADED: bool, const RAMP: bool, const CUT: bool>(
         &self,
         chunk: &mut [[f32; 4]],
@@ -273,15 +277,8 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
                 let r0 = (v - v_lo) * w;
                 let row = &mut chunk[r0..r0 + w];
                 let last_row = &mut last[r0..r0 + w];
-                let j = b.saturating_sub(1).min(nj - 1);
-                for bi in 0..self.blocks_i {
-                    if !ctx.pv.active[(self.block_of)(bi * BLOCK, j, pl.k)] {
-                        continue;
-                    }
-                    // Padded columns whose voxel a − 1 (clamped) lies in block bi.
-                    let a_lo = if bi == 0 { 0 } else { bi * BLOCK + 1 };
-                    let a_hi = ((bi + 1) * BLOCK + 1).min(ni + 1);
-                    for a in a_lo..a_hi {
+                for &[a_lo, a_hi] in self.runs.row(pl.k, b) {
+                    for a in a_lo as usize..a_hi as usize {
                         let u = pl.u0 + a;
                         let px = &mut row[u];
                         if px[3] >= self.max_opacity {
@@ -358,7 +355,7 @@ impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
     }
 }
 
-impl<F: Fn(usize, usize, usize) -> usize + Sync> Job<'_, F> {
+impl Job<'_> {
     /// The `planes − 1` segments behind slice `pl`'s sample (`taps`) where the ray leaves
     /// its voxels: the sample's value, ramp factor and shading, with the weight of its
     /// voxels falling off linearly away from the slice (the planes are taken at the slice's
@@ -551,13 +548,6 @@ pub fn composite_preintegrated(
             })
         })
         .collect();
-    let nb = pv.blocks;
-    let block_of = |i: usize, j: usize, k: usize| {
-        let mut b = [0usize; 3];
-        (b[ci], b[cj], b[ax]) = (i / BLOCK, j / BLOCK, k / BLOCK);
-        b[0] + nb[0] * (b[1] + nb[1] * b[2])
-    };
-    let blocks_i = ni.div_ceil(BLOCK);
     let max_opacity = p.max_opacity;
 
     let ctx = Ctx {
@@ -588,8 +578,7 @@ pub fn composite_preintegrated(
         planes: p.planes.max(1),
         cue_k: p.depth_cue.map(|d| (d.density * dcoef[2], k0)),
         w,
-        blocks_i,
-        block_of: &block_of,
+        runs: p.runs,
     };
     let n = w * h;
     let mut data = vec![[0.0f32; 4]; n];

@@ -202,6 +202,7 @@ impl Renderer {
                     clip: clip.as_ref(),
                     planes,
                     sample_normals,
+                    runs: st.enc.segments(&st.cv, f.axis),
                 },
                 settings.supersample,
             ));

@@ -21,7 +21,10 @@
 //! run). The measurements behind each choice are in `docs/performance.md`.
 
 mod pairs;
+mod segments;
 mod spans;
+
+pub use segments::SegmentRuns;
 
 use std::sync::OnceLock;
 
@@ -38,6 +41,8 @@ pub const RUN_GAP: u32 = 8;
 #[derive(Debug, Default)]
 pub struct Encodings {
     axes: [OnceLock<RleVolume>; 3],
+    /// Per principal axis, the pixels pre-integrated compositing visits.
+    segments: [OnceLock<SegmentRuns>; 3],
 }
 
 impl Encodings {
@@ -60,6 +65,13 @@ impl Encodings {
         })
     }
 
+    /// The runs of pixels at which `cv`'s pre-integrated segments can have opacity, for
+    /// principal axis `axis`, built on first use (the same classified volume every call,
+    /// as [`Encodings::axis`]).
+    pub fn segments(&self, cv: &ClassifiedVolume, axis: usize) -> &SegmentRuns {
+        self.segments[axis].get_or_init(|| SegmentRuns::build(cv, axis))
+    }
+
     /// The principal axes whose encoding has been built.
     pub fn built(&self) -> Vec<usize> {
         (0..3).filter(|&a| self.axes[a].get().is_some()).collect()
@@ -67,11 +79,18 @@ impl Encodings {
 
     /// Bytes held by the encodings built so far.
     pub fn bytes(&self) -> usize {
+        let segments: usize = self
+            .segments
+            .iter()
+            .filter_map(|r| r.get())
+            .map(SegmentRuns::bytes)
+            .sum();
         self.axes
             .iter()
             .filter_map(|r| r.get())
             .map(RleVolume::bytes)
-            .sum()
+            .sum::<usize>()
+            + segments
     }
 }
 

@@ -128,24 +128,32 @@ impl PreIntegration {
         (v.clamp(self.lo, self.hi) - self.lo) * self.inv_h
     }
 
-    /// The unit opacity and straight colour of the segment between node positions `xa` and
-    /// `xb` (more than a hundredth of a node apart), from the integral tables.
+    /// The mean extinction and straight colour of the segment between node positions `xa`
+    /// and `xb` (more than a hundredth of a node apart), from the integral tables.
     #[inline(always)]
-    fn span(&self, xa: f64, xb: f64) -> (f64, [f64; 3]) {
+    fn span_extinction(&self, xa: f64, xb: f64) -> (f64, [f64; 3]) {
         let dt = at(&self.tau, xb) - at(&self.tau, xa);
         let mean_tau = dt / ((xb - xa) / self.inv_h);
-        let unit = -(-mean_tau).exp_m1();
         let c = if dt.abs() > 1e-300 {
             let (ca, cb) = (at3(&self.color, xa), at3(&self.color, xb));
+            let r = 1.0 / dt;
             [
-                (cb[0] - ca[0]) / dt,
-                (cb[1] - ca[1]) / dt,
-                (cb[2] - ca[2]) / dt,
+                (cb[0] - ca[0]) * r,
+                (cb[1] - ca[1]) * r,
+                (cb[2] - ca[2]) * r,
             ]
         } else {
             at3(&self.rgb, 0.5 * (xa + xb))
         };
-        (unit, c)
+        (mean_tau, c)
+    }
+
+    /// The unit opacity and straight colour of the segment between node positions `xa` and
+    /// `xb` (more than a hundredth of a node apart).
+    #[inline(always)]
+    fn span(&self, xa: f64, xb: f64) -> (f64, [f64; 3]) {
+        let (mean_tau, c) = self.span_extinction(xa, xb);
+        (-(-mean_tau).exp_m1(), c)
     }
 
     /// The unit opacity `ᾱ` and straight colour of the segment from value `front` to value
@@ -170,16 +178,42 @@ impl PreIntegration {
     /// [`PreIntegration::rgba`] as the renderers read it: a point (front and back within a
     /// hundredth of a node) from the nodes rather than from the transfer function's control
     /// points, so that the shear-warp compositor and the ray caster sample the one model.
+    /// Without a gradient factor (`g` = 1) a segment's opacity is `1 − exp(−d·τ̄)` from the
+    /// mean extinction directly: one exponential, where going through the unit opacity and
+    /// its correction takes three.
     #[inline(always)]
     pub fn segment_rgba(&self, front: f32, back: f32, length: f64, g: f32) -> [f32; 4] {
-        let (xa, xb) = (self.node(front as f64), self.node(back as f64));
-        let (unit, c) = if (xb - xa).abs() <= 0.01 {
+        self.segment_rgba_at(self.nodes(front, back), length, g)
+    }
+
+    /// Values `front` and `back` as positions in the tables, for the `…_at` methods (which
+    /// a caller asking of one segment both whether it is transparent and its colour can
+    /// then share).
+    #[inline(always)]
+    pub fn nodes(&self, front: f32, back: f32) -> (f64, f64) {
+        (self.node(front as f64), self.node(back as f64))
+    }
+
+    /// [`PreIntegration::segment_rgba`] of the segment at positions `(xa, xb)`
+    /// ([`PreIntegration::nodes`]).
+    #[inline(always)]
+    pub fn segment_rgba_at(&self, (xa, xb): (f64, f64), length: f64, g: f32) -> [f32; 4] {
+        if g <= 0.0 {
+            return [0.0; 4];
+        }
+        let (a, c) = if (xb - xa).abs() <= 0.01 {
             let xm = (0.5 * (xa + xb)).min((NODES - 1) as f64);
-            (at(&self.alpha, xm), at3(&self.rgb, xm))
+            let unit = at(&self.alpha, xm);
+            let a = crate::transfer::correct_opacity(g as f64 * unit, length);
+            (a, at3(&self.rgb, xm))
+        } else if g >= 1.0 {
+            let (mean_tau, c) = self.span_extinction(xa, xb);
+            (-(-length * mean_tau).exp_m1(), c)
         } else {
-            self.span(xa, xb)
+            let (mean_tau, c) = self.span_extinction(xa, xb);
+            let unit = -(-mean_tau).exp_m1();
+            (crate::transfer::correct_opacity(g as f64 * unit, length), c)
         };
-        let a = crate::transfer::correct_opacity(g as f64 * unit, length);
         [
             (c[0] * a) as f32,
             (c[1] * a) as f32,
@@ -192,7 +226,14 @@ impl PreIntegration {
     /// transfer function has no opacity at the nodes around them.
     #[inline(always)]
     pub fn transparent(&self, a: f32, b: f32) -> bool {
-        let (xa, xb) = (self.node(a.min(b) as f64), self.node(a.max(b) as f64));
+        self.transparent_at(self.nodes(a, b))
+    }
+
+    /// [`PreIntegration::transparent`] of the values at positions `(xa, xb)`
+    /// ([`PreIntegration::nodes`]).
+    #[inline(always)]
+    pub fn transparent_at(&self, (xa, xb): (f64, f64)) -> bool {
+        let (xa, xb) = (xa.min(xb), xa.max(xb));
         let (i0, i1) = (xa as usize, (xb as usize + 1).min(NODES - 1));
         let before = if i0 == 0 { 0 } else { self.seen[i0 - 1] };
         self.seen[i1] == before

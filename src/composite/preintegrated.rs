@@ -326,7 +326,8 @@ impl Job<'_> {
                             _ => f32::NEG_INFINITY,
                         };
                         let fv = if fv == f32::NEG_INFINITY { bv } else { fv };
-                        if self.pre.transparent(fv, bv) {
+                        let x = self.pre.nodes(fv, bv);
+                        if self.pre.transparent_at(x) {
                             continue;
                         }
                         if self.planes > 1 {
@@ -346,7 +347,7 @@ impl Job<'_> {
                         } else {
                             ctx.extras::<SHADED, RAMP>(&taps)
                         };
-                        let c = self.segment::<SHADED, RAMP>(fv, bv, bw, gs, lit);
+                        let c = self.segment::<SHADED, RAMP>(x, bw, gs, lit);
                         over(px, c, bw, cf);
                     }
                 }
@@ -373,11 +374,12 @@ impl Job<'_> {
             return;
         }
         let value = sum / w0;
-        if self.pre.transparent(value, value) {
+        let x = self.pre.nodes(value, value);
+        if self.pre.transparent_at(x) {
             return;
         }
         let (gs, lit) = ctx.extras::<SHADED, RAMP>(taps);
-        let c = self.segment::<SHADED, RAMP>(value, value, w0, gs, lit);
+        let c = self.segment::<SHADED, RAMP>(x, w0, gs, lit);
         let m = self.planes;
         for q in 1..m {
             let t1 = q as f32 / m as f32;
@@ -457,7 +459,8 @@ impl Job<'_> {
             } else {
                 std::array::from_fn(|l| std::array::from_fn(|i| lerp(fr.3[l][i], back.3[l][i], t1)))
             };
-            let c = self.segment::<SHADED, RAMP>(va, vb, sum_w, lerp(fr.2, back.2, t1), lit);
+            let x = self.pre.nodes(va, vb);
+            let c = self.segment::<SHADED, RAMP>(x, sum_w, lerp(fr.2, back.2, t1), lit);
             let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
                 let pos = fr.4 + (back.4 - fr.4) * t1 as f64;
                 (-rho_dk * (pos - k0)).exp() as f32
@@ -466,14 +469,13 @@ impl Job<'_> {
         }
     }
 
-    /// The segment from value `front` to value `back`, premultiplied and shaded, for voxels
-    /// of total weight `w` whose weighted ramp factors sum to `g` and shading `[D, S]` to
-    /// `lit`.
+    /// The segment at table positions `x` (its front and back values'
+    /// [`PreIntegration::nodes`]), premultiplied and shaded, for voxels of total weight `w`
+    /// whose weighted ramp factors sum to `g` and shading `[D, S]` to `lit`.
     #[inline(always)]
     fn segment<const SHADED: bool, const RAMP: bool>(
         &self,
-        front: f32,
-        back: f32,
+        x: (f64, f64),
         w: f32,
         g: f32,
         lit: [[f32; 4]; 2],
@@ -485,7 +487,7 @@ impl Job<'_> {
             return [0.0; 4];
         }
         let g = if RAMP { g / w } else { 1.0 };
-        let c = self.pre.segment_rgba(front, back, self.length, g);
+        let c = self.pre.segment_rgba_at(x, self.length, g);
         if !SHADED {
             return c;
         }

@@ -124,6 +124,23 @@ impl Ctx<'_> {
         };
         let k = pl.k;
         let base = k * self.av.slice;
+        if !CUT {
+            // The padding around each slice is empty (NaN), so no bounds to test.
+            let i0 = base + b * self.av.row + a;
+            let (fi, fj) = (pl.fi, pl.fj);
+            for (idx, wt) in [
+                (i0, fi * fj),
+                (i0 + 1, (1.0 - fi) * fj),
+                (i0 + self.av.row, fi * (1.0 - fj)),
+                (i0 + self.av.row + 1, (1.0 - fi) * (1.0 - fj)),
+            ] {
+                if wt != 0.0 && !self.pv.class_values[self.av.class[idx] as usize].is_nan() {
+                    t.at[t.n] = (idx, wt);
+                    t.n += 1;
+                }
+            }
+            return t;
+        }
         for (dj, wj) in [(0usize, pl.fj), (1, 1.0 - pl.fj)] {
             let pb = b + dj;
             if pb == 0 || pb > self.nj {

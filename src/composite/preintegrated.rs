@@ -247,6 +247,131 @@ impl Ctx<'_> {
     }
 }
 
+/// A sample's weighted sums over its voxels that are not empty: their weight, value, ramp
+/// factor, shading `[D, S]` (voxel normals) and gradient (normals per sample).
+#[derive(Clone, Copy, Default)]
+struct Sums {
+    w: f32,
+    v: f32,
+    g: f32,
+    lit: [[f32; 4]; 2],
+    grad: [f32; 3],
+}
+
+impl Sums {
+    /// Every sum times `s`.
+    #[inline(always)]
+    fn scaled(&self, s: f32) -> Sums {
+        Sums {
+            w: self.w * s,
+            v: self.v * s,
+            g: self.g * s,
+            lit: self.lit.map(|l| l.map(|c| c * s)),
+            grad: self.grad.map(|c| c * s),
+        }
+    }
+
+    /// The sums of `self` and `o`.
+    #[inline(always)]
+    fn plus(&self, o: &Sums) -> Sums {
+        Sums {
+            w: self.w + o.w,
+            v: self.v + o.v,
+            g: self.g + o.g,
+            lit: std::array::from_fn(|l| std::array::from_fn(|c| self.lit[l][c] + o.lit[l][c])),
+            grad: std::array::from_fn(|c| self.grad[c] + o.grad[c]),
+        }
+    }
+}
+
+/// Where a sample plane meets slice `at.k`'s voxels: the plane's offset's integer part in the
+/// intermediate image (signed: a plane beyond an outer slice can start left of it) and the
+/// voxels' bilinear weights there (`at.fi`, `at.fj`; `at.u0`, `at.v0` unused).
+#[derive(Clone, Copy)]
+struct On {
+    u0: isize,
+    v0: isize,
+    at: Place,
+}
+
+impl On {
+    /// Slice `pl` at its own position.
+    fn slice(pl: &Place) -> On {
+        On {
+            u0: pl.u0 as isize,
+            v0: pl.v0 as isize,
+            at: *pl,
+        }
+    }
+
+    /// Slice `k` where the plane at position `pos` along the slice axis lies.
+    fn new(f: &Factorization, k: usize, pos: f64) -> On {
+        let o = f.shear_point(0.0, 0.0, pos);
+        let (fi0, fj0) = (o[0].floor(), o[1].floor());
+        On {
+            u0: fi0 as isize,
+            v0: fj0 as isize,
+            at: Place {
+                k,
+                u0: 0,
+                v0: 0,
+                fi: (o[0] - fi0) as f32,
+                fj: (o[1] - fj0) as f32,
+            },
+        }
+    }
+}
+
+/// A plane between two slices (or beyond an outer one): where it meets the slice in front's
+/// and the slice behind's voxels, and its position along the slice axis.
+#[derive(Clone, Copy)]
+struct PlanePlace {
+    front: On,
+    back: On,
+    pos: f64,
+}
+
+impl Ctx<'_> {
+    /// [`Sums`] over `t`.
+    #[inline(always)]
+    fn sums<const SHADED: bool, const RAMP: bool>(&self, t: &Taps) -> Sums {
+        let (w, v) = t.value(self);
+        if SHADED && !self.gradients.is_empty() {
+            let (_, grad) = self.gradient(t);
+            return Sums {
+                w,
+                v,
+                g: self.ramp::<RAMP>(t),
+                lit: [[0.0; 4]; 2],
+                grad: grad.map(|c| c * w),
+            };
+        }
+        let (g, lit) = self.extras::<SHADED, RAMP>(t);
+        Sums {
+            w,
+            v,
+            g,
+            lit,
+            grad: [0.0; 3],
+        }
+    }
+
+    /// [`Sums`] of the voxels of `on` that sample intermediate pixel `(u, v)`; none where
+    /// the pixel lies outside them.
+    #[inline(always)]
+    fn sums_on<const SHADED: bool, const RAMP: bool, const CUT: bool>(
+        &self,
+        on: &On,
+        (u, v): (usize, usize),
+    ) -> Sums {
+        let (a, b) = (u as isize - on.u0, v as isize - on.v0);
+        if a < 0 || b < 0 || a as usize > self.ni || b as usize > self.nj {
+            return Sums::default();
+        }
+        self.sums::<SHADED, RAMP>(&self.taps::<CUT>(&on.at, a as usize, b as usize))
+    }
+}
+
 /// The mean of two gradients: the one at a segment's middle, between its front and back
 /// samples.
 #[inline(always)]
@@ -265,6 +390,9 @@ struct Job<'a> {
     planes: usize,
     /// Depth cueing's `ρ·dk` and first slice, for the planes' factors.
     cue_k: Option<(f64, f64)>,
+    /// Per slice (order index), the `planes − 1` planes in front of it: between it and the
+    /// slice in front, or before the first slice; the last entry, those behind the last.
+    plane_places: Vec<Vec<PlanePlace>>,
     w: usize,
     runs: &'a SegmentRuns,
 }
@@ -321,7 +449,28 @@ impl Job<'_> {
                             ) {
                                 let (fa, fb) = (u - fp.u0, v - fp.v0);
                                 let ft = ctx.taps::<CUT>(fp, fa, fb);
-                                self.exit_planes::<SHADED, RAMP>(px, fp, &ft);
+                                self.exit_planes::<SHADED, RAMP, CUT>(px, n_slice, &ft, (u, v));
+                            }
+                            continue;
+                        }
+                        if self.planes > 1 {
+                            // The planes sample voxels the two slices' samples do not: their
+                            // segments are tested one by one.
+                            self.planes_between::<SHADED, RAMP, CUT>(
+                                px,
+                                n_slice,
+                                pl,
+                                front,
+                                &taps,
+                                (u, v),
+                            );
+                            if n_slice + 1 == self.places.len() {
+                                self.exit_planes::<SHADED, RAMP, CUT>(
+                                    px,
+                                    self.places.len(),
+                                    &taps,
+                                    (u, v),
+                                );
                             }
                             continue;
                         }
@@ -347,13 +496,6 @@ impl Job<'_> {
                         if self.pre.transparent_at(x) {
                             continue;
                         }
-                        if self.planes > 1 {
-                            self.planes_between::<SHADED, RAMP, CUT>(px, pl, front, &taps, (u, v));
-                            if n_slice + 1 == self.places.len() {
-                                self.exit_planes::<SHADED, RAMP>(px, pl, &taps);
-                            }
-                            continue;
-                        }
                         let (gs, lit) = if SHADED && !ctx.gradients.is_empty() {
                             // The segment's normal from the gradient at its middle.
                             let (_, gb) = ctx.gradient(&taps);
@@ -374,116 +516,113 @@ impl Job<'_> {
 }
 
 impl Job<'_> {
-    /// The `planes − 1` segments behind slice `pl`'s sample (`taps`) where the ray leaves
-    /// its voxels: the sample's value, ramp factor and shading, with the weight of its
-    /// voxels falling off linearly away from the slice (the planes are taken at the slice's
-    /// own bilinear weights, which the shear moves by under a voxel).
+    /// The `planes − 1` segments behind the slice in front (`fp`, its sample `taps` at
+    /// intermediate pixel `uv`) where the ray leaves the voxels, up to the next slice (order
+    /// index `n`; `places.len()` past the last): each plane samples the front slice's voxels
+    /// where the ray crosses it, with their weight falling off linearly towards the next
+    /// slice, as a trilinear sample between them does.
     #[inline(never)]
-    fn exit_planes<const SHADED: bool, const RAMP: bool>(
+    fn exit_planes<const SHADED: bool, const RAMP: bool, const CUT: bool>(
         &self,
         px: &mut [f32; 4],
-        pl: &Place,
+        n: usize,
         taps: &Taps,
+        uv: (usize, usize),
     ) {
         let ctx = self.ctx;
-        let (w0, sum) = taps.value(ctx);
-        if w0 <= 0.0 {
+        let mut prev = ctx.sums::<SHADED, RAMP>(taps);
+        if prev.w <= 0.0 {
             return;
         }
-        let value = sum / w0;
-        let x = self.pre.nodes(value, value);
-        if self.pre.transparent_at(x) {
-            return;
-        }
-        let (gs, lit) = ctx.extras::<SHADED, RAMP>(taps);
-        let c = self.segment::<SHADED, RAMP>(x, w0, gs, lit);
         let m = self.planes;
-        for q in 1..m {
-            let t1 = q as f32 / m as f32;
-            let w = w0 * (1.0 - t1);
-            let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
-                (-rho_dk * (pl.k as f64 - k0)).exp() as f32
-            });
-            over(px, c, w, cf);
+        for (q, plane) in self.plane_places[n].iter().enumerate() {
+            let t1 = (q + 1) as f32 / m as f32;
+            let cur = ctx
+                .sums_on::<SHADED, RAMP, CUT>(&plane.front, uv)
+                .scaled(1.0 - t1);
+            self.plane_segment::<SHADED, RAMP>(px, &prev, &cur, plane.pos);
+            prev = cur;
         }
     }
 
-    /// The `planes` segments from the slice in front's sample at intermediate pixel `uv` to
-    /// slice `pl`'s (`taps`), composited into `px`. Without a sample in front (the ray's
-    /// first slice, or none of its voxels there) the back sample stands for both.
+    /// The `planes` segments from the slice in front (`front`) to slice `pl` (order index
+    /// `n`, its sample `taps`) at intermediate pixel `uv`, composited into `px`. Each plane
+    /// between them is the trilinear sample where the ray crosses it: the two slices'
+    /// voxels at the plane's own bilinear weights, blended by its distance from each (the
+    /// ray moves across the slices by up to a voxel from one to the next, so blending the
+    /// slices' own samples instead leaves an error that more planes do not remove). Without
+    /// a slice in front (the ray's first), the planes in front of this one see its voxels
+    /// alone, with the weight falling off away from it.
     #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
     fn planes_between<const SHADED: bool, const RAMP: bool, const CUT: bool>(
         &self,
         px: &mut [f32; 4],
+        n: usize,
         pl: &Place,
         front: Option<&Place>,
         taps: &Taps,
         (u, v): (usize, usize),
     ) {
         let ctx = self.ctx;
-        let (bw, bsum) = taps.value(ctx);
-        let normals = SHADED && !ctx.gradients.is_empty();
-        // With normals per sample the planes' shading comes from the gradients below.
-        let extras = |t: &Taps| {
-            if normals {
-                (ctx.ramp::<RAMP>(t), [[0.0; 4]; 2])
-            } else {
-                ctx.extras::<SHADED, RAMP>(t)
-            }
-        };
-        let (bg, blit) = extras(taps);
-        let gb = if normals {
-            ctx.gradient(taps).1
-        } else {
-            [0.0; 3]
-        };
-        let mut gf = gb;
-        let back = (bw, bsum / bw, bg, blit, pl.k as f64);
-        let mut fr = back;
-        // No sample in front: the ray enters the volume at this slice, and the planes in
-        // front of it see its voxels with the weight that falls off away from it, as the
-        // trilinear weights of points before the first slice do.
-        let mut entering = true;
-        if let Some(fp) = front {
-            if u >= fp.u0 && v >= fp.v0 && u - fp.u0 <= ctx.ni && v - fp.v0 <= ctx.nj {
-                let ft = ctx.taps::<CUT>(fp, u - fp.u0, v - fp.v0);
-                let (fw, fsum) = ft.value(ctx);
-                if fw > 0.0 {
-                    let (fg, flit) = extras(&ft);
-                    fr = (fw, fsum / fw, fg, flit, fp.k as f64);
-                    if normals {
-                        gf = ctx.gradient(&ft).1;
-                    }
-                    entering = false;
-                }
-            }
-        }
+        let back = ctx.sums::<SHADED, RAMP>(taps);
+        let mut prev = front
+            .filter(|fp| u >= fp.u0 && v >= fp.v0)
+            .map(|fp| ctx.sums_on::<SHADED, RAMP, CUT>(&On::slice(fp), (u, v)))
+            .unwrap_or_default();
         let m = self.planes;
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        for q in 1..=m {
-            let (t0, t1) = ((q - 1) as f32 / m as f32, q as f32 / m as f32);
-            let (va, vb) = (lerp(fr.1, back.1, t0), lerp(fr.1, back.1, t1));
-            let w = if entering {
-                back.0 * t1
-            } else {
-                lerp(fr.0, back.0, t1)
-            };
-            let sum_w = lerp(fr.0, back.0, t1);
-            let lit: [[f32; 4]; 2] = if normals {
-                // The plane's segment's normal from the gradient at its middle.
-                let tm = 0.5 * (t0 + t1);
-                ctx.lit(std::array::from_fn(|c| lerp(gf[c], gb[c], tm)), sum_w)
-            } else {
-                std::array::from_fn(|l| std::array::from_fn(|i| lerp(fr.3[l][i], back.3[l][i], t1)))
-            };
-            let x = self.pre.nodes(va, vb);
-            let c = self.segment::<SHADED, RAMP>(x, sum_w, lerp(fr.2, back.2, t1), lit);
-            let cf = self.cue_k.map_or(1.0, |(rho_dk, k0)| {
-                let pos = fr.4 + (back.4 - fr.4) * t1 as f64;
-                (-rho_dk * (pos - k0)).exp() as f32
-            });
-            over(px, c, w, cf);
+        for (q, plane) in self.plane_places[n].iter().enumerate() {
+            let t1 = (q + 1) as f32 / m as f32;
+            let mut cur = ctx
+                .sums_on::<SHADED, RAMP, CUT>(&plane.back, (u, v))
+                .scaled(t1);
+            if front.is_some() {
+                let f = ctx.sums_on::<SHADED, RAMP, CUT>(&plane.front, (u, v));
+                cur = cur.plus(&f.scaled(1.0 - t1));
+            }
+            self.plane_segment::<SHADED, RAMP>(px, &prev, &cur, plane.pos);
+            prev = cur;
         }
+        self.plane_segment::<SHADED, RAMP>(px, &prev, &back, pl.k as f64);
+    }
+
+    /// The segment from plane sample `a` to plane sample `b` (at position `pos` along the
+    /// slice axis), composited into `px` with `b`'s weight; from `b` alone where `a` has no
+    /// voxels.
+    #[inline(always)]
+    fn plane_segment<const SHADED: bool, const RAMP: bool>(
+        &self,
+        px: &mut [f32; 4],
+        a: &Sums,
+        b: &Sums,
+        pos: f64,
+    ) {
+        if b.w < TINY_WEIGHT {
+            return;
+        }
+        let vb = b.v / b.w;
+        let va = if a.w < TINY_WEIGHT { vb } else { a.v / a.w };
+        let x = self.pre.nodes(va, vb);
+        if self.pre.transparent_at(x) {
+            return;
+        }
+        let lit = if SHADED && !self.ctx.gradients.is_empty() {
+            // The segment's normal from the gradient at its middle.
+            let gb = b.grad.map(|c| c / b.w);
+            let ga = if a.w < TINY_WEIGHT {
+                gb
+            } else {
+                a.grad.map(|c| c / a.w)
+            };
+            self.ctx.lit(mid(ga, gb), b.w)
+        } else {
+            b.lit
+        };
+        let c = self.segment::<SHADED, RAMP>(x, b.w, b.g, lit);
+        let cf = self
+            .cue_k
+            .map_or(1.0, |(rho_dk, k0)| (-rho_dk * (pos - k0)).exp() as f32);
+        over(px, c, b.w, cf);
     }
 
     /// The segment at table positions `x` (its front and back values'
@@ -584,6 +723,30 @@ pub fn composite_preintegrated(
         ni,
         nj,
     };
+    let m = p.planes.max(1);
+    let dir = if f.k_increases { 1.0 } else { -1.0 };
+    let plane_places = (0..=places.len())
+        .map(|n| {
+            let front = n.checked_sub(1).map(|i| places[i].k);
+            let back = places.get(n).map(|pl| pl.k);
+            (1..m)
+                .filter_map(|q| {
+                    let t = q as f64 / m as f64;
+                    let (kf, kb, pos) = match (front, back) {
+                        (Some(kf), Some(kb)) => (kf, kb, kf as f64 + (kb as f64 - kf as f64) * t),
+                        (None, Some(kb)) => (kb, kb, kb as f64 - dir * (1.0 - t)),
+                        (Some(kf), None) => (kf, kf, kf as f64 + dir * t),
+                        (None, None) => return None,
+                    };
+                    Some(PlanePlace {
+                        front: On::new(f, kf, pos),
+                        back: On::new(f, kb, pos),
+                        pos,
+                    })
+                })
+                .collect()
+        })
+        .collect();
     let shaded = !p.shade.is_empty() && !ctx.extra.normals.is_empty();
     let ramp = !ctx.extra.ramp.is_empty();
     let cut = p.clip.is_some();
@@ -594,8 +757,9 @@ pub fn composite_preintegrated(
         pre: &pv.pre,
         length: p.length,
         max_opacity,
-        planes: p.planes.max(1),
+        planes: m,
         cue_k: p.depth_cue.map(|d| (d.density * dcoef[2], k0)),
+        plane_places,
         w,
         runs: p.runs,
     };

@@ -210,8 +210,7 @@ impl PreIntegration {
             let (mean_tau, c) = self.span_extinction(xa, xb);
             (-(-length * mean_tau).exp_m1(), c)
         } else {
-            let (mean_tau, c) = self.span_extinction(xa, xb);
-            let unit = -(-mean_tau).exp_m1();
+            let (unit, c) = self.span(xa, xb);
             (crate::transfer::correct_opacity(g as f64 * unit, length), c)
         };
         [

@@ -66,14 +66,12 @@ struct Place {
 
 impl Place {
     fn new(f: &Factorization, k: usize) -> Place {
-        let o = f.slice_offset(k);
-        let (fi0, fj0) = (o[0].floor(), o[1].floor());
+        // A slice's own offset is never negative.
+        let on = On::new(f, k, k as f64);
         Place {
-            k,
-            u0: fi0 as usize,
-            v0: fj0 as usize,
-            fi: (o[0] - fi0) as f32,
-            fj: (o[1] - fj0) as f32,
+            u0: on.u0 as usize,
+            v0: on.v0 as usize,
+            ..on.at
         }
     }
 }
@@ -171,14 +169,10 @@ impl Ctx<'_> {
         t
     }
 
-    /// The weighted sums of the ramp factors and of the shading `[D, S]` over `t`; with
-    /// normals per sample, the shading of the taps' interpolated gradient times their weight.
+    /// The weighted sums of the ramp factors and of the voxels' shading `[D, S]` over `t`
+    /// (normals per sample shade from the gradients instead: [`Ctx::gradient`]).
     #[inline(always)]
     fn extras<const SHADED: bool, const RAMP: bool>(&self, t: &Taps) -> (f32, [[f32; 4]; 2]) {
-        if SHADED && !self.gradients.is_empty() {
-            let (w, grad) = self.gradient(t);
-            return (self.ramp::<RAMP>(t), self.lit(grad, w));
-        }
         let (mut g, mut lit) = (0.0, [[0.0f32; 4]; 2]);
         for &(i, wt) in &t.at[..t.n] {
             if RAMP {
@@ -567,7 +561,6 @@ impl Job<'_> {
         let ctx = self.ctx;
         let back = ctx.sums::<SHADED, RAMP>(taps);
         let mut prev = front
-            .filter(|fp| u >= fp.u0 && v >= fp.v0)
             .map(|fp| ctx.sums_on::<SHADED, RAMP, CUT>(&On::slice(fp), (u, v)))
             .unwrap_or_default();
         let m = self.planes;

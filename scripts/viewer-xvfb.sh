@@ -9,13 +9,15 @@ if [ -z "${SW:-}" ]; then
   cargo build --release --quiet --manifest-path "$here/Cargo.toml"
 fi
 sw=${SW:-$here/target/release/shearwarp}
-n=150
-while [ -e "/tmp/.X$n-lock" ]; do n=$((n + 1)); done
-Xvfb ":$n" -screen 0 "$((size + 64))x$((size + 64))x24" -nolisten tcp >/dev/null 2>&1 &
-xvfb=$!
+# Xvfb picks a free display and writes its number once it accepts connections.
 log=$(mktemp)
-trap 'kill $xvfb 2>/dev/null; rm -f "$log"' EXIT
-for _ in $(seq 50); do [ -e "/tmp/.X11-unix/X$n" ] && break; sleep 0.1; done
+dfile=$(mktemp)
+Xvfb -displayfd 1 -screen 0 "$((size + 64))x$((size + 64))x24" -nolisten tcp >"$dfile" 2>/dev/null &
+xvfb=$!
+trap 'kill $xvfb 2>/dev/null; rm -f "$log" "$dfile"' EXIT
+for _ in $(seq 100); do [ -s "$dfile" ] && break; sleep 0.1; done
+n=$(head -1 "$dfile")
+[ -n "$n" ] || { echo "Xvfb printed no display number" >&2; exit 1; }
 export DISPLAY=:$n
 start_viewer() {
   "$sw" view --size "$size" --stats "$@" >"$log" &

@@ -5,7 +5,7 @@
 //! sets it, after installing both).
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
@@ -27,45 +27,48 @@ struct Xvfb {
 }
 
 impl Xvfb {
+    /// Xvfb picks a free display itself (`-displayfd`: it writes the number to its stdout
+    /// once it accepts connections), so lock files that a killed server left in /tmp (Xvfb
+    /// removes a lock whose process is gone) never use up the display numbers.
     fn start() -> Xvfb {
-        for n in 140..200 {
-            if Path::new(&format!("/tmp/.X{n}-lock")).exists() {
-                continue;
+        let mut child = Command::new("Xvfb")
+            .args([
+                "-displayfd",
+                "1",
+                "-screen",
+                "0",
+                "800x600x24",
+                "-nolisten",
+                "tcp",
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("Xvfb starts");
+        let number = lines_of(&mut child).recv_timeout(Duration::from_secs(20));
+        match number {
+            Ok(n) if n.trim().parse::<u32>().is_ok() => Xvfb {
+                child,
+                display: format!(":{}", n.trim()),
+            },
+            other => {
+                let _ = child.kill();
+                let status = child.wait();
+                panic!("Xvfb printed no display number ({other:?}, {status:?})");
             }
-            let mut child = Command::new("Xvfb")
-                .args([
-                    &format!(":{n}"),
-                    "-screen",
-                    "0",
-                    "800x600x24",
-                    "-nolisten",
-                    "tcp",
-                ])
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("Xvfb starts");
-            let sock = PathBuf::from(format!("/tmp/.X11-unix/X{n}"));
-            let t = Instant::now();
-            while !sock.exists() && t.elapsed() < Duration::from_secs(10) {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            if sock.exists() {
-                return Xvfb {
-                    child,
-                    display: format!(":{n}"),
-                };
-            }
-            let _ = child.kill();
-            let _ = child.wait();
         }
-        panic!("no free display for Xvfb");
     }
 }
 
 impl Drop for Xvfb {
+    /// SIGTERM, so that the server removes its lock file and socket (SIGKILL leaves both).
     fn drop(&mut self) {
-        let _ = self.child.kill();
+        let term = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status();
+        if !term.is_ok_and(|s| s.success()) {
+            let _ = self.child.kill();
+        }
         let _ = self.child.wait();
     }
 }

@@ -1,6 +1,6 @@
 //! # shearwarp
 //!
-//! Fast orthographic volume rendering by the shear-warp factorisation of the viewing
+//! Fast volume rendering by the shear-warp factorisation of the viewing
 //! transformation (Lacroute & Levoy, SIGGRAPH '94).
 //!
 //! The pipeline, one module (or folder of named steps) per stage, data flowing one way
@@ -13,7 +13,7 @@
 //! | gradients, normals, shading, depth cueing | [`shading`] |
 //! | classification: classes and normals per voxel, kept per occupied 8³ block | [`classify`] |
 //! | run-length encoding per principal axis (spans, row-pair runs) | `rle` |
-//! | factorisation of the view into shear and warp | [`factor`] |
+//! | factorisation of the view into shear and warp (orthographic, or perspective: sheared and scaled slices, a projective warp) | [`factor`] |
 //! | render settings, crop box and clip planes | [`settings`], [`clip`] |
 //! | slice compositing into the intermediate image | `composite` |
 //! | 2D warp into the final image | `warp` ([`Image`]) |
@@ -89,7 +89,10 @@ pub use classify::{ClassifiedVolume, ClassifyOptions, Mode, NanPolicy};
 pub use clip::{Bound, Clip, ClipPlane, Crop};
 pub use composite::{IntermediateImage, Pixels};
 pub use error::{Error, Result};
-pub use factor::{AnatomicalView, Axis, Factorization, View, ViewBuilder};
+pub use factor::{
+    AnatomicalView, Axis, Factorization, PerspectiveFactorization, View, ViewBuilder,
+    MAX_FIELD_OF_VIEW,
+};
 pub use loaders::{
     load, load_files_with_info, load_with_info, save, Endian, FileInfo, Format, LoadOptions,
     RawSpec, SaveOptions,

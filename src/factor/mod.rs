@@ -1,4 +1,5 @@
-//! The shear-warp factorisation of an orthographic view (Lacroute & Levoy 1994, §3).
+//! The shear-warp factorisation of an orthographic view (Lacroute & Levoy 1994, §3); a
+//! perspective view's is in [`PerspectiveFactorization`].
 //!
 //! Conventions (VolPack's exactly, so that its scenes render the same image; see
 //! `shear-warp.md`): voxel (x, y, z) sits at object position `(p − n/2) · spacing / L`, where
@@ -18,6 +19,9 @@ use glam::{DMat3, DMat4, DVec3, DVec4};
 
 use crate::error::{Error, Result};
 use crate::volume::Direction;
+
+mod perspective;
+pub use perspective::PerspectiveFactorization;
 
 /// A rotation axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -114,7 +118,8 @@ impl AnatomicalView {
     }
 }
 
-/// An orthographic view: rotation of the volume, image size, zoom and pan.
+/// A view: rotation of the volume, image size, zoom and pan; orthographic unless given a
+/// field of view ([`ViewBuilder::perspective`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct View {
     rotation: DMat3,
@@ -122,6 +127,7 @@ pub struct View {
     height: usize,
     zoom: f64,
     pan: [f64; 2],
+    perspective: Option<f64>,
 }
 
 /// Builds a [`View`]: `View::builder().rotate(Axis::Y, 130.0).size(256, 256).build()`.
@@ -132,8 +138,13 @@ pub struct ViewBuilder {
     height: usize,
     zoom: f64,
     pan: [f64; 2],
+    perspective: Option<f64>,
     bad_angle: Option<f64>,
 }
+
+/// The widest field of view of a perspective view, in degrees (the eye 0.14 of the volume's
+/// largest extent from its centre: inside the volume, which is refused, for most views).
+pub const MAX_FIELD_OF_VIEW: f64 = 150.0;
 
 /// The largest image side accepted.
 pub const MAX_IMAGE_SIDE: usize = 16_384;
@@ -147,6 +158,7 @@ impl View {
             height: 256,
             zoom: 1.0,
             pan: [0.0; 2],
+            perspective: None,
             bad_angle: None,
         }
     }
@@ -170,6 +182,24 @@ impl View {
     /// units of the image's smaller side.
     pub fn pan(&self) -> [f64; 2] {
         self.pan
+    }
+    /// The field of view in degrees of a perspective view (None: orthographic); see
+    /// [`ViewBuilder::perspective`].
+    pub fn perspective(&self) -> Option<f64> {
+        self.perspective
+    }
+    /// The eye's distance from the volume's centre, in units of the volume's largest extent,
+    /// of a perspective view (None: orthographic).
+    pub fn eye_distance(&self) -> Option<f64> {
+        self.perspective
+            .map(|fov| 0.5 / (fov.to_radians() / 2.0).tan())
+    }
+    /// The same view, orthographic.
+    pub fn orthographic(&self) -> View {
+        View {
+            perspective: None,
+            ..self.clone()
+        }
     }
     /// This view rotated further by `deg` degrees about `axis` (applied after its rotations).
     pub fn rotated(&self, axis: Axis, deg: f64) -> View {
@@ -226,6 +256,15 @@ impl ViewBuilder {
         self.pan = pan;
         self
     }
+    /// A perspective view: the eye looks at the volume's centre from where the image's smaller
+    /// side spans `fov_deg` degrees of the plane through the centre at zoom 1 (the eye
+    /// `0.5 / tan(fov/2)` of the volume's largest extent from the centre). Zoom magnifies the
+    /// image about its centre and leaves the eye where it is (a narrower field); pan moves the
+    /// picture as in an orthographic view. Above 0 and at most [`MAX_FIELD_OF_VIEW`].
+    pub fn perspective(mut self, fov_deg: f64) -> Self {
+        self.perspective = Some(fov_deg);
+        self
+    }
     /// Checks the parameters and builds the view.
     pub fn build(self) -> Result<View> {
         if let Some(a) = self.bad_angle {
@@ -257,6 +296,13 @@ impl ViewBuilder {
                 self.pan[0], self.pan[1]
             )));
         }
+        if let Some(fov) = self.perspective {
+            if !(fov.is_finite() && fov > 0.0 && fov <= MAX_FIELD_OF_VIEW) {
+                return Err(Error::invalid(format!(
+                    "field of view {fov}° must be above 0 and at most {MAX_FIELD_OF_VIEW}°"
+                )));
+            }
+        }
         let r = self.rotation;
         let err = (r.transpose() * r - DMat3::IDENTITY).to_cols_array();
         if err.iter().any(|e| !e.is_finite() || e.abs() > 1e-9) {
@@ -268,6 +314,7 @@ impl ViewBuilder {
             height: self.height,
             zoom: self.zoom,
             pan: self.pan,
+            perspective: self.perspective,
         })
     }
 }
@@ -309,6 +356,11 @@ pub struct Factorization {
 impl Factorization {
     /// Factorises `view` for a volume of `dims` voxels with `spacing`.
     pub fn new(view: &View, dims: [usize; 3], spacing: [f64; 3]) -> Result<Self> {
+        if view.perspective.is_some() {
+            return Err(Error::invalid(
+                "a perspective view is factorised by PerspectiveFactorization (this one is orthographic)",
+            ));
+        }
         let m = view_matrix(view, dims, spacing);
         // Direction from the eye into the scene (view +z), in voxel space.
         let inv3 = DMat3::from_mat4(m).inverse();

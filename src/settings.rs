@@ -218,6 +218,35 @@ impl RenderSettings {
         Ok(())
     }
 
+    /// What a perspective shear-warp frame needs of the settings: composite mode, bilinear,
+    /// one sample per slice, none of pre-integration, shadows, normals per sample and cuts
+    /// (which the perspective compositor does not have); each refused by name.
+    pub fn validate_perspective(&self) -> Result<()> {
+        self.validate_shear_warp()?;
+        self.composite_bilinear("perspective views apply", "perspective views")?;
+        let refuse = |what: &str| {
+            Err(Error::invalid(format!(
+                "perspective views do not take {what} (orthographic views do)"
+            )))
+        };
+        if self.slice_samples > 1 {
+            return refuse("--slice-samples above 1");
+        }
+        if self.preintegrated {
+            return refuse("--preintegrated");
+        }
+        if self.shadows.is_some() {
+            return refuse("--shadows");
+        }
+        if self.sample_normals {
+            return refuse("--sample-normals");
+        }
+        if !self.clip.is_none() {
+            return refuse("a crop box or clip planes");
+        }
+        Ok(())
+    }
+
     /// An error unless the mode is composite and the interpolation bilinear, each naming
     /// the feature that needs it.
     fn composite_bilinear(&self, applies: &str, samples: &str) -> Result<()> {

@@ -310,6 +310,71 @@ pub fn warp_as<P: FinalPixel>(
     warp_by(inter, m, (width, height), background, crate::cpu::avx2())
 }
 
+/// Warps `inter` by the projective map `m` from intermediate (u, v, 1) to homogeneous final
+/// (x·w, y·w, w) (a perspective view's warp) into a `width × height` image over `background`:
+/// each pixel's intermediate position by the inverse map and a division, then a bilinear
+/// sample (zero outside the intermediate image).
+pub fn warp_projective<P: FinalPixel>(
+    inter: &IntermediateImage,
+    m: &DMat3,
+    (width, height): (usize, usize),
+    background: [f32; 4],
+) -> Image<P> {
+    match &inter.pixels {
+        Pixels::Rgba(d) => projective_rows(inter, d, m, (width, height), background),
+        Pixels::Grey(d) => projective_rows(inter, d, m, (width, height), background),
+    }
+}
+
+/// [`warp_projective`] over the intermediate pixels `d`: per row the map's numerators and
+/// denominator step linearly, one division a pixel; pixels whose four taps lie inside the
+/// image blend without bounds tests, those at its edges through [`sample_bilinear`].
+fn projective_rows<T: Tap + Sync, P: FinalPixel>(
+    inter: &IntermediateImage,
+    d: &[T],
+    m: &DMat3,
+    (width, height): (usize, usize),
+    background: [f32; 4],
+) -> Image<P> {
+    let inv = m.inverse();
+    let (iw, ih) = (inter.width, inter.height);
+    assert!(d.len() >= iw * ih);
+    let (wl, hl) = (iw as f64 - 1.0, ih as f64 - 1.0);
+    let mut data = vec![P::from_rgba(background); width * height];
+    let step = inv.x_axis;
+    data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        let mut p = inv * DVec3::new(0.0, y as f64, 1.0);
+        for o in row.iter_mut() {
+            let q = p;
+            p += step;
+            // w ≤ 0 (or NaN): behind the eye (never the volume, which is all in front of it).
+            if q.z.is_nan() || q.z <= 0.0 {
+                continue;
+            }
+            let r = 1.0 / q.z;
+            let (u, v) = (q.x * r, q.y * r);
+            let px = if u >= 0.0 && v >= 0.0 && u < wl && v < hl {
+                // (Through i32: a float-to-usize conversion costs several instructions more.)
+                let (ui, vi) = (u as i32 as usize, v as i32 as usize);
+                let (fu, fv) = ((u - ui as f64) as f32, (v - vi as f64) as f32);
+                // SAFETY: 0 <= u < width − 1 and 0 <= v < height − 1, so ui + 1 < iw and
+                // vi + 1 < ih: tap vi·iw + ui + iw + 1 < iw·ih <= d.len() (asserted above).
+                unsafe { T::bilerp(d, vi * iw + ui, iw, fu, fv) }
+            } else if u > -1.0 && v > -1.0 && u < iw as f64 && v < ih as f64 {
+                sample_bilinear(inter, u, v)
+            } else {
+                continue;
+            };
+            *o = P::from_rgba(over(px, background));
+        }
+    });
+    Image {
+        width,
+        height,
+        data,
+    }
+}
+
 /// [`warp_as`], its rows by the loop compiled for AVX2 when `avx2` (only where the CPU has
 /// it, [`crate::cpu::avx2`]).
 fn warp_by<P: FinalPixel>(

@@ -34,6 +34,7 @@ mod intensity;
 mod opaque;
 mod pairs;
 mod pairs_grey;
+pub mod perspective;
 mod pixel;
 mod planes;
 pub mod preintegrated;

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use crate::classify::{ClassifiedVolume, Gradient, Mode};
 use crate::clip::VoxelClip;
 use crate::error::{Error, Result};
-use crate::factor::{Factorization, View};
+use crate::factor::{Factorization, PerspectiveFactorization, View};
 use crate::sample::{self, Accumulate, Max, Mean, Min, Over, Real};
 use crate::settings::{shade_table_for, Interp, RenderSettings};
 use crate::shading::{DepthCue, ShadeTable, ShadowShading};
@@ -90,6 +90,14 @@ struct Setup<'a> {
     step: DVec3,
     /// Depth gained per step (depth = 0.5 + t·dz).
     dz: f64,
+    /// A perspective view's eye in voxel space: the rays leave it (None: parallel rays).
+    eye: Option<DVec3>,
+    /// The orthographic view matrix (a perspective ray's depth per step).
+    view_matrix: glam::DMat4,
+    /// The step's physical length, in the voxels' units.
+    ray_step: f64,
+    /// The voxel spacing.
+    spacing: DVec3,
     dims: [usize; 3],
     max_opacity: f32,
     /// The cut: voxels it does not keep are empty, as those outside the volume.
@@ -121,7 +129,29 @@ pub fn raycast(
             rc.step
         )));
     }
-    let f = Factorization::new(view, cv.dims(), cv.spacing())?;
+    let f = Factorization::new(&view.orthographic(), cv.dims(), cv.spacing())?;
+    // A perspective view's rays leave the eye; its eye and the shadows' light grid (made in
+    // the orthographic view's sheared space) do not go together.
+    let eye = match view.perspective() {
+        Some(_) => {
+            if settings.shadows.is_some() {
+                return Err(Error::invalid(
+                    "the ray caster's perspective views do not take --shadows",
+                ));
+            }
+            let pf = PerspectiveFactorization::new(view, cv.dims(), cv.spacing())?;
+            let e = pf
+                .perm
+                .iter()
+                .zip(pf.eye)
+                .fold(DVec3::ZERO, |mut v, (&a, x)| {
+                    v[a] = x;
+                    v
+                });
+            Some(e)
+        }
+        None => None,
+    };
     let sp = DVec3::from(cv.spacing());
     let d0 = sp.min_element();
     let inv = f.view_matrix.inverse();
@@ -178,6 +208,10 @@ pub fn raycast(
         inv,
         step,
         dz,
+        eye,
+        view_matrix: f.view_matrix,
+        ray_step: rc.step * d0,
+        spacing: sp,
         dims: cv.dims(),
         clip,
         shadow,
@@ -217,6 +251,25 @@ pub fn raycast(
     })
 }
 
+impl Setup<'_> {
+    /// The ray of pixel (x, y): its point on the view plane z = 0 (depth 0.5), its step in
+    /// voxel space and the depth gained per step. Parallel rays share the step; a perspective
+    /// view's run from the eye through the pixel's point (which the perspective projection
+    /// leaves in place on that plane), with the same physical step length.
+    #[inline]
+    fn ray(&self, x: usize, y: usize) -> (DVec3, DVec3, f64) {
+        let o = (self.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
+        match self.eye {
+            None => (o, self.step, self.dz),
+            Some(e) => {
+                let d = o - e;
+                let step = d * (self.ray_step / (d * self.spacing).length());
+                (o, step, (self.view_matrix * step.extend(0.0)).z)
+            }
+        }
+    }
+}
+
 fn intensity<A: Accumulate>(s: &Setup, x: usize, y: usize, near: bool, mode: Mode) -> [f32; 4] {
     let px = if near {
         march::<A, f64, true>(s, x, y)
@@ -250,15 +303,15 @@ fn t_range(o: DVec3, d: DVec3, dims: [usize; 3]) -> Option<(f64, f64)> {
 
 fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: usize) -> [R; 4] {
     let mut px = A::init::<R>();
-    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
-    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+    let (o, step, dz) = s.ray(x, y);
+    let Some((lo, hi)) = t_range(o, step, s.dims) else {
         return px;
     };
     let shade = s.shade.as_ref().map_or(&[][..], |t| t.entries());
     let early = A::EARLY && s.max_opacity < 1.0;
     let mut t = lo.ceil();
     while t <= hi {
-        let p = o + s.step * t;
+        let p = o + step * t;
         let mut v = if NEAREST {
             // p ≥ −1 on every axis, so truncating p + 1.5 floors p + 0.5 (no libm floor).
             let q = p + DVec3::splat(1.5);
@@ -269,7 +322,7 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
             trilinear_sample_normal(s, shade, p)
         };
         if let Some(dc) = s.depth_cue {
-            let f = dc.factor(0.5 + t * s.dz) as f32;
+            let f = dc.factor(0.5 + t * dz) as f32;
             v = [v[0] * f, v[1] * f, v[2] * f, v[3]];
         }
         A::add(&mut px, v.map(R::of));
@@ -289,8 +342,8 @@ fn march<A: Accumulate, R: Real, const NEAREST: bool>(s: &Setup, x: usize, y: us
 fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     let (pre, classes) = s.pre.expect("pre-integrated setup");
     let mut px = Over::init::<f64>();
-    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
-    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+    let (o, step, dz) = s.ray(x, y);
+    let Some((lo, hi)) = t_range(o, step, s.dims) else {
         return [0.0; 4];
     };
     let shade = s.shade.as_ref().map_or(&[][..], |t| t.entries());
@@ -301,7 +354,7 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     let mut front_grad: Option<[f64; 3]> = None;
     let mut t = lo.ceil();
     while t <= hi {
-        let p = o + s.step * t;
+        let p = o + step * t;
         t += 1.0;
         let (mut w_in, mut ws, mut wg) = (0.0f64, 0.0f64, 0.0f64);
         let mut lit = [[0.0f64; 4]; 2];
@@ -376,7 +429,7 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
         }
         let mut v = v.map(|c| c * w_in);
         if let Some(dc) = s.depth_cue {
-            let k = dc.factor(0.5 + (t - 1.0) * s.dz);
+            let k = dc.factor(0.5 + (t - 1.0) * dz);
             v = [v[0] * k, v[1] * k, v[2] * k, v[3]];
         }
         Over::add(&mut px, v);
@@ -392,14 +445,14 @@ fn march_pre(s: &Setup, x: usize, y: usize) -> [f32; 4] {
 fn march_shadowed(s: &Setup, x: usize, y: usize) -> [f32; 4] {
     let (grid, shading) = s.shadow.as_ref().expect("shadowed setup");
     let mut px = Over::init::<f64>();
-    let o = (s.inv * DVec4::new(x as f64, y as f64, 0.0, 1.0)).truncate();
-    let Some((lo, hi)) = t_range(o, s.step, s.dims) else {
+    let (o, step, dz) = s.ray(x, y);
+    let Some((lo, hi)) = t_range(o, step, s.dims) else {
         return [0.0; 4];
     };
     let early = s.max_opacity < 1.0;
     let mut t = lo.ceil();
     while t <= hi {
-        let p = o + s.step * t;
+        let p = o + step * t;
         let base = trilinear(s, shading.base(), p);
         if base[3] > 0.0 {
             let lit = trilinear(s, shading.lit(), p);
@@ -408,7 +461,7 @@ fn march_shadowed(s: &Setup, x: usize, y: usize) -> [f32; 4] {
                 base[c] as f64 + if c < 3 { tr * lit[c] as f64 } else { 0.0 }
             });
             if let Some(dc) = s.depth_cue {
-                let k = dc.factor(0.5 + t * s.dz);
+                let k = dc.factor(0.5 + t * dz);
                 v = [v[0] * k, v[1] * k, v[2] * k, v[3]];
             }
             Over::add(&mut px, v);

@@ -6,11 +6,12 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
+use crate::composite::perspective::{composite_perspective, PerspectiveParams};
 use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
 use crate::composite::shadow::{composite_shadowed_supersampled, ShadowParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
 use crate::error::{Error, Result};
-use crate::factor::{Factorization, View};
+use crate::factor::{Factorization, PerspectiveFactorization, View};
 use crate::raycast::{raycast, RayCastSettings};
 use crate::rle::Encodings;
 use crate::settings::{
@@ -19,7 +20,8 @@ use crate::settings::{
 use crate::shading::{Lighting, ShadeTable, ShadowShading};
 use crate::transfer::TransferFunction;
 use crate::volume::Volume;
-use crate::warp::{warp_as, FinalPixel, Image};
+use crate::warp::{warp_as, warp_projective, FinalPixel, Image};
+use glam::{DMat3, DVec3};
 
 pub mod warm;
 
@@ -350,6 +352,9 @@ impl Renderer {
                 limit: settings.max_memory,
             });
         }
+        if view.perspective().is_some() {
+            return self.render_perspective(view, settings, cancel);
+        }
         let f = self.factorize(view)?;
         let inter = self.intermediate_cancellable(&f, settings, cancel)?;
         if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
@@ -360,6 +365,81 @@ impl Renderer {
             &f.supersampled_warp(inter.sampling.0, inter.sampling.1),
             view.width(),
             view.height(),
+            settings.background,
+        )))
+    }
+
+    /// A perspective frame: factorised with [`PerspectiveFactorization`], composited by
+    /// [`composite_perspective`], warped by its projective map.
+    fn render_perspective<P: FinalPixel>(
+        &self,
+        view: &View,
+        settings: &RenderSettings,
+        cancel: Option<&AtomicBool>,
+    ) -> Result<Option<Image<P>>> {
+        settings.validate_perspective()?;
+        let (dims, spacing) = (self.base.cv.dims(), self.base.cv.spacing());
+        let f = PerspectiveFactorization::new(view, dims, spacing)?;
+        let ss = settings.supersample as u64;
+        let need = (f.inter_size[0] as u64)
+            .saturating_mul(f.inter_size[1] as u64)
+            .saturating_mul(16)
+            .saturating_mul(ss * ss);
+        if need > settings.max_memory {
+            return Err(Error::TooLarge {
+                what: format!(
+                    "the {}x{} intermediate image of the perspective view (the eye near the \
+                     volume magnifies its nearest slices)",
+                    f.inter_size[0] as u64 * ss,
+                    f.inter_size[1] as u64 * ss
+                ),
+                need,
+                limit: settings.max_memory,
+            });
+        }
+        let st = self.stage(settings)?;
+        st.check_rle_memory(f.axis, settings)?;
+        let rle = st.enc.axis(&st.cv, f.axis);
+        // Opacity-correction tables a ratio step apart of at most 1/500 of the ratio (an
+        // error in the optical depth of at most 0.1%), at most 32 of them.
+        let [lo, hi] = f.ratio_sq_range();
+        let steps = ((hi.sqrt() / lo.sqrt() - 1.0) * 500.0)
+            .ceil()
+            .clamp(0.0, 31.0) as usize;
+        let tables: Vec<Vec<[f32; 4]>> = (0..=steps)
+            .map(|t| {
+                let r2 = if steps == 0 {
+                    lo
+                } else {
+                    lo + (hi - lo) * t as f64 / steps as f64
+                };
+                st.cv.view_table(settings.mode, r2.sqrt()).entries
+            })
+            .collect();
+        let ortho = Factorization::new(&view.orthographic(), dims, spacing)?;
+        let shade = shade_table_for(&st.cv, &ortho, settings)?;
+        let inter = composite_perspective(
+            rle,
+            &f,
+            &PerspectiveParams {
+                tables: &tables,
+                ratio_sq: [lo, hi],
+                shade: shade.as_ref().map(|s| s.entries()),
+                depth_cue: settings.depth_cue,
+                max_opacity: settings.max_opacity,
+                supersample: settings.supersample,
+                cancel,
+            },
+        );
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Ok(None);
+        }
+        let r = 1.0 / inter.sampling.0 as f64;
+        let m = f.warp * DMat3::from_diagonal(DVec3::new(r, r, 1.0));
+        Ok(Some(warp_projective(
+            &inter,
+            &m,
+            (view.width(), view.height()),
             settings.background,
         )))
     }
@@ -384,11 +464,16 @@ impl Renderer {
         let st = self.stage(settings)?;
         let mut axes = Vec::new();
         for v in views {
-            let f = self.factorize(v)?;
-            if let (Some(sh), Some(l)) = (&settings.shadows, &settings.lighting) {
-                f.light_shear(l.lights[sh.light].direction, st.cv.spacing())?;
-            }
-            let a = f.axis;
+            let a = if v.perspective().is_some() {
+                settings.validate_perspective()?;
+                PerspectiveFactorization::new(v, st.cv.dims(), st.cv.spacing())?.axis
+            } else {
+                let f = self.factorize(v)?;
+                if let (Some(sh), Some(l)) = (&settings.shadows, &settings.lighting) {
+                    f.light_shear(l.lights[sh.light].direction, st.cv.spacing())?;
+                }
+                f.axis
+            };
             if !axes.contains(&a) {
                 st.check_rle_memory(a, settings)?;
                 st.enc.axis(&st.cv, a);

@@ -1,0 +1,356 @@
+//! Compositing a perspective view's slices ([`PerspectiveFactorization`]): each slice scaled
+//! about the eye as well as sheared, so a slice's voxels no longer land one per intermediate
+//! pixel and one set of bilinear weights per slice no longer serves. Per slice and
+//! intermediate row the two voxel rows it samples are decoded once (their spans' shaded,
+//! opacity-corrected colours in a zeroed row buffer), each pixel of the union of the spans'
+//! footprints blends four of them with its own weights, and pixels already opaque are
+//! skipped (early ray termination). Transparent voxels are never decoded, and pixels no span
+//! reaches are never visited.
+//!
+//! Opacity correction follows the ray: the distance between two slices along a ray from the
+//! eye grows with the ray's angle to the principal axis, so each voxel's colour comes from the
+//! view table of the ray through it (the tables are a few ratios apart across the image,
+//! [`PerspectiveParams::tables`]). Depth cueing is exact per sample: depth is affine in the
+//! intermediate position on each slice, so the fog factor is one multiplication per pixel.
+//!
+//! The bands of intermediate rows composite in parallel, each through every slice.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use rayon::prelude::*;
+
+use super::{IntermediateImage, Pixels};
+use crate::factor::PerspectiveFactorization;
+use crate::rle::RleVolume;
+use crate::sample;
+use crate::shading::DepthCue;
+
+/// Intermediate rows per band: each band decodes the voxel rows its rows sample, so a
+/// voxel row that feeds two bands is decoded twice; eight rows keep that small and the bands
+/// many enough to balance over the threads.
+const BAND_ROWS: usize = 8;
+
+/// What a perspective composite reads besides the encoding.
+pub struct PerspectiveParams<'a> {
+    /// View tables (premultiplied, opacity-corrected RGBA per class) for ratios whose squares
+    /// are evenly spaced over `ratio_sq` (one table when the image's rays all cross the slices
+    /// at one distance).
+    pub tables: &'a [Vec<[f32; 4]>],
+    /// The smallest and largest squared slice distance over the image
+    /// ([`PerspectiveFactorization::ratio_sq_range`]).
+    pub ratio_sq: [f64; 2],
+    /// Shading per normal index (None: unlit).
+    pub shade: Option<&'a [[[f32; 4]; 2]]>,
+    /// Depth cueing.
+    pub depth_cue: Option<DepthCue>,
+    /// Early ray termination threshold (1: off).
+    pub max_opacity: f32,
+    /// Intermediate-image samples per reference-slice voxel along each axis.
+    pub supersample: usize,
+    /// Set when the frame is no longer wanted: the bands not yet started are left empty.
+    pub cancel: Option<&'a AtomicBool>,
+}
+
+/// Composites `rle`'s slices for the perspective view `f` into an intermediate image whose
+/// pixel (U, V) lies at (U/s, V/s) of `f`'s (s the supersampling; warp with
+/// [`PerspectiveFactorization::warp`] scaled by 1/s).
+pub fn composite_perspective(
+    rle: &RleVolume,
+    f: &PerspectiveFactorization,
+    p: &PerspectiveParams,
+) -> IntermediateImage {
+    let s = p.supersample.max(1);
+    let (w, h) = (f.inter_size[0] * s, f.inter_size[1] * s);
+    let mut data = vec![[0.0f32; 4]; w * h];
+    let slices: Vec<SliceMap> = f.slice_order().map(|k| SliceMap::new(f, k, s)).collect();
+    data.par_chunks_mut(w * BAND_ROWS)
+        .enumerate()
+        .for_each(|(b, band)| {
+            let rows = band.len() / w;
+            if p.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return;
+            }
+            let mut band = Band {
+                rle,
+                f,
+                p,
+                width: w,
+                v0: b * BAND_ROWS,
+                pixels: band,
+                rows: RowCache::new(rle.n()[0]),
+                runs: Vec::new(),
+                next: (0..rows).flat_map(|_| 0..=w as u32).collect(),
+            };
+            for m in &slices {
+                band.slice(m);
+            }
+        });
+    IntermediateImage {
+        width: w,
+        height: h,
+        pixels: Pixels::Rgba(data),
+        bounds: [0, w, 0, h],
+        sampling: (s, 0),
+    }
+}
+
+/// Where one slice lands in the (supersampled) intermediate image.
+struct SliceMap {
+    k: usize,
+    /// Scale: intermediate pixels per voxel.
+    scale: f64,
+    /// Offset: voxel (i, j) lands at `scale·(i, j) + offset`.
+    offset: [f64; 2],
+    /// Depth `[du, dv, d0]` in supersampled pixels.
+    depth: [f64; 3],
+    /// The unscaled scale and offset, for the rays' ratios.
+    base: (f64, [f64; 2]),
+}
+
+impl SliceMap {
+    fn new(f: &PerspectiveFactorization, k: usize, s: usize) -> Self {
+        let s = s as f64;
+        let (sk, o) = (f.scale(k), f.slice_offset(k));
+        let d = f.depth_plane(k);
+        SliceMap {
+            k,
+            scale: sk * s,
+            offset: [o[0] * s, o[1] * s],
+            depth: [d[0] / s, d[1] / s, d[2]],
+            base: (sk, o),
+        }
+    }
+}
+
+/// Two decoded voxel rows: colours at index i + 1 (zero where a voxel is transparent, and at
+/// −1 and n_i), and which row (j, k) each holds (j = −2: none).
+struct RowCache {
+    rows: [(isize, usize, Vec<[f32; 4]>); 2],
+}
+
+impl RowCache {
+    fn new(ni: usize) -> Self {
+        RowCache {
+            rows: [
+                (-2, 0, vec![[0.0; 4]; ni + 3]),
+                (-2, 0, vec![[0.0; 4]; ni + 3]),
+            ],
+        }
+    }
+
+    /// The slot holding row j (of the current slice; both are loaded first).
+    fn slot(&self, j: isize) -> usize {
+        usize::from(self.rows[0].0 != j)
+    }
+}
+
+/// One band of intermediate rows while it composites.
+struct Band<'a, 'b> {
+    rle: &'a RleVolume,
+    f: &'a PerspectiveFactorization,
+    p: &'a PerspectiveParams<'a>,
+    width: usize,
+    v0: usize,
+    pixels: &'b mut [[f32; 4]],
+    rows: RowCache,
+    /// The pixel runs of the current row (scratch).
+    runs: Vec<(usize, usize)>,
+    /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
+    next: Vec<u32>,
+}
+
+impl Band<'_, '_> {
+    /// Composites slice `m` into the band's rows.
+    fn slice(&mut self, m: &SliceMap) {
+        let nj = self.rle.n()[1] as f64;
+        let rows = self.pixels.len() / self.width;
+        // Rows whose sample y = (V − o_j)/scale lies in (−1, n_j).
+        let lo = ((m.offset[1] - m.scale).floor() + 1.0).max(self.v0 as f64) as usize;
+        let hi = ((m.offset[1] + m.scale * nj).ceil().max(0.0) as usize).min(self.v0 + rows);
+        for slot in 0..2 {
+            self.clear(slot);
+        }
+        for v in lo..hi {
+            let y = (v as f64 - m.offset[1]) / m.scale;
+            let j0 = y.floor();
+            let fy = (y - j0) as f32;
+            let j0 = j0 as isize;
+            self.load(j0, m);
+            self.load(j0 + 1, m);
+            self.row(v, j0, fy, m);
+        }
+    }
+
+    /// Zeroes what the row in `slot` wrote into its buffer, and marks the slot empty.
+    fn clear(&mut self, slot: usize) {
+        let (j, k, buf) = &mut self.rows.rows[slot];
+        if *j >= 0 && (*j as usize) < self.rle.n()[1] {
+            for sp in self.rle.row(*j as usize, *k) {
+                let a = sp.start as usize + 1;
+                buf[a..a + sp.len as usize].fill([0.0; 4]);
+            }
+        }
+        *j = -2;
+    }
+
+    /// Decodes row `j` of slice `m` into the cache (evicting the lower row) unless it is there.
+    fn load(&mut self, j: isize, m: &SliceMap) {
+        if self.rows.rows.iter().any(|r| r.0 == j) {
+            return;
+        }
+        let slot = usize::from(self.rows.rows[0].0 >= self.rows.rows[1].0);
+        self.clear(slot);
+        self.rows.rows[slot].0 = j;
+        self.rows.rows[slot].1 = m.k;
+        if j < 0 || j as usize >= self.rle.n()[1] {
+            return;
+        }
+        let (f, p) = (self.f, self.p);
+        let (sk, o) = m.base;
+        let nt = p.tables.len();
+        let [r_lo, r_hi] = p.ratio_sq;
+        let to_index = if nt > 1 && r_hi > r_lo {
+            (nt - 1) as f64 / (r_hi - r_lo)
+        } else {
+            0.0
+        };
+        // The ray's squared ratio through voxel i of this row, less the smallest, is
+        // `a + (b + c·i)²` ([`PerspectiveFactorization::ratio_sq`]), scaled to table steps.
+        let [a, b, c] = f.ratio_sq_row(sk, o, j as f64);
+        let (a, b, c) = (
+            (a - r_lo) * to_index + 0.5,
+            b * to_index.sqrt(),
+            c * to_index.sqrt(),
+        );
+        let top = (nt - 1) as f64;
+        let classes = self.rle.classes();
+        let normals = self.rle.normals();
+        let buf = &mut self.rows.rows[slot].2;
+        for sp in self.rle.row(j as usize, m.k) {
+            for d in 0..sp.len as usize {
+                let i = sp.start as usize + d;
+                let q = sp.offset as usize + d;
+                let t = if nt > 1 {
+                    let x = b + c * i as f64;
+                    (a + x * x).clamp(0.0, top) as i32 as usize
+                } else {
+                    0
+                };
+                let e = p.tables[t][classes[q] as usize];
+                buf[i + 1] = match p.shade {
+                    Some(sh) => sample::shade(e, &sh[normals[q] as usize]),
+                    None => e,
+                };
+            }
+        }
+    }
+
+    /// Composites intermediate row `v`, which samples voxel rows `j0` and `j0 + 1` at weight
+    /// `fy` toward the second.
+    fn row(&mut self, v: usize, j0: isize, fy: f32, m: &SliceMap) {
+        let ni = self.rle.n()[0];
+        let w = self.width;
+        // The pixels the two rows' spans reach: voxel positions x in (a − 1, b) for a span of
+        // voxels a .. b.
+        self.runs.clear();
+        let nj = self.rle.n()[1] as isize;
+        for j in [j0, j0 + 1] {
+            if j < 0 || j >= nj {
+                continue;
+            }
+            for sp in self.rle.row(j as usize, m.k) {
+                let a = m.offset[0] + m.scale * (sp.start as f64 - 1.0);
+                let b = m.offset[0] + m.scale * (sp.start + sp.len) as f64;
+                let lo = (a.floor() + 1.0).max(0.0) as usize;
+                let hi = (b.ceil().max(0.0) as usize).min(w);
+                if lo < hi {
+                    self.runs.push((lo, hi));
+                }
+            }
+        }
+        if self.runs.is_empty() {
+            return;
+        }
+        self.runs.sort_unstable();
+        let row_a = &self.rows.rows[self.rows.slot(j0)].2;
+        let row_b = &self.rows.rows[self.rows.slot(j0 + 1)].2;
+        let r0 = (v - self.v0) * w;
+        let out = &mut self.pixels[r0..r0 + w];
+        // This row's opaque-pixel links: `next[u]` leads to the first pixel at or after u
+        // that is not opaque (u itself when it is not), `next[w] = w`.
+        let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
+        let inv = 1.0 / m.scale;
+        let max_a = self.p.max_opacity;
+        let early = max_a < 1.0;
+        let fog = self.p.depth_cue.map(|dc| {
+            let row = m.depth[1] * v as f64 + m.depth[2];
+            (dc, row, (-dc.density * m.depth[0]).exp())
+        });
+        let last = ni as f64 + 1.0;
+        let mut done = 0usize;
+        for r in 0..self.runs.len() {
+            let (lo, hi) = self.runs[r];
+            let lo = lo.max(done);
+            if lo >= hi {
+                continue;
+            }
+            done = hi;
+            let mut u = if early { find(next, lo) } else { lo };
+            while u < hi {
+                // Until the next opaque pixel: x + 1 and the fog factor step by step.
+                let mut x1 = (u as f64 - m.offset[0]) * inv + 1.0;
+                let mut g = fog.map_or(1.0, |(dc, row, _)| dc.factor(row + m.depth[0] * u as f64));
+                let step = fog.map_or(1.0, |(_, _, s)| s);
+                while u < hi {
+                    if early && next[u] as usize != u {
+                        // An opaque pixel: on to the next one that is not.
+                        u = find(next, u);
+                        break;
+                    }
+                    // x + 1 in (0, n_i + 1): taps x1 and x1 + 1 (the floor by truncation).
+                    let x1c = x1.clamp(0.0, last - 1e-9);
+                    let i = x1c as i32 as usize;
+                    let fx = (x1c - i as f64) as f32;
+                    let (a0, a1, b0, b1) = (row_a[i], row_a[i + 1], row_b[i], row_b[i + 1]);
+                    let here = g as f32;
+                    x1 += inv;
+                    g *= step;
+                    let px = &mut out[u];
+                    let lerp = |a: [f32; 4], b: [f32; 4], t: f32| -> [f32; 4] {
+                        std::array::from_fn(|c| a[c] + (b[c] - a[c]) * t)
+                    };
+                    let c = lerp(lerp(a0, a1, fx), lerp(b0, b1, fx), fy);
+                    if c[3] > 0.0 {
+                        let t = 1.0 - px[3];
+                        let tg = t * here;
+                        px[0] += tg * c[0];
+                        px[1] += tg * c[1];
+                        px[2] += tg * c[2];
+                        px[3] += t * c[3];
+                        if early && px[3] >= max_a {
+                            next[u] = u as u32 + 1;
+                        }
+                    }
+                    u += 1;
+                }
+            }
+        }
+    }
+}
+
+/// The first pixel at or after `u` that is not opaque, by the links of `next` (shortened on
+/// the way, so that a run of opaque pixels is crossed in a step or two the next time).
+#[inline]
+fn find(next: &mut [u32], u: usize) -> usize {
+    let mut r = u;
+    while next[r] as usize != r {
+        r = next[r] as usize;
+    }
+    let mut q = u;
+    while next[q] as usize != r {
+        let n = next[q] as usize;
+        next[q] = r as u32;
+        q = n;
+    }
+    r
+}

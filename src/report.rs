@@ -252,10 +252,15 @@ pub struct Row {
 /// The report's standard views, at the given view's size and zoom: `axis` (axis-aligned),
 /// `45deg` (exactly 45° between two axes), `oblique` (x:28, then y:−61), and `scene`, the
 /// given view itself, when it is none of those (a view without rotations is `axis`).
+///
+/// A perspective `base` makes every view perspective with its field of view.
 pub fn standard_views(base: &View) -> Result<Vec<(String, View)>> {
-    let b = View::builder()
+    let mut b = View::builder()
         .size(base.width(), base.height())
         .zoom(base.zoom());
+    if let Some(fov) = base.perspective() {
+        b = b.perspective(fov);
+    }
     let mut views = vec![
         ("axis".to_string(), b.clone().build()?),
         (
@@ -274,7 +279,8 @@ pub fn standard_views(base: &View) -> Result<Vec<(String, View)>> {
     Ok(views)
 }
 
-/// Runs every method on every view: the reference ray caster (`reference`: usually
+/// Runs every method on every view (on a perspective view, the shear-warp methods it has:
+/// one sample per slice, not pre-integrated): the reference ray caster (`reference`: usually
 /// [`RayCastSettings::reference`]) once per view, each method `reps` times (the median is
 /// reported). Progress counts renders.
 pub fn run(
@@ -309,6 +315,23 @@ pub fn run(
         let reference = r.raycast(view, settings, reference)?;
         tick(progress);
         for m in methods {
+            // Perspective shear-warp has one sample per slice, classic classification.
+            if let (
+                Some(_),
+                Method::ShearWarp {
+                    slice_samples,
+                    preintegrated,
+                    ..
+                },
+            ) = (view.perspective(), m)
+            {
+                if *slice_samples > 1 || *preintegrated {
+                    for _ in 0..reps {
+                        tick(progress);
+                    }
+                    continue;
+                }
+            }
             let early = match m {
                 Method::ShearWarp { early, .. } | Method::RayCast { early, .. } => *early,
             };

@@ -247,6 +247,10 @@ pub struct ViewSpec {
     /// ([`crate::ViewBuilder::pan`]).
     #[serde(skip_serializing_if = "is_no_pan")]
     pub pan: [f64; 2],
+    /// A perspective view's field of view in degrees ([`crate::ViewBuilder::perspective`]);
+    /// none: orthographic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perspective: Option<f64>,
     /// Turntable frames.
     pub frames: usize,
     /// Degrees about y between frames.
@@ -261,6 +265,7 @@ impl Default for ViewSpec {
             size: [256, 256],
             zoom: 1.0,
             pan: [0.0; 2],
+            perspective: None,
             frames: 1,
             step_deg: 5.0,
         }
@@ -624,6 +629,9 @@ impl Scene {
         for r in &v.rotate {
             let (ax, deg) = parse_rotation(r)?;
             b = b.rotate(ax, deg);
+        }
+        if let Some(fov) = v.perspective {
+            b = b.perspective(fov);
         }
         b.build()
     }

@@ -127,6 +127,9 @@ pub(super) fn render_args(sc: &Scene) -> (Vec<String>, Vec<String>) {
     if w.pan != [0.0; 2] {
         opt(&mut a, "--pan", list(&w.pan));
     }
+    if let Some(f) = w.perspective {
+        opt(&mut a, "--perspective", f.to_string());
+    }
     if w.frames > 1 {
         opt(&mut a, "--frames", w.frames.to_string());
         opt(&mut a, "--step-deg", w.step_deg.to_string());

@@ -122,6 +122,10 @@ pub(super) struct SceneArgs {
     /// image's smaller side.
     #[arg(long, value_name = "DX,DY", allow_hyphen_values = true)]
     pub(super) pan: Option<String>,
+    /// A perspective view with this field of view in degrees (the image's smaller side at
+    /// zoom 1; the eye looks at the volume's centre): above 0 and at most 150.
+    #[arg(long, value_name = "FOV_DEG", allow_hyphen_values = true)]
+    pub(super) perspective: Option<f64>,
     /// composite, mip, minip or average.
     #[arg(long)]
     pub(super) mode: Option<String>,
@@ -406,6 +410,9 @@ impl SceneArgs {
         }
         if let Some(p) = &self.pan {
             sc.view.pan = pair(p, "--pan", "DX,DY")?;
+        }
+        if let Some(f) = self.perspective {
+            sc.view.perspective = Some(f);
         }
         if let Some(f) = self.frames {
             sc.view.frames = f;

@@ -1,30 +1,17 @@
 //! Perspective views: shear-warp against the perspective ray caster, the orthographic view
 //! as the eye recedes, and what perspective does to sizes.
 
+mod common;
+use common::{blue_gold as tf, one_light};
 use shearwarp::metrics::compare;
 use shearwarp::{
-    Axis, ClassifyOptions, DepthCue, Interp, Light, Lighting, Material, NanPolicy, Phantom,
-    Precision, RayCastSettings, RenderSettings, Renderer, SampleType, TransferFunction, View,
+    Axis, ClassifyOptions, DepthCue, Interp, NanPolicy, Phantom, Precision, RayCastSettings,
+    RenderSettings, Renderer, SampleType, TransferFunction, View,
 };
-
-fn tf() -> TransferFunction {
-    TransferFunction::new(
-        vec![(0.0, 0.0), (60.0, 0.0), (200.0, 0.6), (255.0, 0.9)],
-        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
-    )
-    .unwrap()
-}
 
 fn lit() -> RenderSettings {
     RenderSettings {
-        lighting: Some(Lighting {
-            lights: vec![Light {
-                direction: [0.3, 0.2, 1.0],
-                color: [1.0; 3],
-            }],
-            material: Material::default(),
-            two_sided: false,
-        }),
+        lighting: Some(one_light()),
         depth_cue: Some(DepthCue {
             front: 1.2,
             density: 0.8,

@@ -2,33 +2,14 @@
 //! report's CSV.
 
 mod common;
-use common::volume_u8;
+use common::{blue_gold as tf, one_light as lighting, volume_u8};
 use shearwarp::metrics::{compare, ssim};
 use shearwarp::report::{self, Method};
 use shearwarp::Interp;
 use shearwarp::{
-    Axis, ClassifyOptions, DepthCue, Image, Light, Lighting, Material, Mode, NanPolicy, Phantom,
-    Precision, RayCastSettings, RenderSettings, Renderer, SampleType, TransferFunction, View,
+    Axis, ClassifyOptions, DepthCue, Image, Mode, NanPolicy, Phantom, Precision, RayCastSettings,
+    RenderSettings, Renderer, SampleType, View,
 };
-
-fn tf() -> TransferFunction {
-    TransferFunction::new(
-        vec![(0.0, 0.0), (60.0, 0.0), (200.0, 0.6), (255.0, 0.9)],
-        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
-    )
-    .unwrap()
-}
-
-fn lighting() -> Lighting {
-    Lighting {
-        lights: vec![Light {
-            direction: [0.3, 0.2, 1.0],
-            color: [1.0; 3],
-        }],
-        material: Material::default(),
-        two_sided: false,
-    }
-}
 
 #[test]
 fn axis_aligned_nearest_step_one_matches_shear_warp_to_1e5() {

@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use shearwarp::{Samples, Volume};
+use shearwarp::{Light, Lighting, Material, Samples, TransferFunction, Volume};
 
 /// A small deterministic xorshift generator, so failures reproduce.
 pub struct Rng(pub u64);
@@ -38,4 +38,25 @@ pub fn volume_u8(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> u8) -> Vol
         }
     }
     Volume::new(dims, [1.0; 3], Samples::U8(v)).unwrap()
+}
+
+/// A translucent blue-to-gold transfer function over 0..255 (empty below 60).
+pub fn blue_gold() -> TransferFunction {
+    TransferFunction::new(
+        vec![(0.0, 0.0), (60.0, 0.0), (200.0, 0.6), (255.0, 0.9)],
+        vec![(0.0, [0.2, 0.4, 1.0]), (255.0, [1.0, 0.9, 0.3])],
+    )
+    .unwrap()
+}
+
+/// One white light travelling along (0.3, 0.2, 1), the default material, one-sided.
+pub fn one_light() -> Lighting {
+    Lighting {
+        lights: vec![Light {
+            direction: [0.3, 0.2, 1.0],
+            color: [1.0; 3],
+        }],
+        material: Material::default(),
+        two_sided: false,
+    }
 }

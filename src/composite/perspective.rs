@@ -30,6 +30,96 @@ use crate::shading::DepthCue;
 /// many enough to balance over the threads.
 const BAND_ROWS: usize = 8;
 
+/// How voxels are shaded, and so whether the image is grey.
+#[derive(Clone, Copy)]
+pub enum Shade<'a> {
+    /// Unlit, colours as the tables have them (RGBA).
+    None,
+    /// Unlit, every colour grey: the image is grey and opacity.
+    NoneGrey,
+    /// Lit: `[[D_r, D_g, D_b, 0], [S_r, S_g, S_b, 0]]` per normal index (RGBA).
+    Rgba(&'a [[[f32; 4]; 2]]),
+    /// Lit, every colour and light grey: `[D, S]` per normal index.
+    Grey(&'a [[f32; 2]]),
+}
+
+impl Shade<'_> {
+    fn grey(&self) -> bool {
+        matches!(self, Shade::NoneGrey | Shade::Grey(_))
+    }
+}
+
+/// A pixel of the perspective compositor: premultiplied RGBA, or grey and opacity.
+trait Chan: Copy + Default + Send + Sync {
+    /// A voxel's colour from its table entry (premultiplied RGBA) and shading.
+    fn decode(e: [f32; 4], shade: &Shade, normal: u16) -> Self;
+    fn alpha(self) -> f32;
+    fn lerp(a: Self, b: Self, t: f32) -> Self;
+    /// `px += (1 − A)·c`, the colour also times the fog factor `g`.
+    fn over(px: &mut Self, c: Self, g: f32);
+    fn image(w: usize, h: usize, data: Vec<Self>) -> Pixels;
+}
+
+impl Chan for [f32; 4] {
+    #[inline(always)]
+    fn decode(e: [f32; 4], shade: &Shade, n: u16) -> Self {
+        match shade {
+            Shade::Rgba(sh) => sample::shade(e, &sh[n as usize]),
+            _ => e,
+        }
+    }
+    #[inline(always)]
+    fn alpha(self) -> f32 {
+        self[3]
+    }
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        std::array::from_fn(|c| a[c] + (b[c] - a[c]) * t)
+    }
+    #[inline(always)]
+    fn over(px: &mut Self, c: Self, g: f32) {
+        let t = 1.0 - px[3];
+        let tg = t * g;
+        px[0] += tg * c[0];
+        px[1] += tg * c[1];
+        px[2] += tg * c[2];
+        px[3] += t * c[3];
+    }
+    fn image(_: usize, _: usize, data: Vec<Self>) -> Pixels {
+        Pixels::Rgba(data)
+    }
+}
+
+impl Chan for [f32; 2] {
+    #[inline(always)]
+    fn decode(e: [f32; 4], shade: &Shade, n: u16) -> Self {
+        match shade {
+            Shade::Grey(sh) => {
+                let s = sh[n as usize];
+                [e[0] * s[0] + e[3] * s[1], e[3]]
+            }
+            _ => [e[0], e[3]],
+        }
+    }
+    #[inline(always)]
+    fn alpha(self) -> f32 {
+        self[1]
+    }
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
+    }
+    #[inline(always)]
+    fn over(px: &mut Self, c: Self, g: f32) {
+        let t = 1.0 - px[1];
+        px[0] += t * g * c[0];
+        px[1] += t * c[1];
+    }
+    fn image(_: usize, _: usize, data: Vec<Self>) -> Pixels {
+        Pixels::Grey(data)
+    }
+}
+
 /// What a perspective composite reads besides the encoding.
 pub struct PerspectiveParams<'a> {
     /// View tables (premultiplied, opacity-corrected RGBA per class) for ratios whose squares
@@ -39,8 +129,8 @@ pub struct PerspectiveParams<'a> {
     /// The smallest and largest squared slice distance over the image
     /// ([`PerspectiveFactorization::ratio_sq_range`]).
     pub ratio_sq: [f64; 2],
-    /// Shading per normal index (None: unlit).
-    pub shade: Option<&'a [[[f32; 4]; 2]]>,
+    /// Shading per normal index.
+    pub shade: Shade<'a>,
     /// Depth cueing.
     pub depth_cue: Option<DepthCue>,
     /// Early ray termination threshold (1: off).
@@ -59,9 +149,21 @@ pub fn composite_perspective(
     f: &PerspectiveFactorization,
     p: &PerspectiveParams,
 ) -> IntermediateImage {
+    if p.shade.grey() {
+        composite_as::<[f32; 2]>(rle, f, p)
+    } else {
+        composite_as::<[f32; 4]>(rle, f, p)
+    }
+}
+
+fn composite_as<T: Chan>(
+    rle: &RleVolume,
+    f: &PerspectiveFactorization,
+    p: &PerspectiveParams,
+) -> IntermediateImage {
     let s = p.supersample.max(1);
     let (w, h) = (f.inter_size[0] * s, f.inter_size[1] * s);
-    let mut data = vec![[0.0f32; 4]; w * h];
+    let mut data = vec![T::default(); w * h];
     let slices: Vec<SliceMap> = f.slice_order().map(|k| SliceMap::new(f, k, s)).collect();
     data.par_chunks_mut(w * BAND_ROWS)
         .enumerate()
@@ -88,7 +190,7 @@ pub fn composite_perspective(
     IntermediateImage {
         width: w,
         height: h,
-        pixels: Pixels::Rgba(data),
+        pixels: T::image(w, h, data),
         bounds: [0, w, 0, h],
         sampling: (s, 0),
     }
@@ -124,16 +226,16 @@ impl SliceMap {
 
 /// Two decoded voxel rows: colours at index i + 1 (zero where a voxel is transparent, and at
 /// −1 and n_i), and which row (j, k) each holds (j = −2: none).
-struct RowCache {
-    rows: [(isize, usize, Vec<[f32; 4]>); 2],
+struct RowCache<T> {
+    rows: [(isize, usize, Vec<T>); 2],
 }
 
-impl RowCache {
+impl<T: Chan> RowCache<T> {
     fn new(ni: usize) -> Self {
         RowCache {
             rows: [
-                (-2, 0, vec![[0.0; 4]; ni + 3]),
-                (-2, 0, vec![[0.0; 4]; ni + 3]),
+                (-2, 0, vec![T::default(); ni + 3]),
+                (-2, 0, vec![T::default(); ni + 3]),
             ],
         }
     }
@@ -145,21 +247,21 @@ impl RowCache {
 }
 
 /// One band of intermediate rows while it composites.
-struct Band<'a, 'b> {
+struct Band<'a, 'b, T> {
     rle: &'a RleVolume,
     f: &'a PerspectiveFactorization,
     p: &'a PerspectiveParams<'a>,
     width: usize,
     v0: usize,
-    pixels: &'b mut [[f32; 4]],
-    rows: RowCache,
+    pixels: &'b mut [T],
+    rows: RowCache<T>,
     /// The pixel runs of the current row (scratch).
     runs: Vec<(usize, usize)>,
     /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
     next: Vec<u32>,
 }
 
-impl Band<'_, '_> {
+impl<T: Chan> Band<'_, '_, T> {
     /// Composites slice `m` into the band's rows.
     fn slice(&mut self, m: &SliceMap) {
         let nj = self.rle.n()[1] as f64;
@@ -187,7 +289,7 @@ impl Band<'_, '_> {
         if *j >= 0 && (*j as usize) < self.rle.n()[1] {
             for sp in self.rle.row(*j as usize, *k) {
                 let a = sp.start as usize + 1;
-                buf[a..a + sp.len as usize].fill([0.0; 4]);
+                buf[a..a + sp.len as usize].fill(T::default());
             }
         }
         *j = -2;
@@ -237,10 +339,8 @@ impl Band<'_, '_> {
                     0
                 };
                 let e = p.tables[t][classes[q] as usize];
-                buf[i + 1] = match p.shade {
-                    Some(sh) => sample::shade(e, &sh[normals[q] as usize]),
-                    None => e,
-                };
+                let n = if normals.is_empty() { 0 } else { normals[q] };
+                buf[i + 1] = T::decode(e, &p.shade, n);
             }
         }
     }
@@ -316,18 +416,10 @@ impl Band<'_, '_> {
                     x1 += inv;
                     g *= step;
                     let px = &mut out[u];
-                    let lerp = |a: [f32; 4], b: [f32; 4], t: f32| -> [f32; 4] {
-                        std::array::from_fn(|c| a[c] + (b[c] - a[c]) * t)
-                    };
-                    let c = lerp(lerp(a0, a1, fx), lerp(b0, b1, fx), fy);
-                    if c[3] > 0.0 {
-                        let t = 1.0 - px[3];
-                        let tg = t * here;
-                        px[0] += tg * c[0];
-                        px[1] += tg * c[1];
-                        px[2] += tg * c[2];
-                        px[3] += t * c[3];
-                        if early && px[3] >= max_a {
+                    let c = T::lerp(T::lerp(a0, a1, fx), T::lerp(b0, b1, fx), fy);
+                    if c.alpha() > 0.0 {
+                        T::over(px, c, here);
+                        if early && px.alpha() >= max_a {
                             next[u] = u as u32 + 1;
                         }
                     }

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
-use crate::composite::perspective::{composite_perspective, PerspectiveParams};
+use crate::composite::perspective::{composite_perspective, PerspectiveParams, Shade};
 use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
 use crate::composite::shadow::{composite_shadowed_supersampled, ShadowParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
@@ -424,7 +424,17 @@ impl Renderer {
             &PerspectiveParams {
                 tables: &tables,
                 ratio_sq: [lo, hi],
-                shade: shade.as_ref().map(|s| s.entries()),
+                shade: match &shade {
+                    _ if !st.cv.is_grey() => match &shade {
+                        Some(s) => Shade::Rgba(s.entries()),
+                        None => Shade::None,
+                    },
+                    None => Shade::NoneGrey,
+                    Some(s) => match s.grey_entries() {
+                        Some(g) => Shade::Grey(g),
+                        None => Shade::Rgba(s.entries()),
+                    },
+                },
                 depth_cue: settings.depth_cue,
                 max_opacity: settings.max_opacity,
                 supersample: settings.supersample,

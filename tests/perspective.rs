@@ -219,3 +219,17 @@ fn what_perspective_views_do_not_take_is_refused_by_name() {
         .to_string();
     assert!(e.contains("eye is inside"), "{e}");
 }
+
+#[test]
+fn a_scene_keeps_its_field_of_view() {
+    let text = "[view]\nsize = [64, 48]\nperspective = 35.0\n";
+    let sc = shearwarp::scene::Scene::from_toml(text, std::path::Path::new(".")).unwrap();
+    assert_eq!(sc.view().unwrap().perspective(), Some(35.0));
+    // Written back, read again: the same view; without the key, orthographic.
+    let again =
+        shearwarp::scene::Scene::from_toml(&sc.to_toml(), std::path::Path::new(".")).unwrap();
+    assert_eq!(again.view().unwrap(), sc.view().unwrap());
+    let ortho =
+        shearwarp::scene::Scene::from_toml("[view]\nsize = [64, 48]\n", ".".as_ref()).unwrap();
+    assert_eq!(ortho.view().unwrap().perspective(), None);
+}

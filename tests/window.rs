@@ -314,6 +314,7 @@ fn bad_view_options_are_refused_before_any_window() {
         (&["view", "--size", "0"][..], "size"),
         (&["view", "--mode", "sideways"][..], "sideways"),
         (&["view", "--sample-normals"][..], "--preintegrated"),
+        (&["view", "--perspective", "30"][..], "--perspective"),
     ] {
         let out = Command::new(BIN)
             .args(args)

@@ -245,6 +245,12 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
             "view shows one view: drop --frames (turn the volume by hand instead)",
         ));
     }
+    if sc.view.perspective.is_some() {
+        // (Its refinement schedule samples between slices, which perspective views lack.)
+        return Err(Error::invalid(
+            "view shows orthographic views only: drop --perspective (render and compare take it)",
+        ));
+    }
     let max_memory = parse_size(&a.max_memory)?;
     // Every option checked before the window and the volume.
     sc.settings()?.validate_shear_warp()?;

@@ -277,8 +277,8 @@ impl<T: Chan> Band<'_, '_, T> {
             let j0 = y.floor();
             let fy = (y - j0) as f32;
             let j0 = j0 as isize;
-            self.load(j0, m);
-            self.load(j0 + 1, m);
+            self.load(j0, m, v);
+            self.load(j0 + 1, m, v);
             self.row(v, j0, fy, m);
         }
     }
@@ -296,7 +296,10 @@ impl<T: Chan> Band<'_, '_, T> {
     }
 
     /// Decodes row `j` of slice `m` into the cache (evicting the lower row) unless it is there.
-    fn load(&mut self, j: isize, m: &SliceMap) {
+    /// With early termination, a span is decoded only if a pixel it can reach in the rows
+    /// from `v` on (the rows before are done with this slice) is not yet opaque: the others
+    /// are never composited again, so its voxels stay zero unread.
+    fn load(&mut self, j: isize, m: &SliceMap, v: usize) {
         if self.rows.rows.iter().any(|r| r.0 == j) {
             return;
         }
@@ -328,7 +331,34 @@ impl<T: Chan> Band<'_, '_, T> {
         let classes = self.rle.classes();
         let normals = self.rle.normals();
         let buf = &mut self.rows.rows[slot].2;
+        let (w, next) = (self.width, &mut self.next);
+        let band_rows = next.len() / (w + 1);
+        // The rows that sample voxel row j: y = (V − o_j)/scale in (j − 1, j + 1).
+        let rows = {
+            let lo = (m.offset[1] + m.scale * (j as f64 - 1.0)).floor() + 1.0;
+            let hi = (m.offset[1] + m.scale * (j as f64 + 1.0)).ceil();
+            let lo = (lo.max(v as f64) as usize).max(self.v0) - self.v0;
+            let hi = (hi.max(0.0) as usize)
+                .saturating_sub(self.v0)
+                .min(band_rows);
+            lo..hi.max(lo)
+        };
+        let early = p.max_opacity < 1.0;
         for sp in self.rle.row(j as usize, m.k) {
+            if early {
+                let a = m.offset[0] + m.scale * (sp.start as f64 - 1.0);
+                let b = m.offset[0] + m.scale * (sp.start + sp.len) as f64;
+                let lo = (a.floor() + 1.0).max(0.0) as usize;
+                let hi = (b.ceil().max(0.0) as usize).min(w);
+                let seen = lo < hi
+                    && rows.clone().any(|r| {
+                        let links = &mut next[r * (w + 1)..(r + 1) * (w + 1)];
+                        find(links, lo) < hi
+                    });
+                if !seen {
+                    continue;
+                }
+            }
             for d in 0..sp.len as usize {
                 let i = sp.start as usize + d;
                 let q = sp.offset as usize + d;

@@ -4,8 +4,9 @@
 //! intermediate row the two voxel rows it samples are decoded once (their spans' shaded,
 //! opacity-corrected colours in a zeroed row buffer), each pixel of the union of the spans'
 //! footprints blends four of them with its own weights, and pixels already opaque are
-//! skipped (early ray termination). Transparent voxels are never decoded, and pixels no span
-//! reaches are never visited.
+//! skipped (early ray termination). Transparent voxels are never decoded, nor the spans whose
+//! every pixel is already opaque in the rows still to composite, and pixels no span reaches
+//! are never visited. Grey scenes composite grey and opacity, two channels.
 //!
 //! Opacity correction follows the ray: the distance between two slices along a ray from the
 //! eye grows with the ray's angle to the principal axis, so each voxel's colour comes from the
@@ -53,11 +54,14 @@ impl Shade<'_> {
 trait Chan: Copy + Default + Send + Sync {
     /// A voxel's colour from its table entry (premultiplied RGBA) and shading.
     fn decode(e: [f32; 4], shade: &Shade, normal: u16) -> Self;
+    /// The opacity.
     fn alpha(self) -> f32;
+    /// `a + (b − a)·t`, every channel.
     fn lerp(a: Self, b: Self, t: f32) -> Self;
     /// `px += (1 − A)·c`, the colour also times the fog factor `g`.
     fn over(px: &mut Self, c: Self, g: f32);
-    fn image(w: usize, h: usize, data: Vec<Self>) -> Pixels;
+    /// The intermediate image's pixels.
+    fn image(data: Vec<Self>) -> Pixels;
 }
 
 impl Chan for [f32; 4] {
@@ -85,7 +89,7 @@ impl Chan for [f32; 4] {
         px[2] += tg * c[2];
         px[3] += t * c[3];
     }
-    fn image(_: usize, _: usize, data: Vec<Self>) -> Pixels {
+    fn image(data: Vec<Self>) -> Pixels {
         Pixels::Rgba(data)
     }
 }
@@ -115,7 +119,7 @@ impl Chan for [f32; 2] {
         px[0] += t * g * c[0];
         px[1] += t * c[1];
     }
-    fn image(_: usize, _: usize, data: Vec<Self>) -> Pixels {
+    fn image(data: Vec<Self>) -> Pixels {
         Pixels::Grey(data)
     }
 }
@@ -190,7 +194,7 @@ fn composite_as<T: Chan>(
     IntermediateImage {
         width: w,
         height: h,
-        pixels: T::image(w, h, data),
+        pixels: T::image(data),
         bounds: [0, w, 0, h],
         sampling: (s, 0),
     }

@@ -4,7 +4,6 @@
 use crate::classify::{ClassifiedVolume, Mode};
 use crate::clip::Clip;
 use crate::error::{Error, Result};
-use crate::factor::Factorization;
 use crate::shading::{DepthCue, Lighting, ShadeTable};
 
 /// Sampling within a slice.
@@ -325,18 +324,18 @@ pub struct Progress {
     pub total: u64,
 }
 
-/// The shading table a view needs under `settings`, shared by the compositor and the ray
-/// caster: none for the intensity modes or without lights; an error when the volume was
+/// The shading table a view of object rotation `rotation` needs under `settings`, shared by
+/// the compositor and the ray caster: none for the intensity modes or without lights; an error when the volume was
 /// classified without normals.
 pub(crate) fn shade_table_for(
     cv: &ClassifiedVolume,
-    f: &Factorization,
+    rotation: glam::DMat3,
     settings: &RenderSettings,
 ) -> Result<Option<ShadeTable>> {
     match &settings.lighting {
         Some(l) if settings.mode == Mode::Composite => {
             require_normals(cv)?;
-            Ok(Some(ShadeTable::new(l, f.rotation)))
+            Ok(Some(ShadeTable::new(l, rotation)))
         }
         _ => Ok(None),
     }

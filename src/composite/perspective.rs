@@ -22,7 +22,7 @@ use rayon::prelude::*;
 
 use super::{IntermediateImage, Pixels};
 use crate::factor::PerspectiveFactorization;
-use crate::rle::RleVolume;
+use crate::rle::{RleVolume, Span};
 use crate::sample;
 use crate::shading::DepthCue;
 
@@ -228,6 +228,24 @@ impl SliceMap {
     }
 }
 
+/// The pixels `p` in `0..limit` along one axis whose sample `(p − offset)/scale` lies in the
+/// voxel interval `(a, b)`, half-open.
+#[inline]
+fn reach(offset: f64, scale: f64, (a, b): (f64, f64), limit: usize) -> (usize, usize) {
+    let lo = ((offset + scale * a).floor() + 1.0).max(0.0) as usize;
+    let hi = ((offset + scale * b).ceil().max(0.0) as usize).min(limit);
+    (lo, hi)
+}
+
+impl SliceMap {
+    /// The pixels of a row that span `sp`'s voxels reach: samples in (start − 1, end).
+    #[inline]
+    fn span_pixels(&self, sp: &Span, w: usize) -> (usize, usize) {
+        let (a, b) = (sp.start as f64 - 1.0, (sp.start + sp.len) as f64);
+        reach(self.offset[0], self.scale, (a, b), w)
+    }
+}
+
 /// Two decoded voxel rows: colours at index i + 1 (zero where a voxel is transparent, and at
 /// −1 and n_i), and which row (j, k) each holds (j = −2: none).
 struct RowCache<T> {
@@ -271,8 +289,8 @@ impl<T: Chan> Band<'_, '_, T> {
         let nj = self.rle.n()[1] as f64;
         let rows = self.pixels.len() / self.width;
         // Rows whose sample y = (V − o_j)/scale lies in (−1, n_j).
-        let lo = ((m.offset[1] - m.scale).floor() + 1.0).max(self.v0 as f64) as usize;
-        let hi = ((m.offset[1] + m.scale * nj).ceil().max(0.0) as usize).min(self.v0 + rows);
+        let (lo, hi) = reach(m.offset[1], m.scale, (-1.0, nj), self.v0 + rows);
+        let lo = lo.max(self.v0);
         for slot in 0..2 {
             self.clear(slot);
         }
@@ -339,21 +357,20 @@ impl<T: Chan> Band<'_, '_, T> {
         let band_rows = next.len() / (w + 1);
         // The rows that sample voxel row j: y = (V − o_j)/scale in (j − 1, j + 1).
         let rows = {
-            let lo = (m.offset[1] + m.scale * (j as f64 - 1.0)).floor() + 1.0;
-            let hi = (m.offset[1] + m.scale * (j as f64 + 1.0)).ceil();
-            let lo = (lo.max(v as f64) as usize).max(self.v0) - self.v0;
-            let hi = (hi.max(0.0) as usize)
-                .saturating_sub(self.v0)
-                .min(band_rows);
-            lo..hi.max(lo)
+            let jf = j as f64;
+            let (lo, hi) = reach(
+                m.offset[1],
+                m.scale,
+                (jf - 1.0, jf + 1.0),
+                self.v0 + band_rows,
+            );
+            let lo = lo.max(v).max(self.v0) - self.v0;
+            lo..hi.saturating_sub(self.v0).max(lo)
         };
         let early = p.max_opacity < 1.0;
         for sp in self.rle.row(j as usize, m.k) {
             if early {
-                let a = m.offset[0] + m.scale * (sp.start as f64 - 1.0);
-                let b = m.offset[0] + m.scale * (sp.start + sp.len) as f64;
-                let lo = (a.floor() + 1.0).max(0.0) as usize;
-                let hi = (b.ceil().max(0.0) as usize).min(w);
+                let (lo, hi) = m.span_pixels(sp, w);
                 let seen = lo < hi
                     && rows.clone().any(|r| {
                         let links = &mut next[r * (w + 1)..(r + 1) * (w + 1)];
@@ -393,10 +410,7 @@ impl<T: Chan> Band<'_, '_, T> {
                 continue;
             }
             for sp in self.rle.row(j as usize, m.k) {
-                let a = m.offset[0] + m.scale * (sp.start as f64 - 1.0);
-                let b = m.offset[0] + m.scale * (sp.start + sp.len) as f64;
-                let lo = (a.floor() + 1.0).max(0.0) as usize;
-                let hi = (b.ceil().max(0.0) as usize).min(w);
+                let (lo, hi) = m.span_pixels(sp, w);
                 if lo < hi {
                     self.runs.push((lo, hi));
                 }

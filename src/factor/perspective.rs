@@ -177,6 +177,15 @@ impl PerspectiveFactorization {
         })
     }
 
+    /// The eye in voxel space (x, y, z): [`Self::eye`] in the volume's own axis order.
+    pub fn eye_voxel(&self) -> [f64; 3] {
+        let mut e = [0.0; 3];
+        for (&a, &x) in self.perm.iter().zip(&self.eye) {
+            e[a] = x;
+        }
+        e
+    }
+
     /// Slice k's scale about the eye's foot: at least 1, and 1 for the reference slice.
     pub fn scale(&self, k: usize) -> f64 {
         (self.reference as f64 - self.eye[2]) / (k as f64 - self.eye[2])

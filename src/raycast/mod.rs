@@ -140,15 +140,7 @@ pub fn raycast(
                 ));
             }
             let pf = PerspectiveFactorization::new(view, cv.dims(), cv.spacing())?;
-            let e = pf
-                .perm
-                .iter()
-                .zip(pf.eye)
-                .fold(DVec3::ZERO, |mut v, (&a, x)| {
-                    v[a] = x;
-                    v
-                });
-            Some(e)
+            Some(DVec3::from(pf.eye_voxel()))
         }
         None => None,
     };
@@ -157,7 +149,7 @@ pub fn raycast(
     let inv = f.view_matrix.inverse();
     let dir = (inv * DVec4::new(0.0, 0.0, 1.0, 0.0)).truncate();
     let step = dir * (rc.step * d0 / (dir * sp).length());
-    let shade = shade_table_for(cv, &f, settings)?;
+    let shade = shade_table_for(cv, f.rotation, settings)?;
     // Rays start on the view plane z = 0, so depth(t) = 0.5 + t·dz.
     let dz = (f.view_matrix * step.extend(0.0)).z;
     let dense = cv.dense_voxels(settings.mode);

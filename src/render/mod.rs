@@ -25,6 +25,28 @@ use glam::{DMat3, DVec3};
 
 pub mod warm;
 
+/// An error unless an intermediate image of `size` pixels (before supersampling), 16 bytes a
+/// pixel, `settings.supersample`² times over, fits `settings.max_memory`; `what` names it.
+fn check_intermediate(
+    size: [u64; 2],
+    settings: &RenderSettings,
+    what: impl FnOnce() -> String,
+) -> Result<()> {
+    let ss = settings.supersample as u64;
+    let need = size[0]
+        .saturating_mul(size[1])
+        .saturating_mul(16)
+        .saturating_mul(ss * ss);
+    if need > settings.max_memory {
+        return Err(Error::TooLarge {
+            what: what(),
+            need,
+            limit: settings.max_memory,
+        });
+    }
+    Ok(())
+}
+
 /// Renders many views of one volume classified once.
 ///
 /// Lighting is switched on in one place, [`RenderSettings::lighting`]: a renderer built
@@ -169,25 +191,20 @@ impl Renderer {
         cancel: Option<&AtomicBool>,
     ) -> Result<IntermediateImage> {
         settings.validate_shear_warp()?;
-        let ss = settings.supersample as u64;
-        let need = (f.inter_size[0] as u64 + 3)
-            .saturating_mul(f.inter_size[1] as u64 + 3)
-            .saturating_mul(16)
-            .saturating_mul(ss * ss);
-        if need > settings.max_memory {
-            return Err(Error::TooLarge {
-                what: format!(
+        check_intermediate(
+            [f.inter_size[0] as u64 + 3, f.inter_size[1] as u64 + 3],
+            settings,
+            || {
+                format!(
                     "the {}x{} intermediate image",
                     f.inter_size[0], f.inter_size[1]
-                ),
-                need,
-                limit: settings.max_memory,
-            });
-        }
+                )
+            },
+        )?;
         let st = self.stage(settings)?;
         let sample_normals = settings.sample_normals && settings.lighting.is_some();
         if settings.preintegrated {
-            let shade = shade_table_for(&st.cv, f, settings)?;
+            let shade = shade_table_for(&st.cv, f.rotation, settings)?;
             if sample_normals {
                 check_gradient_memory(&st.cv, settings)?;
             }
@@ -218,7 +235,7 @@ impl Renderer {
         // Planes between the slices shorten the distance between samples along a ray.
         let zs = settings.slice_samples.max(1);
         let table = st.cv.view_table(settings.mode, f.sample_ratio / zs as f64);
-        let shade = shade_table_for(&st.cv, f, settings)?;
+        let shade = shade_table_for(&st.cv, f.rotation, settings)?;
         let clip = st.cut_for(settings)?;
         Ok(composite_supersampled(
             &st.cv,
@@ -293,7 +310,7 @@ impl Renderer {
         f: &Factorization,
         settings: &RenderSettings,
     ) -> Result<Option<ShadeTable>> {
-        shade_table_for(&self.stage(settings)?.cv, f, settings)
+        shade_table_for(&self.stage(settings)?.cv, f.rotation, settings)
     }
 
     /// Renders `view` into a final image.
@@ -381,22 +398,14 @@ impl Renderer {
         let (dims, spacing) = (self.base.cv.dims(), self.base.cv.spacing());
         let f = PerspectiveFactorization::new(view, dims, spacing)?;
         let ss = settings.supersample as u64;
-        let need = (f.inter_size[0] as u64)
-            .saturating_mul(f.inter_size[1] as u64)
-            .saturating_mul(16)
-            .saturating_mul(ss * ss);
-        if need > settings.max_memory {
-            return Err(Error::TooLarge {
-                what: format!(
-                    "the {}x{} intermediate image of the perspective view (the eye near the \
-                     volume magnifies its nearest slices)",
-                    f.inter_size[0] as u64 * ss,
-                    f.inter_size[1] as u64 * ss
-                ),
-                need,
-                limit: settings.max_memory,
-            });
-        }
+        check_intermediate(f.inter_size.map(|n| n as u64), settings, || {
+            format!(
+                "the {}x{} intermediate image of the perspective view (the eye near the \
+                 volume magnifies its nearest slices)",
+                f.inter_size[0] as u64 * ss,
+                f.inter_size[1] as u64 * ss
+            )
+        })?;
         let st = self.stage(settings)?;
         st.check_rle_memory(f.axis, settings)?;
         let rle = st.enc.axis(&st.cv, f.axis);
@@ -416,23 +425,19 @@ impl Renderer {
                 st.cv.view_table(settings.mode, r2.sqrt()).entries
             })
             .collect();
-        let ortho = Factorization::new(&view.orthographic(), dims, spacing)?;
-        let shade = shade_table_for(&st.cv, &ortho, settings)?;
+        let shade = shade_table_for(&st.cv, f.rotation, settings)?;
         let inter = composite_perspective(
             rle,
             &f,
             &PerspectiveParams {
                 tables: &tables,
                 ratio_sq: [lo, hi],
-                shade: match &shade {
-                    _ if !st.cv.is_grey() => match &shade {
-                        Some(s) => Shade::Rgba(s.entries()),
-                        None => Shade::None,
-                    },
-                    None => Shade::NoneGrey,
-                    Some(s) => match s.grey_entries() {
-                        Some(g) => Shade::Grey(g),
-                        None => Shade::Rgba(s.entries()),
+                shade: match (&shade, st.cv.is_grey()) {
+                    (None, false) => Shade::None,
+                    (None, true) => Shade::NoneGrey,
+                    (Some(s), grey) => match s.grey_entries() {
+                        Some(g) if grey => Shade::Grey(g),
+                        _ => Shade::Rgba(s.entries()),
                     },
                 },
                 depth_cue: settings.depth_cue,

@@ -326,9 +326,64 @@ pub fn warp_projective<P: FinalPixel>(
     }
 }
 
-/// [`warp_projective`] over the intermediate pixels `d`: per row the map's numerators and
-/// denominator step linearly, one division a pixel; pixels whose four taps lie inside the
-/// image blend without bounds tests, those at its edges through [`sample_bilinear`].
+/// The real `x` where `a + b·x > 0`, as an interval `(lo, hi)` (empty when `lo >= hi`; also
+/// when `a` or `b` is NaN).
+fn positive_where(a: f64, b: f64) -> (f64, f64) {
+    if b > 0.0 {
+        (-a / b, f64::INFINITY)
+    } else if b < 0.0 {
+        (f64::NEG_INFINITY, -a / b)
+    } else if a > 0.0 {
+        (f64::NEG_INFINITY, f64::INFINITY)
+    } else {
+        (0.0, 0.0)
+    }
+}
+
+/// The pixels `x` in `0..n` of a row whose homogeneous position `p + x·d` has w > 0 and u,
+/// v strictly inside `(lo_u, hi_u) × (lo_v, hi_v)`, widened (`grow` > 0) or narrowed
+/// (`grow` < 0) by `|grow|` pixels at each end, as a half-open range. Along a row u and v are
+/// ratios of linear functions of x with a positive denominator, so each bound is a linear
+/// inequality and the set an interval; the pixel margin absorbs the rounding of the bounds.
+fn row_range(
+    p: DVec3,
+    d: DVec3,
+    [lo_u, hi_u, lo_v, hi_v]: [f64; 4],
+    n: usize,
+    grow: f64,
+) -> (usize, usize) {
+    let mut lo = f64::NEG_INFINITY;
+    let mut hi = f64::INFINITY;
+    for (a, b) in [
+        (p.z, d.z),
+        (p.x - lo_u * p.z, d.x - lo_u * d.z),
+        (hi_u * p.z - p.x, hi_u * d.z - d.x),
+        (p.y - lo_v * p.z, d.y - lo_v * d.z),
+        (hi_v * p.z - p.y, hi_v * d.z - d.y),
+    ] {
+        let (l, h) = positive_where(a, b);
+        if l.is_nan() || h.is_nan() || l >= h {
+            return (0, 0);
+        }
+        lo = lo.max(l);
+        hi = hi.min(h);
+    }
+    let (lo, hi) = (lo - grow, hi + grow);
+    if lo.is_nan() || hi.is_nan() || lo >= hi {
+        return (0, 0);
+    }
+    let n = n as f64;
+    let a = lo.floor().clamp(-1.0, n) + 1.0;
+    let b = hi.ceil().clamp(0.0, n);
+    (a as usize, (b as usize).max(a as usize))
+}
+
+/// [`warp_projective`] over the intermediate pixels `d`. Per row, the pixels whose sample can
+/// touch the intermediate image form an interval, and within it those whose four taps all
+/// lie inside (with a pixel's margin) a narrower one ([`row_range`]): outside the first every
+/// pixel is the background; the second blends without bounds tests, its position a division
+/// of the row's linearly stepping numerators by its denominator; the few pixels between pass
+/// the exact tests and [`sample_bilinear`].
 fn projective_rows<T: Tap + Sync, P: FinalPixel>(
     inter: &IntermediateImage,
     d: &[T],
@@ -342,37 +397,117 @@ fn projective_rows<T: Tap + Sync, P: FinalPixel>(
     let (wl, hl) = (iw as f64 - 1.0, ih as f64 - 1.0);
     let mut data = vec![P::from_rgba(background); width * height];
     let step = inv.x_axis;
+    let avx2 = crate::cpu::avx2();
     data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let mut p = inv * DVec3::new(0.0, y as f64, 1.0);
-        for o in row.iter_mut() {
-            let q = p;
-            p += step;
+        let p0 = inv * DVec3::new(0.0, y as f64, 1.0);
+        let (ta, tb) = row_range(p0, step, [-1.0, iw as f64, -1.0, ih as f64], width, 1.0);
+        // (An image 2¹⁹ pixels wide or high, beyond [`fixed`]'s range, takes the exact path.)
+        let (xa, xb) = if iw >= 2 && ih >= 2 && iw.max(ih) < 1 << 19 {
+            let (a, b) = row_range(p0, step, [0.0, wl, 0.0, hl], width, -1.0);
+            (a.clamp(ta, tb), b.clamp(a.clamp(ta, tb), tb))
+        } else {
+            (ta, ta)
+        };
+        let edge = |o: &mut P, x: usize| {
+            let q = p0 + step * x as f64;
             // w ≤ 0 (or NaN): behind the eye (never the volume, which is all in front of it).
             if q.z.is_nan() || q.z <= 0.0 {
-                continue;
+                return;
             }
-            let r = 1.0 / q.z;
-            let (u, v) = (q.x * r, q.y * r);
-            let px = if u >= 0.0 && v >= 0.0 && u < wl && v < hl {
-                // (Through i32: a float-to-usize conversion costs several instructions more.)
-                let (ui, vi) = (u as i32 as usize, v as i32 as usize);
-                let (fu, fv) = ((u - ui as f64) as f32, (v - vi as f64) as f32);
-                // SAFETY: 0 <= u < width − 1 and 0 <= v < height − 1, so ui + 1 < iw and
-                // vi + 1 < ih: tap vi·iw + ui + iw + 1 < iw·ih <= d.len() (asserted above).
-                unsafe { T::bilerp(d, vi * iw + ui, iw, fu, fv) }
-            } else if u > -1.0 && v > -1.0 && u < iw as f64 && v < ih as f64 {
-                sample_bilinear(inter, u, v)
-            } else {
-                continue;
-            };
-            *o = P::from_rgba(over(px, background));
+            let (u, v) = (q.x / q.z, q.y / q.z);
+            if u > -1.0 && v > -1.0 && u < iw as f64 && v < ih as f64 {
+                *o = P::from_rgba(over(sample_bilinear(inter, u, v), background));
+            }
+        };
+        for x in (ta..xa).chain(xb..tb) {
+            edge(&mut row[x], x);
         }
+        let body = &mut row[xa..xb];
+        let start = p0 + step * xa as f64;
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2, BMI1 and BMI2.
+            return unsafe { projective_body_avx2(d, (iw, ih), body, start, step, background) };
+        }
+        projective_body(d, (iw, ih), body, start, step, background)
     });
     Image {
         width,
         height,
         data,
     }
+}
+
+/// The interior pixels of a projective warp's row, the first at homogeneous position `p`, each
+/// next one `step` further: one division a pixel, then the bilinear sample without bounds
+/// tests. The tap indices are clamped into the image, so memory is safe whatever the
+/// rounding at the interval's ends (whose pixels [`row_range`]'s margin keeps a pixel inside).
+#[inline(always)]
+fn projective_body<T: Tap, P: FinalPixel>(
+    d: &[T],
+    (iw, ih): (usize, usize),
+    out: &mut [P],
+    p: DVec3,
+    step: DVec3,
+    bg: [f32; 4],
+) {
+    if out.is_empty() {
+        return;
+    }
+    assert!(iw >= 2 && ih >= 2 && d.len() >= iw * ih);
+    let last = iw * ih - iw - 2;
+    let clamp = |x: f32| x.clamp(0.0, 1.0);
+    const SCALE: f32 = 1.0 / 16_777_216.0;
+    for (k, o) in out.iter_mut().enumerate() {
+        let x = k as i32 as f64;
+        let r = 1.0 / (p.z + step.z * x);
+        let (uf, vf) = (fixed((p.x + step.x * x) * r), fixed((p.y + step.y * x) * r));
+        let (ui, vi) = (uf >> 32, vf >> 32);
+        // The fraction's top 24 bits (all an f32 holds), through i32: one conversion
+        // instruction, where u32 to f32 takes several.
+        let frac = |f: i64| ((f as u32) >> 8) as i32 as f32 * SCALE;
+        let (fu, fv) = (frac(uf), frac(vf));
+        // Clamped once, on the index: the interval's margin keeps every pixel's taps inside,
+        // and the clamp keeps memory safe whatever the rounding (a negative index wraps to
+        // a huge one and is clamped too).
+        let i = ((vi * iw as i64 + ui) as usize).min(last);
+        // SAFETY: i <= last = iw·ih − iw − 2, so i + iw + 1 < iw·ih <= d.len() (asserted above).
+        let px = unsafe { T::bilerp(d, i, iw, fu, fv) };
+        let t = 1.0 - px[3];
+        *o = P::from_rgba([
+            clamp(px[0] + t * bg[0]),
+            clamp(px[1] + t * bg[1]),
+            clamp(px[2] + t * bg[2]),
+            clamp(px[3] + t * bg[3]),
+        ]);
+    }
+}
+
+/// `x` in 32.32 fixed point (rounded to the nearest 2⁻³²) for |x| < 2¹⁹, by the bits of
+/// `x + 1.5·2²⁰` (whose last mantissa bit is worth 2⁻³²): integer operations only, where a
+/// float-to-integer conversion would cost a range and NaN test per coordinate. Outside that
+/// range the result is meaningless (its users clamp it).
+#[inline(always)]
+fn fixed(x: f64) -> i64 {
+    const MAGIC: f64 = 1.5 * 1_048_576.0;
+    (x + MAGIC).to_bits() as i64 - MAGIC.to_bits() as i64
+}
+
+/// [`projective_body`] compiled for AVX2 (with BMI1 and BMI2), as [`pixels_row_avx2`].
+///
+/// # Safety
+/// The CPU has AVX2, BMI1 and BMI2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2")]
+unsafe fn projective_body_avx2<T: Tap, P: FinalPixel>(
+    d: &[T],
+    size: (usize, usize),
+    out: &mut [P],
+    p: DVec3,
+    step: DVec3,
+    bg: [f32; 4],
+) {
+    projective_body(d, size, out, p, step, bg)
 }
 
 /// [`warp_as`], its rows by the loop compiled for AVX2 when `avx2` (only where the CPU has
@@ -604,6 +739,76 @@ mod tests {
             }
         }
         assert!(compared > 2000, "too few covered pixels: {compared}");
+    }
+
+    /// Every pixel of a projective warp (interior run, row ends, beyond the horizon) is the
+    /// bilinear sample at the inverse map of its centre composited over the background, to
+    /// the rounding of its 24-bit weights.
+    #[test]
+    fn every_projectively_warped_pixel_is_the_bilinear_sample_over_the_background() {
+        let (w, h) = (23usize, 17usize);
+        let mut s = 777u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let rgba: Vec<[f32; 4]> = (0..w * h)
+            .map(|_| {
+                let a = rnd();
+                [a * rnd(), a * rnd(), a * rnd(), a]
+            })
+            .collect();
+        let grey: Vec<[f32; 2]> = rgba.iter().map(|p| [p[0], p[3]]).collect();
+        let bg = [0.1, 0.2, 0.3, 1.0];
+        let (mut compared, mut behind) = (0, 0);
+        for pixels in [Pixels::Rgba(rgba), Pixels::Grey(grey)] {
+            let inter = IntermediateImage {
+                width: w,
+                height: h,
+                pixels,
+                bounds: [0, w, 0, h],
+                sampling: (1, 0),
+            };
+            // The inverse map, final to intermediate: (angle, scale, translation, the w
+            // row's x and y terms).
+            for (ang, scale, tx, ty, g, e) in [
+                (0.3f64, 1.0, 2.5, -1.25, 0.01, -0.02),
+                (-1.1, 0.6, 10.0, 12.0, -0.01, 0.015),
+                (2.0, 1.7, 20.0, 15.0, 0.0, 0.02),
+                (0.0, 0.5, 0.5, 0.0, 0.002, 0.0),
+                // w ≤ 0 (behind the eye) for x > 30.
+                (0.2, 0.8, 3.0, 2.0, -1.0 / 30.0, 0.0),
+            ] {
+                let (c, sn) = (ang.cos() * scale, ang.sin() * scale);
+                let inv = DMat3::from_cols(
+                    DVec3::new(c, sn, g),
+                    DVec3::new(-sn, c, e),
+                    DVec3::new(tx, ty, 1.0),
+                );
+                let img: Image = warp_projective(&inter, &inv.inverse(), (40, 36), bg);
+                for y in 0..36 {
+                    for x in 0..40 {
+                        let q = inv * DVec3::new(x as f64, y as f64, 1.0);
+                        let want = if q.z > 0.0 {
+                            over(sample_bilinear(&inter, q.x / q.z, q.y / q.z), bg)
+                        } else {
+                            behind += 1;
+                            bg
+                        };
+                        let got = img.get(x, y);
+                        for ch in 0..4 {
+                            assert!(
+                                (got[ch] - want[ch]).abs() < 1e-5,
+                                "pixel ({x}, {y}) channel {ch}: {got:?} vs {want:?}"
+                            );
+                        }
+                        compared += usize::from(want != bg);
+                    }
+                }
+            }
+        }
+        assert!(compared > 2000, "too few covered pixels: {compared}");
+        assert!(behind > 0, "no pixel beyond the horizon");
     }
 
     /// The rows warped by the loop compiled for AVX2 have the baseline's bits, for RGBA and

@@ -126,10 +126,12 @@ impl Chan for [f32; 2] {
 
 /// What a perspective composite reads besides the encoding.
 pub struct PerspectiveParams<'a> {
-    /// View tables (premultiplied, opacity-corrected RGBA per class) for ratios whose squares
-    /// are evenly spaced over `ratio_sq` (one table when the image's rays all cross the slices
-    /// at one distance).
-    pub tables: &'a [Vec<[f32; 4]>],
+    /// View tables (premultiplied, opacity-corrected RGBA per class, each as long as the
+    /// encoding has classes) one after another, for ratios whose squares are evenly spaced
+    /// over `ratio_sq` (one table when the image's rays all cross the slices at one distance).
+    pub tables: &'a [[f32; 4]],
+    /// How many tables `tables` holds (at least one).
+    pub n_tables: usize,
     /// The smallest and largest squared slice distance over the image
     /// ([`PerspectiveFactorization::ratio_sq_range`]).
     pub ratio_sq: [f64; 2],
@@ -185,6 +187,7 @@ fn composite_as<T: Chan>(
                 pixels: band,
                 rows: RowCache::new(rle.n()[0]),
                 runs: Vec::new(),
+                runs_of: None,
                 next: (0..rows).flat_map(|_| 0..=w as u32).collect(),
             };
             for m in &slices {
@@ -232,9 +235,13 @@ impl SliceMap {
 /// voxel interval `(a, b)`, half-open.
 #[inline]
 fn reach(offset: f64, scale: f64, (a, b): (f64, f64), limit: usize) -> (usize, usize) {
-    let lo = ((offset + scale * a).floor() + 1.0).max(0.0) as usize;
-    let hi = ((offset + scale * b).ceil().max(0.0) as usize).min(limit);
-    (lo, hi)
+    // Floor and ceiling by truncation and a correction (no libm call: the positions are
+    // pixel coordinates, far inside i64).
+    let (x, y) = (offset + scale * a, offset + scale * b);
+    let (tx, ty) = (x as i64, y as i64);
+    let lo = tx + 1 - i64::from(tx as f64 > x);
+    let hi = ty + i64::from((ty as f64) < y);
+    (lo.max(0) as usize, (hi.max(0) as usize).min(limit))
 }
 
 impl SliceMap {
@@ -246,25 +253,35 @@ impl SliceMap {
     }
 }
 
-/// Two decoded voxel rows: colours at index i + 1 (zero where a voxel is transparent, and at
-/// −1 and n_i), and which row (j, k) each holds (j = −2: none).
+/// A decoded voxel row: colours at index i + 1 (zero where a voxel is transparent or not
+/// decoded, and at −1 and n_i), which row `j` it holds (−2: none), and the index ranges
+/// written (the spans decoded), to be zeroed again.
+struct CachedRow<T> {
+    j: isize,
+    colours: Vec<T>,
+    written: Vec<(usize, usize)>,
+}
+
+/// Two decoded voxel rows of the current slice.
 struct RowCache<T> {
-    rows: [(isize, usize, Vec<T>); 2],
+    rows: [CachedRow<T>; 2],
 }
 
 impl<T: Chan> RowCache<T> {
     fn new(ni: usize) -> Self {
+        let row = || CachedRow {
+            j: -2,
+            colours: vec![T::default(); ni + 3],
+            written: Vec::new(),
+        };
         RowCache {
-            rows: [
-                (-2, 0, vec![T::default(); ni + 3]),
-                (-2, 0, vec![T::default(); ni + 3]),
-            ],
+            rows: [row(), row()],
         }
     }
 
     /// The slot holding row j (of the current slice; both are loaded first).
     fn slot(&self, j: isize) -> usize {
-        usize::from(self.rows[0].0 != j)
+        usize::from(self.rows[0].j != j)
     }
 }
 
@@ -277,8 +294,10 @@ struct Band<'a, 'b, T> {
     v0: usize,
     pixels: &'b mut [T],
     rows: RowCache<T>,
-    /// The pixel runs of the current row (scratch).
+    /// The pixel runs of the current pair of voxel rows ([`Band::pair_runs`]).
     runs: Vec<(usize, usize)>,
+    /// The first of the two voxel rows `runs` is for (none at a slice's start).
+    runs_of: Option<isize>,
     /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
     next: Vec<u32>,
 }
@@ -294,27 +313,24 @@ impl<T: Chan> Band<'_, '_, T> {
         for slot in 0..2 {
             self.clear(slot);
         }
+        self.runs_of = None;
         for v in lo..hi {
             let y = (v as f64 - m.offset[1]) / m.scale;
-            let j0 = y.floor();
-            let fy = (y - j0) as f32;
-            let j0 = j0 as isize;
-            self.load(j0, m, v);
-            self.load(j0 + 1, m, v);
-            self.row(v, j0, fy, m);
+            // y > −1: the floor by truncation of y + 1.
+            let j1 = (y + 1.0) as isize;
+            let fy = (y + 1.0 - j1 as f64) as f32;
+            self.row(v, j1 - 1, fy, m);
         }
     }
 
     /// Zeroes what the row in `slot` wrote into its buffer, and marks the slot empty.
     fn clear(&mut self, slot: usize) {
-        let (j, k, buf) = &mut self.rows.rows[slot];
-        if *j >= 0 && (*j as usize) < self.rle.n()[1] {
-            for sp in self.rle.row(*j as usize, *k) {
-                let a = sp.start as usize + 1;
-                buf[a..a + sp.len as usize].fill(T::default());
-            }
+        let row = &mut self.rows.rows[slot];
+        for &(a, b) in &row.written {
+            row.colours[a..b].fill(T::default());
         }
-        *j = -2;
+        row.written.clear();
+        row.j = -2;
     }
 
     /// Decodes row `j` of slice `m` into the cache (evicting the lower row) unless it is there.
@@ -322,19 +338,19 @@ impl<T: Chan> Band<'_, '_, T> {
     /// from `v` on (the rows before are done with this slice) is not yet opaque: the others
     /// are never composited again, so its voxels stay zero unread.
     fn load(&mut self, j: isize, m: &SliceMap, v: usize) {
-        if self.rows.rows.iter().any(|r| r.0 == j) {
+        if self.rows.rows.iter().any(|r| r.j == j) {
             return;
         }
-        let slot = usize::from(self.rows.rows[0].0 >= self.rows.rows[1].0);
+        let slot = usize::from(self.rows.rows[0].j >= self.rows.rows[1].j);
         self.clear(slot);
-        self.rows.rows[slot].0 = j;
-        self.rows.rows[slot].1 = m.k;
+        self.rows.rows[slot].j = j;
         if j < 0 || j as usize >= self.rle.n()[1] {
             return;
         }
         let (f, p) = (self.f, self.p);
         let (sk, o) = m.base;
-        let nt = p.tables.len();
+        let nt = p.n_tables.max(1);
+        let nc = p.tables.len() / nt;
         let [r_lo, r_hi] = p.ratio_sq;
         let to_index = if nt > 1 && r_hi > r_lo {
             (nt - 1) as f64 / (r_hi - r_lo)
@@ -345,14 +361,15 @@ impl<T: Chan> Band<'_, '_, T> {
         // `a + (b + c·i)²` ([`PerspectiveFactorization::ratio_sq`]), scaled to table steps.
         let [a, b, c] = f.ratio_sq_row(sk, o, j as f64);
         let (a, b, c) = (
-            (a - r_lo) * to_index + 0.5,
+            (a - r_lo) * to_index,
             b * to_index.sqrt(),
             c * to_index.sqrt(),
         );
-        let top = (nt - 1) as f64;
+        let top = nt as i64 - 1;
         let classes = self.rle.classes();
         let normals = self.rle.normals();
-        let buf = &mut self.rows.rows[slot].2;
+        let row = &mut self.rows.rows[slot];
+        let (buf, written) = (&mut row.colours, &mut row.written);
         let (w, next) = (self.width, &mut self.next);
         let band_rows = next.len() / (w + 1);
         // The rows that sample voxel row j: y = (V − o_j)/scale in (j − 1, j + 1).
@@ -380,69 +397,104 @@ impl<T: Chan> Band<'_, '_, T> {
                     continue;
                 }
             }
-            for d in 0..sp.len as usize {
-                let i = sp.start as usize + d;
-                let q = sp.offset as usize + d;
+            let (i0, q0, len) = (sp.start as usize, sp.offset as usize, sp.len as usize);
+            written.push((i0 + 1, i0 + 1 + len));
+            let out = &mut buf[i0 + 1..i0 + 1 + len];
+            let cls = &classes[q0..q0 + len];
+            let mut x = b + c * sp.start as f64;
+            for (d, (o, &cl)) in out.iter_mut().zip(cls).enumerate() {
                 let t = if nt > 1 {
-                    let x = b + c * i as f64;
-                    (a + x * x).clamp(0.0, top) as i32 as usize
+                    let t = round(a + x * x).clamp(0, top) as usize;
+                    x += c;
+                    t
                 } else {
                     0
                 };
-                let e = p.tables[t][classes[q] as usize];
-                let n = if normals.is_empty() { 0 } else { normals[q] };
-                buf[i + 1] = T::decode(e, &p.shade, n);
+                let e = p.tables[t * nc + cl as usize];
+                let n = if normals.is_empty() {
+                    0
+                } else {
+                    normals[q0 + d]
+                };
+                *o = T::decode(e, &p.shade, n);
+            }
+        }
+    }
+
+    /// The pixel runs the spans of voxel rows `j0` and `j0 + 1` of slice `m` reach (voxel
+    /// positions x in (a − 1, b) for a span of voxels a .. b), in order and disjoint, into
+    /// `self.runs`; kept while the next intermediate rows sample the same two rows.
+    fn pair_runs(&mut self, j0: isize, m: &SliceMap) {
+        if self.runs_of == Some(j0) {
+            return;
+        }
+        self.runs_of = Some(j0);
+        self.runs.clear();
+        let w = self.width;
+        let nj = self.rle.n()[1] as isize;
+        let row = |j: isize| {
+            if (0..nj).contains(&j) {
+                self.rle.row(j as usize, m.k)
+            } else {
+                &[]
+            }
+        };
+        let (mut a, mut b) = (row(j0).iter().peekable(), row(j0 + 1).iter().peekable());
+        // Each row's spans are in order, so their pixel runs are: a merge, not a sort.
+        loop {
+            let sp = match (a.peek(), b.peek()) {
+                (Some(x), Some(y)) if x.start <= y.start => a.next(),
+                (Some(_), Some(_)) => b.next(),
+                (Some(_), None) => a.next(),
+                (None, _) => b.next(),
+            };
+            let Some(sp) = sp else { break };
+            let (lo, hi) = m.span_pixels(sp, w);
+            if lo >= hi {
+                continue;
+            }
+            match self.runs.last_mut() {
+                Some(last) if lo <= last.1 => last.1 = last.1.max(hi),
+                _ => self.runs.push((lo, hi)),
             }
         }
     }
 
     /// Composites intermediate row `v`, which samples voxel rows `j0` and `j0 + 1` at weight
-    /// `fy` toward the second.
+    /// `fy` toward the second. With early termination, when every pixel the rows reach is
+    /// already opaque the rows are not even decoded.
     fn row(&mut self, v: usize, j0: isize, fy: f32, m: &SliceMap) {
         let ni = self.rle.n()[0];
         let w = self.width;
-        // The pixels the two rows' spans reach: voxel positions x in (a − 1, b) for a span of
-        // voxels a .. b.
-        self.runs.clear();
-        let nj = self.rle.n()[1] as isize;
-        for j in [j0, j0 + 1] {
-            if j < 0 || j >= nj {
-                continue;
-            }
-            for sp in self.rle.row(j as usize, m.k) {
-                let (lo, hi) = m.span_pixels(sp, w);
-                if lo < hi {
-                    self.runs.push((lo, hi));
-                }
-            }
-        }
+        self.pair_runs(j0, m);
         if self.runs.is_empty() {
             return;
         }
-        self.runs.sort_unstable();
-        let row_a = &self.rows.rows[self.rows.slot(j0)].2;
-        let row_b = &self.rows.rows[self.rows.slot(j0 + 1)].2;
+        let max_a = self.p.max_opacity;
+        let early = max_a < 1.0;
+        if early {
+            let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
+            if !self.runs.iter().any(|&(lo, hi)| find(next, lo) < hi) {
+                return;
+            }
+        }
+        self.load(j0, m, v);
+        self.load(j0 + 1, m, v);
+        let row_a = &self.rows.rows[self.rows.slot(j0)].colours;
+        let row_b = &self.rows.rows[self.rows.slot(j0 + 1)].colours;
         let r0 = (v - self.v0) * w;
         let out = &mut self.pixels[r0..r0 + w];
         // This row's opaque-pixel links: `next[u]` leads to the first pixel at or after u
         // that is not opaque (u itself when it is not), `next[w] = w`.
         let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
         let inv = 1.0 / m.scale;
-        let max_a = self.p.max_opacity;
-        let early = max_a < 1.0;
         let fog = self.p.depth_cue.map(|dc| {
             let row = m.depth[1] * v as f64 + m.depth[2];
             (dc, row, (-dc.density * m.depth[0]).exp())
         });
         let last = ni as f64 + 1.0;
-        let mut done = 0usize;
         for r in 0..self.runs.len() {
             let (lo, hi) = self.runs[r];
-            let lo = lo.max(done);
-            if lo >= hi {
-                continue;
-            }
-            done = hi;
             let mut u = if early { find(next, lo) } else { lo };
             while u < hi {
                 // Until the next opaque pixel: x + 1 and the fog factor step by step.
@@ -476,6 +528,14 @@ impl<T: Chan> Band<'_, '_, T> {
             }
         }
     }
+}
+
+/// `x` rounded to the nearest integer (ties to even) for |x| < 2⁵¹, by the bits of
+/// `x + 1.5·2⁵²` (whose last mantissa bit is worth 1): no saturating conversion.
+#[inline(always)]
+fn round(x: f64) -> i64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    (x + MAGIC).to_bits() as i64 - MAGIC.to_bits() as i64
 }
 
 /// The first pixel at or after `u` that is not opaque, by the links of `next` (shortened on

@@ -415,8 +415,9 @@ impl Renderer {
         let steps = ((hi.sqrt() / lo.sqrt() - 1.0) * 500.0)
             .ceil()
             .clamp(0.0, 31.0) as usize;
-        let tables: Vec<Vec<[f32; 4]>> = (0..=steps)
-            .map(|t| {
+        // One flat array, the tables one after another: a voxel's entry is one index away.
+        let tables: Vec<[f32; 4]> = (0..=steps)
+            .flat_map(|t| {
                 let r2 = if steps == 0 {
                     lo
                 } else {
@@ -431,6 +432,7 @@ impl Renderer {
             &f,
             &PerspectiveParams {
                 tables: &tables,
+                n_tables: steps + 1,
                 ratio_sq: [lo, hi],
                 shade: match (&shade, st.cv.is_grey()) {
                     (None, false) => Shade::None,

@@ -1,12 +1,14 @@
 //! Compositing a perspective view's slices ([`PerspectiveFactorization`]): each slice scaled
 //! about the eye as well as sheared, so a slice's voxels no longer land one per intermediate
 //! pixel and one set of bilinear weights per slice no longer serves. Per slice and
-//! intermediate row the two voxel rows it samples are decoded once (their spans' shaded,
-//! opacity-corrected colours in a zeroed row buffer), each pixel of the union of the spans'
-//! footprints blends four of them with its own weights, and pixels already opaque are
-//! skipped (early ray termination). Transparent voxels are never decoded, nor the spans whose
-//! every pixel is already opaque in the rows still to composite, and pixels no span reaches
-//! are never visited. Grey scenes composite grey and opacity, two channels.
+//! intermediate row, the row pair it samples comes as runs of voxel columns (the encoding's
+//! pair runs and row taps, as the orthographic compositor reads them; built from the rows'
+//! spans where the encoding has none); each pixel a run reaches blends its column's four taps
+//! with its own weights, the taps decoded when the pixels step onto a new column (a column
+//! serves a pixel or more: no slice is shrunk). Pixels already opaque are skipped (early ray
+//! termination), and a row whose runs reach only opaque pixels is left before any decoding;
+//! pixels no run reaches are never visited. Grey scenes composite grey and opacity, two
+//! channels.
 //!
 //! Opacity correction follows the ray: the distance between two slices along a ray from the
 //! eye grows with the ray's angle to the principal axis, so each voxel's colour comes from the
@@ -185,9 +187,7 @@ fn composite_as<T: Chan>(
                 width: w,
                 v0: b * BAND_ROWS,
                 pixels: band,
-                rows: RowCache::new(rle.n()[0]),
-                runs: Vec::new(),
-                runs_of: None,
+                pair: PairCache::default(),
                 next: (0..rows).flat_map(|_| 0..=w as u32).collect(),
             };
             for m in &slices {
@@ -244,45 +244,27 @@ fn reach(offset: f64, scale: f64, (a, b): (f64, f64), limit: usize) -> (usize, u
     (lo.max(0) as usize, (hi.max(0) as usize).min(limit))
 }
 
-impl SliceMap {
-    /// The pixels of a row that span `sp`'s voxels reach: samples in (start − 1, end).
-    #[inline]
-    fn span_pixels(&self, sp: &Span, w: usize) -> (usize, usize) {
-        let (a, b) = (sp.start as f64 - 1.0, (sp.start + sp.len) as f64);
-        reach(self.offset[0], self.scale, (a, b), w)
-    }
+/// A run of a row pair's voxel columns (as [`crate::rle::PairRun`]'s): column p's taps are
+/// voxels p − 1 and p of both rows, and a run holds the columns whose taps are not all
+/// transparent, `start .. start + len`; `taps[r]` is where column `start`'s right-hand tap of
+/// row r (0: j0, 1: j0 + 1) lies in the tap array, the next columns' following it.
+#[derive(Clone, Copy)]
+struct Run {
+    start: usize,
+    len: usize,
+    taps: [usize; 2],
 }
 
-/// A decoded voxel row: colours at index i + 1 (zero where a voxel is transparent or not
-/// decoded, and at −1 and n_i), which row `j` it holds (−2: none), and the index ranges
-/// written (the spans decoded), to be zeroed again.
-struct CachedRow<T> {
-    j: isize,
-    colours: Vec<T>,
-    written: Vec<(usize, usize)>,
-}
-
-/// Two decoded voxel rows of the current slice.
-struct RowCache<T> {
-    rows: [CachedRow<T>; 2],
-}
-
-impl<T: Chan> RowCache<T> {
-    fn new(ni: usize) -> Self {
-        let row = || CachedRow {
-            j: -2,
-            colours: vec![T::default(); ni + 3],
-            written: Vec::new(),
-        };
-        RowCache {
-            rows: [row(), row()],
-        }
-    }
-
-    /// The slot holding row j (of the current slice; both are loaded first).
-    fn slot(&self, j: isize) -> usize {
-        usize::from(self.rows[0].j != j)
-    }
+/// The runs of the current pair of voxel rows and the pixels they reach.
+#[derive(Default)]
+struct PairCache {
+    /// The first of the two rows (none at a slice's start).
+    of: Option<isize>,
+    runs: Vec<Run>,
+    /// Per run, the row's pixels its columns reach (in order and disjoint).
+    pixels: Vec<(usize, usize)>,
+    /// The taps when the encoding holds no pair runs (built from the rows' spans).
+    taps: Vec<[u16; 2]>,
 }
 
 /// One band of intermediate rows while it composites.
@@ -293,11 +275,7 @@ struct Band<'a, 'b, T> {
     width: usize,
     v0: usize,
     pixels: &'b mut [T],
-    rows: RowCache<T>,
-    /// The pixel runs of the current pair of voxel rows ([`Band::pair_runs`]).
-    runs: Vec<(usize, usize)>,
-    /// The first of the two voxel rows `runs` is for (none at a slice's start).
-    runs_of: Option<isize>,
+    pair: PairCache,
     /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
     next: Vec<u32>,
 }
@@ -310,10 +288,7 @@ impl<T: Chan> Band<'_, '_, T> {
         // Rows whose sample y = (V − o_j)/scale lies in (−1, n_j).
         let (lo, hi) = reach(m.offset[1], m.scale, (-1.0, nj), self.v0 + rows);
         let lo = lo.max(self.v0);
-        for slot in 0..2 {
-            self.clear(slot);
-        }
-        self.runs_of = None;
+        self.pair.of = None;
         for v in lo..hi {
             let y = (v as f64 - m.offset[1]) / m.scale;
             // y > −1: the floor by truncation of y + 1.
@@ -323,32 +298,72 @@ impl<T: Chan> Band<'_, '_, T> {
         }
     }
 
-    /// Zeroes what the row in `slot` wrote into its buffer, and marks the slot empty.
-    fn clear(&mut self, slot: usize) {
-        let row = &mut self.rows.rows[slot];
-        for &(a, b) in &row.written {
-            row.colours[a..b].fill(T::default());
-        }
-        row.written.clear();
-        row.j = -2;
-    }
-
-    /// Decodes row `j` of slice `m` into the cache (evicting the lower row) unless it is there.
-    /// With early termination, a span is decoded only if a pixel it can reach in the rows
-    /// from `v` on (the rows before are done with this slice) is not yet opaque: the others
-    /// are never composited again, so its voxels stay zero unread.
-    fn load(&mut self, j: isize, m: &SliceMap, v: usize) {
-        if self.rows.rows.iter().any(|r| r.j == j) {
+    /// The runs of voxel rows `j0` and `j0 + 1` of slice `m` and the pixels they reach, into
+    /// `self.pair`; kept while the next intermediate rows sample the same two rows. From the
+    /// encoding's pair runs and row taps where it has them, else built from the rows' spans.
+    fn pair_runs(&mut self, j0: isize, m: &SliceMap) {
+        if self.pair.of == Some(j0) {
             return;
         }
-        let slot = usize::from(self.rows.rows[0].j >= self.rows.rows[1].j);
-        self.clear(slot);
-        self.rows.rows[slot].j = j;
-        if j < 0 || j as usize >= self.rle.n()[1] {
+        let pc = &mut self.pair;
+        pc.of = Some(j0);
+        pc.runs.clear();
+        pc.pixels.clear();
+        let rle = self.rle;
+        let nj = rle.n()[1] as isize;
+        if rle.has_pairs() {
+            let (runs, base) = rle.pair_runs((j0 + 1) as usize, m.k);
+            pc.runs.extend(runs.iter().map(|r| Run {
+                start: r.start as usize,
+                len: r.len as usize,
+                taps: [base[0] + r.taps[0] as usize, base[1] + r.taps[1] as usize],
+            }));
+        } else {
+            pair_runs_from_spans(
+                [0, 1].map(|d| {
+                    let j = j0 + d;
+                    if (0..nj).contains(&j) {
+                        rle.row(j as usize, m.k)
+                    } else {
+                        &[]
+                    }
+                }),
+                rle.classes(),
+                rle.normals(),
+                &mut pc.runs,
+                &mut pc.taps,
+            );
+        }
+        let w = self.width;
+        pc.pixels.extend(pc.runs.iter().map(|r| {
+            // Column p is sampled where x + 1 lies in [p, p + 1) (x = (u − o)/scale).
+            let (a, b) = (r.start as f64 - 1.0, (r.start + r.len) as f64 - 1.0);
+            reach(m.offset[0], m.scale, (a, b), w)
+        }));
+    }
+
+    /// Composites intermediate row `v`, which samples voxel rows `j0` and `j0 + 1` at weight
+    /// `fy` toward the second. With early termination, a row whose runs
+    /// reach only opaque pixels is left at once.
+    fn row(&mut self, v: usize, j0: isize, fy: f32, m: &SliceMap) {
+        let w = self.width;
+        self.pair_runs(j0, m);
+        let max_a = self.p.max_opacity;
+        let early = max_a < 1.0;
+        let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
+        let pc = &self.pair;
+        if pc.runs.is_empty() || (early && !pc.pixels.iter().any(|&(lo, hi)| find(next, lo) < hi)) {
             return;
         }
         let (f, p) = (self.f, self.p);
-        let (sk, o) = m.base;
+        let taps = if self.rle.has_pairs() {
+            self.rle.row_taps()
+        } else {
+            &pc.taps[..]
+        };
+        // The view table of the ray through voxel (i, j) of this slice: its squared ratio
+        // less the smallest is `a + (b + c·i)²` along row j
+        // ([`PerspectiveFactorization::ratio_sq_row`]), in table steps.
         let nt = p.n_tables.max(1);
         let nc = p.tables.len() / nt;
         let [r_lo, r_hi] = p.ratio_sq;
@@ -357,174 +372,150 @@ impl<T: Chan> Band<'_, '_, T> {
         } else {
             0.0
         };
-        // The ray's squared ratio through voxel i of this row, less the smallest, is
-        // `a + (b + c·i)²` ([`PerspectiveFactorization::ratio_sq`]), scaled to table steps.
-        let [a, b, c] = f.ratio_sq_row(sk, o, j as f64);
-        let (a, b, c) = (
-            (a - r_lo) * to_index,
-            b * to_index.sqrt(),
-            c * to_index.sqrt(),
-        );
+        let (sk, o) = m.base;
+        let quad = |j: isize| {
+            let [a, b, c] = f.ratio_sq_row(sk, o, j as f64);
+            [
+                (a - r_lo) * to_index,
+                b * to_index.sqrt(),
+                c * to_index.sqrt(),
+            ]
+        };
+        let quads = [quad(j0), quad(j0 + 1)];
         let top = nt as i64 - 1;
-        let classes = self.rle.classes();
-        let normals = self.rle.normals();
-        let row = &mut self.rows.rows[slot];
-        let (buf, written) = (&mut row.colours, &mut row.written);
-        let (w, next) = (self.width, &mut self.next);
-        let band_rows = next.len() / (w + 1);
-        // The rows that sample voxel row j: y = (V − o_j)/scale in (j − 1, j + 1).
-        let rows = {
-            let jf = j as f64;
-            let (lo, hi) = reach(
-                m.offset[1],
-                m.scale,
-                (jf - 1.0, jf + 1.0),
-                self.v0 + band_rows,
-            );
-            let lo = lo.max(v).max(self.v0) - self.v0;
-            lo..hi.saturating_sub(self.v0).max(lo)
-        };
-        let early = p.max_opacity < 1.0;
-        for sp in self.rle.row(j as usize, m.k) {
-            if early {
-                let (lo, hi) = m.span_pixels(sp, w);
-                let seen = lo < hi
-                    && rows.clone().any(|r| {
-                        let links = &mut next[r * (w + 1)..(r + 1) * (w + 1)];
-                        find(links, lo) < hi
-                    });
-                if !seen {
-                    continue;
-                }
-            }
-            let (i0, q0, len) = (sp.start as usize, sp.offset as usize, sp.len as usize);
-            written.push((i0 + 1, i0 + 1 + len));
-            let out = &mut buf[i0 + 1..i0 + 1 + len];
-            let cls = &classes[q0..q0 + len];
-            let mut x = b + c * sp.start as f64;
-            for (d, (o, &cl)) in out.iter_mut().zip(cls).enumerate() {
-                let t = if nt > 1 {
-                    let t = round(a + x * x).clamp(0, top) as usize;
-                    x += c;
-                    t
-                } else {
-                    0
-                };
-                let e = p.tables[t * nc + cl as usize];
-                let n = if normals.is_empty() {
-                    0
-                } else {
-                    normals[q0 + d]
-                };
-                *o = T::decode(e, &p.shade, n);
-            }
-        }
-    }
-
-    /// The pixel runs the spans of voxel rows `j0` and `j0 + 1` of slice `m` reach (voxel
-    /// positions x in (a − 1, b) for a span of voxels a .. b), in order and disjoint, into
-    /// `self.runs`; kept while the next intermediate rows sample the same two rows.
-    fn pair_runs(&mut self, j0: isize, m: &SliceMap) {
-        if self.runs_of == Some(j0) {
-            return;
-        }
-        self.runs_of = Some(j0);
-        self.runs.clear();
-        let w = self.width;
-        let nj = self.rle.n()[1] as isize;
-        let row = |j: isize| {
-            if (0..nj).contains(&j) {
-                self.rle.row(j as usize, m.k)
+        let shade = &p.shade;
+        // Voxel i of row r's colour from its tap, by the table of the ray through it.
+        let dec = |r: usize, i: usize, tap: [u16; 2]| {
+            let t = if nt > 1 {
+                let [a, b, c] = quads[r];
+                let q = b + c * i as i64 as f64;
+                round(a + q * q).clamp(0, top) as usize
             } else {
-                &[]
-            }
-        };
-        let (mut a, mut b) = (row(j0).iter().peekable(), row(j0 + 1).iter().peekable());
-        // Each row's spans are in order, so their pixel runs are: a merge, not a sort.
-        loop {
-            let sp = match (a.peek(), b.peek()) {
-                (Some(x), Some(y)) if x.start <= y.start => a.next(),
-                (Some(_), Some(_)) => b.next(),
-                (Some(_), None) => a.next(),
-                (None, _) => b.next(),
+                0
             };
-            let Some(sp) = sp else { break };
-            let (lo, hi) = m.span_pixels(sp, w);
-            if lo >= hi {
-                continue;
-            }
-            match self.runs.last_mut() {
-                Some(last) if lo <= last.1 => last.1 = last.1.max(hi),
-                _ => self.runs.push((lo, hi)),
-            }
-        }
-    }
-
-    /// Composites intermediate row `v`, which samples voxel rows `j0` and `j0 + 1` at weight
-    /// `fy` toward the second. With early termination, when every pixel the rows reach is
-    /// already opaque the rows are not even decoded.
-    fn row(&mut self, v: usize, j0: isize, fy: f32, m: &SliceMap) {
-        let ni = self.rle.n()[0];
-        let w = self.width;
-        self.pair_runs(j0, m);
-        if self.runs.is_empty() {
-            return;
-        }
-        let max_a = self.p.max_opacity;
-        let early = max_a < 1.0;
-        if early {
-            let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
-            if !self.runs.iter().any(|&(lo, hi)| find(next, lo) < hi) {
-                return;
-            }
-        }
-        self.load(j0, m, v);
-        self.load(j0 + 1, m, v);
-        let row_a = &self.rows.rows[self.rows.slot(j0)].colours;
-        let row_b = &self.rows.rows[self.rows.slot(j0 + 1)].colours;
+            T::decode(p.tables[t * nc + tap[0] as usize], shade, tap[1])
+        };
         let r0 = (v - self.v0) * w;
         let out = &mut self.pixels[r0..r0 + w];
-        // This row's opaque-pixel links: `next[u]` leads to the first pixel at or after u
-        // that is not opaque (u itself when it is not), `next[w] = w`.
-        let next = &mut self.next[(v - self.v0) * (w + 1)..(v - self.v0 + 1) * (w + 1)];
         let inv = 1.0 / m.scale;
         let fog = self.p.depth_cue.map(|dc| {
             let row = m.depth[1] * v as f64 + m.depth[2];
             (dc, row, (-dc.density * m.depth[0]).exp())
         });
-        let last = ni as f64 + 1.0;
-        for r in 0..self.runs.len() {
-            let (lo, hi) = self.runs[r];
+        // x + 1 in 32.32 fixed point, a pixel's step.
+        const ONE: f64 = 4_294_967_296.0;
+        let dx = (inv * ONE).round() as i64;
+        for (run, &(lo, hi)) in pc.runs.iter().zip(&pc.pixels) {
+            let (s, n) = (run.start, run.len);
+            let (ra_, rb_) = (
+                &taps[run.taps[0]..run.taps[0] + n],
+                &taps[run.taps[1]..run.taps[1] + n],
+            );
             let mut u = if early { find(next, lo) } else { lo };
             while u < hi {
-                // Until the next opaque pixel: x + 1 and the fog factor step by step.
-                let mut x1 = (u as f64 - m.offset[0]) * inv + 1.0;
+                // A stretch of translucent pixels: x + 1, the fog factor and the column's
+                // decoded taps step by step.
+                let x1 = (u as f64 - m.offset[0]) * inv + 1.0;
+                let mut xf = (x1 * ONE).round() as i64;
                 let mut g = fog.map_or(1.0, |(dc, row, _)| dc.factor(row + m.depth[0] * u as f64));
                 let step = fog.map_or(1.0, |(_, _, s)| s);
+                // Column `col`'s left-hand and right-hand taps, decoded, rows j0 and j0 + 1.
+                let mut col = usize::MAX;
+                let (mut left, mut right) = ([T::default(); 2], [T::default(); 2]);
                 while u < hi {
                     if early && next[u] as usize != u {
                         // An opaque pixel: on to the next one that is not.
                         u = find(next, u);
                         break;
                     }
-                    // x + 1 in (0, n_i + 1): taps x1 and x1 + 1 (the floor by truncation).
-                    let x1c = x1.clamp(0.0, last - 1e-9);
-                    let i = x1c as i32 as usize;
-                    let fx = (x1c - i as f64) as f32;
-                    let (a0, a1, b0, b1) = (row_a[i], row_a[i + 1], row_b[i], row_b[i + 1]);
+                    // The column, kept inside the run whatever the rounding.
+                    let c = ((xf >> 32) as usize).clamp(s, s + n - 1);
+                    let fx = ((xf - ((c as i64) << 32)) as f64 / ONE).clamp(0.0, 1.0) as f32;
+                    if c != col {
+                        let q = c - s;
+                        left = if c == col.wrapping_add(1) {
+                            right
+                        } else if q > 0 {
+                            [dec(0, c - 1, ra_[q - 1]), dec(1, c - 1, rb_[q - 1])]
+                        } else {
+                            [T::default(); 2]
+                        };
+                        right = [dec(0, c, ra_[q]), dec(1, c, rb_[q])];
+                        col = c;
+                    }
                     let here = g as f32;
-                    x1 += inv;
+                    xf += dx;
                     g *= step;
                     let px = &mut out[u];
-                    let c = T::lerp(T::lerp(a0, a1, fx), T::lerp(b0, b1, fx), fy);
-                    if c.alpha() > 0.0 {
-                        T::over(px, c, here);
+                    let smp = T::lerp(
+                        T::lerp(left[0], right[0], fx),
+                        T::lerp(left[1], right[1], fx),
+                        fy,
+                    );
+                    if smp.alpha() > 0.0 {
+                        T::over(px, smp, here);
                         if early && px.alpha() >= max_a {
                             next[u] = u as u32 + 1;
                         }
                     }
                     u += 1;
                 }
+            }
+        }
+    }
+}
+
+/// The runs of a row pair's columns (as [`crate::rle::RleVolume::pair_runs`] has them) built
+/// from the two rows' spans, with their taps (class, normal; zero where a voxel is
+/// transparent) into `taps`: a span of voxels a .. b gives columns a ..= b; overlapping or
+/// touching column ranges merge.
+fn pair_runs_from_spans(
+    rows: [&[Span]; 2],
+    classes: &[u16],
+    normals: &[u16],
+    runs: &mut Vec<Run>,
+    taps: &mut Vec<[u16; 2]>,
+) {
+    taps.clear();
+    let (mut a, mut b) = (rows[0].iter().peekable(), rows[1].iter().peekable());
+    let mut cols: Vec<(usize, usize)> = Vec::new();
+    // Each row's spans are in order, so their column ranges are: a merge, not a sort.
+    loop {
+        let sp = match (a.peek(), b.peek()) {
+            (Some(x), Some(y)) if x.start <= y.start => a.next(),
+            (Some(_), Some(_)) => b.next(),
+            (Some(_), None) => a.next(),
+            (None, _) => b.next(),
+        };
+        let Some(sp) = sp else { break };
+        let (lo, hi) = (sp.start as usize, (sp.start + sp.len) as usize + 1);
+        match cols.last_mut() {
+            Some(last) if lo <= last.1 => last.1 = last.1.max(hi),
+            _ => cols.push((lo, hi)),
+        }
+    }
+    for &(lo, hi) in &cols {
+        let n = hi - lo;
+        let t = taps.len();
+        runs.push(Run {
+            start: lo,
+            len: n,
+            taps: [t, t + n],
+        });
+        taps.resize(t + 2 * n, [0, 0]);
+    }
+    // Every span lies in one column range: each row's spans walk the runs once.
+    for (r, row) in rows.iter().enumerate() {
+        let mut c = 0;
+        for sp in row.iter() {
+            let s0 = sp.start as usize;
+            while runs[c].start + runs[c].len <= s0 {
+                c += 1;
+            }
+            let base = runs[c].taps[r] + (s0 - runs[c].start);
+            for d in 0..sp.len as usize {
+                let q = sp.offset as usize + d;
+                taps[base + d] = [classes[q], if normals.is_empty() { 0 } else { normals[q] }];
             }
         }
     }
@@ -553,4 +544,106 @@ fn find(next: &mut [u32], u: usize) -> usize {
         q = n;
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{NanPolicy, Renderer, TransferFunction};
+
+    /// Every column's taps, both rows, from a row pair's runs (zero outside them).
+    fn columns(runs: &[Run], taps: &[[u16; 2]], n: usize) -> Vec<[[u16; 2]; 2]> {
+        let mut out = vec![[[0u16; 2]; 2]; n];
+        for r in runs {
+            for q in 0..r.len {
+                out[r.start + q] = [taps[r.taps[0] + q], taps[r.taps[1] + q]];
+            }
+        }
+        out
+    }
+
+    /// The runs built from the rows' spans (for encodings without pair runs) give every
+    /// column the taps the encoding's own pair runs give it, on a volume of scattered
+    /// blobs, along every axis; the runs are in order, disjoint and apart.
+    #[test]
+    fn runs_from_spans_have_the_taps_of_the_encodings_pair_runs() {
+        let dims = [37usize, 11, 9];
+        let mut s = 99u32;
+        let data: Vec<u8> = (0..dims.iter().product::<usize>())
+            .map(|idx| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                let x = idx % dims[0];
+                if (x / 5 + idx / 97).is_multiple_of(3) || (s >> 29) == 0 {
+                    (40 + (s >> 24) % 200) as u8
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let vol = crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data)).unwrap();
+        let tf = TransferFunction::new(
+            vec![(0.0, 0.0), (30.0, 0.0), (200.0, 0.8)],
+            vec![(0.0, [1.0; 3])],
+        )
+        .unwrap();
+        let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+        let mut checked = 0;
+        for axis in 0..3 {
+            let rle = r.encodings().axis(r.classified(), axis);
+            assert!(rle.has_pairs());
+            let [ni, nj, nk] = rle.n();
+            let (mut runs, mut taps) = (Vec::new(), Vec::new());
+            for k in 0..nk {
+                for j0 in -1..nj as isize {
+                    let row = |j: isize| {
+                        if (0..nj as isize).contains(&j) {
+                            rle.row(j as usize, k)
+                        } else {
+                            &[]
+                        }
+                    };
+                    runs.clear();
+                    pair_runs_from_spans(
+                        [row(j0), row(j0 + 1)],
+                        rle.classes(),
+                        rle.normals(),
+                        &mut runs,
+                        &mut taps,
+                    );
+                    for w in runs.windows(2) {
+                        assert!(w[0].start + w[0].len < w[1].start, "runs touch or overlap");
+                    }
+                    let (pr, base) = rle.pair_runs((j0 + 1) as usize, k);
+                    let enc: Vec<Run> = pr
+                        .iter()
+                        .map(|r| Run {
+                            start: r.start as usize,
+                            len: r.len as usize,
+                            taps: [base[0] + r.taps[0] as usize, base[1] + r.taps[1] as usize],
+                        })
+                        .collect();
+                    let want = columns(&enc, rle.row_taps(), ni + 1);
+                    assert_eq!(
+                        columns(&runs, &taps, ni + 1),
+                        want,
+                        "axis {axis} k {k} j0 {j0}"
+                    );
+                    // A column whose left-hand (the column before's right-hand) or right-hand
+                    // taps are not all zero is in a run: its pixels are composited.
+                    let covered = |rs: &[Run], p: usize| {
+                        rs.iter().any(|r| (r.start..r.start + r.len).contains(&p))
+                    };
+                    for p in 0..=ni {
+                        let open = |c: &[[u16; 2]; 2]| c[0][0] != 0 || c[1][0] != 0;
+                        if open(&want[p]) || (p > 0 && open(&want[p - 1])) {
+                            assert!(covered(&runs, p), "axis {axis} k {k} j0 {j0} column {p}");
+                            assert!(covered(&enc, p));
+                        }
+                    }
+                    checked += want.iter().filter(|c| c[0][0] != 0 || c[1][0] != 0).count();
+                }
+            }
+        }
+        assert!(checked > 1000, "too few non-empty columns: {checked}");
+    }
 }

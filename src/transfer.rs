@@ -457,16 +457,37 @@ fn lerp_points<T: Copy>(pts: &[(f64, T)], v: f64, lerp: impl Fn(T, T, f64) -> T)
 /// `1 − (1 − α)^ratio`, computed as `−expm1(ratio · ln_1p(−α))` so that it stays accurate for
 /// tiny opacities and exact at 0 and 1.
 pub fn correct_opacity(alpha: f64, ratio: f64) -> f64 {
-    let a = if alpha.is_nan() {
-        0.0
-    } else {
-        alpha.clamp(0.0, 1.0)
-    };
-    if a == 0.0 {
-        return 0.0;
+    OpacityCorrection::new(alpha).at(ratio)
+}
+
+/// [`correct_opacity`] of one opacity for many ratios: the logarithm taken once.
+#[derive(Clone, Copy, Debug)]
+pub struct OpacityCorrection {
+    /// The opacity, NaN made 0 and clamped to [0, 1].
+    alpha: f64,
+    /// `ln_1p(−α)`.
+    log: f64,
+}
+
+impl OpacityCorrection {
+    /// The correction of opacity `alpha` (NaN counts as 0; clamped to [0, 1]).
+    pub fn new(alpha: f64) -> Self {
+        let a = if alpha.is_nan() {
+            0.0
+        } else {
+            alpha.clamp(0.0, 1.0)
+        };
+        OpacityCorrection {
+            alpha: a,
+            log: (-a).ln_1p(),
+        }
     }
-    if a == 1.0 {
-        return 1.0;
+
+    /// The corrected opacity for sample distance `ratio`: [`correct_opacity`].
+    pub fn at(&self, ratio: f64) -> f64 {
+        if self.alpha == 0.0 || self.alpha == 1.0 {
+            return self.alpha;
+        }
+        (-(ratio * self.log).exp_m1()).clamp(0.0, 1.0)
     }
-    (-(ratio * (-a).ln_1p()).exp_m1()).clamp(0.0, 1.0)
 }

@@ -361,6 +361,26 @@ impl ClassifiedVolume {
         ViewTable { entries }
     }
 
+    /// [`Self::view_table`]'s entries for each of `ratios`, one table after another (each as
+    /// long as one table): each class's opacity logarithm taken once for all of them.
+    pub fn view_tables(&self, mode: Mode, ratios: &[f64]) -> Vec<[f32; 4]> {
+        if mode.is_intensity() || self.two_d {
+            return ratios
+                .iter()
+                .flat_map(|&r| self.view_table(mode, r).entries)
+                .collect();
+        }
+        let len = self.max_class as usize + 1;
+        let mut entries = vec![[0.0f32; 4]; len * ratios.len()];
+        for &c in &self.used {
+            let corr = crate::transfer::OpacityCorrection::new(self.alpha[c as usize]);
+            for (t, &r) in ratios.iter().enumerate() {
+                entries[t * len + c as usize] = premultiply(self.rgb[c as usize], corr.at(r));
+            }
+        }
+        entries
+    }
+
     /// The colour the transfer function gives value `v` (for the intensity modes' results).
     pub(crate) fn intensity_color(&self, v: f64) -> [f32; 3] {
         let c = self.tf.color(v);
@@ -630,6 +650,37 @@ fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The tables for many ratios at once are, bit for bit, the tables made one at a time,
+    /// for 1D and 2D (gradient-opacity) classes.
+    #[test]
+    fn view_tables_at_once_are_the_tables_one_at_a_time() {
+        let n = 10usize;
+        let v: Vec<u16> = (0..n * n * n)
+            .map(|i| ((i * 37) % 400 + (i / n) % 7 * 11) as u16)
+            .collect();
+        let vol = Volume::new([n; 3], [1.0; 3], Samples::U16(v)).unwrap();
+        let ratios = [1.0, 1.0137, 1.25, 3.0, 0.4];
+        for gradient in [false, true] {
+            let mut tf = TransferFunction::preset(crate::Preset::Grey, 0.0, 400.0);
+            if gradient {
+                tf = tf
+                    .with_gradient_opacity(vec![(0.0, 0.2), (40.0, 1.0)])
+                    .unwrap();
+            }
+            let cv = ClassifiedVolume::new(&vol, &tf, ClassifyOptions::default()).unwrap();
+            let all = cv.view_tables(Mode::Composite, &ratios);
+            let len = all.len() / ratios.len();
+            for (t, &r) in ratios.iter().enumerate() {
+                let one = cv.view_table(Mode::Composite, r).entries;
+                assert_eq!(one.len(), len);
+                assert!(one.iter().any(|e| e[3] > 0.0 && e[3] < 1.0));
+                for (a, b) in all[t * len..(t + 1) * len].iter().zip(&one) {
+                    assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "ratio {r}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn the_gradients_for_normals_per_sample_lose_what_alternates_from_slice_to_slice() {

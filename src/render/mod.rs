@@ -415,17 +415,18 @@ impl Renderer {
         let steps = ((hi.sqrt() / lo.sqrt() - 1.0) * 500.0)
             .ceil()
             .clamp(0.0, 31.0) as usize;
-        // One flat array, the tables one after another: a voxel's entry is one index away.
-        let tables: Vec<[f32; 4]> = (0..=steps)
-            .flat_map(|t| {
+        let ratios: Vec<f64> = (0..=steps)
+            .map(|t| {
                 let r2 = if steps == 0 {
                     lo
                 } else {
                     lo + (hi - lo) * t as f64 / steps as f64
                 };
-                st.cv.view_table(settings.mode, r2.sqrt()).entries
+                r2.sqrt()
             })
             .collect();
+        // One flat array, the tables one after another: a voxel's entry is one index away.
+        let tables = st.cv.view_tables(settings.mode, &ratios);
         let shade = shade_table_for(&st.cv, f.rotation, settings)?;
         let inter = composite_perspective(
             rle,

@@ -364,7 +364,7 @@ impl ClassifiedVolume {
     /// [`Self::view_table`]'s entries for each of `ratios`, one table after another (each as
     /// long as one table): each class's opacity logarithm taken once for all of them.
     pub fn view_tables(&self, mode: Mode, ratios: &[f64]) -> Vec<[f32; 4]> {
-        if mode.is_intensity() || self.two_d {
+        if mode.is_intensity() {
             return ratios
                 .iter()
                 .flat_map(|&r| self.view_table(mode, r).entries)
@@ -372,6 +372,31 @@ impl ClassifiedVolume {
         }
         let len = self.max_class as usize + 1;
         let mut entries = vec![[0.0f32; 4]; len * ratios.len()];
+        if self.two_d {
+            // As `view_table`: the corrected opacity per opacity level, here only for the
+            // levels the classes use, each level's logarithm once.
+            let level = |c: u16| (c as usize - 1) % ALPHA_LEVELS + 1;
+            let mut corr: Vec<Option<crate::transfer::OpacityCorrection>> =
+                vec![None; ALPHA_LEVELS + 1];
+            for &c in &self.used {
+                let aq = level(c);
+                corr[aq].get_or_insert_with(|| {
+                    crate::transfer::OpacityCorrection::new(aq as f64 / ALPHA_LEVELS as f64)
+                });
+            }
+            let mut at = vec![0.0f64; ALPHA_LEVELS + 1];
+            for (t, &r) in ratios.iter().enumerate() {
+                for (a, c) in at.iter_mut().zip(&corr) {
+                    if let Some(c) = c {
+                        *a = c.at(r);
+                    }
+                }
+                for &c in &self.used {
+                    entries[t * len + c as usize] = premultiply(self.rgb[c as usize], at[level(c)]);
+                }
+            }
+            return entries;
+        }
         for &c in &self.used {
             let corr = crate::transfer::OpacityCorrection::new(self.alpha[c as usize]);
             for (t, &r) in ratios.iter().enumerate() {

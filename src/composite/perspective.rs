@@ -417,8 +417,10 @@ impl<T: Chan> Band<'_, '_, T> {
                 // decoded taps step by step.
                 let x1 = (u as f64 - m.offset[0]) * inv + 1.0;
                 let mut xf = (x1 * ONE).round() as i64;
-                let mut g = fog.map_or(1.0, |(dc, row, _)| dc.factor(row + m.depth[0] * u as f64));
-                let step = fog.map_or(1.0, |(_, _, s)| s);
+                // (In f32: a stretch is at most a row long, a few hundred products.)
+                let mut g =
+                    fog.map_or(1.0, |(dc, row, _)| dc.factor(row + m.depth[0] * u as f64)) as f32;
+                let step = fog.map_or(1.0, |(_, _, s)| s) as f32;
                 // Column `col`'s left-hand and right-hand taps, decoded, rows j0 and j0 + 1.
                 let mut col = usize::MAX;
                 let (mut left, mut right) = ([T::default(); 2], [T::default(); 2]);
@@ -430,7 +432,15 @@ impl<T: Chan> Band<'_, '_, T> {
                     }
                     // The column, kept inside the run whatever the rounding.
                     let c = ((xf >> 32) as usize).clamp(s, s + n - 1);
-                    let fx = ((xf - ((c as i64) << 32)) as f64 / ONE).clamp(0.0, 1.0) as f32;
+                    // The fraction's top 24 bits (all an f32 holds), through i32; where the
+                    // clamp moved the column, the fraction saturates instead.
+                    let fx = if (xf >> 32) as usize == c {
+                        ((xf as u32) >> 8) as i32 as f32 * (1.0 / 16_777_216.0)
+                    } else if c == s {
+                        0.0
+                    } else {
+                        1.0
+                    };
                     if c != col {
                         let q = c - s;
                         left = if c == col.wrapping_add(1) {
@@ -443,7 +453,7 @@ impl<T: Chan> Band<'_, '_, T> {
                         right = [dec(0, c, ra_[q]), dec(1, c, rb_[q])];
                         col = c;
                     }
-                    let here = g as f32;
+                    let here = g;
                     xf += dx;
                     g *= step;
                     let px = &mut out[u];

@@ -373,27 +373,32 @@ impl<T: Chan> Band<'_, '_, T> {
             0.0
         };
         let (sk, o) = m.base;
-        let quad = |j: isize| {
-            let [a, b, c] = f.ratio_sq_row(sk, o, j as f64);
+        // Both rows' voxels of a column take the table of the ray through the column's
+        // middle (the two rows' rays differ by less than a table step or two).
+        let [qa, qb, qc] = {
+            let [a, b, c] = f.ratio_sq_row(sk, o, j0 as f64 + 0.5);
             [
                 (a - r_lo) * to_index,
                 b * to_index.sqrt(),
                 c * to_index.sqrt(),
             ]
         };
-        let quads = [quad(j0), quad(j0 + 1)];
         let top = nt as i64 - 1;
         let shade = &p.shade;
-        // Voxel i of row r's colour from its tap, by the table of the ray through it.
-        let dec = |r: usize, i: usize, tap: [u16; 2]| {
+        // Voxel column i's colours from its taps in both rows, by the table of the ray
+        // through it.
+        let dec = |i: usize, a: [u16; 2], b: [u16; 2]| {
             let t = if nt > 1 {
-                let [a, b, c] = quads[r];
-                let q = b + c * i as i64 as f64;
-                round(a + q * q).clamp(0, top) as usize
+                let q = qb + qc * i as i64 as f64;
+                round(qa + q * q).clamp(0, top) as usize
             } else {
                 0
             };
-            T::decode(p.tables[t * nc + tap[0] as usize], shade, tap[1])
+            let tab = &p.tables[t * nc..(t + 1) * nc];
+            [
+                T::decode(tab[a[0] as usize], shade, a[1]),
+                T::decode(tab[b[0] as usize], shade, b[1]),
+            ]
         };
         let r0 = (v - self.v0) * w;
         let out = &mut self.pixels[r0..r0 + w];
@@ -446,11 +451,11 @@ impl<T: Chan> Band<'_, '_, T> {
                         left = if c == col.wrapping_add(1) {
                             right
                         } else if q > 0 {
-                            [dec(0, c - 1, ra_[q - 1]), dec(1, c - 1, rb_[q - 1])]
+                            dec(c - 1, ra_[q - 1], rb_[q - 1])
                         } else {
                             [T::default(); 2]
                         };
-                        right = [dec(0, c, ra_[q]), dec(1, c, rb_[q])];
+                        right = dec(c, ra_[q], rb_[q]);
                         col = c;
                     }
                     let here = g;

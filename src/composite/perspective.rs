@@ -172,7 +172,10 @@ fn composite_as<T: Chan>(
     let s = p.supersample.max(1);
     let (w, h) = (f.inter_size[0] * s, f.inter_size[1] * s);
     let mut data = vec![T::default(); w * h];
-    let slices: Vec<SliceMap> = f.slice_order().map(|k| SliceMap::new(f, k, s)).collect();
+    let slices: Vec<SliceMap> = f
+        .slice_order()
+        .map(|k| SliceMap::new(rle, f, p, k, s))
+        .collect();
     data.par_chunks_mut(w * BAND_ROWS)
         .enumerate()
         .for_each(|(b, band)| {
@@ -214,19 +217,38 @@ struct SliceMap {
     depth: [f64; 3],
     /// The unscaled scale and offset, for the rays' ratios.
     base: (f64, [f64; 2]),
+    /// The fog factor's ratio from one pixel to the next along a row (1 without fog).
+    fog_step: f64,
+    /// The rows of voxels that hold the slice's non-transparent ones, `[j_lo, j_hi)` (empty
+    /// for an empty slice).
+    rows: (usize, usize),
 }
 
 impl SliceMap {
-    fn new(f: &PerspectiveFactorization, k: usize, s: usize) -> Self {
+    fn new(
+        rle: &RleVolume,
+        f: &PerspectiveFactorization,
+        p: &PerspectiveParams,
+        k: usize,
+        s: usize,
+    ) -> Self {
         let s = s as f64;
         let (sk, o) = (f.scale(k), f.slice_offset(k));
         let d = f.depth_plane(k);
+        let depth = [d[0] / s, d[1] / s, d[2]];
+        let [i_lo, i_hi, j_lo, j_hi] = rle.slice_box(k).map(|x| x as usize);
         SliceMap {
             k,
             scale: sk * s,
             offset: [o[0] * s, o[1] * s],
-            depth: [d[0] / s, d[1] / s, d[2]],
+            depth,
             base: (sk, o),
+            fog_step: p.depth_cue.map_or(1.0, |dc| (-dc.density * depth[0]).exp()),
+            rows: if i_lo < i_hi && j_lo < j_hi {
+                (j_lo, j_hi)
+            } else {
+                (0, 0)
+            },
         }
     }
 }
@@ -283,10 +305,19 @@ struct Band<'a, 'b, T> {
 impl<T: Chan> Band<'_, '_, T> {
     /// Composites slice `m` into the band's rows.
     fn slice(&mut self, m: &SliceMap) {
-        let nj = self.rle.n()[1] as f64;
         let rows = self.pixels.len() / self.width;
-        // Rows whose sample y = (V − o_j)/scale lies in (−1, n_j).
-        let (lo, hi) = reach(m.offset[1], m.scale, (-1.0, nj), self.v0 + rows);
+        let (j_lo, j_hi) = m.rows;
+        if j_lo >= j_hi {
+            return;
+        }
+        // Rows whose sample y = (V − o_j)/scale lies in (j_lo − 1, j_hi): the others' taps
+        // are all transparent.
+        let (lo, hi) = reach(
+            m.offset[1],
+            m.scale,
+            (j_lo as f64 - 1.0, j_hi as f64),
+            self.v0 + rows,
+        );
         let lo = lo.max(self.v0);
         self.pair.of = None;
         for v in lo..hi {
@@ -405,7 +436,7 @@ impl<T: Chan> Band<'_, '_, T> {
         let inv = 1.0 / m.scale;
         let fog = self.p.depth_cue.map(|dc| {
             let row = m.depth[1] * v as f64 + m.depth[2];
-            (dc, row, (-dc.density * m.depth[0]).exp())
+            (dc, row, m.fog_step)
         });
         // x + 1 in 32.32 fixed point, a pixel's step.
         const ONE: f64 = 4_294_967_296.0;

@@ -471,6 +471,7 @@ pub struct OpacityCorrection {
 
 impl OpacityCorrection {
     /// The correction of opacity `alpha` (NaN counts as 0; clamped to [0, 1]).
+    #[inline]
     pub fn new(alpha: f64) -> Self {
         let a = if alpha.is_nan() {
             0.0
@@ -484,6 +485,7 @@ impl OpacityCorrection {
     }
 
     /// The corrected opacity for sample distance `ratio`: [`correct_opacity`].
+    #[inline]
     pub fn at(&self, ratio: f64) -> f64 {
         if self.alpha == 0.0 || self.alpha == 1.0 {
             return self.alpha;

@@ -680,13 +680,10 @@ mod tests {
         assert!(checked > 1000, "too few interior pixels: {checked}");
     }
 
-    /// Every pixel of the warp, interior run or row end, is the bilinear sample at the inverse
-    /// warp of its centre composited over the background.
-    #[test]
-    fn every_warped_pixel_is_the_bilinear_sample_over_the_background() {
-        let (w, h) = (23usize, 17usize);
-        // A fixed pseudo-random image with an opacity of at least the colour.
-        let mut s = 12345u32;
+    /// A `w × h` intermediate image of fixed pseudo-random premultiplied pixels (opacity at
+    /// least the colour) from `seed`, as RGBA and as grey and opacity.
+    fn test_images(seed: u32, w: usize, h: usize) -> [IntermediateImage; 2] {
+        let mut s = seed;
         let mut rnd = || {
             s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
             (s >> 8) as f32 / (1u32 << 24) as f32
@@ -698,16 +695,41 @@ mod tests {
             })
             .collect();
         let grey: Vec<[f32; 2]> = rgba.iter().map(|p| [p[0], p[3]]).collect();
+        [Pixels::Rgba(rgba), Pixels::Grey(grey)].map(|pixels| IntermediateImage {
+            width: w,
+            height: h,
+            pixels,
+            bounds: [0, w, 0, h],
+            sampling: (1, 0),
+        })
+    }
+
+    /// Asserts that every pixel of `img` is `want(x, y)` to 1e-5 in every channel; how many
+    /// are not the background `bg`.
+    fn check_pixels(img: &Image, bg: [f32; 4], want: impl Fn(usize, usize) -> [f32; 4]) -> usize {
+        let mut covered = 0;
+        for y in 0..img.height {
+            for x in 0..img.width {
+                let (got, want) = (img.get(x, y), want(x, y));
+                for ch in 0..4 {
+                    assert!(
+                        (got[ch] - want[ch]).abs() < 1e-5,
+                        "pixel ({x}, {y}) channel {ch}: {got:?} vs {want:?}"
+                    );
+                }
+                covered += usize::from(want != bg);
+            }
+        }
+        covered
+    }
+
+    /// Every pixel of the warp, interior run or row end, is the bilinear sample at the inverse
+    /// warp of its centre composited over the background.
+    #[test]
+    fn every_warped_pixel_is_the_bilinear_sample_over_the_background() {
         let bg = [0.1, 0.2, 0.3, 1.0];
         let mut compared = 0;
-        for pixels in [Pixels::Rgba(rgba), Pixels::Grey(grey)] {
-            let inter = IntermediateImage {
-                width: w,
-                height: h,
-                pixels,
-                bounds: [0, w, 0, h],
-                sampling: (1, 0),
-            };
+        for inter in test_images(12345, 23, 17) {
             for (ang, scale, tx, ty) in [
                 (0.3f64, 1.0, 2.5, -1.25),
                 (-1.1, 1.7, 10.0, 12.0),
@@ -722,20 +744,10 @@ mod tests {
                 );
                 let img = warp_with(&inter, &m, 40, 36, bg);
                 let inv = m.inverse();
-                for y in 0..36 {
-                    for x in 0..40 {
-                        let p = inv * DVec3::new(x as f64, y as f64, 1.0);
-                        let want = over(sample_bilinear(&inter, p.x, p.y), bg);
-                        let got = img.get(x, y);
-                        for ch in 0..4 {
-                            assert!(
-                                (got[ch] - want[ch]).abs() < 1e-5,
-                                "pixel ({x}, {y}) channel {ch}: {got:?} vs {want:?}"
-                            );
-                        }
-                        compared += usize::from(want != bg);
-                    }
-                }
+                compared += check_pixels(&img, bg, |x, y| {
+                    let p = inv * DVec3::new(x as f64, y as f64, 1.0);
+                    over(sample_bilinear(&inter, p.x, p.y), bg)
+                });
             }
         }
         assert!(compared > 2000, "too few covered pixels: {compared}");
@@ -746,29 +758,9 @@ mod tests {
     /// the rounding of its 24-bit weights.
     #[test]
     fn every_projectively_warped_pixel_is_the_bilinear_sample_over_the_background() {
-        let (w, h) = (23usize, 17usize);
-        let mut s = 777u32;
-        let mut rnd = || {
-            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (s >> 8) as f32 / (1u32 << 24) as f32
-        };
-        let rgba: Vec<[f32; 4]> = (0..w * h)
-            .map(|_| {
-                let a = rnd();
-                [a * rnd(), a * rnd(), a * rnd(), a]
-            })
-            .collect();
-        let grey: Vec<[f32; 2]> = rgba.iter().map(|p| [p[0], p[3]]).collect();
         let bg = [0.1, 0.2, 0.3, 1.0];
-        let (mut compared, mut behind) = (0, 0);
-        for pixels in [Pixels::Rgba(rgba), Pixels::Grey(grey)] {
-            let inter = IntermediateImage {
-                width: w,
-                height: h,
-                pixels,
-                bounds: [0, w, 0, h],
-                sampling: (1, 0),
-            };
+        let (mut compared, behind) = (0, std::cell::Cell::new(0));
+        for inter in test_images(777, 23, 17) {
             // The inverse map, final to intermediate: (angle, scale, translation, the w
             // row's x and y terms).
             for (ang, scale, tx, ty, g, e) in [
@@ -786,29 +778,19 @@ mod tests {
                     DVec3::new(tx, ty, 1.0),
                 );
                 let img: Image = warp_projective(&inter, &inv.inverse(), (40, 36), bg);
-                for y in 0..36 {
-                    for x in 0..40 {
-                        let q = inv * DVec3::new(x as f64, y as f64, 1.0);
-                        let want = if q.z > 0.0 {
-                            over(sample_bilinear(&inter, q.x / q.z, q.y / q.z), bg)
-                        } else {
-                            behind += 1;
-                            bg
-                        };
-                        let got = img.get(x, y);
-                        for ch in 0..4 {
-                            assert!(
-                                (got[ch] - want[ch]).abs() < 1e-5,
-                                "pixel ({x}, {y}) channel {ch}: {got:?} vs {want:?}"
-                            );
-                        }
-                        compared += usize::from(want != bg);
+                compared += check_pixels(&img, bg, |x, y| {
+                    let q = inv * DVec3::new(x as f64, y as f64, 1.0);
+                    if q.z > 0.0 {
+                        over(sample_bilinear(&inter, q.x / q.z, q.y / q.z), bg)
+                    } else {
+                        behind.set(behind.get() + 1);
+                        bg
                     }
-                }
+                });
             }
         }
         assert!(compared > 2000, "too few covered pixels: {compared}");
-        assert!(behind > 0, "no pixel beyond the horizon");
+        assert!(behind.get() > 0, "no pixel beyond the horizon");
     }
 
     /// The rows warped by the loop compiled for AVX2 have the baseline's bits, for RGBA and

@@ -11,9 +11,9 @@
 //! channels.
 //!
 //! Opacity correction follows the ray: the distance between two slices along a ray from the
-//! eye grows with the ray's angle to the principal axis, so each voxel's colour comes from the
-//! view table of the ray through it (the tables are a few ratios apart across the image,
-//! [`PerspectiveParams::tables`]). Depth cueing is exact per sample: depth is affine in the
+//! eye grows with the ray's angle to the principal axis, so each voxel column's colours come
+//! from the view table of the ray through the column's middle (the tables are a few ratios
+//! apart across the image, [`PerspectiveParams::tables`]). Depth cueing is exact per sample: depth is affine in the
 //! intermediate position on each slice, so the fog factor is one multiplication per pixel.
 //!
 //! The bands of intermediate rows composite in parallel, each through every slice.
@@ -24,7 +24,7 @@ use rayon::prelude::*;
 
 use super::{IntermediateImage, Pixels};
 use crate::factor::PerspectiveFactorization;
-use crate::rle::{RleVolume, Span};
+use crate::rle::{merge_intervals, RleVolume, Span};
 use crate::sample;
 use crate::shading::DepthCue;
 
@@ -467,10 +467,11 @@ impl<T: Chan> Band<'_, '_, T> {
                         break;
                     }
                     // The column, kept inside the run whatever the rounding.
-                    let c = ((xf >> 32) as usize).clamp(s, s + n - 1);
+                    let ci = (xf >> 32).clamp(s as i64, (s + n - 1) as i64);
+                    let c = ci as usize;
                     // The fraction's top 24 bits (all an f32 holds), through i32; where the
                     // clamp moved the column, the fraction saturates instead.
-                    let fx = if (xf >> 32) as usize == c {
+                    let fx = if xf >> 32 == ci {
                         ((xf as u32) >> 8) as i32 as f32 * (1.0 / 16_777_216.0)
                     } else if c == s {
                         0.0
@@ -514,7 +515,7 @@ impl<T: Chan> Band<'_, '_, T> {
 /// The runs of a row pair's columns (as [`crate::rle::RleVolume::pair_runs`] has them) built
 /// from the two rows' spans, with their taps (class, normal; zero where a voxel is
 /// transparent) into `taps`: a span of voxels a .. b gives columns a ..= b; overlapping or
-/// touching column ranges merge.
+/// touching column ranges merge ([`merge_intervals`]).
 fn pair_runs_from_spans(
     rows: [&[Span]; 2],
     classes: &[u16],
@@ -523,33 +524,21 @@ fn pair_runs_from_spans(
     taps: &mut Vec<[u16; 2]>,
 ) {
     taps.clear();
-    let (mut a, mut b) = (rows[0].iter().peekable(), rows[1].iter().peekable());
-    let mut cols: Vec<(usize, usize)> = Vec::new();
-    // Each row's spans are in order, so their column ranges are: a merge, not a sort.
-    loop {
-        let sp = match (a.peek(), b.peek()) {
-            (Some(x), Some(y)) if x.start <= y.start => a.next(),
-            (Some(_), Some(_)) => b.next(),
-            (Some(_), None) => a.next(),
-            (None, _) => b.next(),
-        };
-        let Some(sp) = sp else { break };
-        let (lo, hi) = (sp.start as usize, (sp.start + sp.len) as usize + 1);
-        match cols.last_mut() {
-            Some(last) if lo <= last.1 => last.1 = last.1.max(hi),
-            _ => cols.push((lo, hi)),
-        }
-    }
-    for &(lo, hi) in &cols {
-        let n = hi - lo;
-        let t = taps.len();
-        runs.push(Run {
-            start: lo,
-            len: n,
-            taps: [t, t + n],
-        });
-        taps.resize(t + 2 * n, [0, 0]);
-    }
+    merge_intervals(
+        rows[0],
+        rows[1],
+        0,
+        |sp| (sp.start, sp.start + sp.len + 1),
+        |lo, hi| {
+            let (lo, n, t) = (lo as usize, (hi - lo) as usize, taps.len());
+            runs.push(Run {
+                start: lo,
+                len: n,
+                taps: [t, t + n],
+            });
+            taps.resize(t + 2 * n, [0, 0]);
+        },
+    );
     // Every span lies in one column range: each row's spans walk the runs once.
     for (r, row) in rows.iter().enumerate() {
         let mut c = 0;

@@ -171,7 +171,7 @@ pub(super) fn split_lengths<T>(
 /// Merges two lists of half-open intervals (`iv` of each item), each sorted by start, where
 /// they overlap, touch or lie at most `gap` apart, and hands each merged interval `[lo, hi)`
 /// to `out`, in order.
-pub(super) fn merge_intervals<T>(
+pub(crate) fn merge_intervals<T>(
     a: &[T],
     b: &[T],
     gap: u32,

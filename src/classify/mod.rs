@@ -35,7 +35,7 @@ use blocks::BlockStore;
 use scalar::Scalars;
 
 use crate::error::{Error, Result};
-use crate::transfer::{correct_opacity, TransferFunction};
+use crate::transfer::{OpacityCorrection, TransferFunction};
 use crate::volume::{Samples, Volume};
 
 /// What to do with NaN and infinite voxels in float volumes.
@@ -331,58 +331,37 @@ impl ClassifiedVolume {
     /// The per-view table for `mode` and a sample distance of `ratio` unit distances.
     #[doc(hidden)]
     pub fn view_table(&self, mode: Mode, ratio: f64) -> ViewTable {
+        ViewTable {
+            entries: self.view_tables(mode, &[ratio]),
+        }
+    }
+
+    /// [`Self::view_table`]'s entries for each of `ratios`, one table after another (each as
+    /// long as one table): each class's (or opacity level's) logarithm taken once for all of
+    /// them.
+    pub fn view_tables(&self, mode: Mode, ratios: &[f64]) -> Vec<[f32; 4]> {
         if mode.is_intensity() {
-            let mut entries: Vec<[f32; 4]> = self
+            // The value itself, whatever the distance.
+            let mut one: Vec<[f32; 4]> = self
                 .scalars
                 .values
                 .iter()
                 .map(|&v| [v as f32, 1.0, 0.0, 0.0])
                 .collect();
-            entries[0] = [0.0; 4];
-            return ViewTable { entries };
-        }
-        let len = self.max_class as usize + 1;
-        let mut entries = vec![[0.0f32; 4]; len];
-        if self.two_d {
-            // 2D classes: the corrected opacity depends on the opacity level only.
-            let corr: Vec<f64> = (0..=ALPHA_LEVELS)
-                .map(|aq| correct_opacity(aq as f64 / ALPHA_LEVELS as f64, ratio))
-                .collect();
-            for &c in &self.used {
-                let aq = (c as usize - 1) % ALPHA_LEVELS + 1;
-                entries[c as usize] = premultiply(self.rgb[c as usize], corr[aq]);
-            }
-        } else {
-            for &c in &self.used {
-                let a = correct_opacity(self.alpha[c as usize], ratio);
-                entries[c as usize] = premultiply(self.rgb[c as usize], a);
-            }
-        }
-        ViewTable { entries }
-    }
-
-    /// [`Self::view_table`]'s entries for each of `ratios`, one table after another (each as
-    /// long as one table): each class's opacity logarithm taken once for all of them.
-    pub fn view_tables(&self, mode: Mode, ratios: &[f64]) -> Vec<[f32; 4]> {
-        if mode.is_intensity() {
-            return ratios
-                .iter()
-                .flat_map(|&r| self.view_table(mode, r).entries)
-                .collect();
+            one[0] = [0.0; 4];
+            return ratios.iter().flat_map(|_| one.iter().copied()).collect();
         }
         let len = self.max_class as usize + 1;
         let mut entries = vec![[0.0f32; 4]; len * ratios.len()];
         if self.two_d {
-            // As `view_table`: the corrected opacity per opacity level, here only for the
-            // levels the classes use, each level's logarithm once.
+            // 2D classes: the corrected opacity depends on the opacity level only; each level
+            // a class uses is corrected once per ratio.
             let level = |c: u16| (c as usize - 1) % ALPHA_LEVELS + 1;
-            let mut corr: Vec<Option<crate::transfer::OpacityCorrection>> =
-                vec![None; ALPHA_LEVELS + 1];
+            let mut corr: Vec<Option<OpacityCorrection>> = vec![None; ALPHA_LEVELS + 1];
             for &c in &self.used {
                 let aq = level(c);
-                corr[aq].get_or_insert_with(|| {
-                    crate::transfer::OpacityCorrection::new(aq as f64 / ALPHA_LEVELS as f64)
-                });
+                corr[aq]
+                    .get_or_insert_with(|| OpacityCorrection::new(aq as f64 / ALPHA_LEVELS as f64));
             }
             let mut at = vec![0.0f64; ALPHA_LEVELS + 1];
             for (t, &r) in ratios.iter().enumerate() {
@@ -398,7 +377,7 @@ impl ClassifiedVolume {
             return entries;
         }
         for &c in &self.used {
-            let corr = crate::transfer::OpacityCorrection::new(self.alpha[c as usize]);
+            let corr = OpacityCorrection::new(self.alpha[c as usize]);
             for (t, &r) in ratios.iter().enumerate() {
                 entries[t * len + c as usize] = premultiply(self.rgb[c as usize], corr.at(r));
             }
@@ -676,8 +655,9 @@ fn premultiply(c: [f64; 3], a: f64) -> [f32; 4] {
 mod tests {
     use super::*;
 
-    /// The tables for many ratios at once are, bit for bit, the tables made one at a time,
-    /// for 1D and 2D (gradient-opacity) classes.
+    /// The tables for many ratios at once are, bit for bit, each class's colour times its
+    /// opacity corrected one ratio at a time by `correct_opacity` (its opacity level's, for
+    /// 2D classes), zero for the classes not in use; 1D and 2D (gradient-opacity) classes.
     #[test]
     fn view_tables_at_once_are_the_tables_one_at_a_time() {
         let n = 10usize;
@@ -694,11 +674,21 @@ mod tests {
                     .unwrap();
             }
             let cv = ClassifiedVolume::new(&vol, &tf, ClassifyOptions::default()).unwrap();
+            assert_eq!(cv.two_d, gradient);
             let all = cv.view_tables(Mode::Composite, &ratios);
             let len = all.len() / ratios.len();
+            assert_eq!(len, cv.max_class as usize + 1);
             for (t, &r) in ratios.iter().enumerate() {
-                let one = cv.view_table(Mode::Composite, r).entries;
-                assert_eq!(one.len(), len);
+                let mut one = vec![[0.0f32; 4]; len];
+                for &c in &cv.used {
+                    let a = if cv.two_d {
+                        ((c as usize - 1) % ALPHA_LEVELS + 1) as f64 / ALPHA_LEVELS as f64
+                    } else {
+                        cv.alpha[c as usize]
+                    };
+                    let a = crate::transfer::correct_opacity(a, r);
+                    one[c as usize] = premultiply(cv.rgb[c as usize], a);
+                }
                 assert!(one.iter().any(|e| e[3] > 0.0 && e[3] < 1.0));
                 for (a, b) in all[t * len..(t + 1) * len].iter().zip(&one) {
                     assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "ratio {r}");

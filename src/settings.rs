@@ -325,8 +325,8 @@ pub struct Progress {
 }
 
 /// The shading table a view of object rotation `rotation` needs under `settings`, shared by
-/// the compositor and the ray caster: none for the intensity modes or without lights; an error when the volume was
-/// classified without normals.
+/// the compositor and the ray caster: none for the intensity modes or without lights; an
+/// error when the volume was classified without normals.
 pub(crate) fn shade_table_for(
     cv: &ClassifiedVolume,
     rotation: glam::DMat3,

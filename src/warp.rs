@@ -404,7 +404,8 @@ fn projective_rows<T: Tap + Sync, P: FinalPixel>(
         // (An image 2¹⁹ pixels wide or high, beyond [`fixed`]'s range, takes the exact path.)
         let (xa, xb) = if iw >= 2 && ih >= 2 && iw.max(ih) < 1 << 19 {
             let (a, b) = row_range(p0, step, [0.0, wl, 0.0, hl], width, -1.0);
-            (a.clamp(ta, tb), b.clamp(a.clamp(ta, tb), tb))
+            let a = a.clamp(ta, tb);
+            (a, b.clamp(a, tb))
         } else {
             (ta, ta)
         };
@@ -456,7 +457,6 @@ fn projective_body<T: Tap, P: FinalPixel>(
     }
     assert!(iw >= 2 && ih >= 2 && d.len() >= iw * ih);
     let last = iw * ih - iw - 2;
-    let clamp = |x: f32| x.clamp(0.0, 1.0);
     const SCALE: f32 = 1.0 / 16_777_216.0;
     for (k, o) in out.iter_mut().enumerate() {
         let x = k as i32 as f64;
@@ -473,13 +473,7 @@ fn projective_body<T: Tap, P: FinalPixel>(
         let i = ((vi * iw as i64 + ui) as usize).min(last);
         // SAFETY: i <= last = iw·ih − iw − 2, so i + iw + 1 < iw·ih <= d.len() (asserted above).
         let px = unsafe { T::bilerp(d, i, iw, fu, fv) };
-        let t = 1.0 - px[3];
-        *o = P::from_rgba([
-            clamp(px[0] + t * bg[0]),
-            clamp(px[1] + t * bg[1]),
-            clamp(px[2] + t * bg[2]),
-            clamp(px[3] + t * bg[3]),
-        ]);
+        *o = P::from_rgba(over(px, bg));
     }
 }
 

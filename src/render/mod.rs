@@ -433,7 +433,7 @@ impl Renderer {
             &f,
             &PerspectiveParams {
                 tables: &tables,
-                n_tables: steps + 1,
+                n_tables: ratios.len(),
                 ratio_sq: [lo, hi],
                 shade: match (&shade, st.cv.is_grey()) {
                     (None, false) => Shade::None,

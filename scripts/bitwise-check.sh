@@ -65,6 +65,13 @@ r vp-shadow-crop.png --scene "$scene" "${sh[@]}" --crop 10:70,:,: --bits 16
 r vp-shadow-turn.png --scene "$scene" --shadows --light 0.4,-0.6,1 --frames 6 --step-deg 7
 r ml-shadow.png "$d/marschner-lobb-41.nrrd" --preset mr --light 0.3,0.2,1,1,0.5,0.5 \
   --light -1,0.2,1,0.2,0.4,1 --shadows --rotate y:20 --bits 16
+# Cuts, perspective and pre-integration: paths that read the encoding's spans.
+r vp-crop.png --scene "$scene" --crop 10:100,:,20: --bits 16
+r vp-clip.png --scene "$scene" --clip 1,0.5,0,-5 --slice-samples 2 --bits 16
+r vp-persp.png --scene "$scene" --perspective 30 --size 300 --bits 16
+r vp-persp-ss.png --scene "$scene" --perspective 50 --rotate y:80 --supersample 2 --bits 16
+r ml-pre.png "$d/ml64.nrrd" --opacity 0:0,127:0,128:0.6,255:0.6 --preset grey --preintegrated \
+  --rotate y:30 --size 200 --bits 16
 if [ -n "$vols" ]; then
   r x2.png --scene "$scene" --volume "$vols/brain-x2.raw" --dims 256,256,168 --type u8 \
     --size 512 --frames 6 --step-deg 30

@@ -161,15 +161,19 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
             for k in 0..d[axis] {
                 // The slice's box of non-transparent voxels.
                 let mut bbox = [usize::MAX, 0, usize::MAX, 0];
+                // Span offsets count from the slice's first voxel: its own arrays, or the
+                // whole encoding's from its voxel base.
+                let (sc, sn) = rle.slice_voxels(k);
+                let vb = rle.voxel_base(k);
                 for j in 0..d[cj] {
                     let mut dense = vec![None; d[ci]];
                     for sp in rle.row(j, k) {
                         for q in 0..sp.len as usize {
                             let o = sp.offset as usize + q;
-                            dense[sp.start as usize + q] = Some((
-                                rle.classes()[o],
-                                rle.normals().get(o).copied().unwrap_or(0),
-                            ));
+                            let n = sn.get(o).copied().unwrap_or(0);
+                            assert_eq!(sc[o], rle.classes()[vb + o]);
+                            assert_eq!(n, rle.normals().get(vb + o).copied().unwrap_or(0));
+                            dense[sp.start as usize + q] = Some((sc[o], n));
                         }
                     }
                     for (i, got) in dense.iter().enumerate() {

@@ -14,7 +14,7 @@ use super::planes::{sample_planes, weigh_planes, SliceParams};
 use super::rows::{scan_nearest, scan_rows, FAR};
 use super::tables::Tables;
 use crate::factor::Factorization;
-use crate::rle::{PairRun, Span};
+use crate::rle::{PairRun, RleVolume, Span};
 use crate::shading::DepthCue;
 
 /// Every pixel: the window of a scanline without a cut.
@@ -130,7 +130,6 @@ fn composite_band<
     chunk: &mut [MaybeUninit<P>],
 ) {
     let rle = tb.rle;
-    let [_, nj, _] = rle.n();
     for px in chunk.iter_mut() {
         px.write(P::ZERO);
     }
@@ -168,15 +167,13 @@ fn composite_band<
         }
         let vlo = v0.max(p.vj0 + j0);
         let vhi = (v0 + rows).min(p.vj0 + j1 + 1);
+        // The slice's row pairs, when its bilinear plane is composited from them.
+        let pairs = (!NEAREST && p.k2.is_none() && tb.pairs)
+            .then(|| rle.slice_pairs(p.k))
+            .flatten();
         for v in vlo..vhi {
             // Scanline v blends voxel rows b − 1 (weight fj) and b (weight 1 − fj).
             let b = v - p.vj0;
-            let rows_of = |k: usize| -> [&[Span]; 2] {
-                [
-                    if b > 0 { rle.row(b - 1, k) } else { &[] },
-                    if b < nj { rle.row(b, k) } else { &[] },
-                ]
-            };
             let r = v - v0;
             let row = &mut chunk[r * w..(r + 1) * w];
             let opaque = if EARLY {
@@ -184,60 +181,77 @@ fn composite_band<
             } else {
                 &mut []
             };
-            if !NEAREST && p.k2.is_none() && tb.pairs {
-                let runs = rle.pair_runs(b, p.k);
+            if let Some(pairs) = &pairs {
+                let runs = pairs.at(b);
                 if runs.0.is_empty() {
                     continue;
                 }
                 match tb.clip.filter(|_| CUT) {
                     None => scan_pairs::<SHADED, P, EARLY, false>(tb, p, row, opaque, runs, ALL),
                     Some(c) => {
-                        let rows = (b, rows_of(p.k));
+                        let rows = (b, pair_rows(rle, b, p.k));
                         cut_pair::<SHADED, P, EARLY>(tb, c, p, (row, opaque), runs, rows, &mut cut)
                     }
                 }
                 continue;
             }
-            let k = if NEAREST && p.near_k2 {
-                p.k2.unwrap_or(p.k)
-            } else {
-                p.k
-            };
-            let [mut ra, mut rb] = rows_of(k);
             let [c0, c1, c2, c3] = &mut cut;
+            if NEAREST {
+                // The one voxel row the scanline takes: b, or b − 1.
+                let k = if p.near_k2 { p.k2.unwrap_or(p.k) } else { p.k };
+                let j = if p.nj_off == 1 { b } else { b.wrapping_sub(1) };
+                let mut src = if j < rle.n()[1] { rle.row(j, k) } else { &[] };
+                if let (true, Some(c)) = (CUT, tb.clip) {
+                    src = c.cut(src, j, k, ALL, c0);
+                }
+                if !src.is_empty() {
+                    scan_nearest::<SHADED, P, EARLY>(tb, p, row, opaque, src, rle.voxel_base(k));
+                }
+                continue;
+            }
+            let k = p.k;
+            let [mut ra, mut rb] = pair_rows(rle, b, k);
             if let (true, Some(c)) = (CUT, tb.clip) {
                 ra = c.cut(ra, b.wrapping_sub(1), k, ALL, c0);
                 rb = c.cut(rb, b, k, ALL, c1);
             }
-            if NEAREST {
-                let src = if p.nj_off == 1 { rb } else { ra };
-                if !src.is_empty() {
-                    scan_nearest::<SHADED, P, EARLY>(tb, p, row, opaque, src);
-                }
-            } else if let Some(k2) = p.k2 {
-                let [mut rc, mut rd] = rows_of(k2);
+            if let Some(k2) = p.k2 {
+                let [mut rc, mut rd] = pair_rows(rle, b, k2);
                 if let (true, Some(c)) = (CUT, tb.clip) {
                     rc = c.cut(rc, b.wrapping_sub(1), k2, ALL, c2);
                     rd = c.cut(rd, b, k2, ALL, c3);
                 }
                 if [ra, rb, rc, rd].iter().any(|r| !r.is_empty()) {
+                    let (b0, b1) = (rle.voxel_base(k), rle.voxel_base(k2));
                     scan_rows::<SHADED, P, EARLY, 4, false>(
                         tb,
                         p,
                         row,
                         opaque,
                         [ra, rb, rc, rd],
+                        [b0, b0, b1, b1],
                         ALL,
                     );
                 }
             } else if !(ra.is_empty() && rb.is_empty()) {
-                scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
+                let b0 = rle.voxel_base(k);
+                scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], [b0; 2], ALL);
             }
         }
     }
     if let Some(fog) = fog {
         fog.apply(chunk, w, v0);
     }
+}
+
+/// The spans of voxel rows b − 1 and b of slice k (empty for a missing row); a function
+/// rather than a closure so that it is always inlined.
+#[inline(always)]
+fn pair_rows(rle: &RleVolume, b: usize, k: usize) -> [&[Span]; 2] {
+    [
+        if b > 0 { rle.row(b - 1, k) } else { &[] },
+        if b < rle.n()[1] { rle.row(b, k) } else { &[] },
+    ]
 }
 
 /// [`run_rle`]'s pair path for one scanline under a cut: the pair's runs where the cut
@@ -276,6 +290,7 @@ fn cut_pair<const SHADED: bool, P: Px, const EARLY: bool>(
     let ra = c.cut(ra, b.wrapping_sub(1), p.k, ALL, c0);
     let rb = c.cut(rb, b, p.k, ALL, c1);
     if !(ra.is_empty() && rb.is_empty()) {
-        scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], ALL);
+        let b0 = tb.rle.voxel_base(p.k);
+        scan_rows::<SHADED, P, EARLY, 2, false>(tb, p, row, opaque, [ra, rb], [b0; 2], ALL);
     }
 }

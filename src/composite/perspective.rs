@@ -24,7 +24,7 @@ use rayon::prelude::*;
 
 use super::{IntermediateImage, Pixels};
 use crate::factor::PerspectiveFactorization;
-use crate::rle::{merge_intervals, RleVolume, Span};
+use crate::rle::{merge_intervals, RleVolume, SlicePairs, Span};
 use crate::sample;
 use crate::shading::DepthCue;
 
@@ -191,6 +191,7 @@ fn composite_as<T: Chan>(
                 v0: b * BAND_ROWS,
                 pixels: band,
                 pair: PairCache::default(),
+                slice_pairs: None,
                 next: (0..rows).flat_map(|_| 0..=w as u32).collect(),
             };
             for m in &slices {
@@ -298,6 +299,8 @@ struct Band<'a, 'b, T> {
     v0: usize,
     pixels: &'b mut [T],
     pair: PairCache,
+    /// The row pairs of the slice being composited, when the encoding has them.
+    slice_pairs: Option<SlicePairs<'a>>,
     /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
     next: Vec<u32>,
 }
@@ -320,6 +323,7 @@ impl<T: Chan> Band<'_, '_, T> {
         );
         let lo = lo.max(self.v0);
         self.pair.of = None;
+        self.slice_pairs = self.rle.slice_pairs(m.k);
         for v in lo..hi {
             let y = (v as f64 - m.offset[1]) / m.scale;
             // y > −1: the floor by truncation of y + 1.
@@ -342,8 +346,8 @@ impl<T: Chan> Band<'_, '_, T> {
         pc.pixels.clear();
         let rle = self.rle;
         let nj = rle.n()[1] as isize;
-        if rle.has_pairs() {
-            let (runs, base) = rle.pair_runs((j0 + 1) as usize, m.k);
+        if let Some(sp) = &self.slice_pairs {
+            let (runs, base) = sp.at((j0 + 1) as usize);
             pc.runs.extend(runs.iter().map(|r| Run {
                 start: r.start as usize,
                 len: r.len as usize,
@@ -359,8 +363,7 @@ impl<T: Chan> Band<'_, '_, T> {
                         &[]
                     }
                 }),
-                rle.classes(),
-                rle.normals(),
+                rle.slice_voxels(m.k),
                 &mut pc.runs,
                 &mut pc.taps,
             );
@@ -515,11 +518,11 @@ impl<T: Chan> Band<'_, '_, T> {
 /// The runs of a row pair's columns (as [`crate::rle::RleVolume::pair_runs`] has them) built
 /// from the two rows' spans, with their taps (class, normal; zero where a voxel is
 /// transparent) into `taps`: a span of voxels a .. b gives columns a ..= b; overlapping or
-/// touching column ranges merge ([`merge_intervals`]).
+/// touching column ranges merge ([`merge_intervals`]). `classes` and `normals` are the rows'
+/// slice's ([`crate::rle::RleVolume::slice_voxels`]).
 fn pair_runs_from_spans(
     rows: [&[Span]; 2],
-    classes: &[u16],
-    normals: &[u16],
+    (classes, normals): (&[u16], &[u16]),
     runs: &mut Vec<Run>,
     taps: &mut Vec<[u16; 2]>,
 ) {
@@ -640,8 +643,7 @@ mod tests {
                     runs.clear();
                     pair_runs_from_spans(
                         [row(j0), row(j0 + 1)],
-                        rle.classes(),
-                        rle.normals(),
+                        rle.slice_voxels(k),
                         &mut runs,
                         &mut taps,
                     );

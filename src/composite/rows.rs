@@ -11,8 +11,9 @@ use crate::rle::Span;
 pub(super) const FAR: usize = usize::MAX / 4;
 
 /// The span cursor of one voxel row: the current span's first voxel, end (one past its last
-/// voxel) and packed offset minus its start, so that voxel i is at `off + i` when
-/// `start <= i < end`. Past the last span, start and end are [`FAR`].
+/// voxel) and packed index minus its start, so that voxel i is at `off + i` in the
+/// encoding's packed voxels when `start <= i < end`. Past the last span, start and end are
+/// [`FAR`].
 #[derive(Clone, Copy)]
 pub(super) struct Cursor {
     pub(super) start: usize,
@@ -21,13 +22,15 @@ pub(super) struct Cursor {
 }
 
 impl Cursor {
+    /// At span `x` of `spans`, a row of the slice whose voxels start at `base` in the packed
+    /// voxels ([`crate::rle::RleVolume::voxel_base`]).
     #[inline(always)]
-    pub(super) fn at(spans: &[Span], x: usize) -> Cursor {
+    pub(super) fn at(spans: &[Span], x: usize, base: usize) -> Cursor {
         match spans.get(x) {
             Some(s) => Cursor {
                 start: s.start as usize,
                 end: (s.start + s.len) as usize,
-                off: (s.offset as usize).wrapping_sub(s.start as usize),
+                off: (base + s.offset as usize).wrapping_sub(s.start as usize),
             },
             None => Cursor {
                 start: FAR,
@@ -45,6 +48,17 @@ impl Cursor {
     }
 }
 
+/// `[f(0), f(1), ..]`, always inlined (`std::array::from_fn` of the taps was left out of
+/// line in some of the walks' instances, a call per pixel).
+#[inline(always)]
+pub(super) fn each<T: Copy, const R: usize>(f: impl Fn(usize) -> T) -> [T; R] {
+    let mut out = [f(0); R];
+    for (r, o) in out.iter_mut().enumerate().skip(1) {
+        *o = f(r);
+    }
+    out
+}
+
 /// The last pixel the rows' spans feed (a span of voxels [s, e) feeds pixels [s, e]).
 #[inline(always)]
 pub(super) fn last_pixel(rows: &[&[Span]]) -> usize {
@@ -60,7 +74,8 @@ pub(super) fn last_pixel(rows: &[&[Span]]) -> usize {
 /// and j of slice k, and of slice k2 for an interpolated plane). The spans of all rows are
 /// walked together; a voxel is decoded only for a pixel that is still open, and a pixel's
 /// right-hand voxels are carried over as the next pixel's left-hand ones. `WIN`: only the
-/// pixels `window` (relative to the plane's offset, half-open).
+/// pixels `window` (relative to the plane's offset, half-open). `bases`: where each row's
+/// slice's voxels start ([`crate::rle::RleVolume::voxel_base`]).
 #[inline(always)]
 pub(super) fn scan_rows<
     const SHADED: bool,
@@ -74,11 +89,12 @@ pub(super) fn scan_rows<
     row: &mut [P],
     opaque: &mut [u64],
     rows: [&[Span]; R],
+    bases: [usize; R],
     window: (usize, usize),
 ) {
     const ZERO: [f32; 4] = [0.0; 4];
     let mut idx = [0usize; R];
-    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0));
+    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0, bases[r]));
     let mut a = if WIN { window.0 } else { 0 };
     // The right-hand taps (voxel `last` of every row) of the last pixel composited.
     let mut last = FAR;
@@ -98,7 +114,7 @@ pub(super) fn scan_rows<
         let mut advance = |r: usize| {
             while cur[r].end < a {
                 idx[r] += 1;
-                cur[r] = Cursor::at(rows[r], idx[r]);
+                cur[r] = Cursor::at(rows[r], idx[r], bases[r]);
             }
             cur[r].start
         };
@@ -131,9 +147,9 @@ pub(super) fn scan_rows<
         } else {
             // a − 1 wraps for a = 0, which no span holds.
             let l = a.wrapping_sub(1);
-            std::array::from_fn(|r| tap(&cur[r], l))
+            each(|r| tap(&cur[r], l))
         };
-        let right: [[f32; 4]; R] = std::array::from_fn(|r| tap(&cur[r], a));
+        let right: [[f32; 4]; R] = each(|r| tap(&cur[r], a));
         carry = right;
         last = a;
         let smp = sample::<P, R>(&left, &right, p);
@@ -184,15 +200,16 @@ pub(super) fn scan_nearest<const SHADED: bool, P: Px, const EARLY: bool>(
     row: &mut [P],
     opaque: &mut [u64],
     r: &[Span],
+    base: usize,
 ) {
     // Voxel i feeds pixel i + d.
     let d = 1 - p.ni_off;
     let (mut x, mut a) = (0usize, 0usize);
-    let mut c = Cursor::at(r, 0);
+    let mut c = Cursor::at(r, 0, base);
     loop {
         while c.end + d <= a {
             x += 1;
-            c = Cursor::at(r, x);
+            c = Cursor::at(r, x, base);
         }
         if c.start >= FAR {
             break;

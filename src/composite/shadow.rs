@@ -32,7 +32,7 @@ use super::fog::Fog;
 use super::opaque::{next_open, opaque_words, stretch_end};
 use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
-use super::rows::{last_pixel, Cursor, FAR};
+use super::rows::{each, last_pixel, Cursor, FAR};
 #[cfg(target_arch = "x86_64")]
 use super::shadow_grey;
 use super::shadow_light;
@@ -717,14 +717,19 @@ fn run_band<L: Layout, const EARLY: bool>(
                 q0.max(l0).max((ls.vj0 + j0) as isize),
                 q1.min(l1).min((ls.vj0 + j1 + 1) as isize),
             );
+            let light_pairs = if pairs {
+                fr.rle.slice_pairs(ls.k)
+            } else {
+                None
+            };
             for q in q0..q1 {
                 let b = q as usize - ls.vj0;
                 let r = (q - l0) as usize;
                 let srow = &mut shadow[r * sw..(r + 1) * sw];
                 let bits = &mut lopaque[r * lstride..(r + 1) * lstride];
                 let (alpha, m) = (&light_pass.alpha[..], light_pass.max_opacity);
-                if pairs {
-                    let runs = fr.rle.pair_runs(b, ls.k);
+                if let Some(lp) = &light_pairs {
+                    let runs = lp.at(b);
                     if !runs.0.is_empty() {
                         // SAFETY: `composite_shadowed` checked that the light's table covers
                         // the largest class stored.
@@ -744,6 +749,11 @@ fn run_band<L: Layout, const EARLY: bool>(
         let (j0, j1) = sp.rows;
         let vlo = v0.max(sp.vj0 + j0);
         let vhi = (v0 + rows).min(sp.vj0 + j1 + 1);
+        let image_pairs = if pairs && sp.k2.is_none() {
+            fr.rle.slice_pairs(sp.k)
+        } else {
+            None
+        };
         for v in vlo..vhi {
             let b = (v - sp.vj0) as isize;
             let r = v - v0;
@@ -764,8 +774,8 @@ fn run_band<L: Layout, const EARLY: bool>(
                     &mut []
                 },
             );
-            if pairs && sp.k2.is_none() {
-                let runs = fr.rle.pair_runs(b as usize, sp.k);
+            if let Some(ip) = &image_pairs {
+                let runs = ip.at(b as usize);
                 if !runs.0.is_empty() {
                     pair_row::<L, EARLY>(layout, fr, sp, (lk, light_rows), runs, row, bits);
                 }
@@ -798,9 +808,11 @@ fn run_band<L: Layout, const EARLY: bool>(
 /// spans), the right-hand ones carried over as the next pixel's left-hand ones; with
 /// `EARLY`, pixels whose bit is set in `bits` are jumped over a word at a time. `body` gets
 /// the intermediate pixel and the taps, and returns whether the pixel became opaque.
+/// `bases`: where each row's slice's voxels start (`RleVolume::voxel_base`).
 #[inline(always)]
 fn walk<T: Copy, const EARLY: bool, const R: usize>(
     rows: [&[Span]; R],
+    bases: [usize; R],
     u0: usize,
     bits: &mut [u64],
     zero: T,
@@ -808,7 +820,7 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
     mut body: impl FnMut(usize, [T; R], [T; R]) -> bool,
 ) {
     let mut idx = [0usize; R];
-    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0));
+    let mut cur: [Cursor; R] = std::array::from_fn(|r| Cursor::at(rows[r], 0, bases[r]));
     let limit = last_pixel(&rows);
     let at = |c: &Cursor, i: usize| {
         if c.has(i) {
@@ -823,7 +835,7 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
         for r in 0..R {
             while cur[r].end < a {
                 idx[r] += 1;
-                cur[r] = Cursor::at(rows[r], idx[r]);
+                cur[r] = Cursor::at(rows[r], idx[r], bases[r]);
             }
             next = next.min(cur[r].start);
         }
@@ -846,9 +858,9 @@ fn walk<T: Copy, const EARLY: bool, const R: usize>(
             carry
         } else {
             let l = a.wrapping_sub(1);
-            std::array::from_fn(|r| at(&cur[r], l))
+            each(|r| at(&cur[r], l))
         };
-        let right: [T; R] = std::array::from_fn(|r| at(&cur[r], a));
+        let right: [T; R] = each(|r| at(&cur[r], a));
         carry = right;
         last = a;
         if body(u, left, right) && EARLY {
@@ -875,6 +887,7 @@ fn light_row(
     let w = &p.aw;
     walk::<f32, true, 2>(
         rows,
+        [fr.rle.voxel_base(p.k); 2],
         p.ui0,
         opaque,
         0.0,
@@ -908,8 +921,14 @@ fn image_row<L: Layout, const EARLY: bool, const R: usize>(
     let rle = fr.rle;
     let g = lk.weights();
     let (aw, cw) = (&sp.aw, &sp.cw);
+    // Rows 0 and 1 are of slice k, 2 and 3 (a plane between two) of slice k2.
+    let bases = std::array::from_fn(|r| match (r, sp.k2) {
+        (2.., Some(k2)) => rle.voxel_base(k2),
+        _ => rle.voxel_base(sp.k),
+    });
     walk::<L::Tap, EARLY, R>(
         rows,
+        bases,
         sp.ui0,
         opaque,
         L::ZERO,

@@ -571,10 +571,8 @@ impl Stage {
         voxels * (per + 4) + runs * (span + 8) + nj * nk * 8 + (nj + 1) * nk * 4
     }
 
-    /// The worst case of the encoding of principal axis `axis`: bytes, and the pixel entries
-    /// of the row pairs (the row taps, these and n_i + 1 zeros, are addressed by 32-bit
-    /// offsets).
-    fn encoding_worst_case(&self, axis: usize) -> (u64, u64) {
+    /// The worst case of the encoding of principal axis `axis`, in bytes.
+    fn encoding_worst_case(&self, axis: usize) -> u64 {
         let d = self.cv.dims();
         let [ni, nj, nk] = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
         let n = ni * nj * nk;
@@ -583,30 +581,31 @@ impl Stage {
         // neighbouring scanlines a run start and 8-byte runs (at most one per span of the two
         // rows).
         let per = if self.cv.has_normals() { 4 } else { 2 };
-        let (rows, pair_pixels) = (nj * nk, (ni + 1) * (nj + 1) * nk);
-        let need = n
-            .saturating_mul(per)
+        let rows = nj * nk;
+        n.saturating_mul(per)
             .saturating_add(rows.saturating_mul(16 + 4))
             .saturating_add((rows * (ni + 1)).saturating_mul(4))
-            .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8));
-        (need, pair_pixels)
+            .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8))
     }
 
     /// Refuses to build the encoding of principal axis `axis` (if not built yet) when it is
     /// expected to need more than `settings.max_memory` ([`Stage::encoding_estimate`]), or
-    /// could hold more entries than its 32-bit offsets address.
+    /// when one of its slices could hold more entries than 32-bit offsets address
+    /// ([`crate::rle::slice_fits`]).
     fn check_rle_memory(&self, axis: usize, settings: &RenderSettings) -> Result<()> {
         if self.enc.built().contains(&axis) {
             return Ok(());
         }
-        let (worst, pair_pixels) = self.encoding_worst_case(axis);
+        let worst = self.encoding_worst_case(axis);
         let what = format!("the run-length encoding for principal axis {axis}");
-        // The row taps (at most n_i + 1 per scanline, and n_i + 1 zeros) are indexed by u32.
-        let ni = self.cv.dims()[(axis + 1) % 3] as u64;
-        if pair_pixels + ni + 1 > u32::MAX as u64 {
+        let d = self.cv.dims();
+        let n = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]];
+        if !crate::rle::slice_fits(n) {
             return Err(Error::invalid(format!(
-                "{what} could hold {pair_pixels} pixel entries, more than its 32-bit offsets \
+                "{what} has slices of {} x {} voxels, more entries than 32-bit offsets \
                  address ({}); render a smaller or resampled volume",
+                n[0],
+                n[1],
                 u32::MAX
             )));
         }

@@ -101,7 +101,8 @@ pub struct Span {
     pub start: u32,
     /// Number of voxels.
     pub len: u32,
-    /// Index of the run's first voxel in the packed arrays.
+    /// Index of the run's first voxel in its slice's packed voxels (from
+    /// [`RleVolume::voxel_base`]).
     pub offset: u32,
 }
 
@@ -127,13 +128,21 @@ pub struct PairRun {
 /// Its fields are private, so that an `RleVolume` comes only from [`RleVolume::build`], whose
 /// spans all lie inside the packed arrays and whose largest indices are the ones stored: the
 /// compositor relies on both to index without bounds checks (see `composite::tables`).
+///
+/// Each slice addresses its own entries (spans, voxels, pair runs, row taps) with 32-bit
+/// offsets from where its entries start ([`SliceBase`]), so the compact layout holds for a
+/// volume of any size; only one slice's entries must fit in 32 bits ([`slice_fits`]).
 #[derive(Debug)]
 pub struct RleVolume {
     /// Sizes (n_i, n_j, n_k).
     n: [usize; 3],
-    /// `row_start[k·n_j + j] .. row_start[k·n_j + j + 1]` are the spans of scanline (j, k).
+    /// Per slice k, where its entries start in the arrays below; entry n_k holds their
+    /// lengths.
+    base: Vec<SliceBase>,
+    /// `row_start[k·(n_j + 1) + j] .. row_start[k·(n_j + 1) + j + 1]` are the spans of
+    /// scanline (j, k), from slice k's first span.
     row_start: Vec<u32>,
-    /// All spans, scanline by scanline.
+    /// All spans, scanline by scanline (each span's `offset` from its slice's first voxel).
     spans: Vec<Span>,
     /// Class of each non-transparent voxel, packed.
     class: Vec<u16>,
@@ -144,14 +153,56 @@ pub struct RleVolume {
     slice_box: Vec<[u32; 4]>,
     /// The largest class and normal index stored (0 when none).
     max_index: [u16; 2],
-    /// `pair_start[k·(n_j + 1) + b] ..` the next: the pixel runs of voxel rows (b − 1, b)
-    /// of slice k.
+    /// `pair_start[k·(n_j + 2) + b] ..` the next: the pixel runs of voxel rows (b − 1, b)
+    /// of slice k, from the slice's first run.
     pair_start: Vec<u32>,
     pair_runs: Vec<PairRun>,
-    /// `row_base[k·(n_j + 2) + j + 1]`: where row j's taps start in `row_taps`; rows −1 and
-    /// n_j (missing) start at the zeros in front.
+    /// `row_base[k·(n_j + 2) + j + 1]`: where row j's taps start in `row_taps`, from slice
+    /// k's first tap; rows −1 and n_j (missing) start at 0, the n_i + 1 zeros in front of
+    /// each slice's taps.
     row_base: Vec<u32>,
     row_taps: Vec<[u16; 2]>,
+}
+
+/// One slice's row pairs ([`RleVolume::slice_pairs`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SlicePairs<'a> {
+    runs: &'a [PairRun],
+    start: &'a [u32],
+    row_base: &'a [u32],
+    tap: usize,
+}
+
+impl<'a> SlicePairs<'a> {
+    /// The pixel runs of voxel rows (b − 1, b), b = 0 ..= n_j, and where the two rows' taps
+    /// start in [`RleVolume::row_taps`] ([`RleVolume::pair_runs`]).
+    #[inline(always)]
+    pub fn at(&self, b: usize) -> (&'a [PairRun], [usize; 2]) {
+        let (s, t) = (self.start, self.row_base);
+        (
+            &self.runs[s[b] as usize..s[b + 1] as usize],
+            [self.tap + t[b] as usize, self.tap + t[b + 1] as usize],
+        )
+    }
+}
+
+/// Where one slice's entries start in an [`RleVolume`]'s arrays: its spans, packed voxels,
+/// pair runs and row taps. The slice's own offsets (span offsets, row starts, pair starts,
+/// row bases) count from these, in 32 bits.
+#[derive(Clone, Copy, Debug, Default)]
+struct SliceBase {
+    span: usize,
+    voxel: usize,
+    run: usize,
+    tap: usize,
+}
+
+/// Whether the slices of an encoding of sizes (n_i, n_j, n_k) can address their entries with
+/// 32-bit offsets: a slice holds at most n_j scanlines of n_i voxels and n_i + 1 pixel taps
+/// (and fewer spans and runs). The volume's size does not matter ([`RleVolume`]).
+pub fn slice_fits(n: [usize; 3]) -> bool {
+    let [ni, nj, _] = n.map(|x| x as u64);
+    (ni + 1) * (nj + 1) < u32::MAX as u64
 }
 
 /// `out` cut into consecutive pieces of the given lengths.
@@ -216,7 +267,8 @@ impl RleVolume {
         self.n
     }
 
-    /// Class of each non-transparent voxel, packed (a span's voxels from its `offset` on).
+    /// Class of each non-transparent voxel, packed (a span's voxels from its slice's
+    /// [`RleVolume::voxel_base`] plus its `offset` on).
     #[inline(always)]
     pub fn classes(&self) -> &[u16] {
         &self.class
@@ -247,15 +299,27 @@ impl RleVolume {
     /// [`RleVolume::has_pairs`].
     #[inline(always)]
     pub fn pair_runs(&self, b: usize, k: usize) -> (&[PairRun], [usize; 2]) {
-        if !self.has_pairs() {
-            return (&[], [0; 2]);
+        match self.slice_pairs(k) {
+            Some(p) => p.at(b),
+            None => (&[], [0; 2]),
         }
-        let r = k * (self.n[1] + 1) + b;
-        let q = k * (self.n[1] + 2) + b;
-        (
-            &self.pair_runs[self.pair_start[r] as usize..self.pair_start[r + 1] as usize],
-            [self.row_base[q] as usize, self.row_base[q + 1] as usize],
-        )
+    }
+
+    /// Slice k's row pairs, for a loop over its scanlines: `slice_pairs(k)?.at(b)` is
+    /// `pair_runs(b, k)`, with the slice's bases looked up once. `None` without
+    /// [`RleVolume::has_pairs`].
+    #[inline(always)]
+    pub fn slice_pairs(&self, k: usize) -> Option<SlicePairs<'_>> {
+        if !self.has_pairs() {
+            return None;
+        }
+        let (base, r) = (self.base[k], k * (self.n[1] + 2));
+        Some(SlicePairs {
+            runs: &self.pair_runs[base.run..self.base[k + 1].run],
+            start: &self.pair_start[r..r + self.n[1] + 2],
+            row_base: &self.row_base[r..r + self.n[1] + 2],
+            tap: base.tap,
+        })
     }
 
     /// The right-hand taps of the pair runs' pixels, row by row: with `(runs, base) =
@@ -277,11 +341,35 @@ impl RleVolume {
         self.max_index[1]
     }
 
-    /// The spans of scanline (j, k).
+    /// The spans of scanline (j, k). Their offsets count from slice k's first voxel,
+    /// [`RleVolume::voxel_base`]`(k)`.
     #[inline(always)]
     pub fn row(&self, j: usize, k: usize) -> &[Span] {
-        let r = k * self.n[1] + j;
-        &self.spans[self.row_start[r] as usize..self.row_start[r + 1] as usize]
+        let (s, r) = (self.base[k].span, k * (self.n[1] + 1) + j);
+        &self.spans[s + self.row_start[r] as usize..s + self.row_start[r + 1] as usize]
+    }
+
+    /// Slice k's classes and normals (the latter empty without shading): voxel i of a span
+    /// of the slice is at `offset + (i − start)` in each.
+    #[inline(always)]
+    pub fn slice_voxels(&self, k: usize) -> (&[u16], &[u16]) {
+        let (a, b) = (self.base[k].voxel, self.base[k + 1].voxel);
+        (
+            &self.class[a..b],
+            if self.normal.is_empty() {
+                &[]
+            } else {
+                &self.normal[a..b]
+            },
+        )
+    }
+
+    /// Where slice k's voxels start in [`RleVolume::classes`] and [`RleVolume::normals`]:
+    /// voxel i of a span of the slice (`start ≤ i < start + len`) is at
+    /// `voxel_base(k) + offset + (i − start)`.
+    #[inline(always)]
+    pub fn voxel_base(&self, k: usize) -> usize {
+        self.base[k].voxel
     }
 
     /// Number of non-transparent voxels stored.
@@ -291,12 +379,28 @@ impl RleVolume {
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.row_start.len() * 4
+        self.base.len() * std::mem::size_of::<SliceBase>()
+            + self.row_start.len() * 4
             + self.spans.len() * std::mem::size_of::<Span>()
             + (self.class.len() + self.normal.len()) * 2
             + self.pair_start.len() * 4
             + self.pair_runs.len() * std::mem::size_of::<PairRun>()
             + self.row_base.len() * 4
             + self.row_taps.len() * 4
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_slice_must_fit_in_32_bit_offsets() {
+        // 2048 x 2048 x 1344 voxels (5.6 G, past 2^32 in all) have slices of 4 M entries.
+        assert!(slice_fits([2048, 2048, 1344]));
+        assert!(slice_fits([65534, 65534, 1 << 20]));
+        // A slice of (n_i + 1)(n_j + 1) >= 2^32 entries does not.
+        assert!(!slice_fits([65535, 65535, 1]));
+        assert!(!slice_fits([1 << 20, 1 << 12, 1]));
     }
 }

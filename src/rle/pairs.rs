@@ -140,9 +140,10 @@ impl RleVolume {
     /// The taps are stored per voxel row, not per pair: row j holds its (class, normal) for
     /// every pixel of the runs of the two pairs it is in, (j − 1, j) and (j, j + 1), merged
     /// into intervals ([`RleVolume::row_taps`]), and each run points at its first pixel in
-    /// both rows' intervals (a missing row at the zeros in front). Each voxel is then stored
-    /// once, not once per pair (half the bytes a frame reads), and the compositor reads row j
-    /// for scanline pair (j − 1, j) and again, from the cache, for the next one.
+    /// both rows' intervals (a missing row at the zeros in front of its slice's taps). Each
+    /// voxel is then stored once, not once per pair (half the bytes a frame reads), and the
+    /// compositor reads row j for scanline pair (j − 1, j) and again, from the cache, for the
+    /// next one.
     pub(super) fn build_pairs(&mut self) {
         let [ni, nj, nk] = self.n;
         let shaded = !self.normal.is_empty();
@@ -150,22 +151,24 @@ impl RleVolume {
             .into_par_iter()
             .map(|k| slice_pairs(self, k))
             .collect();
-        // The zeros every missing row's run points at (a run has at most n_i + 1 pixels), then
-        // the slices' row taps.
+        // Each slice's taps: the zeros its missing rows' runs point at (a run has at most
+        // n_i + 1 pixels), then its rows' taps.
         let zeros = ni + 1;
-        let total = zeros + per_slice.iter().map(|p| p.taps).sum::<usize>();
+        let total = per_slice.iter().map(|p| zeros + p.taps).sum::<usize>();
         let mut taps = vec![[0u16; 2]; total];
-        split_lengths(&mut taps[zeros..], per_slice.iter().map(|p| p.taps))
+        split_lengths(&mut taps, per_slice.iter().map(|p| zeros + p.taps))
             .into_par_iter()
             .zip(per_slice.par_iter())
             .enumerate()
             .for_each(|(k, (taps, p))| {
+                let taps = &mut taps[zeros..];
                 // Each span of row j lies inside one of its intervals: copy its voxels there.
+                let vb = self.voxel_base(k);
                 for j in 0..nj {
                     let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
                     for sp in self.row(j, k) {
                         let t0 = at.tap(sp.start, sp.len) as usize;
-                        let (v0, n) = (sp.offset as usize, sp.len as usize);
+                        let (v0, n) = (vb + sp.offset as usize, sp.len as usize);
                         for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
                             t[0] = self.class[v0 + i];
                         }
@@ -177,24 +180,30 @@ impl RleVolume {
                     }
                 }
             });
+        // Each slice's pair starts and row bases count from its own first run and tap.
         let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
-        self.pair_start = Vec::with_capacity(nk * (nj + 1) + 1);
+        self.pair_start = Vec::with_capacity(nk * (nj + 2));
         self.pair_runs = Vec::with_capacity(runs);
         self.row_base = Vec::with_capacity(nk * (nj + 2));
-        let mut tap0 = zeros as u32;
-        for p in &per_slice {
-            let mut start = self.pair_runs.len() as u32;
+        let mut tap0 = 0;
+        for (base, p) in self.base.iter_mut().zip(&per_slice) {
+            (base.run, base.tap) = (self.pair_runs.len(), tap0);
+            let mut start = 0u32;
             for &c in &p.counts {
                 self.pair_start.push(start);
                 start += c;
             }
+            self.pair_start.push(start);
             self.pair_runs.extend_from_slice(&p.runs);
             self.row_base.push(0);
-            self.row_base.extend(p.row_base.iter().map(|b| b + tap0));
+            self.row_base
+                .extend(p.row_base.iter().map(|b| b + zeros as u32));
             self.row_base.push(0);
-            tap0 += p.taps as u32;
+            tap0 += zeros + p.taps;
+        }
+        if let Some(end) = self.base.last_mut() {
+            (end.run, end.tap) = (self.pair_runs.len(), tap0);
         }
         self.row_taps = taps;
-        self.pair_start.push(self.pair_runs.len() as u32);
     }
 }

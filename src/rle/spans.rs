@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use super::{split_lengths, RleVolume, Span};
+use super::{split_lengths, RleVolume, SliceBase, Span};
 use crate::classify::{Voxels, BLOCK};
 
 /// One slice's encoding while it is built.
@@ -15,22 +15,32 @@ struct Slice {
     bbox: [u32; 4],
 }
 
-/// The slices' rows, spans, classes and normals joined into one encoding (row starts and
-/// span offsets made global); the voxel arrays are copied in parallel.
-fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) {
-    let mut row_start = Vec::with_capacity(slices.iter().map(|s| s.rows.len()).sum::<usize>() + 1);
+/// The slices' rows, spans, classes and normals joined into one encoding: row starts and
+/// span offsets stay slice-local (each slice addresses its own entries with 32-bit offsets,
+/// whatever the volume's size), and each slice's first span and voxel is returned; the voxel
+/// arrays are copied in parallel.
+#[allow(clippy::type_complexity)]
+fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>, Vec<SliceBase>) {
+    let mut row_start = Vec::with_capacity(slices.iter().map(|s| s.rows.len() + 1).sum());
     let mut spans = Vec::with_capacity(slices.iter().map(|s| s.spans.len()).sum());
-    let mut vox0 = 0u32;
+    let mut base = Vec::with_capacity(slices.len() + 1);
+    let mut voxel = 0;
     for s in slices {
-        let span0 = spans.len() as u32;
-        row_start.extend(s.rows.iter().map(|r| r + span0));
-        spans.extend(s.spans.iter().map(|sp| Span {
-            offset: sp.offset + vox0,
-            ..*sp
-        }));
-        vox0 += s.class.len() as u32;
+        base.push(SliceBase {
+            span: spans.len(),
+            voxel,
+            ..SliceBase::default()
+        });
+        row_start.extend_from_slice(&s.rows);
+        row_start.push(s.spans.len() as u32);
+        spans.extend_from_slice(&s.spans);
+        voxel += s.class.len();
     }
-    row_start.push(spans.len() as u32);
+    base.push(SliceBase {
+        span: spans.len(),
+        voxel,
+        ..SliceBase::default()
+    });
     let join = |part: fn(&Slice) -> &[u16]| {
         let mut out = vec![0u16; slices.iter().map(|s| part(s).len()).sum()];
         split_lengths(&mut out, slices.iter().map(|s| part(s).len()))
@@ -39,7 +49,13 @@ fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>) 
             .for_each(|(dst, s)| dst.copy_from_slice(part(s)));
         out
     };
-    (row_start, spans, join(|s| &s.class), join(|s| &s.normal))
+    (
+        row_start,
+        spans,
+        join(|s| &s.class),
+        join(|s| &s.normal),
+        base,
+    )
 }
 
 /// What encoding a slice reads besides the voxels: the slice sizes (n_i, n_j, n_k), the
@@ -154,6 +170,12 @@ impl RleVolume {
         let opaque = |c: u16| table[c as usize];
         let (ci, cj) = ((axis + 1) % 3, (axis + 2) % 3);
         let n = [dims[ci], dims[cj], dims[axis]];
+        assert!(
+            super::slice_fits(n),
+            "a slice of {} x {} voxels has more entries than 32-bit offsets address",
+            n[0],
+            n[1]
+        );
         let nb = dims.map(|d| d.div_ceil(B));
         if let Some(o) = occupied {
             assert_eq!(
@@ -187,9 +209,10 @@ impl RleVolume {
             })
             .collect();
         let slices: Vec<Slice> = groups.into_iter().flatten().collect();
-        let (row_start, spans, class, normal) = concat_slices(&slices);
+        let (row_start, spans, class, normal, base) = concat_slices(&slices);
         let mut out = RleVolume {
             n,
+            base,
             row_start,
             spans,
             class,

@@ -178,6 +178,35 @@ fn the_memory_limit_refuses_from_the_header() {
         matches!(e, Error::TooLarge { need, .. } if need == 1 << 40),
         "{e}"
     );
+    // A raw file too, from its given dimensions, before it is read.
+    let p = dir.join("v.raw");
+    std::fs::write(
+        &p,
+        shearwarp::loaders::encode_samples(v.samples(), Endian::Big),
+    )
+    .unwrap();
+    let raw = |n: u64| LoadOptions {
+        raw: Some(RawSpec {
+            dims: v.dims(),
+            sample_type: SampleType::U16,
+            endian: Endian::Big,
+            header_bytes: 0,
+        }),
+        ..limited(n)
+    };
+    let e = load(&p, &raw(119)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::TooLarge {
+                need: 120,
+                limit: 119,
+                ..
+            }
+        ),
+        "raw: {e}"
+    );
+    assert_eq!(load(&p, &raw(120)).unwrap().samples(), v.samples(), "raw");
 }
 
 /// A NIfTI file written here, field by field from the specification (a second route to the

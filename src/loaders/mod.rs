@@ -156,7 +156,10 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Volume> {
 pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileInfo)> {
     let mut notes = Vec::new();
     let (vol, format) = if let Some(spec) = &opts.raw {
-        (load_raw(path, spec)?, Format::Raw)
+        (
+            raw::load_raw_within(path, spec, opts.max_memory)?,
+            Format::Raw,
+        )
     } else if path.is_dir() && folder_has_dicom(path) {
         let files = [path.to_path_buf()];
         (dicom_series(&files, path, opts, &mut notes)?, Format::Dicom)

@@ -1,14 +1,21 @@
 //! Headerless raw files: the dimensions, sample type and byte order are given.
 
+use std::io::{Seek, SeekFrom};
 use std::path::Path;
 
-use super::samples::decode_samples;
+use super::samples::read_samples;
 use super::RawSpec;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, Volume};
 
 /// Loads a headerless raw file; its size must be exactly `header_bytes` plus the samples.
 pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
+    load_raw_within(path, spec, None)
+}
+
+/// [`load_raw`], refusing samples of more than `limit` bytes before any is read. The samples
+/// are read straight into their array (no copy of the file's bytes beside them).
+pub(super) fn load_raw_within(path: &Path, spec: &RawSpec, limit: Option<u64>) -> Result<Volume> {
     let n = voxel_count(spec.dims)?;
     let need = (n as u128) * spec.sample_type.size() as u128 + spec.header_bytes as u128;
     let have = std::fs::metadata(path)
@@ -28,11 +35,12 @@ pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
             ),
         ));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let samples = decode_samples(
-        &bytes[spec.header_bytes as usize..],
-        spec.sample_type,
-        spec.endian,
-    );
+    super::within(n * spec.sample_type.size(), limit, path)?;
+    let read = || -> std::io::Result<_> {
+        let mut f = std::fs::File::open(path)?;
+        f.seek(SeekFrom::Start(spec.header_bytes))?;
+        read_samples(&mut f, n, spec.sample_type, spec.endian)
+    };
+    let samples = read().map_err(|e| Error::io(path, e))?;
     Volume::new(spec.dims, [1.0; 3], samples)
 }

@@ -38,6 +38,64 @@ pub fn decode_samples(bytes: &[u8], t: SampleType, e: Endian) -> Samples {
     }
 }
 
+/// Reads `n` samples from `r` straight into their array, a chunk of bytes at a time, so that
+/// loading needs the samples' memory and one chunk, not the file's bytes beside them.
+pub fn read_samples(
+    r: &mut impl std::io::Read,
+    n: usize,
+    t: SampleType,
+    e: Endian,
+) -> std::io::Result<Samples> {
+    /// Bytes read at a time for the types that are decoded.
+    const CHUNK: usize = 1 << 22;
+    fn conv<const N: usize, T>(
+        r: &mut impl std::io::Read,
+        n: usize,
+        f: impl Fn([u8; N]) -> T,
+    ) -> std::io::Result<Vec<T>> {
+        let mut out = Vec::with_capacity(n);
+        let mut buf = vec![0u8; CHUNK / N * N];
+        while out.len() < n {
+            let b = &mut buf[..((n - out.len()) * N).min(CHUNK / N * N)];
+            r.read_exact(b)?;
+            out.extend(
+                b.chunks_exact(N)
+                    .map(|c| f(c.try_into().expect("chunk size"))),
+            );
+        }
+        Ok(out)
+    }
+    let big = e == Endian::Big;
+    Ok(match t {
+        SampleType::U8 => {
+            let mut v = vec![0u8; n];
+            r.read_exact(&mut v)?;
+            Samples::U8(v)
+        }
+        SampleType::U16 => Samples::U16(conv(r, n, |c| {
+            if big {
+                u16::from_be_bytes(c)
+            } else {
+                u16::from_le_bytes(c)
+            }
+        })?),
+        SampleType::I16 => Samples::I16(conv(r, n, |c| {
+            if big {
+                i16::from_be_bytes(c)
+            } else {
+                i16::from_le_bytes(c)
+            }
+        })?),
+        SampleType::F32 => Samples::F32(conv(r, n, |c| {
+            if big {
+                f32::from_be_bytes(c)
+            } else {
+                f32::from_le_bytes(c)
+            }
+        })?),
+    })
+}
+
 /// Encodes samples into bytes of the given byte order.
 pub fn encode_samples(s: &Samples, e: Endian) -> Vec<u8> {
     let big = e == Endian::Big;
@@ -114,4 +172,47 @@ pub(super) fn met_name(t: SampleType) -> &'static str {
 /// The sample type MetaImage's `name` stands for.
 pub(super) fn from_met(name: &str) -> Option<SampleType> {
     NAMES.iter().find(|n| n.2 == name).map(|n| n.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Read a chunk at a time, the samples are the ones decoded from the whole file at once,
+    /// in both byte orders, for counts that end inside a chunk, on its end and past it.
+    #[test]
+    fn samples_read_in_chunks_are_the_samples_decoded_at_once() {
+        let bytes: Vec<u8> = (0..(1usize << 22) * 2 + 12)
+            .map(|i| (i * 7 + i / 251) as u8)
+            .collect();
+        for t in [
+            SampleType::U8,
+            SampleType::U16,
+            SampleType::I16,
+            SampleType::F32,
+        ] {
+            for e in [Endian::Little, Endian::Big] {
+                for n in [
+                    1,
+                    (1 << 22) / t.size(),
+                    (1 << 22) / t.size() + 1,
+                    bytes.len() / 4,
+                ] {
+                    let b = &bytes[..n * t.size()];
+                    let got = read_samples(&mut &b[..], n, t, e).unwrap();
+                    let want = decode_samples(b, t, e);
+                    // (Compared by bits: some f32 patterns are NaN.)
+                    assert_eq!(
+                        encode_samples(&got, e),
+                        encode_samples(&want, e),
+                        "{t:?} {e:?} {n}"
+                    );
+                    assert_eq!(got.len(), n);
+                }
+            }
+        }
+        // A short file is an error, not a short volume.
+        let b = [0u8; 7];
+        assert!(read_samples(&mut &b[..], 4, SampleType::U16, Endian::Little).is_err());
+    }
 }

@@ -38,8 +38,9 @@ pub(super) struct RenderArgs {
     #[arg(long)]
     pub(super) no_write: bool,
     /// Memory limit for the volume's samples and for one render's buffers: a size with a unit
-    /// (512M, 16G; K, M, G, T are powers of 1024) or a number of MiB.
-    #[arg(long, default_value = "4G", value_name = "SIZE")]
+    /// (512M, 16G; K, M, G, T are powers of 1024), a number of MiB, or `auto`: three
+    /// quarters of the machine's physical memory (4G where it cannot be read).
+    #[arg(long, default_value = "auto", value_name = "SIZE")]
     pub(super) max_memory: String,
     /// Write the resolved scene (after the flags) to this TOML file and render nothing.
     #[arg(long, value_name = "FILE")]
@@ -280,7 +281,7 @@ fn print_timing(
         times[times.len() - 1]
     );
     out!(
-        "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3}",
+        "preprocess_ms {:.3} (classify {:.3} + rle {:.3}, axes {:?}) classified_bytes {} peak_rss_bytes {} volume {}x{}x{} image {}x{} frames {} load_ms {:.3} encoded_bytes {}",
         t.class_ms + t.rle_ms,
         t.class_ms,
         t.rle_ms,
@@ -293,7 +294,8 @@ fn print_timing(
         w,
         h,
         times.len(),
-        t.load_ms
+        t.load_ms,
+        renderer.encoding_bytes()
     );
     Ok(())
 }
@@ -334,10 +336,13 @@ fn peak_rss_bytes() -> u64 {
 pub(super) fn parse_size(s: &str) -> Result<u64> {
     let bad = || {
         Error::invalid(format!(
-            "--max-memory '{s}' is not a size (examples: 512M, 16G, 4096)"
+            "--max-memory '{s}' is not a size (examples: 512M, 16G, 4096, auto)"
         ))
     };
     let t = s.trim().to_ascii_lowercase();
+    if t == "auto" {
+        return Ok(physical_memory().map_or(shearwarp::settings::DEFAULT_MAX_MEMORY, |m| m / 4 * 3));
+    }
     let t = t.trim_end_matches("ib").trim_end_matches('b');
     let (num, shift) = match t.char_indices().last() {
         Some((i, 'k')) => (&t[..i], 10),
@@ -357,9 +362,32 @@ pub(super) fn parse_size(s: &str) -> Result<u64> {
     Ok(bytes as u64)
 }
 
+/// The machine's physical memory (`MemTotal` of `/proc/meminfo`), where it can be read.
+fn physical_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024).filter(|&b| b > 0)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::parse_size;
+    use super::{parse_size, physical_memory};
+
+    /// `auto` is three quarters of the physical memory where it is known, else the library's
+    /// default; always a usable size.
+    #[test]
+    fn auto_is_three_quarters_of_the_physical_memory() {
+        let auto = parse_size("auto").unwrap();
+        assert_eq!(parse_size(" AUTO ").unwrap(), auto);
+        match physical_memory() {
+            Some(m) => {
+                assert!(auto <= m && auto >= m / 2, "{auto} of {m}");
+                assert_eq!(auto, m / 4 * 3);
+            }
+            None => assert_eq!(auto, shearwarp::settings::DEFAULT_MAX_MEMORY),
+        }
+    }
 
     #[test]
     fn sizes_take_units_or_mib() {

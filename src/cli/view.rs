@@ -41,7 +41,7 @@ pub(super) struct ViewArgs {
     #[arg(long, default_value = ".", value_name = "DIR")]
     pub(super) save_dir: PathBuf,
     /// Memory limit for the volume and one frame's buffers (as for `render`).
-    #[arg(long, default_value = "4G", value_name = "SIZE")]
+    #[arg(long, default_value = "auto", value_name = "SIZE")]
     pub(super) max_memory: String,
     /// Print a line per frame shown (its stage, render and presentation times, the time from
     /// the input to the screen, its rotations, and whether the view moved or rests) and, at

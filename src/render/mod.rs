@@ -168,6 +168,15 @@ impl Renderer {
             .sum()
     }
 
+    /// Bytes held by the encodings built so far (a part of [`Renderer::memory_bytes`]).
+    pub fn encoding_bytes(&self) -> usize {
+        [Some(&self.base), self.lit.get()]
+            .into_iter()
+            .flatten()
+            .map(|s| s.enc.bytes())
+            .sum()
+    }
+
     /// Factorises `view` for this volume.
     pub fn factorize(&self, view: &View) -> Result<Factorization> {
         Factorization::new(view, self.base.cv.dims(), self.base.cv.spacing())

@@ -1332,3 +1332,49 @@ mod fuzz {
         }
     }
 }
+
+/// Detached raw data files, read straight into the samples: written here by hand (header
+/// text and the samples' big-endian bytes), they read back as the samples with a byte skip,
+/// with NRRD's skip −1 (the last bytes), and refuse a short file; bytes past the samples
+/// are refused for MetaImage and allowed for NRRD, as each format says.
+#[test]
+fn detached_raw_data_files_read_straight_into_the_samples() {
+    let dir = tmpdir("detached");
+    let v = sample_volume(SampleType::I16);
+    let bytes = shearwarp::loaders::encode_samples(v.samples(), Endian::Big);
+    let nrrd = |skip: &str| {
+        format!("NRRD0004\ntype: short\ndimension: 3\nsizes: 5 4 3\nendian: big\nencoding: raw\nbyte skip: {skip}\ndata file: v.raw\n\n")
+    };
+    let mhd = |skip: usize| {
+        format!("NDims = 3\nDimSize = 5 4 3\nElementType = MET_SHORT\nBinaryDataByteOrderMSB = True\nHeaderSize = {skip}\nElementDataFile = v.raw\n")
+    };
+    let write = |prefix: usize, suffix: usize| {
+        let mut f = vec![0xABu8; prefix];
+        f.extend(&bytes);
+        f.extend(vec![0xCDu8; suffix]);
+        std::fs::write(dir.join("v.raw"), f).unwrap();
+    };
+    let (nh, mh) = (dir.join("v.nhdr"), dir.join("v.mhd"));
+    let read = |p: &Path| load(p, &LoadOptions::default());
+    write(7, 0);
+    std::fs::write(&nh, nrrd("7")).unwrap();
+    std::fs::write(&mh, mhd(7)).unwrap();
+    assert_eq!(read(&nh).unwrap().samples(), v.samples());
+    assert_eq!(read(&mh).unwrap().samples(), v.samples());
+    std::fs::write(&nh, nrrd("-1")).unwrap();
+    assert_eq!(read(&nh).unwrap().samples(), v.samples());
+    // Trailing bytes: NRRD's data files may hold more; MetaImage's may not.
+    write(7, 3);
+    std::fs::write(&nh, nrrd("7")).unwrap();
+    assert_eq!(read(&nh).unwrap().samples(), v.samples());
+    let e = read(&mh).unwrap_err().to_string();
+    assert!(e.contains("3 bytes follow"), "{e}");
+    // A short file, and a missing one.
+    write(7, 0);
+    std::fs::write(&nh, nrrd("9")).unwrap();
+    let e = read(&nh).unwrap_err().to_string();
+    assert!(e.contains("truncated") && e.contains("2 short"), "{e}");
+    std::fs::remove_file(dir.join("v.raw")).unwrap();
+    let e = read(&mh).unwrap_err().to_string();
+    assert!(e.contains("cannot read its data file"), "{e}");
+}

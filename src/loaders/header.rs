@@ -3,11 +3,13 @@
 //! in a detached file, raw or compressed), checked against the sizes the header claims.
 
 use std::collections::HashMap;
-use std::io::Read;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
+use super::samples::{decode_samples, read_samples};
+use super::Endian;
 use crate::error::{Error, Result};
-use crate::volume::voxel_count;
+use crate::volume::{voxel_count, SampleType, Samples};
 
 /// Splits off a text header: returns its lines and the offset where data starts. The header
 /// ends at the first empty line (or at `stop_after` returning true for a line) or at EOF.
@@ -124,6 +126,20 @@ pub(super) fn parse_spacing(v: &[f64], what: &str, path: &Path) -> Result<[f64; 
     Ok(s)
 }
 
+/// Refuses `have` bytes of uncompressed data where `need` are needed.
+fn short(have: usize, need: usize, path: &Path) -> Result<()> {
+    if have < need {
+        return Err(Error::format(
+            path,
+            format!(
+                "data is truncated: {need} bytes needed, {have} present ({} short)",
+                need - have
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Takes exactly `need` bytes of sample data from `data`, decompressing if asked, and
 /// refuses short data and (for gzip/zlib) streams that hold more than promised.
 pub(super) fn take_data(
@@ -134,16 +150,7 @@ pub(super) fn take_data(
 ) -> Result<Vec<u8>> {
     match comp {
         Compression::None => {
-            if data.len() < need {
-                return Err(Error::format(
-                    path,
-                    format!(
-                        "data is truncated: {need} bytes needed, {} present ({} short)",
-                        data.len(),
-                        need - data.len()
-                    ),
-                ));
-            }
+            short(data.len(), need, path)?;
             Ok(data[..need].to_vec())
         }
         Compression::Gzip | Compression::Zlib => {
@@ -209,7 +216,7 @@ pub(super) fn compress(bytes: &[u8], comp: Compression) -> std::io::Result<Vec<u
 }
 
 pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u8>)> {
-    let p = header.parent().unwrap_or(Path::new(".")).join(name);
+    let p = detached_path(header, name);
     let bytes = std::fs::read(&p).map_err(|e| {
         Error::format(
             header,
@@ -217,6 +224,11 @@ pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u
         )
     })?;
     Ok((p, bytes))
+}
+
+/// The data file `name` of the header at `header` (relative to the header's folder).
+fn detached_path(header: &Path, name: &str) -> PathBuf {
+    header.parent().unwrap_or(Path::new(".")).join(name)
 }
 
 /// Where a header's samples are: after the header in the same file, or in a file beside it.
@@ -234,49 +246,83 @@ pub(super) struct Names {
     pub(super) skip: &'static str,
 }
 
-/// The sample bytes a text header at `path` describes: from `data`, after skipping `skip`
-/// bytes (−1: the last `need` bytes, uncompressed data only), exactly `need` bytes once
-/// decompressed. Bytes after uncompressed samples are refused, except in a detached file
-/// when `detached_may_trail` (NRRD's data files may hold more).
+/// The samples of type `t` and byte order `endian` a header describes: `need` bytes after a
+/// skip of `skip` (−1: the last `need` bytes, uncompressed only), attached or in a detached
+/// file, compressed as `comp`; short data and (unless `detached_may_trail` for a detached
+/// file) bytes past the samples are refused. A detached uncompressed file is read straight
+/// into the samples (its size checked first); other data are decoded from the bytes.
 pub(super) fn samples(
     path: &Path,
     data: Data,
     skip: i64,
     (need, comp): (usize, Compression),
+    (t, endian): (SampleType, Endian),
     names: &Names,
     detached_may_trail: bool,
-) -> Result<Vec<u8>> {
-    let owned;
-    let (data_path, bytes, detached): (PathBuf, &[u8], bool) = match data {
-        Data::Attached(b) => (path.to_path_buf(), b, false),
-        Data::Detached(name) => {
-            let (p, b) = read_detached(path, name)?;
-            owned = b;
-            (p, &owned[..], true)
+) -> Result<Samples> {
+    let window = |len: usize| -> Result<usize> {
+        if skip == -1 && comp == Compression::None {
+            Ok(len.saturating_sub(need))
+        } else if skip >= 0 {
+            Ok((skip as usize).min(len))
+        } else {
+            Err(Error::format(
+                path,
+                format!("{} {} {skip} is not valid", names.format, names.skip),
+            ))
         }
     };
-    let bytes = if skip == -1 && comp == Compression::None {
-        &bytes[bytes.len().saturating_sub(need)..]
-    } else if skip >= 0 {
-        &bytes[(skip as usize).min(bytes.len())..]
-    } else {
-        return Err(Error::format(
-            path,
-            format!("{} {} {skip} is not valid", names.format, names.skip),
-        ));
+    let trailing = |data_path: &Path, have: usize, detached: bool| -> Result<()> {
+        if comp == Compression::None && have > need && !(detached && detached_may_trail) {
+            return Err(Error::format(
+                data_path,
+                format!(
+                    "{} bytes follow the {} samples (the header promises {need})",
+                    have - need,
+                    names.format
+                ),
+            ));
+        }
+        Ok(())
     };
-    let raw = take_data(bytes, need, comp, &data_path)?;
-    if comp == Compression::None && bytes.len() > need && !(detached && detached_may_trail) {
-        return Err(Error::format(
-            &data_path,
-            format!(
-                "{} bytes follow the {} samples (the header promises {need})",
-                bytes.len() - need,
-                names.format
-            ),
-        ));
+    match data {
+        Data::Attached(bytes) => {
+            let bytes = &bytes[window(bytes.len())?..];
+            if comp == Compression::None {
+                short(bytes.len(), need, path)?;
+                trailing(path, bytes.len(), false)?;
+                return Ok(decode_samples(&bytes[..need], t, endian));
+            }
+            Ok(decode_samples(
+                &take_data(bytes, need, comp, path)?,
+                t,
+                endian,
+            ))
+        }
+        Data::Detached(name) if comp == Compression::None => {
+            let p = detached_path(path, name);
+            let cannot = |e: std::io::Error| {
+                Error::format(
+                    path,
+                    format!("cannot read its data file {}: {e}", p.display()),
+                )
+            };
+            let mut f = std::fs::File::open(&p).map_err(cannot)?;
+            let len = f.metadata().map_err(cannot)?.len();
+            let len = usize::try_from(len).unwrap_or(usize::MAX);
+            let start = window(len)?;
+            short(len - start, need, &p)?;
+            trailing(&p, len - start, true)?;
+            f.seek(SeekFrom::Start(start as u64)).map_err(cannot)?;
+            read_samples(&mut f, need / t.size(), t, endian).map_err(cannot)
+        }
+        Data::Detached(name) => {
+            let (p, owned) = read_detached(path, name)?;
+            let bytes = &owned[window(owned.len())?..];
+            let raw = take_data(bytes, need, comp, &p)?;
+            Ok(decode_samples(&raw, t, endian))
+        }
     }
-    Ok(raw)
 }
 
 /// A header field that skips bytes: absent is 0.

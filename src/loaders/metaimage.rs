@@ -11,7 +11,7 @@ use super::header::{
     fields, header_lines, independent, parse_dims, parse_list, parse_spacing, samples, skip_field,
     Compression, Data, Names,
 };
-use super::samples::{decode_samples, from_met, met_name};
+use super::samples::{from_met, met_name};
 use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, Volume};
@@ -107,8 +107,8 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result
         Data::Detached(file)
     };
     let skip = skip_field(get("headersize"), &names, path)?;
-    let raw = samples(path, data, skip, (need, comp), &names, false)?;
-    let mut vol = Volume::new(dims, spacing, decode_samples(&raw, t, endian))?;
+    let samples = samples(path, data, skip, (need, comp), (t, endian), &names, false)?;
+    let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
     Ok(vol)
 }

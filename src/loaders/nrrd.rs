@@ -6,7 +6,7 @@ use super::header::{
     fields, header_lines, independent, parse_dims, parse_list, parse_spacing, samples, skip_field,
     Compression, Data, Names,
 };
-use super::samples::{decode_samples, from_nrrd, nrrd_name};
+use super::samples::{from_nrrd, nrrd_name};
 use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Volume};
@@ -110,8 +110,8 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Resul
         None => Data::Attached(&bytes[data_start..]),
     };
     let skip = skip_field(get("byte skip").or_else(|| get("byteskip")), &names, path)?;
-    let raw = samples(path, data, skip, (need, comp), &names, true)?;
-    let mut vol = Volume::new(dims, spacing, decode_samples(&raw, t, endian))?;
+    let samples = samples(path, data, skip, (need, comp), (t, endian), &names, true)?;
+    let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
     Ok(vol)
 }

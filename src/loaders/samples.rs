@@ -6,36 +6,8 @@ use crate::volume::{SampleType, Samples};
 
 /// Decodes `bytes` (exactly a whole number of samples) into samples.
 pub fn decode_samples(bytes: &[u8], t: SampleType, e: Endian) -> Samples {
-    fn conv<const N: usize, T>(b: &[u8], f: impl Fn([u8; N]) -> T) -> Vec<T> {
-        b.chunks_exact(N)
-            .map(|c| f(c.try_into().expect("chunk size")))
-            .collect()
-    }
-    let big = e == Endian::Big;
-    match t {
-        SampleType::U8 => Samples::U8(bytes.to_vec()),
-        SampleType::U16 => Samples::U16(conv(bytes, |c| {
-            if big {
-                u16::from_be_bytes(c)
-            } else {
-                u16::from_le_bytes(c)
-            }
-        })),
-        SampleType::I16 => Samples::I16(conv(bytes, |c| {
-            if big {
-                i16::from_be_bytes(c)
-            } else {
-                i16::from_le_bytes(c)
-            }
-        })),
-        SampleType::F32 => Samples::F32(conv(bytes, |c| {
-            if big {
-                f32::from_be_bytes(c)
-            } else {
-                f32::from_le_bytes(c)
-            }
-        })),
-    }
+    read_samples(&mut &bytes[..], bytes.len() / t.size(), t, e)
+        .expect("reading from memory, exactly the samples' bytes")
 }
 
 /// Reads `n` samples from `r` straight into their array, a chunk of bytes at a time, so that
@@ -51,10 +23,10 @@ pub fn read_samples(
     fn conv<const N: usize, T>(
         r: &mut impl std::io::Read,
         n: usize,
-        f: impl Fn([u8; N]) -> T,
+        f: fn([u8; N]) -> T,
     ) -> std::io::Result<Vec<T>> {
         let mut out = Vec::with_capacity(n);
-        let mut buf = vec![0u8; CHUNK / N * N];
+        let mut buf = vec![0u8; (CHUNK / N * N).min(n * N)];
         while out.len() < n {
             let b = &mut buf[..((n - out.len()) * N).min(CHUNK / N * N)];
             r.read_exact(b)?;
@@ -66,33 +38,29 @@ pub fn read_samples(
         Ok(out)
     }
     let big = e == Endian::Big;
+    // Each multi-byte type decoded in the file's byte order.
+    macro_rules! typed {
+        ($variant:ident, $t:ty) => {
+            Samples::$variant(conv(
+                r,
+                n,
+                if big {
+                    <$t>::from_be_bytes
+                } else {
+                    <$t>::from_le_bytes
+                },
+            )?)
+        };
+    }
     Ok(match t {
         SampleType::U8 => {
             let mut v = vec![0u8; n];
             r.read_exact(&mut v)?;
             Samples::U8(v)
         }
-        SampleType::U16 => Samples::U16(conv(r, n, |c| {
-            if big {
-                u16::from_be_bytes(c)
-            } else {
-                u16::from_le_bytes(c)
-            }
-        })?),
-        SampleType::I16 => Samples::I16(conv(r, n, |c| {
-            if big {
-                i16::from_be_bytes(c)
-            } else {
-                i16::from_le_bytes(c)
-            }
-        })?),
-        SampleType::F32 => Samples::F32(conv(r, n, |c| {
-            if big {
-                f32::from_be_bytes(c)
-            } else {
-                f32::from_le_bytes(c)
-            }
-        })?),
+        SampleType::U16 => typed!(U16, u16),
+        SampleType::I16 => typed!(I16, i16),
+        SampleType::F32 => typed!(F32, f32),
     })
 }
 
@@ -178,10 +146,10 @@ pub(super) fn from_met(name: &str) -> Option<SampleType> {
 mod tests {
     use super::*;
 
-    /// Read a chunk at a time, the samples are the ones decoded from the whole file at once,
-    /// in both byte orders, for counts that end inside a chunk, on its end and past it.
+    /// Read a chunk at a time, the samples are each sample's bytes decoded on their own, in
+    /// both byte orders, for counts that end inside a chunk, on its end and past it.
     #[test]
-    fn samples_read_in_chunks_are_the_samples_decoded_at_once() {
+    fn samples_read_in_chunks_are_each_samples_bytes_decoded() {
         let bytes: Vec<u8> = (0..(1usize << 22) * 2 + 12)
             .map(|i| (i * 7 + i / 251) as u8)
             .collect();
@@ -200,14 +168,26 @@ mod tests {
                 ] {
                     let b = &bytes[..n * t.size()];
                     let got = read_samples(&mut &b[..], n, t, e).unwrap();
-                    let want = decode_samples(b, t, e);
-                    // (Compared by bits: some f32 patterns are NaN.)
-                    assert_eq!(
-                        encode_samples(&got, e),
-                        encode_samples(&want, e),
-                        "{t:?} {e:?} {n}"
-                    );
                     assert_eq!(got.len(), n);
+                    let one = |i: usize| -> [u8; 4] {
+                        let mut c = [0u8; 4];
+                        c[..t.size()].copy_from_slice(&b[i * t.size()..(i + 1) * t.size()]);
+                        if e == Endian::Big {
+                            c[..t.size()].reverse();
+                        }
+                        c
+                    };
+                    for i in (0..n).step_by(997).chain([n - 1]) {
+                        let c = one(i);
+                        let ok = match &got {
+                            Samples::U8(v) => v[i] == c[0],
+                            Samples::U16(v) => v[i] == u16::from_le_bytes([c[0], c[1]]),
+                            Samples::I16(v) => v[i] == i16::from_le_bytes([c[0], c[1]]),
+                            Samples::F32(v) => v[i].to_bits() == u32::from_le_bytes(c),
+                        };
+                        assert!(ok, "{t:?} {e:?} {n}: sample {i}");
+                    }
+                    assert_eq!(decode_samples(b, t, e).len(), n);
                 }
             }
         }

@@ -479,6 +479,7 @@ impl Scene {
         Ok(ClassifyOptions {
             nan: self.volume.nan.unwrap_or_default(),
             shading: !self.lights.is_empty() && self.render.mode == Mode::Composite,
+            max_memory: None,
         })
     }
 

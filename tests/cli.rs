@@ -808,6 +808,13 @@ fn max_memory_takes_units() {
         e.contains("memory limit of 65536 bytes") && e.contains("--max-memory 16G"),
         "{e}"
     );
+    // Samples that fit (1 376 256 bytes) and a classification that cannot: refused from
+    // the blocks that can be visible, before classifying, and nothing written.
+    let o = run(&d, &["render", "--max-memory", "1400K", "-o", "k.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("the classified volume") && e.contains("blocks"), "{e}");
+    assert!(!d.join("k.png").exists());
     let o = run(&d, &["render", "--max-memory", "lots", "-o", "c.png"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("examples: 512M"), "{}", stderr(&o));

@@ -147,6 +147,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
             ClassifyOptions {
                 nan: NanPolicy::Error,
                 shading,
+                max_memory: None,
             },
         )
         .unwrap();

@@ -39,6 +39,7 @@ fn renderer(n: usize) -> Renderer {
         ClassifyOptions {
             nan: NanPolicy::Error,
             shading: true,
+            max_memory: None,
         },
     )
     .unwrap()

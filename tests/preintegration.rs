@@ -83,6 +83,7 @@ fn a_constant_transfer_function_composites_as_the_classic_ray_caster() {
         ClassifyOptions {
             nan: NanPolicy::Error,
             shading: true,
+            max_memory: None,
         },
     )
     .unwrap();

@@ -23,6 +23,7 @@ fn axis_aligned_nearest_step_one_matches_shear_warp_to_1e5() {
         ClassifyOptions {
             nan: NanPolicy::Error,
             shading: true,
+            max_memory: None,
         },
     )
     .unwrap();

@@ -385,6 +385,7 @@ fn supersample_scene() -> (Renderer, RenderSettings) {
         shearwarp::ClassifyOptions {
             nan: NanPolicy::Error,
             shading: true,
+            max_memory: None,
         },
     )
     .unwrap();

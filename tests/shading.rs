@@ -25,6 +25,7 @@ fn shaded() -> ClassifyOptions {
     ClassifyOptions {
         nan: NanPolicy::Error,
         shading: true,
+        max_memory: None,
     }
 }
 

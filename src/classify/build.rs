@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::blocks::{BlockStore, BLOCK, NONE};
 use super::scalar::{ScalarMap, Scalars};
 use super::{ClassifiedVolume, ClassifyOptions, NanPolicy, ALPHA_LEVELS, COLOR_LEVELS};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::shading::{gradient_at, gradient_scale, normal_index};
 use crate::transfer::TransferFunction;
 use crate::volume::{Samples, Volume};
@@ -35,7 +35,33 @@ pub(super) fn classify(
     };
     let plan = Plan::new(vol, tf, opts, &scalars);
     let active = active_blocks(&plan, &scalars, vol.samples());
+    if let Some(limit) = opts.max_memory {
+        let need = store_bound(&plan, &active);
+        if need > limit {
+            let n = active.iter().filter(|&&a| a).count();
+            return Err(Error::TooLarge {
+                what: format!(
+                    "the classified volume ({n} of its {} blocks of {BLOCK}³ voxels can be visible)",
+                    active.len()
+                ),
+                need,
+                limit,
+            });
+        }
+    }
     Ok(assemble(vol, plan, scalars, active, progress))
+}
+
+/// The most bytes the block store of a classification can keep: a slot per block, and for
+/// each block that can be visible its 2D classes and normals, whichever are kept
+/// ([`assemble`]).
+fn store_bound(plan: &Plan, active: &[bool]) -> u64 {
+    let per_voxel = 2 * u64::from(plan.two_d) + 2 * u64::from(plan.opts.shading);
+    if per_voxel == 0 {
+        return 0;
+    }
+    let n = active.iter().filter(|&&a| a).count() as u64;
+    active.len() as u64 * 4 + n * (BLOCK * BLOCK * BLOCK) as u64 * per_voxel
 }
 
 /// What every voxel of one classification reads, besides the samples.

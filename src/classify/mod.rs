@@ -73,6 +73,10 @@ pub struct ClassifyOptions {
     /// Compute a normal per voxel now, so that views can be shaded (a [`crate::Renderer`]
     /// without them makes them on its first lit frame).
     pub shading: bool,
+    /// Refuse, before classifying, a classified volume that could keep more than this many
+    /// bytes: counted from the 8³ blocks whose values can be visible under the transfer
+    /// function (each keeps its classes and normals). `None`: no limit.
+    pub max_memory: Option<u64>,
 }
 
 impl From<NanPolicy> for ClassifyOptions {
@@ -80,6 +84,7 @@ impl From<NanPolicy> for ClassifyOptions {
         ClassifyOptions {
             nan,
             shading: false,
+            max_memory: None,
         }
     }
 }
@@ -737,7 +742,11 @@ mod tests {
     /// bounds skip that hold a voxel whose value alone is visible (so that only the gradient
     /// bound can skip them).
     fn with_and_without(vol: &Volume, tf: &TransferFunction, nan: NanPolicy) -> usize {
-        let opts = ClassifyOptions { nan, shading: true };
+        let opts = ClassifyOptions {
+            nan,
+            shading: true,
+            max_memory: None,
+        };
         let fast = ClassifiedVolume::new(vol, tf, opts).unwrap();
         // Every block classified, none ruled out by its bounds.
         let scalars = Scalars::new(vol, nan).unwrap();
@@ -778,6 +787,67 @@ mod tests {
             skipped += (visible_value[b] && !occupied[b]) as usize;
         }
         skipped
+    }
+
+    /// A memory limit refuses a classification from the blocks that can be visible, before
+    /// classifying: the bound it names holds what is kept, and a limit of exactly the bound
+    /// classifies.
+    #[test]
+    fn a_memory_limit_refuses_from_the_visible_blocks_a_bound_on_what_is_kept() {
+        let d = [40, 33, 27];
+        let v: Vec<u8> = (0..d[0] * d[1] * d[2])
+            .map(|i| ((i % d[0]) * 6 + (i / d[0] % d[1]) * 2) as u8)
+            .collect();
+        let vol = Volume::new(d, [1.0; 3], Samples::U8(v)).unwrap();
+        for (shading, ramp) in [(true, true), (true, false), (false, true)] {
+            let mut tf = TransferFunction::new(
+                vec![(0.0, 0.0), (120.0, 0.0), (121.0, 0.8)],
+                vec![(0.0, [1.0; 3])],
+            )
+            .unwrap();
+            if ramp {
+                tf = tf
+                    .with_gradient_opacity(vec![(0.0, 0.0), (1.0, 1.0)])
+                    .unwrap();
+            }
+            let opts = |max_memory| ClassifyOptions {
+                nan: NanPolicy::Error,
+                shading,
+                max_memory,
+            };
+            let need = match ClassifiedVolume::new(&vol, &tf, opts(Some(0))) {
+                Err(crate::Error::TooLarge {
+                    what,
+                    need,
+                    limit: 0,
+                }) => {
+                    assert!(
+                        what.contains("classified volume") && what.contains("blocks"),
+                        "{what}"
+                    );
+                    need
+                }
+                Err(e) => panic!("{e}"),
+                Ok(_) => panic!("a limit of 0 classified"),
+            };
+            let cv = ClassifiedVolume::new(&vol, &tf, opts(Some(need))).unwrap();
+            let free = ClassifiedVolume::new(&vol, &tf, opts(None)).unwrap();
+            assert!(cv.store.bytes() as u64 <= need && cv.store.bytes() > 0);
+            assert!(cv.voxels(Mode::Composite).classes() == free.voxels(Mode::Composite).classes());
+            assert!(ClassifiedVolume::new(&vol, &tf, opts(Some(need - 1))).is_err());
+            // Fewer visible blocks, a smaller bound.
+            let tf2 = TransferFunction::new(
+                vec![(0.0, 0.0), (250.0, 0.0), (251.0, 0.8)],
+                vec![(0.0, [1.0; 3])],
+            )
+            .unwrap();
+            let less = match ClassifiedVolume::new(&vol, &tf2, opts(Some(0))) {
+                Err(crate::Error::TooLarge { need, .. }) => need,
+                Ok(_) => 0,
+                Err(e) => panic!("{e}"),
+            };
+            assert!(less < need, "{less} < {need}");
+        }
     }
 
     #[test]

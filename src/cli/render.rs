@@ -37,7 +37,8 @@ pub(super) struct RenderArgs {
     /// Render without writing the frames (for timing).
     #[arg(long)]
     pub(super) no_write: bool,
-    /// Memory limit for the volume's samples and for one render's buffers: a size with a unit
+    /// Memory limit for each of the volume's samples, its classification, its encodings and
+    /// one render's buffers, checked before each is allocated: a size with a unit
     /// (512M, 16G; K, M, G, T are powers of 1024), a number of MiB, or `auto`: three
     /// quarters of the machine's physical memory (4G where it cannot be read).
     #[arg(long, default_value = "auto", value_name = "SIZE")]
@@ -139,7 +140,10 @@ fn preprocess(
     sc: &Scene,
     settings: &RenderSettings,
 ) -> Result<(Volume, Renderer, Vec<View>, Prep)> {
-    let opts = sc.classify_options()?;
+    let opts = shearwarp::ClassifyOptions {
+        max_memory: Some(settings.max_memory),
+        ..sc.classify_options()?
+    };
     let t_load = Instant::now();
     let vol = sc.load_volume_within(Some(settings.max_memory))?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;

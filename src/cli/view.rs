@@ -280,7 +280,11 @@ pub(super) fn view(a: ViewArgs) -> Result<()> {
     let vol = sc.load_volume_within(Some(max_memory))?;
     let view0 = sc.view_for(vol.direction())?;
     let tf = sc.transfer_for(&vol)?;
-    let mut renderer = Renderer::new(&vol, &tf, sc.classify_options()?)?;
+    let opts = shearwarp::ClassifyOptions {
+        max_memory: Some(max_memory),
+        ..sc.classify_options()?
+    };
+    let mut renderer = Renderer::new(&vol, &tf, opts)?;
     renderer.set_thread_spin(shearwarp::render::warm::SPIN);
     let stats = vol.stats(0);
     let start = Start {

@@ -225,6 +225,7 @@ mod tests {
         let opts = ClassifyOptions {
             nan: NanPolicy::Error,
             shading: false,
+            max_memory: None,
         };
         let cv = ClassifiedVolume::new(&vol, &tf, opts).unwrap();
         let pv = cv.pre_voxels();

@@ -130,8 +130,9 @@ pub struct PairRun {
 /// compositor relies on both to index without bounds checks (see `composite::tables`).
 ///
 /// Each slice addresses its own entries (spans, voxels, pair runs, row taps) with 32-bit
-/// offsets from where its entries start ([`SliceBase`]), so the compact layout holds for a
-/// volume of any size; only one slice's entries must fit in 32 bits ([`slice_fits`]).
+/// offsets from where its entries start (a 64-bit base per slice), so the compact layout
+/// holds for a volume of any size; only one slice's entries must fit in 32 bits
+/// ([`slice_fits`]).
 #[derive(Debug)]
 pub struct RleVolume {
     /// Sizes (n_i, n_j, n_k).

@@ -813,7 +813,10 @@ fn max_memory_takes_units() {
     let o = run(&d, &["render", "--max-memory", "1400K", "-o", "k.png"]);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
-    assert!(e.contains("the classified volume") && e.contains("blocks"), "{e}");
+    assert!(
+        e.contains("the classified volume") && e.contains("blocks"),
+        "{e}"
+    );
     assert!(!d.join("k.png").exists());
     let o = run(&d, &["render", "--max-memory", "lots", "-o", "c.png"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));

@@ -1378,3 +1378,38 @@ fn detached_raw_data_files_read_straight_into_the_samples() {
     let e = read(&mh).unwrap_err().to_string();
     assert!(e.contains("cannot read its data file"), "{e}");
 }
+
+/// A .hdr/.img pair reads only its frame's bytes from the .img: a short .img is refused,
+/// naming how short, and a header whose volume ends past the .img's end too.
+#[test]
+fn a_nifti_pairs_data_file_is_read_at_its_frame_and_checked_for_length() {
+    let dir = tmpdir("nifti-pair");
+    let data: Vec<u8> = (0..16).collect();
+    let (h, img) = nifti_file(
+        false,
+        true,
+        (2, 8),
+        [2, 2, 2, 2],
+        [1.0; 3],
+        (0.0, 0.0),
+        &data,
+        true,
+    );
+    let p = dir.join("v.hdr");
+    std::fs::write(&p, &h).unwrap();
+    std::fs::write(dir.join("v.img"), &img[..13]).unwrap();
+    let frame = |t| LoadOptions {
+        frame: Some(t),
+        ..LoadOptions::default()
+    };
+    // Frame 0 (bytes 0..8) is whole; frame 1 (8..16) is 3 bytes short.
+    assert_eq!(
+        load(&p, &frame(0)).unwrap().samples(),
+        &Samples::U8((0..8).collect())
+    );
+    let e = load(&p, &frame(1)).unwrap_err().to_string();
+    assert!(e.contains("truncated") && e.contains("3 short"), "{e}");
+    std::fs::write(dir.join("v.img"), &img[..5]).unwrap();
+    let e = load(&p, &frame(1)).unwrap_err().to_string();
+    assert!(e.contains("past the end"), "{e}");
+}

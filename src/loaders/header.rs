@@ -127,7 +127,7 @@ pub(super) fn parse_spacing(v: &[f64], what: &str, path: &Path) -> Result<[f64; 
 }
 
 /// Refuses `have` bytes of uncompressed data where `need` are needed.
-fn short(have: usize, need: usize, path: &Path) -> Result<()> {
+pub(super) fn short(have: usize, need: usize, path: &Path) -> Result<()> {
     if have < need {
         return Err(Error::format(
             path,

@@ -12,10 +12,11 @@
 //! `xyzt_units`; the orientation is the sform's, else the qform's (volumes render in stored
 //! voxel order unless a named view asks for a side).
 
-use std::io::Read;
+use std::borrow::Cow;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-use super::header::{take_data, Compression};
+use super::header::short;
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Samples, Volume};
@@ -114,8 +115,7 @@ pub(super) fn parse_nifti(
         .ok_or_else(|| Error::format(path, "NIfTI frame offset overflows"))?;
     let raw = if h.pair {
         let img = pair_data_file(path)?;
-        let data = std::fs::read(&img).map_err(|e| Error::io(&img, e))?;
-        samples_at(&data, offset, need, &img)?
+        Cow::Owned(read_at(&img, offset, need)?)
     } else {
         samples_at(bytes, offset, need, path)?
     };
@@ -175,9 +175,50 @@ pub(super) fn parse_nifti(
     Ok(vol)
 }
 
+/// `need` sample bytes from `vox_offset` on in the data file `img` of a pair: read from there
+/// alone (not the frames before or after it) when uncompressed, through [`samples_at`] when
+/// gzip.
+fn read_at(img: &Path, vox_offset: u64, need: usize) -> Result<Vec<u8>> {
+    let io = |e| Error::io(img, e);
+    let mut f = std::fs::File::open(img).map_err(io)?;
+    let mut magic = [0u8; 2];
+    let got = f.read(&mut magic).map_err(io)?;
+    if is_gzip(&magic[..got]) {
+        let data = std::fs::read(img).map_err(io)?;
+        return Ok(samples_at(&data, vox_offset, need, img)?.into_owned());
+    }
+    let len = f.metadata().map_err(io)?.len();
+    if vox_offset > len {
+        return Err(past_end(vox_offset, len, img));
+    }
+    // (A 4D file holds more volumes after the first.)
+    short(
+        usize::try_from(len - vox_offset).unwrap_or(usize::MAX),
+        need,
+        img,
+    )?;
+    f.seek(SeekFrom::Start(vox_offset)).map_err(io)?;
+    let mut out = vec![0u8; need];
+    f.read_exact(&mut out).map_err(io)?;
+    Ok(out)
+}
+
+/// The error for a `vox_offset` past the end of a file of `len` bytes.
+fn past_end(vox_offset: u64, len: u64, path: &Path) -> Error {
+    Error::format(
+        path,
+        format!("NIfTI vox_offset {vox_offset} is past the end of the file ({len} bytes)"),
+    )
+}
+
 /// `need` sample bytes from `vox_offset` on in a file's bytes (decompressed on the way when
-/// the file is gzip: only as far as the samples reach).
-fn samples_at(file: &[u8], vox_offset: u64, need: usize, path: &Path) -> Result<Vec<u8>> {
+/// the file is gzip: only as far as the samples reach; borrowed from `file` when not).
+fn samples_at<'a>(
+    file: &'a [u8],
+    vox_offset: u64,
+    need: usize,
+    path: &Path,
+) -> Result<Cow<'a, [u8]>> {
     let start = usize::try_from(vox_offset)
         .map_err(|_| Error::format(path, format!("NIfTI vox_offset {vox_offset} is too large")))?;
     if is_gzip(file) {
@@ -199,19 +240,14 @@ fn samples_at(file: &[u8], vox_offset: u64, need: usize, path: &Path) -> Result<
             ));
         }
         out.drain(..start);
-        Ok(out)
+        Ok(Cow::Owned(out))
     } else {
-        let data = file.get(start..).ok_or_else(|| {
-            Error::format(
-                path,
-                format!(
-                    "NIfTI vox_offset {start} is past the end of the file ({} bytes)",
-                    file.len()
-                ),
-            )
-        })?;
+        let data = file
+            .get(start..)
+            .ok_or_else(|| past_end(vox_offset, file.len() as u64, path))?;
         // (A 4D file holds more volumes after the first.)
-        take_data(&data[..data.len().min(need)], need, Compression::None, path)
+        short(data.len(), need, path)?;
+        Ok(Cow::Borrowed(&data[..need]))
     }
 }
 

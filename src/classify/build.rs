@@ -36,9 +36,9 @@ pub(super) fn classify(
     let plan = Plan::new(vol, tf, opts, &scalars);
     let active = active_blocks(&plan, &scalars, vol.samples());
     if let Some(limit) = opts.max_memory {
-        let need = store_bound(&plan, &active);
+        let n = active.iter().filter(|&&a| a).count();
+        let need = store_bound(&plan, active.len(), n);
         if need > limit {
-            let n = active.iter().filter(|&&a| a).count();
             return Err(Error::TooLarge {
                 what: format!(
                     "the classified volume ({n} of its {} blocks of {BLOCK}³ voxels can be visible)",
@@ -52,16 +52,15 @@ pub(super) fn classify(
     Ok(assemble(vol, plan, scalars, active, progress))
 }
 
-/// The most bytes the block store of a classification can keep: a slot per block, and for
-/// each block that can be visible its 2D classes and normals, whichever are kept
-/// ([`assemble`]).
-fn store_bound(plan: &Plan, active: &[bool]) -> u64 {
+/// The most bytes the block store of a classification of `blocks` blocks, `visible` of which
+/// can be visible, can keep: a slot per block, and for each block that can be visible its 2D
+/// classes and normals, whichever are kept ([`assemble`]).
+fn store_bound(plan: &Plan, blocks: usize, visible: usize) -> u64 {
     let per_voxel = 2 * u64::from(plan.two_d) + 2 * u64::from(plan.opts.shading);
     if per_voxel == 0 {
         return 0;
     }
-    let n = active.iter().filter(|&&a| a).count() as u64;
-    active.len() as u64 * 4 + n * (BLOCK * BLOCK * BLOCK) as u64 * per_voxel
+    blocks as u64 * 4 + visible as u64 * (BLOCK * BLOCK * BLOCK) as u64 * per_voxel
 }
 
 /// What every voxel of one classification reads, besides the samples.

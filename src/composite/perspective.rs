@@ -13,8 +13,9 @@
 //! Opacity correction follows the ray: the distance between two slices along a ray from the
 //! eye grows with the ray's angle to the principal axis, so each voxel column's colours come
 //! from the view table of the ray through the column's middle (the tables are a few ratios
-//! apart across the image, [`PerspectiveParams::tables`]). Depth cueing is exact per sample: depth is affine in the
-//! intermediate position on each slice, so the fog factor is one multiplication per pixel.
+//! apart across the image, [`PerspectiveParams::tables`]). Depth cueing is exact per sample:
+//! depth is affine in the intermediate position on each slice, so the fog factor is one
+//! multiplication per pixel.
 //!
 //! The bands of intermediate rows composite in parallel, each through every slice.
 
@@ -24,7 +25,7 @@ use rayon::prelude::*;
 
 use super::{IntermediateImage, Pixels};
 use crate::factor::PerspectiveFactorization;
-use crate::rle::{merge_intervals, RleVolume, SlicePairs, Span};
+use crate::rle::{merge_intervals, RleVolume, Span};
 use crate::sample;
 use crate::shading::DepthCue;
 
@@ -191,7 +192,6 @@ fn composite_as<T: Chan>(
                 v0: b * BAND_ROWS,
                 pixels: band,
                 pair: PairCache::default(),
-                slice_pairs: None,
                 next: (0..rows).flat_map(|_| 0..=w as u32).collect(),
             };
             for m in &slices {
@@ -299,8 +299,6 @@ struct Band<'a, 'b, T> {
     v0: usize,
     pixels: &'b mut [T],
     pair: PairCache,
-    /// The row pairs of the slice being composited, when the encoding has them.
-    slice_pairs: Option<SlicePairs<'a>>,
     /// Per row of the band, its opaque-pixel links ([`find`]): `width + 1` entries a row.
     next: Vec<u32>,
 }
@@ -323,7 +321,6 @@ impl<T: Chan> Band<'_, '_, T> {
         );
         let lo = lo.max(self.v0);
         self.pair.of = None;
-        self.slice_pairs = self.rle.slice_pairs(m.k);
         for v in lo..hi {
             let y = (v as f64 - m.offset[1]) / m.scale;
             // y > −1: the floor by truncation of y + 1.
@@ -346,8 +343,8 @@ impl<T: Chan> Band<'_, '_, T> {
         pc.pixels.clear();
         let rle = self.rle;
         let nj = rle.n()[1] as isize;
-        if let Some(sp) = &self.slice_pairs {
-            let (runs, base) = sp.at((j0 + 1) as usize);
+        if rle.has_pairs() {
+            let (runs, base) = rle.pair_runs((j0 + 1) as usize, m.k);
             pc.runs.extend(runs.iter().map(|r| Run {
                 start: r.start as usize,
                 len: r.len as usize,

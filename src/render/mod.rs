@@ -570,30 +570,35 @@ impl Stage {
         }
     }
 
+    /// The sizes (n_i, n_j, n_k) of the encoding of principal axis `axis`.
+    fn encoding_dims(&self, axis: usize) -> [usize; 3] {
+        let d = self.cv.dims();
+        [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]]
+    }
+
     /// [`Renderer::encoding_estimate`].
     fn encoding_estimate(&self, axis: usize) -> u64 {
-        let d = self.cv.dims();
-        let [nj, nk] = [d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
+        let [ni, nj, nk] = self.encoding_dims(axis).map(|x| x as u64);
         let (voxels, runs) = self.cv.composite_runs((axis + 1) % 3);
         let per = if self.cv.has_normals() { 4 } else { 2 };
         let span = std::mem::size_of::<crate::rle::Span>() as u64;
-        voxels * (per + 4) + runs * (span + 8) + nj * nk * 8 + (nj + 1) * nk * 4
+        // (Each slice's taps begin with n_i + 1 zeros.)
+        voxels * (per + 4) + runs * (span + 8) + nj * nk * 8 + (nj + 1) * nk * 4 + nk * (ni + 1) * 4
     }
 
     /// The worst case of the encoding of principal axis `axis`, in bytes.
     fn encoding_worst_case(&self, axis: usize) -> u64 {
-        let d = self.cv.dims();
-        let [ni, nj, nk] = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]].map(|x| x as u64);
+        let [ni, nj, nk] = self.encoding_dims(axis).map(|x| x as u64);
         let n = ni * nj * nk;
         // At most every voxel's class (and normal); per scanline a span list and a row start,
-        // and at most n_i + 1 pixels of 4-byte row taps and a row base; per pair of
-        // neighbouring scanlines a run start and 8-byte runs (at most one per span of the two
-        // rows).
+        // and at most n_i + 1 pixels of 4-byte row taps and a row base; per slice n_i + 1
+        // zero taps; per pair of neighbouring scanlines a run start and 8-byte runs (at most
+        // one per span of the two rows).
         let per = if self.cv.has_normals() { 4 } else { 2 };
         let rows = nj * nk;
         n.saturating_mul(per)
             .saturating_add(rows.saturating_mul(16 + 4))
-            .saturating_add((rows * (ni + 1)).saturating_mul(4))
+            .saturating_add(((rows + nk) * (ni + 1)).saturating_mul(4))
             .saturating_add(((nj + 1) * nk).saturating_mul(4 + 2 * 8))
     }
 
@@ -607,8 +612,7 @@ impl Stage {
         }
         let worst = self.encoding_worst_case(axis);
         let what = format!("the run-length encoding for principal axis {axis}");
-        let d = self.cv.dims();
-        let n = [d[(axis + 1) % 3], d[(axis + 2) % 3], d[axis]];
+        let n = self.encoding_dims(axis);
         if !crate::rle::slice_fits(n) {
             return Err(Error::invalid(format!(
                 "{what} has slices of {} x {} voxels, more entries than 32-bit offsets \

@@ -6,8 +6,9 @@ use crate::volume::{SampleType, Samples};
 
 /// Decodes `bytes` (exactly a whole number of samples) into samples.
 pub fn decode_samples(bytes: &[u8], t: SampleType, e: Endian) -> Samples {
-    read_samples(&mut &bytes[..], bytes.len() / t.size(), t, e)
-        .expect("reading from memory, exactly the samples' bytes")
+    let mut out = with_capacity(t, bytes.len() / t.size());
+    append(&mut out, bytes, e);
+    out
 }
 
 /// Reads `n` samples from `r` straight into their array, a chunk of bytes at a time, so that
@@ -18,50 +19,56 @@ pub fn read_samples(
     t: SampleType,
     e: Endian,
 ) -> std::io::Result<Samples> {
+    if t == SampleType::U8 {
+        let mut v = vec![0u8; n];
+        r.read_exact(&mut v)?;
+        return Ok(Samples::U8(v));
+    }
     /// Bytes read at a time for the types that are decoded.
     const CHUNK: usize = 1 << 22;
+    let step = CHUNK / t.size() * t.size();
+    let mut out = with_capacity(t, n);
+    let mut buf = vec![0u8; step.min(n * t.size())];
+    while out.len() < n {
+        let b = &mut buf[..((n - out.len()) * t.size()).min(step)];
+        r.read_exact(b)?;
+        append(&mut out, b, e);
+    }
+    Ok(out)
+}
+
+/// No samples of type `t`, room for `n`.
+fn with_capacity(t: SampleType, n: usize) -> Samples {
+    match t {
+        SampleType::U8 => Samples::U8(Vec::with_capacity(n)),
+        SampleType::U16 => Samples::U16(Vec::with_capacity(n)),
+        SampleType::I16 => Samples::I16(Vec::with_capacity(n)),
+        SampleType::F32 => Samples::F32(Vec::with_capacity(n)),
+    }
+}
+
+/// Appends the samples `bytes` hold (a whole number of `out`'s type) in byte order `e`.
+fn append(out: &mut Samples, bytes: &[u8], e: Endian) {
+    /// With the little- or the big-endian decoder, as `big` says.
     fn conv<const N: usize, T>(
-        r: &mut impl std::io::Read,
-        n: usize,
-        f: fn([u8; N]) -> T,
-    ) -> std::io::Result<Vec<T>> {
-        let mut out = Vec::with_capacity(n);
-        let mut buf = vec![0u8; (CHUNK / N * N).min(n * N)];
-        while out.len() < n {
-            let b = &mut buf[..((n - out.len()) * N).min(CHUNK / N * N)];
-            r.read_exact(b)?;
-            out.extend(
-                b.chunks_exact(N)
-                    .map(|c| f(c.try_into().expect("chunk size"))),
-            );
-        }
-        Ok(out)
+        out: &mut Vec<T>,
+        b: &[u8],
+        big: bool,
+        [le, be]: [fn([u8; N]) -> T; 2],
+    ) {
+        let f = if big { be } else { le };
+        out.extend(
+            b.chunks_exact(N)
+                .map(|c| f(c.try_into().expect("chunk size"))),
+        );
     }
     let big = e == Endian::Big;
-    // Each multi-byte type decoded in the file's byte order.
-    macro_rules! typed {
-        ($variant:ident, $t:ty) => {
-            Samples::$variant(conv(
-                r,
-                n,
-                if big {
-                    <$t>::from_be_bytes
-                } else {
-                    <$t>::from_le_bytes
-                },
-            )?)
-        };
+    match out {
+        Samples::U8(v) => v.extend_from_slice(bytes),
+        Samples::U16(v) => conv(v, bytes, big, [u16::from_le_bytes, u16::from_be_bytes]),
+        Samples::I16(v) => conv(v, bytes, big, [i16::from_le_bytes, i16::from_be_bytes]),
+        Samples::F32(v) => conv(v, bytes, big, [f32::from_le_bytes, f32::from_be_bytes]),
     }
-    Ok(match t {
-        SampleType::U8 => {
-            let mut v = vec![0u8; n];
-            r.read_exact(&mut v)?;
-            Samples::U8(v)
-        }
-        SampleType::U16 => typed!(U16, u16),
-        SampleType::I16 => typed!(I16, i16),
-        SampleType::F32 => typed!(F32, f32),
-    })
 }
 
 /// Encodes samples into bytes of the given byte order.

@@ -135,7 +135,7 @@ fn bench_volpack(c: &mut Criterion) {
         ),
     ] {
         if let Ok(d) = std::fs::read(dir.join(file)) {
-            cases.push((name, d, dims, size));
+            cases.push((name, d.into(), dims, size));
         }
     }
     let mut g = c.benchmark_group("volpack vs shearwarp");

@@ -183,7 +183,7 @@ fn cropped(vol: &Volume, lo: [usize; 3], hi: [usize; 3]) -> Volume {
         }
     }
     let dims = [0, 1, 2].map(|c| hi[c] - lo[c]);
-    Volume::new(dims, vol.spacing(), Samples::U8(out)).unwrap()
+    Volume::new(dims, vol.spacing(), Samples::U8(out.into())).unwrap()
 }
 
 #[test]

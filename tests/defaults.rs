@@ -32,7 +32,7 @@ fn ball(outside: (i16, i16), inside: (i16, i16)) -> Volume {
             }
         }
     }
-    Volume::new([n, n, n], [1.0; 3], Samples::I16(v)).unwrap()
+    Volume::new([n, n, n], [1.0; 3], Samples::I16(v.into())).unwrap()
 }
 
 #[test]

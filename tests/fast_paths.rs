@@ -127,7 +127,7 @@ fn the_run_length_encoding_holds_exactly_the_non_transparent_voxels() {
             }
         }
     }
-    let vol = shearwarp::Volume::new(dims, [1.0; 3], shearwarp::Samples::U8(cut)).unwrap();
+    let vol = shearwarp::Volume::new(dims, [1.0; 3], shearwarp::Samples::U8(cut.into())).unwrap();
     let tf = TransferFunction::new(
         vec![(0.0, 0.0), (100.0, 0.0), (101.0, 0.4)],
         vec![(0.0, [1.0; 3])],

@@ -457,11 +457,14 @@ fn nifti_files_read_as_their_samples_say() {
         .flat_map(|x| x.to_le_bytes())
         .collect();
     let ct = read(512, 16, u16s.clone(), (1.0, -1024.0));
-    assert_eq!(ct.samples(), &Samples::I16(vec![-1024, 0, 976, 3071]));
+    assert_eq!(
+        ct.samples(),
+        &Samples::I16(vec![-1024, 0, 976, 3071].into())
+    );
     let half = read(512, 16, u16s, (0.5, 0.25));
     assert_eq!(
         half.samples(),
-        &Samples::F32(vec![0.25, 512.25, 1000.25, 2047.75])
+        &Samples::F32(vec![0.25, 512.25, 1000.25, 2047.75].into())
     );
 }
 
@@ -765,7 +768,11 @@ fn vti_files_read_as_their_samples_say() {
     )
     .unwrap();
     let first = load(&p, &LoadOptions::default()).unwrap();
-    assert_eq!(first.samples(), &Samples::U8(vec![9; n]), "the first array");
+    assert_eq!(
+        first.samples(),
+        &Samples::U8(vec![9; n].into()),
+        "the first array"
+    );
     let named = LoadOptions {
         array: Some("scalars".into()),
         ..LoadOptions::default()
@@ -871,7 +878,7 @@ fn tiff_stacks_read_as_their_samples_say() {
     let v = decode(&f, Format::Tiff, Path::new("s.tif")).unwrap();
     assert_eq!(v.dims(), [5, 3, 4]);
     assert_eq!(v.spacing(), [0.5, 0.5, 2.5]);
-    assert_eq!(v.samples(), &Samples::U8(u8s.concat()));
+    assert_eq!(v.samples(), &Samples::U8(u8s.concat().into()));
     let u16s: Vec<Vec<u16>> = (0..n)
         .map(|k| (0..px).map(|i| (i * 3000 + k) as u16).collect())
         .collect();
@@ -881,7 +888,7 @@ fn tiff_stacks_read_as_their_samples_say() {
     let v = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(
         (v.samples(), v.spacing()),
-        (&Samples::U16(u16s.concat()), [0.25, 0.25, 1.0])
+        (&Samples::U16(u16s.concat().into()), [0.25, 0.25, 1.0])
     );
     let f32s: Vec<Vec<f32>> = (0..n)
         .map(|k| (0..px).map(|i| i as f32 * 0.5 - k as f32).collect())
@@ -892,7 +899,7 @@ fn tiff_stacks_read_as_their_samples_say() {
     let v = load(&q, &LoadOptions::default()).unwrap();
     assert_eq!(
         v.samples(),
-        &Samples::F32(f32s.concat()),
+        &Samples::F32(f32s.concat().into()),
         "recognised by content"
     );
     // 32-bit integer pages read as f32, and info says so; ImageJ's unit is reported.
@@ -904,7 +911,7 @@ fn tiff_stacks_read_as_their_samples_say() {
     std::fs::write(&q, &f).unwrap();
     let (v, info) = shearwarp::load_with_info(&q, &LoadOptions::default()).unwrap();
     let want: Vec<f32> = u32s.concat().iter().map(|&x| x as f32).collect();
-    assert_eq!(v.samples(), &Samples::F32(want));
+    assert_eq!(v.samples(), &Samples::F32(want.into()));
     let notes = info.notes.join("; ");
     assert!(notes.contains("stored as u32, read as f32"), "{notes}");
     assert!(
@@ -918,7 +925,7 @@ fn tiff_stacks_read_as_their_samples_say() {
         enc.write_image::<Gray16>(w, h, pg).unwrap();
     }
     let v = decode(big.get_ref(), Format::Tiff, Path::new("big.tif")).unwrap();
-    assert_eq!(v.samples(), &Samples::U16(u16s.concat()), "BigTIFF");
+    assert_eq!(v.samples(), &Samples::U16(u16s.concat().into()), "BigTIFF");
     // A page of another size is named.
     let mut odd = std::io::Cursor::new(Vec::new());
     let mut enc = tiff::encoder::TiffEncoder::new(&mut odd).unwrap();
@@ -949,7 +956,7 @@ fn tiff_stacks_read_as_their_samples_say() {
     }
     std::fs::write(slices.join("notes.txt"), "not a slice").unwrap();
     let v = load(&slices, &LoadOptions::default()).unwrap();
-    assert_eq!(v.samples(), &Samples::U8(u8s.concat()));
+    assert_eq!(v.samples(), &Samples::U8(u8s.concat().into()));
     assert_eq!(v.spacing(), [0.5, 0.5, 1.0]);
     // A slice of another size is named with its number in the stack.
     image::GrayImage::new(w + 1, h)
@@ -1224,7 +1231,7 @@ mod fuzz {
             .map(|k| (0..20).map(|i| (i * 100 + k) as u16).collect())
             .collect();
         let tif = tiff_stack::<tiff::encoder::colortype::Gray16>(5, 4, &pages, 1, 1.0);
-        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(pages.concat())).unwrap();
+        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(pages.concat().into())).unwrap();
         out.push((Format::Tiff, tif, v));
         #[cfg(feature = "dicom")]
         out.push(dicom_seed());
@@ -1271,7 +1278,7 @@ mod fuzz {
             .unwrap();
         let mut bytes = Vec::new();
         file.write_all(&mut bytes).unwrap();
-        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(values)).unwrap();
+        let v = Volume::new([5, 4, 3], [1.0; 3], Samples::U16(values.into())).unwrap();
         (Format::Dicom, bytes, v)
     }
 
@@ -1412,4 +1419,118 @@ fn a_nifti_pairs_data_file_is_read_at_its_frame_and_checked_for_length() {
     std::fs::write(dir.join("v.img"), &img[..5]).unwrap();
     let e = load(&p, &frame(1)).unwrap_err().to_string();
     assert!(e.contains("past the end"), "{e}");
+}
+
+/// Whether samples of type `t` stored in byte order `e` from byte `offset` of a mapped file
+/// can be read in place on this machine (its byte order; the mapping starts on a page).
+fn in_place(t: SampleType, e: Endian, offset: usize) -> bool {
+    let native = t == SampleType::U8 || (e == Endian::Little) == cfg!(target_endian = "little");
+    native && offset.is_multiple_of(t.size())
+}
+
+#[test]
+fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
+    let dir = tmpdir("mapped");
+    for t in TYPES {
+        let v = sample_volume(t);
+        for e in [Endian::Little, Endian::Big] {
+            let bytes = shearwarp::loaders::encode_samples(v.samples(), e);
+            // Raw, after a header of 0 to 3 bytes (aligned or not).
+            for skip in 0..4usize {
+                let p = dir.join(format!("v-{}-{e:?}-{skip}.raw", t.name()));
+                let mut f = vec![0x5Au8; skip];
+                f.extend(&bytes);
+                std::fs::write(&p, f).unwrap();
+                let spec = RawSpec {
+                    dims: v.dims(),
+                    sample_type: t,
+                    endian: e,
+                    header_bytes: skip as u64,
+                };
+                let back = load_raw(&p, &spec).unwrap();
+                assert_eq!(back.samples(), v.samples(), "{p:?}");
+                assert_eq!(back.samples().is_mapped(), in_place(t, e, skip), "{p:?}");
+            }
+            // Detached NRRD data, and attached: whatever the header's length, the same
+            // samples, mapped or decoded.
+            for (ext, compress) in [("nhdr", false), ("nrrd", false), ("nrrd", true)] {
+                let p = dir.join(format!("v-{}-{e:?}-{compress}.{ext}", t.name()));
+                save(
+                    &v,
+                    &p,
+                    SaveOptions {
+                        endian: e,
+                        compress,
+                    },
+                )
+                .unwrap();
+                let back = load(&p, &LoadOptions::default()).unwrap();
+                assert_eq!(back.samples(), v.samples(), "{p:?}");
+                if compress {
+                    assert!(!back.samples().is_mapped(), "{p:?}: decompressed");
+                } else if ext == "nhdr" {
+                    assert_eq!(back.samples().is_mapped(), in_place(t, e, 0), "{p:?}");
+                } else {
+                    let file = std::fs::read(&p).unwrap();
+                    let start = file.windows(2).position(|w| w == b"\n\n").unwrap() + 2;
+                    assert_eq!(back.samples().is_mapped(), in_place(t, e, start), "{p:?}");
+                }
+            }
+        }
+        // NIfTI, one file (little-endian, samples from byte 352) and a pair (from 0).
+        let p = dir.join(format!("v-{}.nii", t.name()));
+        save(&v, &p, SaveOptions::default()).unwrap();
+        let back = load(&p, &LoadOptions::default()).unwrap();
+        assert_eq!(back.samples(), v.samples());
+        assert_eq!(back.samples().is_mapped(), in_place(t, Endian::Little, 352));
+        let nii = std::fs::read(&p).unwrap();
+        let (hdr, img) = (dir.join("pair.hdr"), dir.join("pair.img"));
+        let mut head = nii[..348].to_vec();
+        head[344..348].copy_from_slice(b"ni1\0");
+        head[108..112].copy_from_slice(&0f32.to_le_bytes());
+        std::fs::write(&hdr, &head).unwrap();
+        std::fs::write(&img, &nii[352..]).unwrap();
+        let back = load(&hdr, &LoadOptions::default()).unwrap();
+        assert_eq!(back.samples(), v.samples());
+        assert_eq!(back.samples().is_mapped(), in_place(t, Endian::Little, 0));
+    }
+}
+
+#[test]
+fn a_mapped_volume_classifies_and_renders_as_the_same_volume_in_memory() {
+    use shearwarp::{Axis, ClassifyOptions, RenderSettings, Renderer, View};
+    // The demo volume (128 x 128 x 84, over a million samples: the passes over it release
+    // what they have read on the way) from a .den file, mapped, and from memory.
+    let p = tmpdir("mapped-render").join("demo.den");
+    std::fs::write(&p, shearwarp::DEMO_DEN).unwrap();
+    let mapped = load(&p, &LoadOptions::default()).unwrap();
+    let owned = decode(shearwarp::DEMO_DEN, Format::Den, &p).unwrap();
+    assert!(mapped.samples().is_mapped() && !owned.samples().is_mapped());
+    assert_eq!(mapped.stats(64), owned.stats(64));
+    // After the passes released the pages, the samples read as before.
+    assert_eq!(mapped.samples(), owned.samples());
+    let view = View::builder()
+        .size(96, 96)
+        .rotate(Axis::Y, 30.0)
+        .rotate(Axis::X, 20.0)
+        .build()
+        .unwrap();
+    let settings = RenderSettings {
+        lighting: Some(common::one_light()),
+        ..RenderSettings::default()
+    };
+    let render = |v: &Volume| {
+        let opts = ClassifyOptions {
+            shading: true,
+            ..ClassifyOptions::default()
+        };
+        let r = Renderer::new(v, &common::blue_gold(), opts).unwrap();
+        r.render(&view, &settings).unwrap()
+    };
+    let (a, b) = (render(&mapped), render(&owned));
+    assert_eq!(a.data, b.data);
+    assert!(
+        a.data.iter().any(|p| p[3] > 0.1),
+        "the image shows something"
+    );
 }

@@ -116,7 +116,8 @@ fn nearer_things_look_larger() {
             }
         }
     }
-    let vol = shearwarp::Volume::new([n, n, n], [1.0; 3], shearwarp::Samples::U8(data)).unwrap();
+    let vol =
+        shearwarp::Volume::new([n, n, n], [1.0; 3], shearwarp::Samples::U8(data.into())).unwrap();
     let tf = TransferFunction::new(vec![(0.0, 0.0), (128.0, 1.0)], vec![(0.0, [1.0; 3])]).unwrap();
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
     let s = RenderSettings {

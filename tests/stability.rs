@@ -497,7 +497,7 @@ fn an_8192_square_image() {
 }
 
 fn float_volume(vals: Vec<f32>, dims: [usize; 3]) -> Volume {
-    Volume::new(dims, [1.0; 3], Samples::F32(vals)).unwrap()
+    Volume::new(dims, [1.0; 3], Samples::F32(vals.into())).unwrap()
 }
 
 #[test]
@@ -561,7 +561,7 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
     let hu: Vec<i16> = (0..16 * 16 * 16)
         .map(|i| (i % 4096) as i16 - 1024)
         .collect();
-    let vol = Volume::new([16, 16, 16], [1.0; 3], Samples::I16(hu)).unwrap();
+    let vol = Volume::new([16, 16, 16], [1.0; 3], Samples::I16(hu.into())).unwrap();
     let tf = TransferFunction::preset(shearwarp::Preset::CtBone, -1024.0, 3071.0);
     let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
     let cv = r.classified();
@@ -570,7 +570,7 @@ fn huge_magnitudes_and_full_integer_ranges_classify() {
         assert_eq!(cv.class_value(c), (i % 4096) as f64 - 1024.0);
     }
     let u16s: Vec<u16> = (0..4096).map(|i| (i * 16) as u16).collect();
-    let vol = Volume::new([16, 16, 16], [1.0; 3], Samples::U16(u16s)).unwrap();
+    let vol = Volume::new([16, 16, 16], [1.0; 3], Samples::U16(u16s.into())).unwrap();
     let r = Renderer::new(
         &vol,
         &TransferFunction::preset(shearwarp::Preset::Grey, 0.0, 65520.0),

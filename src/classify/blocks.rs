@@ -23,11 +23,13 @@ pub(super) struct Blocks {
 
 impl Blocks {
     /// The grown blocks' ranges of `data` (x fastest), mapped to classes by `class`, which
-    /// must be non-decreasing.
+    /// must be non-decreasing; `release` is told each slab of samples read (see
+    /// [`crate::volume::Samples::release`]).
     pub(super) fn new<T: Copy + Ord + Send + Sync>(
         data: &[T],
         dims: [usize; 3],
         class: impl Fn(T) -> u16 + Sync,
+        release: impl Fn(std::ops::Range<usize>) + Sync,
     ) -> Blocks {
         let nb = dims.map(|d| d.div_ceil(BLOCK));
         let plane = nb[0] * nb[1];
@@ -67,6 +69,11 @@ impl Blocks {
                         hi[by * nb[0] + bx] = class(h);
                     }
                 }
+                // The whole grown slab: its first slice may have been released by the slab
+                // before, and read back in here.
+                let z = grown(bz, dims[2]);
+                let slice = dims[0] * dims[1];
+                release(z.start * slice..z.end * slice);
                 (lo, hi)
             })
             .collect();

@@ -484,6 +484,13 @@ pub(super) fn assemble(
             .into_par_iter()
             .map(|bz| {
                 let out = classify_slab(&plan, &scalars.map, samples, &active, bz);
+                // Mapped samples leave resident memory behind the pass: the slab grown by
+                // the slice on each side its gradients read (which a neighbouring slab may
+                // have released, and this one read back in).
+                let slice = plan.dims[0] * plan.dims[1];
+                let z0 = (bz * BLOCK).saturating_sub(1);
+                let z1 = ((bz + 1) * BLOCK + 1).min(plan.dims[2]);
+                samples.release(z0 * slice..z1 * slice);
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 progress(d as f64 / nb[2] as f64);
                 out

@@ -669,7 +669,7 @@ mod tests {
         let v: Vec<u16> = (0..n * n * n)
             .map(|i| ((i * 37) % 400 + (i / n) % 7 * 11) as u16)
             .collect();
-        let vol = Volume::new([n; 3], [1.0; 3], Samples::U16(v)).unwrap();
+        let vol = Volume::new([n; 3], [1.0; 3], Samples::U16(v.into())).unwrap();
         let ratios = [1.0, 1.0137, 1.25, 3.0, 0.4];
         for gradient in [false, true] {
             let mut tf = TransferFunction::preset(crate::Preset::Grey, 0.0, 400.0);
@@ -716,7 +716,7 @@ mod tests {
                 }
             }
         }
-        let vol = Volume::new([n as usize; 3], [1.0; 3], Samples::U16(v)).unwrap();
+        let vol = Volume::new([n as usize; 3], [1.0; 3], Samples::U16(v.into())).unwrap();
         let tf = TransferFunction::preset(crate::Preset::Grey, 0.0, 400.0);
         let cv = ClassifiedVolume::new(&vol, &tf, ClassifyOptions::default()).unwrap();
         let g = cv.gradients();
@@ -798,7 +798,7 @@ mod tests {
         let v: Vec<u8> = (0..d[0] * d[1] * d[2])
             .map(|i| ((i % d[0]) * 6 + (i / d[0] % d[1]) * 2) as u8)
             .collect();
-        let vol = Volume::new(d, [1.0; 3], Samples::U8(v)).unwrap();
+        let vol = Volume::new(d, [1.0; 3], Samples::U8(v.into())).unwrap();
         for (shading, ramp) in [(true, true), (true, false), (false, true)] {
             let mut tf = TransferFunction::new(
                 vec![(0.0, 0.0), (120.0, 0.0), (121.0, 0.8)],
@@ -890,7 +890,7 @@ mod tests {
         f[30 + d[0] * (2 + d[1] * 17)] = f32::INFINITY;
         // One huge value: classes 15 apart, so that the bound must allow for quantisation.
         f[36 + d[0] * (28 + d[1] * 20)] = 1e6;
-        let floats = Volume::new(d, [1.0, 0.7, 2.5], Samples::F32(f)).unwrap();
+        let floats = Volume::new(d, [1.0, 0.7, 2.5], Samples::F32(f.into())).unwrap();
         assert!(with_and_without(&floats, &tf, NanPolicy::Transparent) > 0);
         assert!(with_and_without(&floats, &tf, NanPolicy::Zero) > 0);
         // A diagonal step 40 -> 60 (the plane x + y + z = 47.5) on an isotropic grid: next to
@@ -913,7 +913,7 @@ mod tests {
             .unwrap()
             .with_gradient_opacity(vec![(0.0, 0.0), (16.0, 0.0), (16.0, 0.5), (40.0, 1.0)])
             .unwrap();
-        let diagonal = Volume::new(d, [1.0; 3], Samples::F32(f)).unwrap();
+        let diagonal = Volume::new(d, [1.0; 3], Samples::F32(f.into())).unwrap();
         with_and_without(&diagonal, &tf, NanPolicy::Error);
     }
 }

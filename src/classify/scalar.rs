@@ -83,12 +83,16 @@ impl Scalars {
         let dims = vol.dims();
         let lut = &map.lut;
         let scalar = OnceLock::new();
+        // Mapped samples leave resident memory behind the pass over them.
+        let release = |r: std::ops::Range<usize>| vol.samples().release(r);
         let blocks = match vol.samples() {
-            Samples::U8(v) => Blocks::new(v, dims, |x| lut[x as usize]),
-            Samples::U16(v) => Blocks::new(v, dims, |x| lut[x as usize]),
-            Samples::I16(v) => Blocks::new(v, dims, |x| lut[i16_slot(x)]),
+            Samples::U8(v) => Blocks::new(v, dims, |x| lut[x as usize], release),
+            Samples::U16(v) => Blocks::new(v, dims, |x| lut[x as usize], release),
+            Samples::I16(v) => Blocks::new(v, dims, |x| lut[i16_slot(x)], release),
             Samples::F32(_) => {
-                Blocks::new(scalar.get_or_init(|| map.all(vol.samples())), dims, |c| c)
+                let classes = scalar.get_or_init(|| map.all(vol.samples()));
+                release(0..vol.len());
+                Blocks::new(classes, dims, |c| c, |_| ())
             }
         };
         Ok(Scalars {

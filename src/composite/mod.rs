@@ -412,7 +412,8 @@ mod tests {
                     *d = (60 + (x * 7 + y * 13 + z * 5) % 190) as u8;
                 }
             }
-            let vol = crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data)).unwrap();
+            let vol = crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data.into()))
+                .unwrap();
             let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
             let v = View::builder()
                 .rotate(Axis::X, 10.0)

@@ -615,7 +615,8 @@ mod tests {
                 }
             })
             .collect();
-        let vol = crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data)).unwrap();
+        let vol =
+            crate::Volume::new(dims, [1.0; 3], crate::volume::Samples::U8(data.into())).unwrap();
         let tf = TransferFunction::new(
             vec![(0.0, 0.0), (30.0, 0.0), (200.0, 0.8)],
             vec![(0.0, [1.0; 3])],

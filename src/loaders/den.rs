@@ -2,13 +2,15 @@
 
 use std::path::Path;
 
-use super::check_dims;
+use super::source::Source;
+use super::{check_dims, Endian};
 use crate::error::{Error, Result};
-use crate::volume::{Samples, Volume};
+use crate::volume::{SampleType, Samples, Volume};
 
 pub(super) const DEN_HEADER: usize = 62;
 
-pub(super) fn parse_den(bytes: &[u8], path: &Path) -> Result<Volume> {
+pub(super) fn parse_den(src: Source, path: &Path) -> Result<Volume> {
+    let bytes = src.bytes;
     if bytes.len() < DEN_HEADER {
         return Err(Error::format(
             path,
@@ -76,7 +78,11 @@ pub(super) fn parse_den(bytes: &[u8], path: &Path) -> Result<Volume> {
             ),
         ));
     }
-    Volume::new(dims, [1.0; 3], Samples::U8(data.to_vec()))
+    Volume::new(
+        dims,
+        [1.0; 3],
+        src.samples(data, SampleType::U8, Endian::Little),
+    )
 }
 
 pub(super) fn den_bytes(vol: &Volume) -> Result<Vec<u8>> {

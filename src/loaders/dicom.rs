@@ -837,7 +837,7 @@ fn narrow(values: Vec<f32>, eight_bit: bool) -> Samples {
         integral &= v.is_finite() && v.fract() == 0.0;
     }
     if !integral {
-        return Samples::F32(values);
+        return Samples::F32(values.into());
     }
     if eight_bit && lo >= 0.0 && hi <= 255.0 {
         Samples::U8(values.iter().map(|&v| v as u8).collect())
@@ -846,6 +846,6 @@ fn narrow(values: Vec<f32>, eight_bit: bool) -> Samples {
     } else if lo >= 0.0 && hi <= u16::MAX as f32 {
         Samples::U16(values.iter().map(|&v| v as u16).collect())
     } else {
-        Samples::F32(values)
+        Samples::F32(values.into())
     }
 }

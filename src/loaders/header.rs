@@ -3,10 +3,11 @@
 //! in a detached file, raw or compressed), checked against the sizes the header claims.
 
 use std::collections::HashMap;
-use std::io::{Read, Seek, SeekFrom};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use super::samples::{decode_samples, read_samples};
+use super::samples::{read_samples, Counted};
+use super::source::Source;
 use super::Endian;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, SampleType, Samples};
@@ -140,54 +141,42 @@ pub(super) fn short(have: usize, need: usize, path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Takes exactly `need` bytes of sample data from `data`, decompressing if asked, and
-/// refuses short data and (for gzip/zlib) streams that hold more than promised.
-pub(super) fn take_data(
+/// Decompresses `need` bytes of samples of type `t` in byte order `e` from `data` straight
+/// into their array, a chunk at a time (never the whole decompressed stream beside the
+/// samples), and refuses streams that hold fewer or more bytes than promised.
+pub(super) fn inflate(
     data: &[u8],
     need: usize,
     comp: Compression,
+    (t, e): (SampleType, Endian),
     path: &Path,
-) -> Result<Vec<u8>> {
-    match comp {
-        Compression::None => {
-            short(data.len(), need, path)?;
-            Ok(data[..need].to_vec())
-        }
-        Compression::Gzip | Compression::Zlib => {
-            let mut out = Vec::with_capacity(need.min(1 << 30));
-            let limit = need as u64 + 1;
-            let res = if comp == Compression::Gzip {
-                flate2::read::MultiGzDecoder::new(data)
-                    .take(limit)
-                    .read_to_end(&mut out)
-            } else {
-                flate2::read::ZlibDecoder::new(data)
-                    .take(limit)
-                    .read_to_end(&mut out)
-            };
-            let name = if comp == Compression::Gzip {
-                "gzip"
-            } else {
-                "zlib"
-            };
-            res.map_err(|e| Error::format(path, format!("corrupt {name} data: {e}")))?;
-            if out.len() < need {
-                return Err(Error::format(
-                    path,
-                    format!(
-                        "{name} data decompresses to {} bytes, the header promises {need}",
-                        out.len()
-                    ),
-                ));
-            }
-            if out.len() > need {
+) -> Result<Samples> {
+    let (name, mut stream): (_, Box<dyn Read>) = match comp {
+        Compression::Gzip => ("gzip", Box::new(flate2::read::MultiGzDecoder::new(data))),
+        Compression::Zlib => ("zlib", Box::new(flate2::read::ZlibDecoder::new(data))),
+        Compression::None => unreachable!("only compressed data are inflated"),
+    };
+    let corrupt = |err: std::io::Error| Error::format(path, format!("corrupt {name} data: {err}"));
+    let mut counted = Counted::new(&mut stream);
+    match read_samples(&mut counted, need / t.size(), t, e) {
+        Ok(samples) => {
+            let mut one = [0u8; 1];
+            if counted.read(&mut one).map_err(corrupt)? > 0 {
                 return Err(Error::format(
                     path,
                     format!("{name} data holds more than the {need} bytes the header promises"),
                 ));
             }
-            Ok(out)
+            Ok(samples)
         }
+        Err(_) if counted.ended => Err(Error::format(
+            path,
+            format!(
+                "{name} data decompresses to {} bytes, the header promises {need}",
+                counted.n
+            ),
+        )),
+        Err(err) => Err(corrupt(err)),
     }
 }
 
@@ -215,17 +204,6 @@ pub(super) fn compress(bytes: &[u8], comp: Compression) -> std::io::Result<Vec<u
     }
 }
 
-pub(super) fn read_detached(header: &Path, name: &str) -> Result<(PathBuf, Vec<u8>)> {
-    let p = detached_path(header, name);
-    let bytes = std::fs::read(&p).map_err(|e| {
-        Error::format(
-            header,
-            format!("cannot read its data file {}: {e}", p.display()),
-        )
-    })?;
-    Ok((p, bytes))
-}
-
 /// The data file `name` of the header at `header` (relative to the header's folder).
 fn detached_path(header: &Path, name: &str) -> PathBuf {
     header.parent().unwrap_or(Path::new(".")).join(name)
@@ -234,7 +212,7 @@ fn detached_path(header: &Path, name: &str) -> PathBuf {
 /// Where a header's samples are: after the header in the same file, or in a file beside it.
 pub(super) enum Data<'a> {
     /// The bytes after the header.
-    Attached(&'a [u8]),
+    Attached(Source<'a>),
     /// The name of the data file, relative to the header's folder.
     Detached(&'a str),
 }
@@ -286,41 +264,31 @@ pub(super) fn samples(
         Ok(())
     };
     match data {
-        Data::Attached(bytes) => {
-            let bytes = &bytes[window(bytes.len())?..];
+        Data::Attached(src) => {
+            let bytes = &src.bytes[window(src.bytes.len())?..];
             if comp == Compression::None {
                 short(bytes.len(), need, path)?;
                 trailing(path, bytes.len(), false)?;
-                return Ok(decode_samples(&bytes[..need], t, endian));
+                return Ok(src.samples(&bytes[..need], t, endian));
             }
-            Ok(decode_samples(
-                &take_data(bytes, need, comp, path)?,
-                t,
-                endian,
-            ))
+            inflate(bytes, need, comp, (t, endian), path)
         }
-        Data::Detached(name) if comp == Compression::None => {
+        Data::Detached(name) => {
             let p = detached_path(path, name);
-            let cannot = |e: std::io::Error| {
+            let file = super::source::map(&p).map_err(|e| {
                 Error::format(
                     path,
                     format!("cannot read its data file {}: {e}", p.display()),
                 )
-            };
-            let mut f = std::fs::File::open(&p).map_err(cannot)?;
-            let len = f.metadata().map_err(cannot)?.len();
-            let len = usize::try_from(len).unwrap_or(usize::MAX);
-            let start = window(len)?;
-            short(len - start, need, &p)?;
-            trailing(&p, len - start, true)?;
-            f.seek(SeekFrom::Start(start as u64)).map_err(cannot)?;
-            read_samples(&mut f, need / t.size(), t, endian).map_err(cannot)
-        }
-        Data::Detached(name) => {
-            let (p, owned) = read_detached(path, name)?;
-            let bytes = &owned[window(owned.len())?..];
-            let raw = take_data(bytes, need, comp, &p)?;
-            Ok(decode_samples(&raw, t, endian))
+            })?;
+            let bytes = file.bytes();
+            let start = window(bytes.len())?;
+            if comp != Compression::None {
+                return inflate(&bytes[start..], need, comp, (t, endian), &p);
+            }
+            short(bytes.len() - start, need, &p)?;
+            trailing(&p, bytes.len() - start, true)?;
+            Ok(Source::mapped(&file).samples(&bytes[start..start + need], t, endian))
         }
     }
 }

@@ -12,11 +12,13 @@ use super::header::{
     Compression, Data, Names,
 };
 use super::samples::{from_met, met_name};
+use super::source::Source;
 use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, Volume};
 
-pub(super) fn parse_mhd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result<Volume> {
+pub(super) fn parse_mhd(src: Source, path: &Path, limit: Option<u64>) -> Result<Volume> {
+    let bytes = src.bytes;
     let (lines, data_start) = header_lines(bytes, path, |l| {
         l.trim_start()
             .to_ascii_lowercase()
@@ -97,7 +99,7 @@ pub(super) fn parse_mhd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result
     let file = get("elementdatafile")
         .ok_or_else(|| Error::format(path, "MetaImage header has no ElementDataFile"))?;
     let data = if file.eq_ignore_ascii_case("LOCAL") {
-        Data::Attached(&bytes[data_start..])
+        Data::Attached(src.tail(data_start))
     } else if file.eq_ignore_ascii_case("LIST") || file.contains('%') {
         return Err(Error::format(
             path,

@@ -15,6 +15,7 @@ mod nifti;
 mod nrrd;
 mod raw;
 mod samples;
+mod source;
 mod tiff_stack;
 mod vti;
 
@@ -22,6 +23,7 @@ pub use raw::load_raw;
 
 use header::{compress, Compression};
 pub use samples::{decode_samples, encode_samples};
+use source::Source;
 
 use std::path::{Path, PathBuf};
 
@@ -169,25 +171,27 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
             Format::Tiff,
         )
     } else {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let format = Format::from_path(path).or_else(|| sniff(&bytes));
+        // Mapped, not read: what is not samples is parsed from the page cache, and samples
+        // stored as this machine stores them are read in place.
+        let file = source::map(path).map_err(|e| Error::io(path, e))?;
+        let src = Source::mapped(&file);
+        let bytes = src.bytes;
+        let format = Format::from_path(path).or_else(|| sniff(bytes));
         let vol = match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
             Some(Format::Vti) => vti::parse_vti(
-                &bytes,
+                bytes,
                 path,
                 opts.array.as_deref(),
                 opts.max_memory,
                 &mut notes,
             )?,
             Some(Format::Nifti) => {
-                nifti::parse_nifti(&bytes, path, opts.frame, opts.max_memory, &mut notes)?
+                nifti::parse_nifti(src, path, opts.frame, opts.max_memory, &mut notes)?
             }
-            Some(Format::Tiff) => {
-                tiff_stack::parse_tiff(&bytes, path, opts.max_memory, &mut notes)?
-            }
-            Some(Format::Dicom) => dicom_file(&bytes, path, opts.max_memory, &mut notes)?,
-            Some(f) => decode_within(&bytes, f, path, opts.max_memory)?,
+            Some(Format::Tiff) => tiff_stack::parse_tiff(bytes, path, opts.max_memory, &mut notes)?,
+            Some(Format::Dicom) => dicom_file(bytes, path, opts.max_memory, &mut notes)?,
+            Some(f) => decode_within(src, f, path, opts.max_memory)?,
         };
         (vol, format.expect("a format"))
     };
@@ -237,16 +241,17 @@ fn finish(
 /// Decodes a volume from bytes in memory in the given format (not raw). `path` names the
 /// source in errors and locates detached data files.
 pub fn decode(bytes: &[u8], format: Format, path: &Path) -> Result<Volume> {
-    decode_within(bytes, format, path, None)
+    decode_within(Source::memory(bytes), format, path, None)
 }
 
-fn decode_within(bytes: &[u8], format: Format, path: &Path, limit: Option<u64>) -> Result<Volume> {
+fn decode_within(src: Source, format: Format, path: &Path, limit: Option<u64>) -> Result<Volume> {
     let notes = &mut Vec::new();
+    let bytes = src.bytes;
     match format {
-        Format::Den => den::parse_den(bytes, path),
-        Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(bytes, path, limit),
-        Format::Mhd | Format::Mha => metaimage::parse_mhd(bytes, path, limit),
-        Format::Nifti => nifti::parse_nifti(bytes, path, None, limit, notes),
+        Format::Den => den::parse_den(src, path),
+        Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(src, path, limit),
+        Format::Mhd | Format::Mha => metaimage::parse_mhd(src, path, limit),
+        Format::Nifti => nifti::parse_nifti(src, path, None, limit, notes),
         Format::Vti => vti::parse_vti(bytes, path, None, limit, notes),
         Format::Tiff => tiff_stack::parse_tiff(bytes, path, limit, notes),
         Format::Dicom => dicom_file(bytes, path, limit, notes),

@@ -12,11 +12,12 @@
 //! `xyzt_units`; the orientation is the sform's, else the qform's (volumes render in stored
 //! voxel order unless a named view asks for a side).
 
-use std::borrow::Cow;
-use std::io::{Read, Seek, SeekFrom};
+use std::io::Read;
 use std::path::Path;
 
 use super::header::short;
+use super::samples::{read_samples, Counted};
+use super::source::Source;
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Samples, Volume};
@@ -86,12 +87,13 @@ fn is_gzip(bytes: &[u8]) -> bool {
 /// gzip-compressed) at `path`.
 /// How it was read goes to `notes`.
 pub(super) fn parse_nifti(
-    bytes: &[u8],
+    src: Source,
     path: &Path,
     frame: Option<usize>,
     limit: Option<u64>,
     notes: &mut Vec<String>,
 ) -> Result<Volume> {
+    let bytes = src.bytes;
     let head = probe(bytes);
     let h = header(&head, path)?;
     check_datatype(h.datatype, h.bitpix, path)?;
@@ -113,13 +115,45 @@ pub(super) fn parse_nifti(
         .checked_mul(t_index)
         .and_then(|o| o.checked_add(h.vox_offset))
         .ok_or_else(|| Error::format(path, "NIfTI frame offset overflows"))?;
-    let raw = if h.pair {
-        let img = pair_data_file(path)?;
-        Cow::Owned(read_at(&img, offset, need)?)
+    // The file that holds the samples: this one, or a pair's .img (mapped: only its frame
+    // is read).
+    let (img, img_file);
+    let (data, data_path) = if h.pair {
+        img = pair_data_file(path)?;
+        img_file = super::source::map(&img).map_err(|e| Error::io(&img, e))?;
+        (Source::mapped(&img_file), img.as_path())
     } else {
-        samples_at(bytes, offset, need, path)?
+        (src, path)
     };
-    let samples = convert(&raw, h.datatype, h.little, (h.slope, h.inter));
+    let endian = if h.little {
+        super::Endian::Little
+    } else {
+        super::Endian::Big
+    };
+    let scaled = h.slope != 1.0 || h.inter != 0.0;
+    let native = native_type(h.datatype).filter(|_| !scaled);
+    let samples = match (is_gzip(data.bytes), native) {
+        // Stored as the renderer stores them: read in place, or decompressed straight into
+        // their array.
+        (false, Some(t)) => data.samples(
+            uncompressed_at(data.bytes, offset, need, data_path)?,
+            t,
+            endian,
+        ),
+        (true, Some(t)) => inflate_at(data.bytes, offset, need, (t, endian), data_path)?,
+        (false, None) => convert(
+            uncompressed_at(data.bytes, offset, need, data_path)?,
+            h.datatype,
+            h.little,
+            (h.slope, h.inter),
+        ),
+        (true, None) => convert(
+            &decompressed_at(data.bytes, offset, need, data_path)?,
+            h.datatype,
+            h.little,
+            (h.slope, h.inter),
+        ),
+    };
     let spacing = h.pixdim.map(|p| {
         if p.is_finite() && p != 0.0 {
             p.abs()
@@ -175,34 +209,6 @@ pub(super) fn parse_nifti(
     Ok(vol)
 }
 
-/// `need` sample bytes from `vox_offset` on in the data file `img` of a pair: read from there
-/// alone (not the frames before or after it) when uncompressed, through [`samples_at`] when
-/// gzip.
-fn read_at(img: &Path, vox_offset: u64, need: usize) -> Result<Vec<u8>> {
-    let io = |e| Error::io(img, e);
-    let mut f = std::fs::File::open(img).map_err(io)?;
-    let mut magic = [0u8; 2];
-    let got = f.read(&mut magic).map_err(io)?;
-    if is_gzip(&magic[..got]) {
-        let data = std::fs::read(img).map_err(io)?;
-        return Ok(samples_at(&data, vox_offset, need, img)?.into_owned());
-    }
-    let len = f.metadata().map_err(io)?.len();
-    if vox_offset > len {
-        return Err(past_end(vox_offset, len, img));
-    }
-    // (A 4D file holds more volumes after the first.)
-    short(
-        usize::try_from(len - vox_offset).unwrap_or(usize::MAX),
-        need,
-        img,
-    )?;
-    f.seek(SeekFrom::Start(vox_offset)).map_err(io)?;
-    let mut out = vec![0u8; need];
-    f.read_exact(&mut out).map_err(io)?;
-    Ok(out)
-}
-
 /// The error for a `vox_offset` past the end of a file of `len` bytes.
 fn past_end(vox_offset: u64, len: u64, path: &Path) -> Error {
     Error::format(
@@ -211,43 +217,95 @@ fn past_end(vox_offset: u64, len: u64, path: &Path) -> Error {
     )
 }
 
-/// `need` sample bytes from `vox_offset` on in a file's bytes (decompressed on the way when
-/// the file is gzip: only as far as the samples reach; borrowed from `file` when not).
-fn samples_at<'a>(
+/// The byte offset `vox_offset` as an index into the file's bytes.
+fn start_of(vox_offset: u64, path: &Path) -> Result<usize> {
+    usize::try_from(vox_offset)
+        .map_err(|_| Error::format(path, format!("NIfTI vox_offset {vox_offset} is too large")))
+}
+
+/// The `need` sample bytes from `vox_offset` on in an uncompressed file's bytes.
+fn uncompressed_at<'a>(
     file: &'a [u8],
     vox_offset: u64,
     need: usize,
     path: &Path,
-) -> Result<Cow<'a, [u8]>> {
-    let start = usize::try_from(vox_offset)
-        .map_err(|_| Error::format(path, format!("NIfTI vox_offset {vox_offset} is too large")))?;
-    if is_gzip(file) {
-        let end = start
-            .checked_add(need)
-            .ok_or_else(|| Error::format(path, "NIfTI vox_offset plus the samples overflow"))?;
-        let mut out = Vec::with_capacity(end.min(1 << 30));
-        flate2::read::MultiGzDecoder::new(file)
-            .take(end as u64)
-            .read_to_end(&mut out)
-            .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
-        if out.len() < end {
-            return Err(Error::format(
-                path,
-                format!(
-                    "gzip data decompresses to {} bytes, the header promises samples up to byte {end}",
-                    out.len()
-                ),
-            ));
-        }
-        out.drain(..start);
-        Ok(Cow::Owned(out))
-    } else {
-        let data = file
-            .get(start..)
-            .ok_or_else(|| past_end(vox_offset, file.len() as u64, path))?;
-        // (A 4D file holds more volumes after the first.)
-        short(data.len(), need, path)?;
-        Ok(Cow::Borrowed(&data[..need]))
+) -> Result<&'a [u8]> {
+    let data = file
+        .get(start_of(vox_offset, path)?..)
+        .ok_or_else(|| past_end(vox_offset, file.len() as u64, path))?;
+    // (A 4D file holds more volumes after the first.)
+    short(data.len(), need, path)?;
+    Ok(&data[..need])
+}
+
+/// Where `need` sample bytes from `vox_offset` begin and end in a file's decompressed bytes.
+fn gzip_until(vox_offset: u64, need: usize, path: &Path) -> Result<(usize, usize)> {
+    let start = start_of(vox_offset, path)?;
+    let end = start
+        .checked_add(need)
+        .ok_or_else(|| Error::format(path, "NIfTI vox_offset plus the samples overflow"))?;
+    Ok((start, end))
+}
+
+/// The error for gzip data that end at byte `got`, before the samples' end `end`.
+fn gzip_short(got: usize, end: usize, path: &Path) -> Error {
+    Error::format(
+        path,
+        format!(
+            "gzip data decompresses to {got} bytes, the header promises samples up to byte {end}"
+        ),
+    )
+}
+
+/// The `need` sample bytes from `vox_offset` on in a gzip file, decompressed only as far as
+/// the samples reach.
+fn decompressed_at(file: &[u8], vox_offset: u64, need: usize, path: &Path) -> Result<Vec<u8>> {
+    let (start, end) = gzip_until(vox_offset, need, path)?;
+    let mut out = Vec::with_capacity(end.min(1 << 30));
+    flate2::read::MultiGzDecoder::new(file)
+        .take(end as u64)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    if out.len() < end {
+        return Err(gzip_short(out.len(), end, path));
+    }
+    out.drain(..start);
+    Ok(out)
+}
+
+/// The samples from `vox_offset` on in a gzip file, decompressed straight into their array
+/// (the bytes before them skipped, a chunk at a time).
+fn inflate_at(
+    file: &[u8],
+    vox_offset: u64,
+    need: usize,
+    (t, e): (SampleType, super::Endian),
+    path: &Path,
+) -> Result<Samples> {
+    let (start, end) = gzip_until(vox_offset, need, path)?;
+    let corrupt = |err: std::io::Error| Error::format(path, format!("corrupt gzip data: {err}"));
+    let mut stream = flate2::read::MultiGzDecoder::new(file);
+    let skipped = std::io::copy(&mut (&mut stream).take(start as u64), &mut std::io::sink())
+        .map_err(corrupt)?;
+    if skipped < start as u64 {
+        return Err(gzip_short(skipped as usize, end, path));
+    }
+    let mut counted = Counted::new(&mut stream);
+    match read_samples(&mut counted, need / t.size(), t, e) {
+        Ok(s) => Ok(s),
+        Err(_) if counted.ended => Err(gzip_short(start + counted.n, end, path)),
+        Err(err) => Err(corrupt(err)),
+    }
+}
+
+/// The sample type the renderer stores a datatype in unchanged, if any.
+fn native_type(datatype: i16) -> Option<SampleType> {
+    match datatype {
+        2 => Some(SampleType::U8),
+        4 => Some(SampleType::I16),
+        512 => Some(SampleType::U16),
+        16 => Some(SampleType::F32),
+        _ => None,
     }
 }
 
@@ -552,14 +610,7 @@ fn convert(raw: &[u8], datatype: i16, little: bool, (slope, inter): (f64, f64)) 
     } else {
         super::Endian::Big
     };
-    let native = match datatype {
-        2 => Some(SampleType::U8),
-        4 => Some(SampleType::I16),
-        512 => Some(SampleType::U16),
-        16 => Some(SampleType::F32),
-        _ => None,
-    };
-    if let (Some(t), false) = (native, scaled) {
+    if let (Some(t), false) = (native_type(datatype), scaled) {
         return super::samples::decode_samples(raw, t, endian);
     }
     let w = width(datatype);
@@ -673,7 +724,14 @@ mod tests {
         .unwrap();
         let bytes = nifti_bytes(&vol);
         assert!(looks_like(&probe(&bytes)));
-        let back = parse_nifti(&bytes, Path::new("t.nii"), None, None, &mut Vec::new()).unwrap();
+        let back = parse_nifti(
+            Source::memory(&bytes),
+            Path::new("t.nii"),
+            None,
+            None,
+            &mut Vec::new(),
+        )
+        .unwrap();
         assert_eq!(back.samples(), vol.samples());
         assert_eq!(back.spacing(), vol.spacing());
         let h = header(&bytes, Path::new("t.nii")).unwrap();

@@ -7,6 +7,7 @@ use super::header::{
     Compression, Data, Names,
 };
 use super::samples::{from_nrrd, nrrd_name};
+use super::source::Source;
 use super::{sample_bytes, within, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Volume};
@@ -23,7 +24,8 @@ fn nrrd_type(t: &str, path: &Path) -> Result<SampleType> {
     })
 }
 
-pub(super) fn parse_nrrd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Result<Volume> {
+pub(super) fn parse_nrrd(src: Source, path: &Path, limit: Option<u64>) -> Result<Volume> {
+    let bytes = src.bytes;
     if !bytes.starts_with(b"NRRD000") {
         return Err(Error::format(path, "not a NRRD file (no NRRD000x magic)"));
     }
@@ -107,7 +109,7 @@ pub(super) fn parse_nrrd(bytes: &[u8], path: &Path, limit: Option<u64>) -> Resul
             ))
         }
         Some(name) => Data::Detached(name),
-        None => Data::Attached(&bytes[data_start..]),
+        None => Data::Attached(src.tail(data_start)),
     };
     let skip = skip_field(get("byte skip").or_else(|| get("byteskip")), &names, path)?;
     let samples = samples(path, data, skip, (need, comp), (t, endian), &names, true)?;

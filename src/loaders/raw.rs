@@ -1,9 +1,8 @@
 //! Headerless raw files: the dimensions, sample type and byte order are given.
 
-use std::io::{Seek, SeekFrom};
 use std::path::Path;
 
-use super::samples::read_samples;
+use super::source::Source;
 use super::RawSpec;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, Volume};
@@ -13,8 +12,9 @@ pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
     load_raw_within(path, spec, None)
 }
 
-/// [`load_raw`], refusing samples of more than `limit` bytes before any is read. The samples
-/// are read straight into their array (no copy of the file's bytes beside them).
+/// [`load_raw`], refusing samples of more than `limit` bytes before any is read. The file is
+/// mapped: samples in this machine's byte order are read in place, others decoded from the
+/// mapping into their array.
 pub(super) fn load_raw_within(path: &Path, spec: &RawSpec, limit: Option<u64>) -> Result<Volume> {
     let n = voxel_count(spec.dims)?;
     let need = (n as u128) * spec.sample_type.size() as u128 + spec.header_bytes as u128;
@@ -36,11 +36,9 @@ pub(super) fn load_raw_within(path: &Path, spec: &RawSpec, limit: Option<u64>) -
         ));
     }
     super::within(n * spec.sample_type.size(), limit, path)?;
-    let read = || -> std::io::Result<_> {
-        let mut f = std::fs::File::open(path)?;
-        f.seek(SeekFrom::Start(spec.header_bytes))?;
-        read_samples(&mut f, n, spec.sample_type, spec.endian)
-    };
-    let samples = read().map_err(|e| Error::io(path, e))?;
+    let file = super::source::map(path).map_err(|e| Error::io(path, e))?;
+    // (The size was checked: the header and the samples are exactly the file.)
+    let data = &file.bytes()[spec.header_bytes as usize..];
+    let samples = Source::mapped(&file).samples(data, spec.sample_type, spec.endian);
     Volume::new(spec.dims, [1.0; 3], samples)
 }

@@ -8,7 +8,7 @@ use crate::volume::{SampleType, Samples};
 pub fn decode_samples(bytes: &[u8], t: SampleType, e: Endian) -> Samples {
     let mut out = with_capacity(t, bytes.len() / t.size());
     append(&mut out, bytes, e);
-    out
+    out.into()
 }
 
 /// Reads `n` samples from `r` straight into their array, a chunk of bytes at a time, so that
@@ -22,7 +22,7 @@ pub fn read_samples(
     if t == SampleType::U8 {
         let mut v = vec![0u8; n];
         r.read_exact(&mut v)?;
-        return Ok(Samples::U8(v));
+        return Ok(Samples::U8(v.into()));
     }
     /// Bytes read at a time for the types that are decoded.
     const CHUNK: usize = 1 << 22;
@@ -34,21 +34,80 @@ pub fn read_samples(
         r.read_exact(b)?;
         append(&mut out, b, e);
     }
-    Ok(out)
+    Ok(out.into())
+}
+
+/// A reader that counts the bytes read through it and notes a clean end, to tell a stream
+/// that ended early from one that failed.
+pub(super) struct Counted<R> {
+    inner: R,
+    /// Bytes read so far.
+    pub(super) n: usize,
+    /// Whether a read reached the end of the stream without error.
+    pub(super) ended: bool,
+}
+
+impl<R> Counted<R> {
+    pub(super) fn new(inner: R) -> Counted<R> {
+        Counted {
+            inner,
+            n: 0,
+            ended: false,
+        }
+    }
+}
+
+impl<R: std::io::Read> std::io::Read for Counted<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let got = self.inner.read(buf)?;
+        self.n += got;
+        self.ended |= got == 0 && !buf.is_empty();
+        Ok(got)
+    }
+}
+
+/// Samples being decoded, in arrays that grow.
+enum Growing {
+    U8(Vec<u8>),
+    U16(Vec<u16>),
+    I16(Vec<i16>),
+    F32(Vec<f32>),
+}
+
+impl Growing {
+    fn len(&self) -> usize {
+        match self {
+            Growing::U8(v) => v.len(),
+            Growing::U16(v) => v.len(),
+            Growing::I16(v) => v.len(),
+            Growing::F32(v) => v.len(),
+        }
+    }
+}
+
+impl From<Growing> for Samples {
+    fn from(g: Growing) -> Samples {
+        match g {
+            Growing::U8(v) => Samples::U8(v.into()),
+            Growing::U16(v) => Samples::U16(v.into()),
+            Growing::I16(v) => Samples::I16(v.into()),
+            Growing::F32(v) => Samples::F32(v.into()),
+        }
+    }
 }
 
 /// No samples of type `t`, room for `n`.
-fn with_capacity(t: SampleType, n: usize) -> Samples {
+fn with_capacity(t: SampleType, n: usize) -> Growing {
     match t {
-        SampleType::U8 => Samples::U8(Vec::with_capacity(n)),
-        SampleType::U16 => Samples::U16(Vec::with_capacity(n)),
-        SampleType::I16 => Samples::I16(Vec::with_capacity(n)),
-        SampleType::F32 => Samples::F32(Vec::with_capacity(n)),
+        SampleType::U8 => Growing::U8(Vec::with_capacity(n)),
+        SampleType::U16 => Growing::U16(Vec::with_capacity(n)),
+        SampleType::I16 => Growing::I16(Vec::with_capacity(n)),
+        SampleType::F32 => Growing::F32(Vec::with_capacity(n)),
     }
 }
 
 /// Appends the samples `bytes` hold (a whole number of `out`'s type) in byte order `e`.
-fn append(out: &mut Samples, bytes: &[u8], e: Endian) {
+fn append(out: &mut Growing, bytes: &[u8], e: Endian) {
     /// With the little- or the big-endian decoder, as `big` says.
     fn conv<const N: usize, T>(
         out: &mut Vec<T>,
@@ -64,10 +123,10 @@ fn append(out: &mut Samples, bytes: &[u8], e: Endian) {
     }
     let big = e == Endian::Big;
     match out {
-        Samples::U8(v) => v.extend_from_slice(bytes),
-        Samples::U16(v) => conv(v, bytes, big, [u16::from_le_bytes, u16::from_be_bytes]),
-        Samples::I16(v) => conv(v, bytes, big, [i16::from_le_bytes, i16::from_be_bytes]),
-        Samples::F32(v) => conv(v, bytes, big, [f32::from_le_bytes, f32::from_be_bytes]),
+        Growing::U8(v) => v.extend_from_slice(bytes),
+        Growing::U16(v) => conv(v, bytes, big, [u16::from_le_bytes, u16::from_be_bytes]),
+        Growing::I16(v) => conv(v, bytes, big, [i16::from_le_bytes, i16::from_be_bytes]),
+        Growing::F32(v) => conv(v, bytes, big, [f32::from_le_bytes, f32::from_be_bytes]),
     }
 }
 
@@ -88,7 +147,7 @@ pub fn encode_samples(s: &Samples, e: Endian) -> Vec<u8> {
         };
     }
     match s {
-        Samples::U8(v) => v.clone(),
+        Samples::U8(v) => v.to_vec(),
         Samples::U16(v) => enc!(v),
         Samples::I16(v) => enc!(v),
         Samples::F32(v) => enc!(v),

@@ -197,10 +197,10 @@ fn page(d: &mut Decoder<Cursor<&[u8]>>, path: &Path, k: usize) -> Result<Slice> 
     let mut converted = None;
     // 32-bit integers become f32 (exact to 2^24), as NIfTI's do.
     let samples = match d.read_image().map_err(|e| err(e.to_string()))? {
-        DecodingResult::U8(v) => Samples::U8(v),
-        DecodingResult::U16(v) => Samples::U16(v),
-        DecodingResult::I16(v) => Samples::I16(v),
-        DecodingResult::F32(v) => Samples::F32(v),
+        DecodingResult::U8(v) => Samples::U8(v.into()),
+        DecodingResult::U16(v) => Samples::U16(v.into()),
+        DecodingResult::I16(v) => Samples::I16(v.into()),
+        DecodingResult::F32(v) => Samples::F32(v.into()),
         DecodingResult::U32(v) => {
             converted = Some("u32");
             Samples::F32(v.into_iter().map(|x| x as f32).collect())
@@ -228,8 +228,8 @@ fn png_slice(bytes: &[u8], path: &Path) -> Result<Slice> {
         .map_err(|e| Error::format(path, format!("not a readable PNG: {e}")))?;
     let size = (img.width(), img.height());
     let samples = match img {
-        image::DynamicImage::ImageLuma8(g) => Samples::U8(g.into_raw()),
-        image::DynamicImage::ImageLuma16(g) => Samples::U16(g.into_raw()),
+        image::DynamicImage::ImageLuma8(g) => Samples::U8(g.into_raw().into()),
+        image::DynamicImage::ImageLuma16(g) => Samples::U16(g.into_raw().into()),
         other => {
             return Err(Error::format(
                 path,
@@ -281,7 +281,7 @@ fn stack(slices: Vec<Slice>, spacing: [f64; 3], path: &Path) -> Result<Volume> {
                 slices
                     .into_iter()
                     .flat_map(|s| match s.samples {
-                        Samples::$variant(v) => v,
+                        Samples::$variant(v) => v.into_vec(),
                         _ => unreachable!("every slice has the first's type"),
                     })
                     .collect(),

@@ -208,7 +208,7 @@ mod tests {
                 }
             })
             .collect();
-        let vol = Volume::new(dims, [1.0; 3], Samples::U8(v)).unwrap();
+        let vol = Volume::new(dims, [1.0; 3], Samples::U8(v.into())).unwrap();
         let tf = TransferFunction::new(
             vec![
                 (0.0, 0.0),

@@ -37,7 +37,7 @@ pub fn volume_u8(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> u8) -> Vol
             }
         }
     }
-    Volume::new(dims, [1.0; 3], Samples::U8(v)).unwrap()
+    Volume::new(dims, [1.0; 3], Samples::U8(v.into())).unwrap()
 }
 
 /// A translucent blue-to-gold transfer function over 0..255 (empty below 60).

@@ -1,12 +1,17 @@
 //! The scalar volume: dimensions, voxel spacing and samples (u8, u16, i16 or f32).
 //!
-//! Samples are stored x fastest, then y, then z. Loaders live in [`crate::loaders`].
+//! Samples are stored x fastest, then y, then z, in an array or read in place from a mapped
+//! file ([`Store`]). Loaders live in [`crate::loaders`].
+
+mod store;
 
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+
+pub use store::{Element, MappedFile, Store};
 
 /// The sample type of a volume.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -64,13 +69,13 @@ impl SampleType {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Samples {
     /// Unsigned 8-bit samples.
-    U8(Vec<u8>),
+    U8(Store<u8>),
     /// Unsigned 16-bit samples.
-    U16(Vec<u16>),
+    U16(Store<u16>),
     /// Signed 16-bit samples.
-    I16(Vec<i16>),
+    I16(Store<i16>),
     /// Float samples.
-    F32(Vec<f32>),
+    F32(Store<f32>),
 }
 
 impl Samples {
@@ -86,6 +91,25 @@ impl Samples {
     /// True when there are no samples.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+    /// True when the samples are read in place from a mapped file.
+    pub fn is_mapped(&self) -> bool {
+        match self {
+            Samples::U8(v) => v.is_mapped(),
+            Samples::U16(v) => v.is_mapped(),
+            Samples::I16(v) => v.is_mapped(),
+            Samples::F32(v) => v.is_mapped(),
+        }
+    }
+    /// Mapped samples `range` leave resident memory until read again ([`Store::release`]);
+    /// nothing happens to owned samples.
+    pub fn release(&self, range: std::ops::Range<usize>) {
+        match self {
+            Samples::U8(v) => v.release(range),
+            Samples::U16(v) => v.release(range),
+            Samples::I16(v) => v.release(range),
+            Samples::F32(v) => v.release(range),
+        }
     }
     /// The sample type.
     pub fn sample_type(&self) -> SampleType {
@@ -275,16 +299,24 @@ impl Volume {
     pub fn value(&self, x: usize, y: usize, z: usize) -> f64 {
         self.samples.get(self.index(x, y, z))
     }
-    /// Range and histogram of the finite values, over `bins` bins.
+    /// Range and histogram of the finite values, over `bins` bins. Mapped samples leave
+    /// resident memory behind the pass ([`Samples::release`]).
     pub fn stats(&self, bins: usize) -> Stats {
+        let release = |i: usize| self.samples.release(i * CHUNK..(i + 1) * CHUNK);
         /// Integer samples: one pass over both ends per chunk, in a form the compiler
         /// vectorises, chunks in parallel.
-        fn int_range<T: Copy + Ord + Into<f64> + Send + Sync>(v: &[T]) -> (f64, f64, usize) {
+        fn int_range<T: Copy + Ord + Into<f64> + Send + Sync>(
+            v: &[T],
+            release: impl Fn(usize) + Sync,
+        ) -> (f64, f64, usize) {
             let ends = v
-                .par_chunks(1 << 20)
-                .map(|c| {
+                .par_chunks(CHUNK)
+                .enumerate()
+                .map(|(i, c)| {
                     let first = (c[0], c[0]);
-                    c.iter().fold(first, |(lo, hi), &x| (lo.min(x), hi.max(x)))
+                    let ends = c.iter().fold(first, |(lo, hi), &x| (lo.min(x), hi.max(x)));
+                    release(i);
+                    ends
                 })
                 .reduce_with(|a, b| (a.0.min(b.0), a.1.max(b.1)));
             match ends {
@@ -292,24 +324,27 @@ impl Volume {
                 None => (f64::INFINITY, f64::NEG_INFINITY, 0),
             }
         }
-        fn float_range(v: &[f32]) -> (f64, f64, usize) {
+        fn float_range(v: &[f32], release: impl Fn(usize)) -> (f64, f64, usize) {
             let (mut lo, mut hi, mut nf) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
-            for &x in v {
-                let x = x as f64;
-                if x.is_finite() {
-                    lo = lo.min(x);
-                    hi = hi.max(x);
-                } else {
-                    nf += 1;
+            for (i, c) in v.chunks(CHUNK).enumerate() {
+                for &x in c {
+                    let x = x as f64;
+                    if x.is_finite() {
+                        lo = lo.min(x);
+                        hi = hi.max(x);
+                    } else {
+                        nf += 1;
+                    }
                 }
+                release(i);
             }
             (lo, hi, nf)
         }
         let (mut min, mut max, nf) = match &*self.samples {
-            Samples::U8(v) => int_range(v),
-            Samples::U16(v) => int_range(v),
-            Samples::I16(v) => int_range(v),
-            Samples::F32(v) => float_range(v),
+            Samples::U8(v) => int_range(v, release),
+            Samples::U16(v) => int_range(v, release),
+            Samples::I16(v) => int_range(v, release),
+            Samples::F32(v) => float_range(v, release),
         };
         if min > max {
             min = 0.0;
@@ -327,16 +362,19 @@ impl Volume {
                 histogram,
             };
         }
-        for i in 0..self.len() {
-            let v = self.samples.get(i);
-            if v.is_finite() {
-                let b = if width > 0.0 {
-                    (((v - min) / width) * bins as f64) as usize
-                } else {
-                    0
-                };
-                histogram[b.min(bins - 1)] += 1;
+        for c in 0..self.len().div_ceil(CHUNK) {
+            for i in c * CHUNK..((c + 1) * CHUNK).min(self.len()) {
+                let v = self.samples.get(i);
+                if v.is_finite() {
+                    let b = if width > 0.0 {
+                        (((v - min) / width) * bins as f64) as usize
+                    } else {
+                        0
+                    };
+                    histogram[b.min(bins - 1)] += 1;
+                }
             }
+            release(c);
         }
         Stats {
             min,
@@ -352,20 +390,27 @@ impl Volume {
         };
         let mut count = 0;
         let mut first = None;
-        for (i, s) in v.iter().enumerate() {
-            if !s.is_finite() {
-                count += 1;
-                if first.is_none() {
-                    let x = i % self.dims[0];
-                    let y = (i / self.dims[0]) % self.dims[1];
-                    let z = i / (self.dims[0] * self.dims[1]);
-                    first = Some([x, y, z]);
+        for (c, chunk) in v.chunks(CHUNK).enumerate() {
+            for (j, s) in chunk.iter().enumerate() {
+                if !s.is_finite() {
+                    count += 1;
+                    if first.is_none() {
+                        let i = c * CHUNK + j;
+                        let x = i % self.dims[0];
+                        let y = (i / self.dims[0]) % self.dims[1];
+                        let z = i / (self.dims[0] * self.dims[1]);
+                        first = Some([x, y, z]);
+                    }
                 }
             }
+            v.release(c * CHUNK..(c + 1) * CHUNK);
         }
         (count, first)
     }
 }
+
+/// Samples a pass over the whole volume reads between releases of what it has read.
+const CHUNK: usize = 1 << 20;
 
 /// Product of the dimensions, or an error if it overflows.
 pub fn voxel_count(dims: [usize; 3]) -> Result<usize> {

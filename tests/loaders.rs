@@ -1477,6 +1477,25 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
                 }
             }
         }
+        // VTK appended raw data (little-endian, after an 8-byte size); zlib blocks decoded.
+        for compress in [false, true] {
+            let p = dir.join(format!("v-{}-{compress}.vti", t.name()));
+            save(
+                &v,
+                &p,
+                SaveOptions {
+                    endian: Endian::Little,
+                    compress,
+                },
+            )
+            .unwrap();
+            let back = load(&p, &LoadOptions::default()).unwrap();
+            assert_eq!(back.samples(), v.samples(), "{p:?}");
+            let file = std::fs::read(&p).unwrap();
+            let start = file.windows(2).position(|w| w == b" _").unwrap() + 2 + 8;
+            let mapped = !compress && in_place(t, Endian::Little, start);
+            assert_eq!(back.samples().is_mapped(), mapped, "{p:?}");
+        }
         // NIfTI, one file (little-endian, samples from byte 352) and a pair (from 0).
         let p = dir.join(format!("v-{}.nii", t.name()));
         save(&v, &p, SaveOptions::default()).unwrap();

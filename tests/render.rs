@@ -770,3 +770,45 @@ fn the_encoding_estimate_is_close_to_what_is_built() {
         }
     }
 }
+
+#[test]
+fn preparing_reports_the_encodings_progress_up_to_one_and_builds_what_rendering_reads() {
+    use std::sync::Mutex;
+    let vol = volume_u8([40, 36, 70], |x, y, z| {
+        ((x * 7 + y * 3 + z * 5) % 256) as u8
+    });
+    let tf = common::blue_gold();
+    let views = [
+        View::builder().size(48, 48).build().unwrap(),
+        View::builder()
+            .size(48, 48)
+            .rotate(Axis::Y, 80.0)
+            .build()
+            .unwrap(),
+    ];
+    let settings = RenderSettings::default();
+    let seen = Mutex::new(Vec::new());
+    let r = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    let axes = r
+        .prepare_with_progress(&views, &settings, &|f| seen.lock().unwrap().push(f))
+        .unwrap();
+    assert_eq!(axes.len(), 2, "two principal axes");
+    let seen = seen.into_inner().unwrap();
+    // Slice groups and slices of both axes: many reports, each a fraction, ending at one.
+    assert!(seen.len() > 4, "{seen:?}");
+    assert!(seen.iter().all(|f| (0.0..=1.0).contains(f)), "{seen:?}");
+    assert_eq!(seen.iter().cloned().fold(0.0, f64::max), 1.0);
+    assert!(
+        seen.iter().any(|&f| f > 0.0 && f < 0.5),
+        "the first axis reports on the way"
+    );
+    // The encodings built with progress are the ones frames read: the same images as a
+    // renderer that encodes on the first frame.
+    let fresh = Renderer::new(&vol, &tf, NanPolicy::Error).unwrap();
+    for v in &views {
+        assert_eq!(
+            r.render(v, &settings).unwrap().data,
+            fresh.render(v, &settings).unwrap().data
+        );
+    }
+}

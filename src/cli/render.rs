@@ -149,8 +149,20 @@ fn preprocess(
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let views = sc.views_for(vol.direction())?;
     let tf = sc.transfer_for(&vol)?;
+    // Preprocessing a big volume takes seconds: a bar on a terminal (hidden elsewhere).
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:12} {bar:40} {percent:>3}% {elapsed}")
+            .expect("template"),
+    );
+    let step = |msg: &'static str| {
+        bar.set_message(msg);
+        bar.set_position(0);
+        let bar = bar.clone();
+        move |f: f64| bar.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64)
+    };
     let t_class = Instant::now();
-    let mut renderer = Renderer::new(&vol, &tf, opts)?;
+    let mut renderer = Renderer::with_progress(&vol, &tf, opts, &step("classifying"))?;
     let class_ms = t_class.elapsed().as_secs_f64() * 1e3;
     // A turntable is a stream of frames: keep the pool's threads awake between them.
     renderer.set_thread_spin(shearwarp::render::warm::SPIN);
@@ -158,11 +170,12 @@ fn preprocess(
     // only (otherwise the first frame on each axis pays for its encoding).
     let t_rle = Instant::now();
     let axes = if sc.render.mode == Mode::Composite {
-        renderer.prepare(&views, settings)?
+        renderer.prepare_with_progress(&views, settings, &step("encoding"))?
     } else {
         Vec::new()
     };
     let rle_ms = t_rle.elapsed().as_secs_f64() * 1e3;
+    bar.finish_and_clear();
 
     Ok((
         vol,

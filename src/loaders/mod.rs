@@ -180,7 +180,7 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
         let vol = match format {
             Some(Format::Raw) | None => return Err(Error::UnknownFormat { path: path.into() }),
             Some(Format::Vti) => vti::parse_vti(
-                bytes,
+                src,
                 path,
                 opts.array.as_deref(),
                 opts.max_memory,
@@ -252,7 +252,7 @@ fn decode_within(src: Source, format: Format, path: &Path, limit: Option<u64>) -
         Format::Nrrd | Format::Nhdr => nrrd::parse_nrrd(src, path, limit),
         Format::Mhd | Format::Mha => metaimage::parse_mhd(src, path, limit),
         Format::Nifti => nifti::parse_nifti(src, path, None, limit, notes),
-        Format::Vti => vti::parse_vti(bytes, path, None, limit, notes),
+        Format::Vti => vti::parse_vti(src, path, None, limit, notes),
         Format::Tiff => tiff_stack::parse_tiff(bytes, path, limit, notes),
         Format::Dicom => dicom_file(bytes, path, limit, notes),
         Format::Raw => Err(Error::format(path, "raw data needs explicit dimensions")),

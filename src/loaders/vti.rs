@@ -9,13 +9,14 @@
 //! appended bytes are read from after its `_` marker. Every size a block header claims is
 //! checked against the bytes present before anything is decompressed or allocated.
 
+use std::borrow::Cow;
 use std::io::Read;
 use std::path::Path;
 
 use base64::Engine;
 
 use super::header::{parse_list, Compression};
-use super::samples::decode_samples;
+use super::source::Source;
 use super::{check_dims, sample_bytes, Endian};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Samples, Volume};
@@ -29,12 +30,13 @@ pub(super) fn looks_like(bytes: &[u8]) -> bool {
 /// Reads a `.vti` file; `array` names the point-data array to read. How it was read goes to
 /// `notes`.
 pub(super) fn parse_vti(
-    bytes: &[u8],
+    src: Source,
     path: &Path,
     array: Option<&str>,
     limit: Option<u64>,
     notes: &mut Vec<String>,
 ) -> Result<Volume> {
+    let bytes = src.bytes;
     let err = |m: String| Error::format(path, m);
     // The XML part: up to the appended data, whose raw bytes are not text.
     let (xml_end, appended) = match find(bytes, b"<AppendedData") {
@@ -231,7 +233,7 @@ pub(super) fn parse_vti(
                 path,
             )
         }
-        "binary" => blocks.base64(node.text().unwrap_or(""), need)?,
+        "binary" => Cow::Owned(blocks.base64(node.text().unwrap_or(""), need)?),
         "appended" => {
             let (tag, data) = appended.ok_or_else(|| {
                 err(format!(
@@ -252,7 +254,7 @@ pub(super) fn parse_vti(
                         "VTK array offset {offset} is past the appended data"
                     ))
                 })?;
-                blocks.base64(rest, need)?
+                Cow::Owned(blocks.base64(rest, need)?)
             } else {
                 let rest = data.get(offset..).ok_or_else(|| {
                     err(format!(
@@ -281,7 +283,9 @@ pub(super) fn parse_vti(
                 })
                 .collect(),
         ),
-        _ => decode_samples(&raw, stored, endian),
+        // Uncompressed appended data are the file's own bytes: read in place when stored as
+        // this machine stores them.
+        _ => src.samples(&raw, stored, endian),
     };
     let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
@@ -350,11 +354,11 @@ impl Blocks<'_> {
             .get(..header_chars)
             .ok_or_else(|| self.err("VTK block header is truncated"))?)?;
         let body = dec(&clean[header_chars..])?;
-        self.blocks(&header, &body, need)
+        self.blocks(&header, &body, need).map(Cow::into_owned)
     }
 
     /// Appended raw: the header, then the data.
-    fn raw(&self, data: &[u8], need: usize) -> Result<Vec<u8>> {
+    fn raw<'b>(&self, data: &'b [u8], need: usize) -> Result<Cow<'b, [u8]>> {
         let w = if self.header64 { 8 } else { 4 };
         let first = self
             .int(data, 0)
@@ -367,8 +371,9 @@ impl Blocks<'_> {
     }
 
     /// The samples from a header and the bytes after it: `need` bytes, uncompressed or the
-    /// zlib blocks decompressed, each checked against the sizes the header gives.
-    fn blocks(&self, header: &[u8], body: &[u8], need: usize) -> Result<Vec<u8>> {
+    /// zlib blocks decompressed, each checked against the sizes the header gives (the
+    /// uncompressed data borrowed).
+    fn blocks<'b>(&self, header: &[u8], body: &'b [u8], need: usize) -> Result<Cow<'b, [u8]>> {
         let int = |i: usize| {
             self.int(header, i)
                 .ok_or_else(|| self.err("VTK block header is truncated"))
@@ -380,7 +385,7 @@ impl Blocks<'_> {
                     "VTK array holds {n} bytes, its extent and type need {need}"
                 )));
             }
-            return body.get(..need).map(<[u8]>::to_vec).ok_or_else(|| {
+            return body.get(..need).map(Cow::Borrowed).ok_or_else(|| {
                 self.err(format!(
                     "VTK data is truncated: {need} bytes needed, {} present",
                     body.len()
@@ -421,7 +426,7 @@ impl Blocks<'_> {
             }
             at = end;
         }
-        Ok(out)
+        Ok(Cow::Owned(out))
     }
 }
 

@@ -487,8 +487,21 @@ impl Renderer {
     /// axes built. With shadows, also checks that the shadow light crosses every view's
     /// slices as one-pass shadows need, so that a sequence of frames fails before its first.
     pub fn prepare(&self, views: &[View], settings: &RenderSettings) -> Result<Vec<usize>> {
+        self.prepare_with_progress(views, settings, &|_| {})
+    }
+
+    /// [`Renderer::prepare`], reporting the fraction of the encodings built to `progress`
+    /// (from any thread).
+    pub fn prepare_with_progress(
+        &self,
+        views: &[View],
+        settings: &RenderSettings,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<Vec<usize>> {
         settings.validate()?;
         let st = self.stage(settings)?;
+        // The axes first (every view checked before anything is built), then their
+        // encodings.
         let mut axes = Vec::new();
         for v in views {
             let a = if v.perspective().is_some() {
@@ -503,9 +516,13 @@ impl Renderer {
             };
             if !axes.contains(&a) {
                 st.check_rle_memory(a, settings)?;
-                st.enc.axis(&st.cv, a);
                 axes.push(a);
             }
+        }
+        let n = axes.len() as f64;
+        for (i, &a) in axes.iter().enumerate() {
+            st.enc
+                .axis_with_progress(&st.cv, a, &|f| progress((i as f64 + f) / n));
         }
         axes.sort_unstable();
         Ok(axes)

@@ -55,12 +55,24 @@ impl Encodings {
     /// (0 = x, 1 = y, 2 = z), built on first use. Every call must pass the same classified
     /// volume (after a reclassification, start from new `Encodings`).
     pub fn axis(&self, cv: &ClassifiedVolume, axis: usize) -> &RleVolume {
+        self.axis_with_progress(cv, axis, &|_| {})
+    }
+
+    /// [`Encodings::axis`], reporting the fraction of the encoding built to `progress` when
+    /// it is built now.
+    pub fn axis_with_progress(
+        &self,
+        cv: &ClassifiedVolume,
+        axis: usize,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> &RleVolume {
         self.axes[axis].get_or_init(|| {
-            RleVolume::build(
+            RleVolume::build_with_progress(
                 axis,
                 &cv.voxels(Mode::Composite),
                 &cv.opaque_classes(),
                 Some(cv.occupied_blocks()),
+                progress,
             )
         })
     }

@@ -144,12 +144,18 @@ impl RleVolume {
     /// voxel is then stored once, not once per pair (half the bytes a frame reads), and the
     /// compositor reads row j for scanline pair (j − 1, j) and again, from the cache, for the
     /// next one.
-    pub(super) fn build_pairs(&mut self) {
+    pub(super) fn build_pairs(&mut self, progress: &(dyn Fn(f64) + Sync)) {
         let [ni, nj, nk] = self.n;
         let shaded = !self.normal.is_empty();
+        let done = std::sync::atomic::AtomicUsize::new(0);
         let per_slice: Vec<Pairs> = (0..nk)
             .into_par_iter()
-            .map(|k| slice_pairs(self, k))
+            .map(|k| {
+                let p = slice_pairs(self, k);
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress(d as f64 / nk as f64);
+                p
+            })
             .collect();
         // Each slice's taps: the zeros its missing rows' runs point at (a run has at most
         // n_i + 1 pixels), then its rows' taps.

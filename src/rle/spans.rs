@@ -1,6 +1,8 @@
 //! Encoding the scanlines: each voxel row's spans of non-transparent voxels, their classes
 //! and normals packed, slices in parallel groups.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use rayon::prelude::*;
 
 use super::{split_lengths, RleVolume, SliceBase, Span};
@@ -159,6 +161,18 @@ impl RleVolume {
         opaque: &[bool],
         occupied: Option<&[bool]>,
     ) -> RleVolume {
+        Self::build_with_progress(axis, voxels, opaque, occupied, &|_| {})
+    }
+
+    /// [`RleVolume::build`], reporting the fraction done (the spans slice group by slice
+    /// group, then the row pairs slice by slice) to `progress`, from any thread.
+    pub fn build_with_progress(
+        axis: usize,
+        voxels: &Voxels,
+        opaque: &[bool],
+        occupied: Option<&[bool]>,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> RleVolume {
         let dims = voxels.dims();
         let shaded = voxels.has_normals();
         const B: usize = BLOCK;
@@ -196,16 +210,21 @@ impl RleVolume {
             occupied,
             shaded,
         };
-        let groups: Vec<Vec<Slice>> = (0..n[2].div_ceil(GROUP))
+        let count = n[2].div_ceil(GROUP);
+        let done = AtomicUsize::new(0);
+        let groups: Vec<Vec<Slice>> = (0..count)
             .into_par_iter()
             .map(|g| {
-                encode_group(
+                let out = encode_group(
                     voxels,
                     &grid,
                     &opaque,
                     g * GROUP,
                     ((g + 1) * GROUP).min(n[2]),
-                )
+                );
+                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                progress(0.5 * d as f64 / count as f64);
+                out
             })
             .collect();
         let slices: Vec<Slice> = groups.into_iter().flatten().collect();
@@ -228,8 +247,9 @@ impl RleVolume {
         out.max_index = [&out.class, &out.normal].map(|v| v.par_iter().copied().max().unwrap_or(0));
         // A run's start, length and taps are 16-bit: at most n_i + 1 pixels.
         if n[0] < u16::MAX as usize {
-            out.build_pairs();
+            out.build_pairs(&|f| progress(0.5 + 0.5 * f));
         }
+        progress(1.0);
         out
     }
 }

@@ -27,14 +27,55 @@ pub fn read_samples(
     /// Bytes read at a time for the types that are decoded.
     const CHUNK: usize = 1 << 22;
     let step = CHUNK / t.size() * t.size();
-    let mut out = with_capacity(t, n);
+    let mut out = Decoder::new(t, n, e);
     let mut buf = vec![0u8; step.min(n * t.size())];
-    while out.len() < n {
-        let b = &mut buf[..((n - out.len()) * t.size()).min(step)];
+    while out.out.len() < n {
+        let b = &mut buf[..((n - out.out.len()) * t.size()).min(step)];
         r.read_exact(b)?;
-        append(&mut out, b, e);
+        out.push(b);
     }
-    Ok(out.into())
+    Ok(out.finish())
+}
+
+/// Samples decoded from bytes that arrive in pieces of any length (a sample split between
+/// two pieces is joined), so that a decompressor's blocks decode as they come.
+pub(super) struct Decoder {
+    out: Growing,
+    e: Endian,
+    /// The bytes of a sample the last piece began.
+    carry: Vec<u8>,
+}
+
+impl Decoder {
+    /// A decoder of samples of type `t` in byte order `e`, with room for `n`.
+    pub(super) fn new(t: SampleType, n: usize, e: Endian) -> Decoder {
+        Decoder {
+            out: with_capacity(t, n),
+            e,
+            carry: Vec::new(),
+        }
+    }
+    /// Decodes the next piece of bytes.
+    pub(super) fn push(&mut self, mut bytes: &[u8]) {
+        let size = self.out.size();
+        if !self.carry.is_empty() {
+            let take = (size - self.carry.len()).min(bytes.len());
+            self.carry.extend_from_slice(&bytes[..take]);
+            bytes = &bytes[take..];
+            if self.carry.len() < size {
+                return;
+            }
+            append(&mut self.out, &self.carry, self.e);
+            self.carry.clear();
+        }
+        let whole = bytes.len() / size * size;
+        append(&mut self.out, &bytes[..whole], self.e);
+        self.carry.extend_from_slice(&bytes[whole..]);
+    }
+    /// The samples decoded (bytes of an unfinished last sample are dropped).
+    pub(super) fn finish(self) -> Samples {
+        self.out.into()
+    }
 }
 
 /// A reader that counts the bytes read through it and notes a clean end, to tell a stream
@@ -75,6 +116,13 @@ enum Growing {
 }
 
 impl Growing {
+    fn size(&self) -> usize {
+        match self {
+            Growing::U8(_) => 1,
+            Growing::U16(_) | Growing::I16(_) => 2,
+            Growing::F32(_) => 4,
+        }
+    }
     fn len(&self) -> usize {
         match self {
             Growing::U8(v) => v.len(),
@@ -260,5 +308,35 @@ mod tests {
         // A short file is an error, not a short volume.
         let b = [0u8; 7];
         assert!(read_samples(&mut &b[..], 4, SampleType::U16, Endian::Little).is_err());
+    }
+
+    /// Bytes pushed in pieces of any length, samples split between pieces, decode to the
+    /// samples the bytes decode to in one piece.
+    #[test]
+    fn a_decoder_joins_samples_split_between_pieces() {
+        let bytes: Vec<u8> = (0..4000usize).map(|i| (i * 31 + i / 7) as u8).collect();
+        for t in [
+            SampleType::U8,
+            SampleType::U16,
+            SampleType::I16,
+            SampleType::F32,
+        ] {
+            for e in [Endian::Little, Endian::Big] {
+                let whole = decode_samples(&bytes, t, e);
+                for piece in [1, 3, 5, 7, 1000, 4000] {
+                    let mut d = Decoder::new(t, 0, e);
+                    for p in bytes.chunks(piece) {
+                        d.push(p);
+                    }
+                    // (Compared as bytes: some of the f32 bit patterns are NaNs.)
+                    let got = encode_samples(&d.finish(), e);
+                    assert_eq!(
+                        got,
+                        encode_samples(&whole, e),
+                        "{t:?} {e:?} pieces of {piece}"
+                    );
+                }
+            }
+        }
     }
 }

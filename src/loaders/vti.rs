@@ -16,6 +16,7 @@ use std::path::Path;
 use base64::Engine;
 
 use super::header::{parse_list, Compression};
+use super::samples::Decoder;
 use super::source::Source;
 use super::{check_dims, sample_bytes, Endian};
 use crate::error::{Error, Result};
@@ -220,6 +221,7 @@ pub(super) fn parse_vti(
         header64,
         endian,
         zlib,
+        decode: (!matches!(ty, "Int8" | "Float64")).then_some(stored),
         path,
     };
     let raw = match format {
@@ -233,7 +235,7 @@ pub(super) fn parse_vti(
                 path,
             )
         }
-        "binary" => Cow::Owned(blocks.base64(node.text().unwrap_or(""), need)?),
+        "binary" => blocks.base64(node.text().unwrap_or(""), need)?,
         "appended" => {
             let (tag, data) = appended.ok_or_else(|| {
                 err(format!(
@@ -254,7 +256,7 @@ pub(super) fn parse_vti(
                         "VTK array offset {offset} is past the appended data"
                     ))
                 })?;
-                Cow::Owned(blocks.base64(rest, need)?)
+                blocks.base64(rest, need)?
             } else {
                 let rest = data.get(offset..).ok_or_else(|| {
                     err(format!(
@@ -270,22 +272,25 @@ pub(super) fn parse_vti(
             )))
         }
     };
-    let samples = match ty {
-        "Int8" => Samples::I16(raw.iter().map(|&b| b as i8 as i16).collect()),
-        "Float64" => Samples::F32(
-            raw.chunks_exact(8)
-                .map(|c| {
-                    let mut a: [u8; 8] = c.try_into().expect("8 bytes");
-                    if endian == Endian::Big {
-                        a.reverse();
-                    }
-                    f64::from_le_bytes(a) as f32
-                })
-                .collect(),
-        ),
-        // Uncompressed appended data are the file's own bytes: read in place when stored as
-        // this machine stores them.
-        _ => src.samples(&raw, stored, endian),
+    let samples = match raw {
+        Raw::Samples(s) => s,
+        Raw::Bytes(raw) => match ty {
+            "Int8" => Samples::I16(raw.iter().map(|&b| b as i8 as i16).collect()),
+            "Float64" => Samples::F32(
+                raw.chunks_exact(8)
+                    .map(|c| {
+                        let mut a: [u8; 8] = c.try_into().expect("8 bytes");
+                        if endian == Endian::Big {
+                            a.reverse();
+                        }
+                        f64::from_le_bytes(a) as f32
+                    })
+                    .collect(),
+            ),
+            // Uncompressed appended data are the file's own bytes: read in place when
+            // stored as this machine stores them.
+            _ => src.samples(&raw, stored, endian),
+        },
     };
     let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
@@ -298,7 +303,17 @@ struct Blocks<'a> {
     header64: bool,
     endian: Endian,
     zlib: bool,
+    /// The sample type to decode zlib blocks into as they are decompressed, when the
+    /// samples are kept as stored (none: the bytes are converted after).
+    decode: Option<SampleType>,
     path: &'a Path,
+}
+
+/// An array's data: its bytes (borrowed from the file when uncompressed), or samples
+/// decoded block by block.
+enum Raw<'b> {
+    Bytes(Cow<'b, [u8]>),
+    Samples(Samples),
 }
 
 impl Blocks<'_> {
@@ -332,7 +347,7 @@ impl Blocks<'_> {
     }
 
     /// Inline or appended base64: the header and the data, each encoded on its own.
-    fn base64(&self, text: &str, need: usize) -> Result<Vec<u8>> {
+    fn base64(&self, text: &str, need: usize) -> Result<Raw<'static>> {
         let clean: String = text.chars().filter(|c| !c.is_whitespace()).collect();
         let w: usize = if self.header64 { 8 } else { 4 };
         let dec = |s: &str| {
@@ -354,11 +369,14 @@ impl Blocks<'_> {
             .get(..header_chars)
             .ok_or_else(|| self.err("VTK block header is truncated"))?)?;
         let body = dec(&clean[header_chars..])?;
-        self.blocks(&header, &body, need).map(Cow::into_owned)
+        Ok(match self.blocks(&header, &body, need)? {
+            Raw::Bytes(b) => Raw::Bytes(Cow::Owned(b.into_owned())),
+            Raw::Samples(s) => Raw::Samples(s),
+        })
     }
 
     /// Appended raw: the header, then the data.
-    fn raw<'b>(&self, data: &'b [u8], need: usize) -> Result<Cow<'b, [u8]>> {
+    fn raw<'b>(&self, data: &'b [u8], need: usize) -> Result<Raw<'b>> {
         let w = if self.header64 { 8 } else { 4 };
         let first = self
             .int(data, 0)
@@ -373,7 +391,7 @@ impl Blocks<'_> {
     /// The samples from a header and the bytes after it: `need` bytes, uncompressed or the
     /// zlib blocks decompressed, each checked against the sizes the header gives (the
     /// uncompressed data borrowed).
-    fn blocks<'b>(&self, header: &[u8], body: &'b [u8], need: usize) -> Result<Cow<'b, [u8]>> {
+    fn blocks<'b>(&self, header: &[u8], body: &'b [u8], need: usize) -> Result<Raw<'b>> {
         let int = |i: usize| {
             self.int(header, i)
                 .ok_or_else(|| self.err("VTK block header is truncated"))
@@ -385,12 +403,15 @@ impl Blocks<'_> {
                     "VTK array holds {n} bytes, its extent and type need {need}"
                 )));
             }
-            return body.get(..need).map(Cow::Borrowed).ok_or_else(|| {
-                self.err(format!(
-                    "VTK data is truncated: {need} bytes needed, {} present",
-                    body.len()
-                ))
-            });
+            return body
+                .get(..need)
+                .map(|b| Raw::Bytes(Cow::Borrowed(b)))
+                .ok_or_else(|| {
+                    self.err(format!(
+                        "VTK data is truncated: {need} bytes needed, {} present",
+                        body.len()
+                    ))
+                });
         }
         let (count, size, last) = (int(0)? as usize, int(1)?, int(2)?);
         let last = if last == 0 { size } else { last };
@@ -403,7 +424,13 @@ impl Blocks<'_> {
                 "VTK compressed blocks hold {total} bytes, the extent and type need {need}"
             )));
         }
-        let mut out = Vec::with_capacity(need);
+        // Kept as stored: each block decoded into the samples as it is decompressed (one
+        // block's bytes at a time beside them); else the bytes, converted after.
+        let mut decoder = self
+            .decode
+            .map(|t| Decoder::new(t, need / t.size(), self.endian));
+        let mut out = Vec::with_capacity(if decoder.is_some() { 0 } else { need });
+        let mut block = Vec::new();
         let mut at = 0usize;
         for b in 0..count {
             let c =
@@ -413,20 +440,27 @@ impl Blocks<'_> {
                 .filter(|&e| e <= body.len())
                 .ok_or_else(|| self.err(format!("VTK compressed block {b} runs past the data")))?;
             let want = if b + 1 == count { last } else { size };
-            let before = out.len();
+            block.clear();
             flate2::read::ZlibDecoder::new(&body[at..end])
                 .take(want + 1)
-                .read_to_end(&mut out)
+                .read_to_end(&mut block)
                 .map_err(|e| self.err(format!("corrupt zlib block {b}: {e}")))?;
-            if (out.len() - before) as u64 != want {
+            if block.len() as u64 != want {
                 return Err(self.err(format!(
                     "VTK block {b} decompresses to {} bytes, the header says {want}",
-                    out.len() - before
+                    block.len()
                 )));
+            }
+            match &mut decoder {
+                Some(d) => d.push(&block),
+                None => out.extend_from_slice(&block),
             }
             at = end;
         }
-        Ok(Cow::Owned(out))
+        Ok(match decoder {
+            Some(d) => Raw::Samples(d.finish()),
+            None => Raw::Bytes(Cow::Owned(out)),
+        })
     }
 }
 

@@ -1133,3 +1133,28 @@ fn a_turntable_whose_shadow_light_fails_on_a_frame_writes_no_frame() {
     assert!(stderr(&o).contains("principal axis"), "{}", stderr(&o));
     assert!(files(&d).is_empty(), "left behind: {:?}", files(&d));
 }
+
+#[test]
+fn a_volume_that_cannot_be_mapped_is_read_from_its_pipe() {
+    use std::io::Write;
+    use std::process::Stdio;
+    // Standard input is a pipe: it cannot be mapped, so it is read; its content says .den.
+    let mut child = bin()
+        .args(["info", "/dev/stdin"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let feed = std::thread::spawn(move || stdin.write_all(shearwarp::DEMO_DEN));
+    let out = child.wait_with_output().unwrap();
+    feed.join().unwrap().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("128 x 128 x 84"), "{text}");
+}

@@ -172,9 +172,19 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
         )
     } else {
         // Mapped, not read: what is not samples is parsed from the page cache, and samples
-        // stored as this machine stores them are read in place.
-        let file = source::map(path).map_err(|e| Error::io(path, e))?;
-        let src = Source::mapped(&file);
+        // stored as this machine stores them are read in place. What cannot be mapped (a
+        // pipe) is read.
+        let (file, read);
+        let src = match source::map(path) {
+            Ok(f) => {
+                file = f;
+                Source::mapped(&file)
+            }
+            Err(_) => {
+                read = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+                Source::memory(&read)
+            }
+        };
         let bytes = src.bytes;
         let format = Format::from_path(path).or_else(|| sniff(bytes));
         let vol = match format {

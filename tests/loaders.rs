@@ -530,6 +530,36 @@ fn gzip_nifti_and_lying_headers() {
     let q = dir.join("v.volume");
     std::fs::copy(&p, &q).unwrap();
     assert_eq!(load(&q, &LoadOptions::default()).unwrap(), v);
+    // Converted types (i32; u16 scaled) read from gzip as from the file uncompressed (the
+    // conversion reads the samples twice, decompressing each time), and a gzip stream that
+    // ends inside the samples is refused.
+    let i32s: Vec<u8> = (0..64i32)
+        .flat_map(|i| (i * 1000 - 9).to_le_bytes())
+        .collect();
+    let u16s: Vec<u8> = (0..64u16).flat_map(|i| (i * 50).to_le_bytes()).collect();
+    for ((dt, bits), data, scl) in [
+        ((8, 32), &i32s, (0.0, 0.0)),
+        ((512, 16), &u16s, (0.5, -3.0)),
+    ] {
+        let (plain, _) = nifti_file(
+            false,
+            true,
+            (dt, bits),
+            [4, 4, 4, 1],
+            [1.0; 3],
+            scl,
+            data,
+            false,
+        );
+        let want = decode(&plain, Format::Nifti, Path::new("t.nii")).unwrap();
+        let got = decode(&gz(&plain), Format::Nifti, Path::new("t.nii.gz")).unwrap();
+        assert_eq!(got, want, "datatype {dt}");
+        let cut = gz(&plain[..plain.len() - 10]);
+        let e = decode(&cut, Format::Nifti, Path::new("t.nii.gz"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("decompresses to"), "datatype {dt}: {e}");
+    }
     // Lies: sizes past the data, a bad datatype, a header cut short.
     let (good, _) = nifti_file(
         false,

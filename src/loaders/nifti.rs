@@ -141,18 +141,21 @@ pub(super) fn parse_nifti(
             endian,
         ),
         (true, Some(t)) => inflate_at(data.bytes, offset, need, (t, endian), data_path)?,
-        (false, None) => convert(
-            uncompressed_at(data.bytes, offset, need, data_path)?,
-            h.datatype,
-            h.little,
-            (h.slope, h.inter),
-        ),
-        (true, None) => convert(
-            &decompressed_at(data.bytes, offset, need, data_path)?,
-            h.datatype,
-            h.little,
-            (h.slope, h.inter),
-        ),
+        // Converted: two passes over the bytes a chunk at a time (the value range, then the
+        // values in the type that holds them), a gzip file decompressed for each.
+        (gzip, None) => {
+            let bytes = if gzip {
+                Bytes::Gzip(data.bytes, offset, need)
+            } else {
+                Bytes::Plain(uncompressed_at(data.bytes, offset, need, data_path)?)
+            };
+            convert(
+                |f: &mut dyn FnMut(&[u8])| bytes.each(width(h.datatype), data_path, f),
+                h.datatype,
+                h.little,
+                (h.slope, h.inter),
+            )?
+        }
     };
     let spacing = h.pixdim.map(|p| {
         if p.is_finite() && p != 0.0 {
@@ -257,20 +260,47 @@ fn gzip_short(got: usize, end: usize, path: &Path) -> Error {
     )
 }
 
-/// The `need` sample bytes from `vox_offset` on in a gzip file, decompressed only as far as
-/// the samples reach.
-fn decompressed_at(file: &[u8], vox_offset: u64, need: usize, path: &Path) -> Result<Vec<u8>> {
-    let (start, end) = gzip_until(vox_offset, need, path)?;
-    let mut out = Vec::with_capacity(end.min(1 << 30));
-    flate2::read::MultiGzDecoder::new(file)
-        .take(end as u64)
-        .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
-    if out.len() < end {
-        return Err(gzip_short(out.len(), end, path));
+/// The sample bytes of a file that a conversion reads twice.
+enum Bytes<'a> {
+    /// Uncompressed: the samples' bytes.
+    Plain(&'a [u8]),
+    /// A gzip file's bytes, and the samples' offset and length in its decompressed bytes.
+    Gzip(&'a [u8], u64, usize),
+}
+
+impl Bytes<'_> {
+    /// Hands `f` the samples' bytes in chunks of whole samples of `w` bytes (a gzip file
+    /// decompressed from its start, one chunk at a time).
+    fn each(&self, w: usize, path: &Path, f: &mut dyn FnMut(&[u8])) -> Result<()> {
+        const CHUNK: usize = 1 << 22;
+        let step = CHUNK / w * w;
+        match *self {
+            Bytes::Plain(b) => {
+                b.chunks(step).for_each(f);
+                Ok(())
+            }
+            Bytes::Gzip(file, vox_offset, need) => {
+                let (start, end) = gzip_until(vox_offset, need, path)?;
+                let corrupt =
+                    |err: std::io::Error| Error::format(path, format!("corrupt gzip data: {err}"));
+                let mut stream = Counted::new(flate2::read::MultiGzDecoder::new(file));
+                std::io::copy(&mut (&mut stream).take(start as u64), &mut std::io::sink())
+                    .map_err(corrupt)?;
+                let mut buf = vec![0u8; step.min(need)];
+                let mut left = need;
+                while left > 0 {
+                    let b = &mut buf[..left.min(step)];
+                    match stream.read_exact(b) {
+                        Ok(()) => f(b),
+                        Err(_) if stream.ended => return Err(gzip_short(stream.n, end, path)),
+                        Err(err) => return Err(corrupt(err)),
+                    }
+                    left -= b.len();
+                }
+                Ok(())
+            }
+        }
     }
-    out.drain(..start);
-    Ok(out)
 }
 
 /// The samples from `vox_offset` on in a gzip file, decompressed straight into their array
@@ -601,58 +631,70 @@ fn width(datatype: i16) -> usize {
     }
 }
 
-/// The samples of `raw` (`datatype`'s values in the file's byte order) in a type the renderer
-/// stores, scaled by `slope` and `inter` when they are not the identity.
-fn convert(raw: &[u8], datatype: i16, little: bool, (slope, inter): (f64, f64)) -> Samples {
+/// The samples `datatype`'s values in the file's byte order stand for, scaled by `slope` and
+/// `inter` when they are not the identity, in the narrowest type the renderer stores that
+/// holds them all: i16 or u16 when they are whole and in range, else f32. `each` hands its
+/// callback the bytes in chunks of whole values; it is called twice (the range, then the
+/// values), so nothing of the file's size is kept beside the samples.
+fn convert(
+    each: impl Fn(&mut dyn FnMut(&[u8])) -> Result<()>,
+    datatype: i16,
+    little: bool,
+    (slope, inter): (f64, f64),
+) -> Result<Samples> {
     let scaled = slope != 1.0 || inter != 0.0;
-    let endian = if little {
-        super::Endian::Little
-    } else {
-        super::Endian::Big
-    };
-    if let (Some(t), false) = (native_type(datatype), scaled) {
-        return super::samples::decode_samples(raw, t, endian);
-    }
     let w = width(datatype);
-    let word = |c: &[u8]| -> [u8; 8] {
+    let value = |c: &[u8]| -> f64 {
         let mut a = [0u8; 8];
         a[..w].copy_from_slice(c);
         if !little {
             a[..w].reverse();
         }
-        a
+        let x = match datatype {
+            2 => a[0] as f64,
+            256 => a[0] as i8 as f64,
+            4 => i16::from_le_bytes([a[0], a[1]]) as f64,
+            512 => u16::from_le_bytes([a[0], a[1]]) as f64,
+            8 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            768 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            16 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            _ => f64::from_le_bytes(a),
+        };
+        if scaled {
+            x * slope + inter
+        } else {
+            x
+        }
     };
-    let values: Vec<f64> = raw
-        .chunks_exact(w)
-        .map(|c| {
-            let a = word(c);
-            match datatype {
-                2 => a[0] as f64,
-                256 => a[0] as i8 as f64,
-                4 => i16::from_le_bytes([a[0], a[1]]) as f64,
-                512 => u16::from_le_bytes([a[0], a[1]]) as f64,
-                8 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-                768 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-                16 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-                _ => f64::from_le_bytes(a),
-            }
-        })
-        .collect();
     let integer = matches!(datatype, 2 | 256 | 4 | 512 | 8 | 768);
-    let v: Vec<f64> = if scaled {
-        values.iter().map(|&x| x * slope + inter).collect()
-    } else {
-        values
-    };
-    let whole = (integer || scaled) && v.iter().all(|x| x.fract() == 0.0);
-    let fits = |lo: f64, hi: f64| whole && v.iter().all(|x| (lo..=hi).contains(x));
-    if fits(i16::MIN as f64, i16::MAX as f64) {
-        Samples::I16(v.iter().map(|&x| x as i16).collect())
-    } else if fits(0.0, u16::MAX as f64) {
-        Samples::U16(v.iter().map(|&x| x as u16).collect())
-    } else {
-        Samples::F32(v.iter().map(|&x| x as f32).collect())
+    // Pass 1: whether every value is whole, and their range.
+    let (mut whole, mut lo, mut hi, mut n) =
+        (integer || scaled, f64::INFINITY, f64::NEG_INFINITY, 0);
+    each(&mut |b: &[u8]| {
+        n += b.len() / w;
+        for c in b.chunks_exact(w) {
+            let x = value(c);
+            whole &= x.fract() == 0.0;
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+    })?;
+    let fits = |a: f64, b: f64| whole && (n == 0 || (lo >= a && hi <= b));
+    // Pass 2: the values in that type.
+    macro_rules! collect {
+        ($variant:ident, $t:ty) => {{
+            let mut v: Vec<$t> = Vec::with_capacity(n);
+            each(&mut |b: &[u8]| v.extend(b.chunks_exact(w).map(|c| value(c) as $t)))?;
+            Samples::$variant(v.into())
+        }};
     }
+    Ok(if fits(i16::MIN as f64, i16::MAX as f64) {
+        collect!(I16, i16)
+    } else if fits(0.0, u16::MAX as f64) {
+        collect!(U16, u16)
+    } else {
+        collect!(F32, f32)
+    })
 }
 
 /// A NIfTI-1 single file (`n+1`, little endian, data at byte 352) holding `vol`: its sample

@@ -227,8 +227,9 @@ pub(super) struct Names {
 /// The samples of type `t` and byte order `endian` a header describes: `need` bytes after a
 /// skip of `skip` (−1: the last `need` bytes, uncompressed only), attached or in a detached
 /// file, compressed as `comp`; short data and (unless `detached_may_trail` for a detached
-/// file) bytes past the samples are refused. A detached uncompressed file is read straight
-/// into the samples (its size checked first); other data are decoded from the bytes.
+/// file) bytes past the samples are refused. A detached data file is mapped; uncompressed
+/// samples are read in place where they can be ([`Source::samples`]), compressed ones
+/// decompressed into their array ([`inflate`]).
 pub(super) fn samples(
     path: &Path,
     data: Data,

@@ -260,6 +260,13 @@ pub(super) fn from_met(name: &str) -> Option<SampleType> {
 mod tests {
     use super::*;
 
+    const TYPES: [SampleType; 4] = [
+        SampleType::U8,
+        SampleType::U16,
+        SampleType::I16,
+        SampleType::F32,
+    ];
+
     /// Read a chunk at a time, the samples are each sample's bytes decoded on their own, in
     /// both byte orders, for counts that end inside a chunk, on its end and past it.
     #[test]
@@ -267,12 +274,7 @@ mod tests {
         let bytes: Vec<u8> = (0..(1usize << 22) * 2 + 12)
             .map(|i| (i * 7 + i / 251) as u8)
             .collect();
-        for t in [
-            SampleType::U8,
-            SampleType::U16,
-            SampleType::I16,
-            SampleType::F32,
-        ] {
+        for t in TYPES {
             for e in [Endian::Little, Endian::Big] {
                 for n in [
                     1,
@@ -315,12 +317,7 @@ mod tests {
     #[test]
     fn a_decoder_joins_samples_split_between_pieces() {
         let bytes: Vec<u8> = (0..4000usize).map(|i| (i * 31 + i / 7) as u8).collect();
-        for t in [
-            SampleType::U8,
-            SampleType::U16,
-            SampleType::I16,
-            SampleType::F32,
-        ] {
+        for t in TYPES {
             for e in [Endian::Little, Endian::Big] {
                 let whole = decode_samples(&bytes, t, e);
                 for piece in [1, 3, 5, 7, 1000, 4000] {

@@ -1461,6 +1461,11 @@ fn in_place(t: SampleType, e: Endian, offset: usize) -> bool {
 #[test]
 fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
     let dir = tmpdir("mapped");
+    // Every file mapped, whatever its size.
+    let mapped = LoadOptions {
+        map_from: Some(0),
+        ..LoadOptions::default()
+    };
     for t in TYPES {
         let v = sample_volume(t);
         for e in [Endian::Little, Endian::Big] {
@@ -1477,9 +1482,17 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
                     endian: e,
                     header_bytes: skip as u64,
                 };
-                let back = load_raw(&p, &spec).unwrap();
+                let opts = LoadOptions {
+                    raw: Some(spec.clone()),
+                    ..mapped.clone()
+                };
+                let back = load(&p, &opts).unwrap();
                 assert_eq!(back.samples(), v.samples(), "{p:?}");
                 assert_eq!(back.samples().is_mapped(), in_place(t, e, skip), "{p:?}");
+                // Under the size files are mapped from (by default 64 MiB), read.
+                let small = load_raw(&p, &spec).unwrap();
+                assert!(!small.samples().is_mapped());
+                assert_eq!(small.samples(), v.samples(), "{p:?}");
             }
             // Detached NRRD data, and attached: whatever the header's length, the same
             // samples, mapped or decoded.
@@ -1494,7 +1507,7 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
                     },
                 )
                 .unwrap();
-                let back = load(&p, &LoadOptions::default()).unwrap();
+                let back = load(&p, &mapped).unwrap();
                 assert_eq!(back.samples(), v.samples(), "{p:?}");
                 if compress {
                     assert!(!back.samples().is_mapped(), "{p:?}: decompressed");
@@ -1519,7 +1532,7 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
                 },
             )
             .unwrap();
-            let back = load(&p, &LoadOptions::default()).unwrap();
+            let back = load(&p, &mapped).unwrap();
             assert_eq!(back.samples(), v.samples(), "{p:?}");
             let file = std::fs::read(&p).unwrap();
             let start = file.windows(2).position(|w| w == b" _").unwrap() + 2 + 8;
@@ -1529,7 +1542,7 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
         // NIfTI, one file (little-endian, samples from byte 352) and a pair (from 0).
         let p = dir.join(format!("v-{}.nii", t.name()));
         save(&v, &p, SaveOptions::default()).unwrap();
-        let back = load(&p, &LoadOptions::default()).unwrap();
+        let back = load(&p, &mapped).unwrap();
         assert_eq!(back.samples(), v.samples());
         assert_eq!(back.samples().is_mapped(), in_place(t, Endian::Little, 352));
         let nii = std::fs::read(&p).unwrap();
@@ -1539,7 +1552,7 @@ fn files_stored_as_this_machine_stores_samples_are_read_in_place() {
         head[108..112].copy_from_slice(&0f32.to_le_bytes());
         std::fs::write(&hdr, &head).unwrap();
         std::fs::write(&img, &nii[352..]).unwrap();
-        let back = load(&hdr, &LoadOptions::default()).unwrap();
+        let back = load(&hdr, &mapped).unwrap();
         assert_eq!(back.samples(), v.samples());
         assert_eq!(back.samples().is_mapped(), in_place(t, Endian::Little, 0));
     }
@@ -1552,8 +1565,17 @@ fn a_mapped_volume_classifies_and_renders_as_the_same_volume_in_memory() {
     // what they have read on the way) from a .den file, mapped, and from memory.
     let p = tmpdir("mapped-render").join("demo.den");
     std::fs::write(&p, shearwarp::DEMO_DEN).unwrap();
-    let mapped = load(&p, &LoadOptions::default()).unwrap();
+    let every = LoadOptions {
+        map_from: Some(0),
+        ..LoadOptions::default()
+    };
+    let mapped = load(&p, &every).unwrap();
     let owned = decode(shearwarp::DEMO_DEN, Format::Den, &p).unwrap();
+    // By default a file this small is read.
+    assert!(!load(&p, &LoadOptions::default())
+        .unwrap()
+        .samples()
+        .is_mapped());
     assert!(mapped.samples().is_mapped() && !owned.samples().is_mapped());
     assert_eq!(mapped.stats(64), owned.stats(64));
     // After the passes released the pages, the samples read as before.

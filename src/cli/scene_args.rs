@@ -225,6 +225,7 @@ impl VolumeArgs {
                 frame: self.frame,
                 series: self.series.clone(),
                 max_memory: None,
+                map_from: None,
             },
         )
     }

@@ -7,7 +7,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::samples::{read_samples, Counted};
-use super::source::Source;
+use super::source::{Input, Source};
 use super::Endian;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, SampleType, Samples};
@@ -213,8 +213,9 @@ fn detached_path(header: &Path, name: &str) -> PathBuf {
 pub(super) enum Data<'a> {
     /// The bytes after the header.
     Attached(Source<'a>),
-    /// The name of the data file, relative to the header's folder.
-    Detached(&'a str),
+    /// The name of the data file, relative to the header's folder, and from what size it is
+    /// mapped.
+    Detached(&'a str, u64),
 }
 
 /// How a text-header format names things in its errors: the format, and its field that
@@ -274,22 +275,23 @@ pub(super) fn samples(
             }
             inflate(bytes, need, comp, (t, endian), path)
         }
-        Data::Detached(name) => {
+        Data::Detached(name, map_from) => {
             let p = detached_path(path, name);
-            let file = super::source::map(&p).map_err(|e| {
+            let input = Input::open(&p, map_from).map_err(|e| {
                 Error::format(
                     path,
                     format!("cannot read its data file {}: {e}", p.display()),
                 )
             })?;
-            let bytes = file.bytes();
+            let data = input.source(map_from);
+            let bytes = data.bytes;
             let start = window(bytes.len())?;
             if comp != Compression::None {
                 return inflate(&bytes[start..], need, comp, (t, endian), &p);
             }
             short(bytes.len() - start, need, &p)?;
             trailing(&p, bytes.len() - start, true)?;
-            Ok(Source::mapped(&file).samples(&bytes[start..start + need], t, endian))
+            Ok(data.samples(&bytes[start..start + need], t, endian))
         }
     }
 }

@@ -106,7 +106,7 @@ pub(super) fn parse_mhd(src: Source, path: &Path, limit: Option<u64>) -> Result<
             "MetaImage multi-file data (LIST or a pattern) is not supported",
         ));
     } else {
-        Data::Detached(file)
+        Data::Detached(file, src.map_from)
     };
     let skip = skip_field(get("headersize"), &names, path)?;
     let samples = samples(path, data, skip, (need, comp), (t, endian), &names, false)?;

@@ -16,6 +16,7 @@ mod nrrd;
 mod raw;
 mod samples;
 mod source;
+pub use source::MAP_FROM;
 mod tiff_stack;
 mod vti;
 
@@ -84,6 +85,11 @@ pub struct LoadOptions {
     /// Refuse a file whose samples would need more bytes than this, from its header, before
     /// they are read or decompressed (default: no limit beyond the bytes present).
     pub max_memory: Option<u64>,
+    /// Map files of at least this many bytes into memory rather than read them (default
+    /// [`MAP_FROM`], 64 MiB; `Some(0)` maps every file that can be, `Some(u64::MAX)` none).
+    /// Samples of a mapped file stored as this machine stores them are read in place, from
+    /// the page cache. A mapped file must not be truncated or written while it is in use.
+    pub map_from: Option<u64>,
 }
 
 /// The file formats shearwarp reads and writes.
@@ -159,7 +165,7 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
     let mut notes = Vec::new();
     let (vol, format) = if let Some(spec) = &opts.raw {
         (
-            raw::load_raw_within(path, spec, opts.max_memory)?,
+            raw::load_raw_within(path, spec, opts.max_memory, opts.map_from)?,
             Format::Raw,
         )
     } else if path.is_dir() && folder_has_dicom(path) {
@@ -171,20 +177,11 @@ pub fn load_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, FileIn
             Format::Tiff,
         )
     } else {
-        // Mapped, not read: what is not samples is parsed from the page cache, and samples
-        // stored as this machine stores them are read in place. What cannot be mapped (a
-        // pipe) is read.
-        let (file, read);
-        let src = match source::map(path) {
-            Ok(f) => {
-                file = f;
-                Source::mapped(&file)
-            }
-            Err(_) => {
-                read = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-                Source::memory(&read)
-            }
-        };
+        // A big file is mapped, not read: what is not samples is parsed from the page cache,
+        // and samples stored as this machine stores them are read in place.
+        let map_from = opts.map_from.unwrap_or(source::MAP_FROM);
+        let input = source::Input::open(path, map_from).map_err(|e| Error::io(path, e))?;
+        let src = input.source(map_from);
         let bytes = src.bytes;
         let format = Format::from_path(path).or_else(|| sniff(bytes));
         let vol = match format {

@@ -17,7 +17,7 @@ use std::path::Path;
 
 use super::header::short;
 use super::samples::{read_samples, Counted};
-use super::source::Source;
+use super::source::{Input, Source};
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
 use crate::volume::{Direction, SampleType, Samples, Volume};
@@ -120,8 +120,8 @@ pub(super) fn parse_nifti(
     let (img, img_file);
     let (data, data_path) = if h.pair {
         img = pair_data_file(path)?;
-        img_file = super::source::map(&img).map_err(|e| Error::io(&img, e))?;
-        (Source::mapped(&img_file), img.as_path())
+        img_file = Input::open(&img, src.map_from).map_err(|e| Error::io(&img, e))?;
+        (img_file.source(src.map_from), img.as_path())
     } else {
         (src, path)
     };

@@ -108,7 +108,7 @@ pub(super) fn parse_nrrd(src: Source, path: &Path, limit: Option<u64>) -> Result
                 "NRRD multi-file data ('LIST' or a file pattern) is not supported",
             ))
         }
-        Some(name) => Data::Detached(name),
+        Some(name) => Data::Detached(name, src.map_from),
         None => Data::Attached(src.tail(data_start)),
     };
     let skip = skip_field(get("byte skip").or_else(|| get("byteskip")), &names, path)?;

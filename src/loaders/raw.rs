@@ -2,20 +2,25 @@
 
 use std::path::Path;
 
-use super::source::Source;
+use super::source::{Input, MAP_FROM};
 use super::RawSpec;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, Volume};
 
 /// Loads a headerless raw file; its size must be exactly `header_bytes` plus the samples.
 pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
-    load_raw_within(path, spec, None)
+    load_raw_within(path, spec, None, None)
 }
 
 /// [`load_raw`], refusing samples of more than `limit` bytes before any is read. The file is
 /// mapped: samples in this machine's byte order are read in place, others decoded from the
 /// mapping into their array.
-pub(super) fn load_raw_within(path: &Path, spec: &RawSpec, limit: Option<u64>) -> Result<Volume> {
+pub(super) fn load_raw_within(
+    path: &Path,
+    spec: &RawSpec,
+    limit: Option<u64>,
+    map_from: Option<u64>,
+) -> Result<Volume> {
     let n = voxel_count(spec.dims)?;
     let need = (n as u128) * spec.sample_type.size() as u128 + spec.header_bytes as u128;
     let have = std::fs::metadata(path)
@@ -36,9 +41,15 @@ pub(super) fn load_raw_within(path: &Path, spec: &RawSpec, limit: Option<u64>) -
         ));
     }
     super::within(n * spec.sample_type.size(), limit, path)?;
-    let file = super::source::map(path).map_err(|e| Error::io(path, e))?;
+    let map_from = map_from.unwrap_or(MAP_FROM);
+    let input = Input::open(path, map_from).map_err(|e| Error::io(path, e))?;
+    let src = input.source(map_from);
     // (The size was checked: the header and the samples are exactly the file.)
-    let data = &file.bytes()[spec.header_bytes as usize..];
-    let samples = Source::mapped(&file).samples(data, spec.sample_type, spec.endian);
+    let data = src
+        .bytes
+        .get(spec.header_bytes as usize..)
+        .unwrap_or_default();
+    super::header::short(data.len(), need as usize - spec.header_bytes as usize, path)?;
+    let samples = src.samples(data, spec.sample_type, spec.endian);
     Volume::new(spec.dims, [1.0; 3], samples)
 }

@@ -9,23 +9,66 @@ use super::samples::decode_samples;
 use super::Endian;
 use crate::volume::{MappedFile, SampleType, Samples, Store};
 
-/// The bytes a loader parses, and the mapped file they are, if they are one.
+/// Files of at least this many bytes are mapped, smaller ones read, unless
+/// [`super::LoadOptions::map_from`] says otherwise: mapping pays for itself in memory only
+/// for big files, and a small one read keeps the allocations the frame loops were measured
+/// with (docs/performance.md, "Big volumes").
+pub const MAP_FROM: u64 = 64 << 20;
+
+/// A file's bytes: mapped, or read into memory.
+pub(super) enum Input {
+    Mapped(Arc<MappedFile>),
+    Read(Vec<u8>),
+}
+
+impl Input {
+    /// The file at `path`, mapped when it holds at least `map_from` bytes and can be mapped
+    /// (a pipe cannot), read otherwise.
+    pub(super) fn open(path: &Path, map_from: u64) -> std::io::Result<Input> {
+        let f = std::fs::File::open(path)?;
+        let len = f.metadata()?.len();
+        if len >= map_from {
+            if let Ok(m) = MappedFile::new(&f) {
+                return Ok(Input::Mapped(Arc::new(m)));
+            }
+        }
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut &f, &mut bytes)?;
+        Ok(Input::Read(bytes))
+    }
+    /// The bytes to parse; files that they name are opened with the same `map_from`.
+    pub(super) fn source(&self, map_from: u64) -> Source<'_> {
+        match self {
+            Input::Mapped(file) => Source {
+                bytes: file.bytes(),
+                file: Some(file),
+                map_from,
+            },
+            Input::Read(bytes) => Source {
+                bytes,
+                file: None,
+                map_from,
+            },
+        }
+    }
+}
+
+/// The bytes a loader parses, the mapped file they are, if they are one, and from what size
+/// the files they name are mapped.
 #[derive(Clone, Copy)]
 pub(super) struct Source<'a> {
     pub(super) bytes: &'a [u8],
     file: Option<&'a Arc<MappedFile>>,
+    pub(super) map_from: u64,
 }
 
 impl<'a> Source<'a> {
     /// Bytes in memory: samples are decoded from them.
     pub(super) fn memory(bytes: &'a [u8]) -> Source<'a> {
-        Source { bytes, file: None }
-    }
-    /// A mapped file's bytes: samples may be read in place.
-    pub(super) fn mapped(file: &'a Arc<MappedFile>) -> Source<'a> {
         Source {
-            bytes: file.bytes(),
-            file: Some(file),
+            bytes,
+            file: None,
+            map_from: MAP_FROM,
         }
     }
     /// These bytes from `start` on (at most to the end).
@@ -33,6 +76,7 @@ impl<'a> Source<'a> {
         Source {
             bytes: &self.bytes[start.min(self.bytes.len())..],
             file: self.file,
+            map_from: self.map_from,
         }
     }
     /// The samples `part` (a whole number of type `t` in byte order `e`, a part of these
@@ -58,10 +102,4 @@ impl<'a> Source<'a> {
         }
         decode_samples(part, t, e)
     }
-}
-
-/// Maps the file at `path` read-only.
-pub(super) fn map(path: &Path) -> std::io::Result<Arc<MappedFile>> {
-    let f = std::fs::File::open(path)?;
-    MappedFile::new(&f).map(Arc::new)
 }

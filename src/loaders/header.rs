@@ -7,7 +7,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::samples::{read_samples, Counted};
-use super::source::{Input, Source};
+use super::source::{samples_at, Input, Source};
 use super::Endian;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, SampleType, Samples};
@@ -277,21 +277,32 @@ pub(super) fn samples(
         }
         Data::Detached(name, map_from) => {
             let p = detached_path(path, name);
-            let input = Input::open(&p, map_from).map_err(|e| {
+            let cannot = |e: std::io::Error| {
                 Error::format(
                     path,
                     format!("cannot read its data file {}: {e}", p.display()),
                 )
-            })?;
-            let data = input.source(map_from);
-            let bytes = data.bytes;
-            let start = window(bytes.len())?;
+            };
             if comp != Compression::None {
+                let input = Input::open(&p, map_from).map_err(cannot)?;
+                let bytes = input.source(map_from).bytes;
+                let start = window(bytes.len())?;
                 return inflate(&bytes[start..], need, comp, (t, endian), &p);
             }
-            short(bytes.len() - start, need, &p)?;
-            trailing(&p, bytes.len() - start, true)?;
-            Ok(data.samples(&bytes[start..start + need], t, endian))
+            // Uncompressed: the size checked first, then the samples read in place or
+            // straight into their array.
+            let len = std::fs::metadata(&p).map_err(cannot)?.len();
+            let start = window(usize::try_from(len).unwrap_or(usize::MAX))?;
+            let have = usize::try_from(len).unwrap_or(usize::MAX) - start;
+            short(have, need, &p)?;
+            trailing(&p, have, true)?;
+            samples_at(
+                &p,
+                (len, start as u64),
+                (need / t.size(), t, endian),
+                map_from,
+            )
+            .map_err(cannot)
         }
     }
 }

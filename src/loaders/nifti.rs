@@ -115,16 +115,6 @@ pub(super) fn parse_nifti(
         .checked_mul(t_index)
         .and_then(|o| o.checked_add(h.vox_offset))
         .ok_or_else(|| Error::format(path, "NIfTI frame offset overflows"))?;
-    // The file that holds the samples: this one, or a pair's .img (mapped: only its frame
-    // is read).
-    let (img, img_file);
-    let (data, data_path) = if h.pair {
-        img = pair_data_file(path)?;
-        img_file = Input::open(&img, src.map_from).map_err(|e| Error::io(&img, e))?;
-        (img_file.source(src.map_from), img.as_path())
-    } else {
-        (src, path)
-    };
     let endian = if h.little {
         super::Endian::Little
     } else {
@@ -132,18 +122,55 @@ pub(super) fn parse_nifti(
     };
     let scaled = h.slope != 1.0 || h.inter != 0.0;
     let native = native_type(h.datatype).filter(|_| !scaled);
-    let samples = match (is_gzip(data.bytes), native) {
+    // The file that holds the samples: this one, or a pair's .img. An uncompressed .img
+    // stored as the renderer stores it gives only its frame's bytes (in place, or read
+    // straight into the samples); otherwise it is opened as a whole.
+    let (img, img_file);
+    let mut frame_only = None;
+    let (data, data_path) = if h.pair {
+        img = pair_data_file(path)?;
+        match native {
+            Some(t) if !starts_gzip(&img)? => {
+                let len = std::fs::metadata(&img)
+                    .map_err(|e| Error::io(&img, e))?
+                    .len();
+                if offset > len {
+                    return Err(past_end(offset, len, &img));
+                }
+                // (A 4D file holds more volumes after the first.)
+                short(
+                    usize::try_from(len - offset).unwrap_or(usize::MAX),
+                    need,
+                    &img,
+                )?;
+                let n = (need / t.size(), t, endian);
+                frame_only = Some(
+                    super::source::samples_at(&img, (len, offset), n, src.map_from)
+                        .map_err(|e| Error::io(&img, e))?,
+                );
+                (src, path)
+            }
+            _ => {
+                img_file = Input::open(&img, src.map_from).map_err(|e| Error::io(&img, e))?;
+                (img_file.source(src.map_from), img.as_path())
+            }
+        }
+    } else {
+        (src, path)
+    };
+    let samples = match (frame_only, is_gzip(data.bytes), native) {
+        (Some(s), _, _) => s,
         // Stored as the renderer stores them: read in place, or decompressed straight into
         // their array.
-        (false, Some(t)) => data.samples(
+        (None, false, Some(t)) => data.samples(
             uncompressed_at(data.bytes, offset, need, data_path)?,
             t,
             endian,
         ),
-        (true, Some(t)) => inflate_at(data.bytes, offset, need, (t, endian), data_path)?,
+        (None, true, Some(t)) => inflate_at(data.bytes, offset, need, (t, endian), data_path)?,
         // Converted: two passes over the bytes a chunk at a time (the value range, then the
         // values in the type that holds them), a gzip file decompressed for each.
-        (gzip, None) => {
+        (None, gzip, None) => {
             let bytes = if gzip {
                 Bytes::Gzip(data.bytes, offset, need)
             } else {
@@ -210,6 +237,14 @@ pub(super) fn parse_nifti(
         ));
     }
     Ok(vol)
+}
+
+/// Whether the file at `path` begins as gzip does.
+fn starts_gzip(path: &Path) -> Result<bool> {
+    let mut magic = [0u8; 2];
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let got = f.read(&mut magic).map_err(|e| Error::io(path, e))?;
+    Ok(is_gzip(&magic[..got]))
 }
 
 /// The error for a `vox_offset` past the end of a file of `len` bytes.

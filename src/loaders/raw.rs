@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use super::source::{Input, MAP_FROM};
+use super::source::{samples_at, MAP_FROM};
 use super::RawSpec;
 use crate::error::{Error, Result};
 use crate::volume::{voxel_count, Volume};
@@ -41,15 +41,12 @@ pub(super) fn load_raw_within(
         ));
     }
     super::within(n * spec.sample_type.size(), limit, path)?;
-    let map_from = map_from.unwrap_or(MAP_FROM);
-    let input = Input::open(path, map_from).map_err(|e| Error::io(path, e))?;
-    let src = input.source(map_from);
-    // (The size was checked: the header and the samples are exactly the file.)
-    let data = src
-        .bytes
-        .get(spec.header_bytes as usize..)
-        .unwrap_or_default();
-    super::header::short(data.len(), need as usize - spec.header_bytes as usize, path)?;
-    let samples = src.samples(data, spec.sample_type, spec.endian);
+    let samples = samples_at(
+        path,
+        (have as u64, spec.header_bytes),
+        (n, spec.sample_type, spec.endian),
+        map_from.unwrap_or(MAP_FROM),
+    )
+    .map_err(|e| Error::io(path, e))?;
     Volume::new(spec.dims, [1.0; 3], samples)
 }

@@ -103,3 +103,32 @@ impl<'a> Source<'a> {
         decode_samples(part, t, e)
     }
 }
+
+/// `n` samples of type `t` in byte order `e` from byte `skip` of the file at `path`, whose
+/// length `len` the caller has checked holds them: read in place from the mapped file when
+/// it has at least `map_from` bytes (decoded from the mapping when not stored as this machine
+/// stores them), else read straight into their array, a chunk at a time.
+pub(super) fn samples_at(
+    path: &Path,
+    (len, skip): (u64, u64),
+    (n, t, e): (usize, SampleType, Endian),
+    map_from: u64,
+) -> std::io::Result<Samples> {
+    let mut f = std::fs::File::open(path)?;
+    if len >= map_from {
+        if let Ok(m) = MappedFile::new(&f) {
+            let file = Arc::new(m);
+            let src = Input::Mapped(file);
+            let at = usize::try_from(skip).unwrap_or(usize::MAX);
+            let s = src.source(map_from);
+            let part = s
+                .bytes
+                .get(at..)
+                .and_then(|b| b.get(..n * t.size()))
+                .ok_or_else(|| std::io::Error::from(std::io::ErrorKind::UnexpectedEof))?;
+            return Ok(s.samples(part, t, e));
+        }
+    }
+    std::io::Seek::seek(&mut f, std::io::SeekFrom::Start(skip))?;
+    super::samples::read_samples(&mut f, n, t, e)
+}

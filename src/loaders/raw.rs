@@ -12,9 +12,9 @@ pub fn load_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
     load_raw_within(path, spec, None, None)
 }
 
-/// [`load_raw`], refusing samples of more than `limit` bytes before any is read. The file is
-/// mapped: samples in this machine's byte order are read in place, others decoded from the
-/// mapping into their array.
+/// [`load_raw`], refusing samples of more than `limit` bytes before any is read. A file of
+/// at least `map_from` bytes (default [`MAP_FROM`]) is mapped and its samples read in place
+/// when stored as this machine stores them; a smaller one is read straight into the samples.
 pub(super) fn load_raw_within(
     path: &Path,
     spec: &RawSpec,

@@ -145,15 +145,21 @@ pub(super) fn short(have: usize, need: usize, path: &Path) -> Result<()> {
 /// into their array, a chunk at a time (never the whole decompressed stream beside the
 /// samples), and refuses streams that hold fewer or more bytes than promised.
 pub(super) fn inflate(
-    data: &[u8],
+    data: Source<'_>,
     need: usize,
     comp: Compression,
     (t, e): (SampleType, Endian),
     path: &Path,
 ) -> Result<Samples> {
     let (name, mut stream): (_, Box<dyn Read>) = match comp {
-        Compression::Gzip => ("gzip", Box::new(flate2::read::MultiGzDecoder::new(data))),
-        Compression::Zlib => ("zlib", Box::new(flate2::read::ZlibDecoder::new(data))),
+        Compression::Gzip => (
+            "gzip",
+            Box::new(flate2::bufread::MultiGzDecoder::new(data.reader())),
+        ),
+        Compression::Zlib => (
+            "zlib",
+            Box::new(flate2::bufread::ZlibDecoder::new(data.reader())),
+        ),
         Compression::None => unreachable!("only compressed data are inflated"),
     };
     let corrupt = |err: std::io::Error| Error::format(path, format!("corrupt {name} data: {err}"));
@@ -267,13 +273,13 @@ pub(super) fn samples(
     };
     match data {
         Data::Attached(src) => {
-            let bytes = &src.bytes[window(src.bytes.len())?..];
+            let data = src.tail(window(src.bytes.len())?);
             if comp == Compression::None {
-                short(bytes.len(), need, path)?;
-                trailing(path, bytes.len(), false)?;
-                return Ok(src.samples(&bytes[..need], t, endian));
+                short(data.bytes.len(), need, path)?;
+                trailing(path, data.bytes.len(), false)?;
+                return Ok(src.samples(&data.bytes[..need], t, endian));
             }
-            inflate(bytes, need, comp, (t, endian), path)
+            inflate(data, need, comp, (t, endian), path)
         }
         Data::Detached(name, map_from) => {
             let p = detached_path(path, name);
@@ -285,9 +291,9 @@ pub(super) fn samples(
             };
             if comp != Compression::None {
                 let input = Input::open(&p, map_from).map_err(cannot)?;
-                let bytes = input.source(map_from).bytes;
-                let start = window(bytes.len())?;
-                return inflate(&bytes[start..], need, comp, (t, endian), &p);
+                let src = input.source(map_from);
+                let start = window(src.bytes.len())?;
+                return inflate(src.tail(start), need, comp, (t, endian), &p);
             }
             // Uncompressed: the size checked first, then the samples read in place or
             // straight into their array.

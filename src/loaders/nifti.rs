@@ -167,14 +167,14 @@ pub(super) fn parse_nifti(
             t,
             endian,
         ),
-        (None, true, Some(t)) => inflate_at(data.bytes, offset, need, (t, endian), data_path)?,
+        (None, true, Some(t)) => inflate_at(data, offset, need, (t, endian), data_path)?,
         // Converted: two passes over the bytes a chunk at a time (the value range, then the
         // values in the type that holds them), a gzip file decompressed for each.
         (None, gzip, None) => {
             let bytes = if gzip {
-                Bytes::Gzip(data.bytes, offset, need)
+                Bytes::Gzip(data, offset, need)
             } else {
-                Bytes::Plain(uncompressed_at(data.bytes, offset, need, data_path)?)
+                Bytes::Plain(data, uncompressed_at(data.bytes, offset, need, data_path)?)
             };
             convert(
                 |f: &mut dyn FnMut(&[u8])| bytes.each(width(h.datatype), data_path, f),
@@ -297,28 +297,30 @@ fn gzip_short(got: usize, end: usize, path: &Path) -> Error {
 
 /// The sample bytes of a file that a conversion reads twice.
 enum Bytes<'a> {
-    /// Uncompressed: the samples' bytes.
-    Plain(&'a [u8]),
-    /// A gzip file's bytes, and the samples' offset and length in its decompressed bytes.
-    Gzip(&'a [u8], u64, usize),
+    /// Uncompressed: the file and the samples' bytes in it (a mapped file's pages are
+    /// released behind each chunk).
+    Plain(Source<'a>, &'a [u8]),
+    /// A gzip file, and the samples' offset and length in its decompressed bytes.
+    Gzip(Source<'a>, u64, usize),
 }
 
 impl Bytes<'_> {
-    /// Hands `f` the samples' bytes in chunks of whole samples of `w` bytes (a gzip file
-    /// decompressed from its start, one chunk at a time).
+    /// Hands `f` the samples' bytes in chunks of whole samples of `w` bytes (a mapped file's
+    /// pages released behind each; a gzip file decompressed from its start, one chunk at a
+    /// time).
     fn each(&self, w: usize, path: &Path, f: &mut dyn FnMut(&[u8])) -> Result<()> {
         const CHUNK: usize = 1 << 22;
         let step = CHUNK / w * w;
         match *self {
-            Bytes::Plain(b) => {
-                b.chunks(step).for_each(f);
+            Bytes::Plain(src, b) => {
+                src.each(b, w, f);
                 Ok(())
             }
             Bytes::Gzip(file, vox_offset, need) => {
                 let (start, end) = gzip_until(vox_offset, need, path)?;
                 let corrupt =
                     |err: std::io::Error| Error::format(path, format!("corrupt gzip data: {err}"));
-                let mut stream = Counted::new(flate2::read::MultiGzDecoder::new(file));
+                let mut stream = Counted::new(flate2::bufread::MultiGzDecoder::new(file.reader()));
                 std::io::copy(&mut (&mut stream).take(start as u64), &mut std::io::sink())
                     .map_err(corrupt)?;
                 let mut buf = vec![0u8; step.min(need)];
@@ -341,7 +343,7 @@ impl Bytes<'_> {
 /// The samples from `vox_offset` on in a gzip file, decompressed straight into their array
 /// (the bytes before them skipped, a chunk at a time).
 fn inflate_at(
-    file: &[u8],
+    file: Source<'_>,
     vox_offset: u64,
     need: usize,
     (t, e): (SampleType, super::Endian),
@@ -349,7 +351,7 @@ fn inflate_at(
 ) -> Result<Samples> {
     let (start, end) = gzip_until(vox_offset, need, path)?;
     let corrupt = |err: std::io::Error| Error::format(path, format!("corrupt gzip data: {err}"));
-    let mut stream = flate2::read::MultiGzDecoder::new(file);
+    let mut stream = flate2::bufread::MultiGzDecoder::new(file.reader());
     let skipped = std::io::copy(&mut (&mut stream).take(start as u64), &mut std::io::sink())
         .map_err(corrupt)?;
     if skipped < start as u64 {

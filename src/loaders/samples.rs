@@ -37,10 +37,43 @@ pub fn read_samples(
     Ok(out.finish())
 }
 
+/// How a file stores its samples: as one of the renderer's types, or as a type it reads as
+/// one of them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Stored {
+    /// As the renderer stores them.
+    As(SampleType),
+    /// Signed bytes, read as i16 (every value kept).
+    I8,
+    /// Doubles, read as f32 (rounded to nearest).
+    F64,
+}
+
+impl Stored {
+    /// Bytes per stored sample.
+    pub(super) fn width(self) -> usize {
+        match self {
+            Stored::As(t) => t.size(),
+            Stored::I8 => 1,
+            Stored::F64 => 8,
+        }
+    }
+    /// The type the samples are read as.
+    pub(super) fn read_as(self) -> SampleType {
+        match self {
+            Stored::As(t) => t,
+            Stored::I8 => SampleType::I16,
+            Stored::F64 => SampleType::F32,
+        }
+    }
+}
+
 /// Samples decoded from bytes that arrive in pieces of any length (a sample split between
-/// two pieces is joined), so that a decompressor's blocks decode as they come.
+/// two pieces is joined), so that a decompressor's blocks, or a mapped file's pages, decode
+/// as they come.
 pub(super) struct Decoder {
     out: Growing,
+    stored: Stored,
     e: Endian,
     /// The bytes of a sample the last piece began.
     carry: Vec<u8>,
@@ -49,15 +82,21 @@ pub(super) struct Decoder {
 impl Decoder {
     /// A decoder of samples of type `t` in byte order `e`, with room for `n`.
     pub(super) fn new(t: SampleType, n: usize, e: Endian) -> Decoder {
+        Decoder::of(Stored::As(t), n, e)
+    }
+    /// A decoder of samples stored as `stored` in byte order `e` into the type they are read
+    /// as, with room for `n`.
+    pub(super) fn of(stored: Stored, n: usize, e: Endian) -> Decoder {
         Decoder {
-            out: with_capacity(t, n),
+            out: with_capacity(stored.read_as(), n),
+            stored,
             e,
             carry: Vec::new(),
         }
     }
     /// Decodes the next piece of bytes.
     pub(super) fn push(&mut self, mut bytes: &[u8]) {
-        let size = self.out.size();
+        let size = self.stored.width();
         if !self.carry.is_empty() {
             let take = (size - self.carry.len()).min(bytes.len());
             self.carry.extend_from_slice(&bytes[..take]);
@@ -65,16 +104,36 @@ impl Decoder {
             if self.carry.len() < size {
                 return;
             }
-            append(&mut self.out, &self.carry, self.e);
-            self.carry.clear();
+            let mut carry = std::mem::take(&mut self.carry);
+            self.append(&carry);
+            carry.clear();
+            self.carry = carry;
         }
         let whole = bytes.len() / size * size;
-        append(&mut self.out, &bytes[..whole], self.e);
+        self.append(&bytes[..whole]);
         self.carry.extend_from_slice(&bytes[whole..]);
     }
     /// The samples decoded (bytes of an unfinished last sample are dropped).
     pub(super) fn finish(self) -> Samples {
         self.out.into()
+    }
+    /// Appends the samples `bytes` (whole stored samples) hold.
+    fn append(&mut self, bytes: &[u8]) {
+        match (self.stored, &mut self.out) {
+            (Stored::I8, Growing::I16(v)) => v.extend(bytes.iter().map(|&b| b as i8 as i16)),
+            (Stored::F64, Growing::F32(v)) => {
+                let big = self.e == Endian::Big;
+                v.extend(bytes.chunks_exact(8).map(|c| {
+                    let a: [u8; 8] = c.try_into().expect("8 bytes");
+                    (if big {
+                        f64::from_be_bytes(a)
+                    } else {
+                        f64::from_le_bytes(a)
+                    }) as f32
+                }))
+            }
+            (_, out) => append(out, bytes, self.e),
+        }
     }
 }
 
@@ -116,13 +175,6 @@ enum Growing {
 }
 
 impl Growing {
-    fn size(&self) -> usize {
-        match self {
-            Growing::U8(_) => 1,
-            Growing::U16(_) | Growing::I16(_) => 2,
-            Growing::F32(_) => 4,
-        }
-    }
     fn len(&self) -> usize {
         match self {
             Growing::U8(v) => v.len(),
@@ -313,24 +365,46 @@ mod tests {
     }
 
     /// Bytes pushed in pieces of any length, samples split between pieces, decode to the
-    /// samples the bytes decode to in one piece.
+    /// samples the bytes decode to in one piece; stored types the renderer reads as others
+    /// (signed bytes, doubles) to each sample's bytes converted on their own.
     #[test]
     fn a_decoder_joins_samples_split_between_pieces() {
         let bytes: Vec<u8> = (0..4000usize).map(|i| (i * 31 + i / 7) as u8).collect();
-        for t in TYPES {
+        let stored = TYPES
+            .map(Stored::As)
+            .into_iter()
+            .chain([Stored::I8, Stored::F64]);
+        for st in stored {
             for e in [Endian::Little, Endian::Big] {
-                let whole = decode_samples(&bytes, t, e);
+                let whole = match st {
+                    Stored::As(t) => decode_samples(&bytes, t, e),
+                    Stored::I8 => Samples::I16(bytes.iter().map(|&b| b as i8 as i16).collect()),
+                    Stored::F64 => Samples::F32(
+                        bytes
+                            .chunks_exact(8)
+                            .map(|c| {
+                                let mut a: [u8; 8] = c.try_into().unwrap();
+                                if e == Endian::Big {
+                                    a.reverse();
+                                }
+                                f64::from_le_bytes(a) as f32
+                            })
+                            .collect(),
+                    ),
+                };
+                assert_eq!(whole.len(), bytes.len() / st.width());
                 for piece in [1, 3, 5, 7, 1000, 4000] {
-                    let mut d = Decoder::new(t, 0, e);
+                    let mut d = Decoder::of(st, 0, e);
                     for p in bytes.chunks(piece) {
                         d.push(p);
                     }
+                    let got = d.finish();
+                    assert_eq!(got.sample_type(), st.read_as(), "{st:?}");
                     // (Compared as bytes: some of the f32 bit patterns are NaNs.)
-                    let got = encode_samples(&d.finish(), e);
                     assert_eq!(
-                        got,
+                        encode_samples(&got, e),
                         encode_samples(&whole, e),
-                        "{t:?} {e:?} pieces of {piece}"
+                        "{st:?} {e:?} pieces of {piece}"
                     );
                 }
             }

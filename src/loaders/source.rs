@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use super::samples::decode_samples;
+use super::samples::{Decoder, Stored};
 use super::Endian;
 use crate::volume::{MappedFile, SampleType, Samples, Store};
 
@@ -100,7 +100,93 @@ impl<'a> Source<'a> {
                 }
             }
         }
-        decode_samples(part, t, e)
+        self.decode(part, Stored::As(t), e)
+    }
+
+    /// The samples `part` (a whole number stored as `stored` in byte order `e`, a part of
+    /// these bytes) holds, decoded into an array a chunk at a time; the pages of a mapped
+    /// file behind the chunk are released as it goes, so that decoding a mapped file holds
+    /// the samples and one chunk, not the file's pages beside them.
+    pub(super) fn decode(&self, part: &[u8], stored: Stored, e: Endian) -> Samples {
+        let w = stored.width();
+        let mut d = Decoder::of(stored, part.len() / w, e);
+        self.each(part, w, &mut |c| d.push(c));
+        d.finish()
+    }
+
+    /// Hands `part` (a part of these bytes) to `f` a chunk of whole `w`-byte values at a
+    /// time, releasing the pages of a mapped file behind each chunk (see
+    /// [`Source::decode`]).
+    pub(super) fn each(&self, part: &[u8], w: usize, f: &mut dyn FnMut(&[u8])) {
+        const CHUNK: usize = 1 << 22;
+        for c in part.chunks(CHUNK / w * w) {
+            f(c);
+            self.release(c);
+        }
+    }
+
+    /// These bytes as a reader (for a decompressor, which reads its input once, front to
+    /// back), releasing a mapped file's pages behind it a chunk at a time.
+    pub(super) fn reader(&self) -> Reader<'a> {
+        Reader {
+            src: *self,
+            at: 0,
+            released: 0,
+        }
+    }
+
+    /// Releases the pages of the mapped file behind `part`, when these bytes are a mapped
+    /// file and `part` lies in it (else nothing).
+    pub(super) fn release(&self, part: &[u8]) {
+        if let Some(file) = self.file {
+            let at = (part.as_ptr() as usize).wrapping_sub(file.bytes().as_ptr() as usize);
+            if at <= file.bytes().len() && part.len() <= file.bytes().len() - at {
+                file.release(at..at + part.len());
+            }
+        }
+    }
+}
+
+/// A [`Source`]'s bytes read front to back ([`Source::reader`]).
+pub(super) struct Reader<'a> {
+    src: Source<'a>,
+    /// Bytes read so far.
+    at: usize,
+    /// Bytes whose pages have been released.
+    released: usize,
+}
+
+impl Reader<'_> {
+    /// Releases the pages behind what has been read, once they are a chunk's worth or the
+    /// end is reached.
+    fn behind(&mut self) {
+        const CHUNK: usize = 1 << 22;
+        let end = self.at == self.src.bytes.len();
+        if self.at - self.released >= CHUNK || (end && self.at > self.released) {
+            self.src.release(&self.src.bytes[self.released..self.at]);
+            self.released = self.at;
+        }
+    }
+}
+
+impl std::io::Read for Reader<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let rest = &self.src.bytes[self.at..];
+        let n = rest.len().min(buf.len());
+        buf[..n].copy_from_slice(&rest[..n]);
+        self.at += n;
+        self.behind();
+        Ok(n)
+    }
+}
+
+impl std::io::BufRead for Reader<'_> {
+    fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+        Ok(&self.src.bytes[self.at..])
+    }
+    fn consume(&mut self, n: usize) {
+        self.at = (self.at + n).min(self.src.bytes.len());
+        self.behind();
     }
 }
 
@@ -131,4 +217,85 @@ pub(super) fn samples_at(
     }
     std::io::Seek::seek(&mut f, std::io::SeekFrom::Start(skip))?;
     super::samples::read_samples(&mut f, n, t, e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::loaders::samples::decode_samples;
+
+    /// A file in the temporary folder, removed when dropped.
+    struct TempFile(std::path::PathBuf);
+
+    impl Drop for TempFile {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+
+    /// Decoding or decompressing a mapped file releases its pages behind it: afterwards the
+    /// mapping holds at most about a chunk, where it held every page read before, and the
+    /// samples are the bytes decoded in one piece.
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn decoding_a_mapped_file_releases_its_pages_behind_it() {
+        let bytes: Vec<u8> = (0..24usize << 20)
+            .map(|i| (i * 7 + i / 65537) as u8)
+            .collect();
+        let f =
+            TempFile(std::env::temp_dir().join(format!("shearwarp-source-{}", std::process::id())));
+        std::fs::write(&f.0, &bytes).unwrap();
+        let input = Input::open(&f.0, 0).unwrap();
+        let Input::Mapped(file) = &input else {
+            panic!("a file of any size is mapped with map_from 0")
+        };
+        let src = input.source(0);
+        let touch = || {
+            std::hint::black_box(
+                src.bytes
+                    .iter()
+                    .step_by(4096)
+                    .map(|&b| b as u64)
+                    .sum::<u64>(),
+            )
+        };
+        let resident = || file.resident().expect("smaps lists the mapping");
+        let part = &src.bytes[352..352 + (20 << 20)];
+        for stored in [Stored::As(SampleType::U16), Stored::F64, Stored::I8] {
+            touch();
+            assert!(resident() >= 24 << 20, "every page read is resident");
+            let got = src.decode(part, stored, Endian::Big);
+            assert!(
+                resident() <= 5 << 20,
+                "{stored:?}: {} bytes stay",
+                resident()
+            );
+            assert_eq!(got.len(), part.len() / stored.width());
+            if let Stored::As(t) = stored {
+                assert_eq!(got, decode_samples(part, t, Endian::Big));
+            }
+        }
+        // Read through to the end as a decompressor reads: released a chunk at a time, and
+        // the same bytes.
+        touch();
+        let mut all = Vec::new();
+        std::io::Read::read_to_end(&mut src.tail(1000).reader(), &mut all).unwrap();
+        assert_eq!(all, &bytes[1000..]);
+        assert!(resident() <= 64 << 10, "{} bytes stay", resident());
+        touch();
+        let mut r = src.reader();
+        let mut seen = 0;
+        loop {
+            let b = std::io::BufRead::fill_buf(&mut r).unwrap();
+            if b.is_empty() {
+                break;
+            }
+            let n = b.len().min(12345);
+            assert_eq!(b[..n], bytes[seen..seen + n]);
+            std::io::BufRead::consume(&mut r, n);
+            seen += n;
+        }
+        assert_eq!(seen, bytes.len());
+        assert!(resident() <= 64 << 10, "{} bytes stay", resident());
+    }
 }

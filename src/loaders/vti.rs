@@ -16,7 +16,7 @@ use std::path::Path;
 use base64::Engine;
 
 use super::header::{parse_list, Compression};
-use super::samples::Decoder;
+use super::samples::{Decoder, Stored};
 use super::source::Source;
 use super::{check_dims, sample_bytes, Endian};
 use crate::error::{Error, Result};
@@ -184,13 +184,13 @@ pub(super) fn parse_vti(
         )));
     }
     let ty = node.attribute("type").unwrap_or("");
-    let (stored, width) = match ty {
-        "UInt8" => (SampleType::U8, 1),
-        "Int8" => (SampleType::U8, 1),
-        "UInt16" => (SampleType::U16, 2),
-        "Int16" => (SampleType::I16, 2),
-        "Float32" => (SampleType::F32, 4),
-        "Float64" => (SampleType::F32, 8),
+    let stored = match ty {
+        "UInt8" => Stored::As(SampleType::U8),
+        "Int8" => Stored::I8,
+        "UInt16" => Stored::As(SampleType::U16),
+        "Int16" => Stored::As(SampleType::I16),
+        "Float32" => Stored::As(SampleType::F32),
+        "Float64" => Stored::F64,
         o => {
             return Err(err(format!(
                 "unsupported VTK array type '{o}' (UInt8, Int8, UInt16, Int16, Float32 and \
@@ -198,6 +198,7 @@ pub(super) fn parse_vti(
             )))
         }
     };
+    let width = stored.width();
     let need = sample_bytes(dims, SampleType::U8, path)?
         .checked_mul(width)
         .ok_or_else(|| err("VTK extent overflows the address space".into()))?;
@@ -221,7 +222,8 @@ pub(super) fn parse_vti(
         header64,
         endian,
         zlib,
-        decode: (!matches!(ty, "Int8" | "Float64")).then_some(stored),
+        stored,
+        src,
         path,
     };
     let raw = match format {
@@ -272,25 +274,12 @@ pub(super) fn parse_vti(
             )))
         }
     };
-    let samples = match raw {
-        Raw::Samples(s) => s,
-        Raw::Bytes(raw) => match ty {
-            "Int8" => Samples::I16(raw.iter().map(|&b| b as i8 as i16).collect()),
-            "Float64" => Samples::F32(
-                raw.chunks_exact(8)
-                    .map(|c| {
-                        let mut a: [u8; 8] = c.try_into().expect("8 bytes");
-                        if endian == Endian::Big {
-                            a.reverse();
-                        }
-                        f64::from_le_bytes(a) as f32
-                    })
-                    .collect(),
-            ),
-            // Uncompressed appended data are the file's own bytes: read in place when
-            // stored as this machine stores them.
-            _ => src.samples(&raw, stored, endian),
-        },
+    let samples = match (raw, stored) {
+        (Raw::Samples(s), _) => s,
+        // Uncompressed appended data are the file's own bytes: read in place when stored as
+        // this machine stores them, else decoded a chunk at a time.
+        (Raw::Bytes(raw), Stored::As(t)) => src.samples(&raw, t, endian),
+        (Raw::Bytes(raw), _) => src.decode(&raw, stored, endian),
     };
     let mut vol = Volume::new(dims, spacing, samples)?;
     vol.set_direction(direction);
@@ -303,9 +292,10 @@ struct Blocks<'a> {
     header64: bool,
     endian: Endian,
     zlib: bool,
-    /// The sample type to decode zlib blocks into as they are decompressed, when the
-    /// samples are kept as stored (none: the bytes are converted after).
-    decode: Option<SampleType>,
+    /// How the samples are stored: zlib blocks are decoded as they are decompressed.
+    stored: Stored,
+    /// The file: a mapped file's pages are released behind each compressed block.
+    src: Source<'a>,
     path: &'a Path,
 }
 
@@ -424,12 +414,9 @@ impl Blocks<'_> {
                 "VTK compressed blocks hold {total} bytes, the extent and type need {need}"
             )));
         }
-        // Kept as stored: each block decoded into the samples as it is decompressed (one
-        // block's bytes at a time beside them); else the bytes, converted after.
-        let mut decoder = self
-            .decode
-            .map(|t| Decoder::new(t, need / t.size(), self.endian));
-        let mut out = Vec::with_capacity(if decoder.is_some() { 0 } else { need });
+        // Each block decoded into the samples as it is decompressed (one block's bytes at a
+        // time beside them).
+        let mut decoder = Decoder::of(self.stored, need / self.stored.width(), self.endian);
         let mut block = Vec::new();
         let mut at = 0usize;
         for b in 0..count {
@@ -451,16 +438,11 @@ impl Blocks<'_> {
                     block.len()
                 )));
             }
-            match &mut decoder {
-                Some(d) => d.push(&block),
-                None => out.extend_from_slice(&block),
-            }
+            decoder.push(&block);
+            self.src.release(&body[at..end]);
             at = end;
         }
-        Ok(match decoder {
-            Some(d) => Raw::Samples(d.finish()),
-            None => Raw::Bytes(Cow::Owned(out)),
-        })
+        Ok(Raw::Samples(decoder.finish()))
     }
 }
 

@@ -41,6 +41,60 @@ impl MappedFile {
     pub fn bytes(&self) -> &[u8] {
         &self.0
     }
+
+    /// Tells the operating system that the file's bytes `range` are not needed soon: their
+    /// pages leave this process's resident memory (they stay in the page cache, and a later
+    /// read maps them again). A range past the file's end is cut at it.
+    pub fn release(&self, range: Range<usize>) {
+        #[cfg(unix)]
+        {
+            let (start, end) = (range.start.min(self.0.len()), range.end.min(self.0.len()));
+            if start >= end {
+                return;
+            }
+            // SAFETY: MADV_DONTNEED on a shared read-only file mapping drops the pages from
+            // this process only; the next read of them faults the same bytes back in from
+            // the file (which is not written while mapped, see `MappedFile::new`), so no
+            // slice borrowed from the mapping sees a change, including the bytes outside the
+            // range on its first and last pages (memmap2 rounds the start down to a page;
+            // the range lies within the mapping, checked above).
+            let _ = unsafe {
+                self.0.unchecked_advise_range(
+                    memmap2::UncheckedAdvice::DontNeed,
+                    start,
+                    end - start,
+                )
+            };
+        }
+        #[cfg(not(unix))]
+        let _ = range;
+    }
+
+    /// Bytes of the mapping resident in this process (its `Rss` in `/proc/self/smaps`), for
+    /// tests of what releasing leaves; `None` where that cannot be read.
+    #[cfg(test)]
+    pub(crate) fn resident(&self) -> Option<usize> {
+        let start = self.0.as_ptr() as usize;
+        let smaps = std::fs::read_to_string("/proc/self/smaps").ok()?;
+        let mut lines = smaps.lines();
+        while let Some(l) = lines.next() {
+            let range = l.split_whitespace().next()?;
+            let Some((a, b)) = range.split_once('-') else {
+                continue;
+            };
+            let (a, b) = (
+                usize::from_str_radix(a, 16).ok()?,
+                usize::from_str_radix(b, 16).ok()?,
+            );
+            if !(a..b).contains(&start) {
+                continue;
+            }
+            let rss = lines.find(|l| l.starts_with("Rss:"))?;
+            let kb: usize = rss.split_whitespace().nth(1)?.parse().ok()?;
+            return Some(kb << 10);
+        }
+        None
+    }
 }
 
 /// Samples of type `T`: owned, or read in place from a mapped file. Either way they read as
@@ -101,31 +155,13 @@ impl<T: Element> Store<T> {
     /// memory calls this behind itself, so that what stays resident follows what is still
     /// read.
     pub fn release(&self, range: Range<usize>) {
-        #[cfg(unix)]
         if let Inner::Mapped { file, offset, len } = &self.inner {
             let size = std::mem::size_of::<T>();
             let (start, end) = (range.start.min(*len), range.end.min(*len));
-            if start >= end {
-                return;
+            if start < end {
+                file.release(offset + start * size..offset + end * size);
             }
-            // Only the pages wholly inside the range: a page shared with a sample outside it
-            // stays.
-            let (first, last) = (offset + start * size, offset + end * size);
-            // SAFETY: MADV_DONTNEED on a shared read-only file mapping drops the pages from
-            // this process only; the next read of them faults the same bytes back in from
-            // the file (which is not written while mapped, see `MappedFile::new`), so no
-            // slice borrowed from the mapping sees a change. memmap2 rounds the start down to
-            // a page and checks the range lies within the mapping.
-            let _ = unsafe {
-                file.0.unchecked_advise_range(
-                    memmap2::UncheckedAdvice::DontNeed,
-                    first,
-                    last - first,
-                )
-            };
         }
-        #[cfg(not(unix))]
-        let _ = range;
     }
 }
 
@@ -256,6 +292,29 @@ mod tests {
         assert!(Store::<u16>::mapped(&file, 1, 10).is_none());
         assert!(Store::<u16>::mapped(&file, 2, values.len() + 1).is_none());
         assert!(Store::<u16>::mapped(&file, 2, usize::MAX).is_none());
+    }
+
+    /// Released pages leave the process (the mapping's resident bytes fall from the whole
+    /// file to at most the pages shared with bytes outside the range) and read back the same.
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn released_pages_leave_the_process_and_read_back_the_same() {
+        let bytes: Vec<u8> = (0..8usize << 20)
+            .map(|i| (i * 13 + i / 4099) as u8)
+            .collect();
+        let (_g, file) = mapped_file(&bytes);
+        let sum = |b: &[u8]| b.iter().step_by(512).map(|&x| x as u64).sum::<u64>();
+        let want = sum(&bytes);
+        assert_eq!(sum(file.bytes()), want);
+        let before = file.resident().expect("smaps lists the mapping");
+        assert!(before >= 8 << 20, "every page read is resident: {before}");
+        file.release(1000..(8 << 20) - 1000);
+        let after = file.resident().unwrap();
+        assert!(after <= 64 << 10, "released, {after} bytes stay resident");
+        assert_eq!(sum(file.bytes()), want);
+        // Past the end: cut at it.
+        file.release(0..usize::MAX);
+        assert!(file.resident().unwrap() <= 64 << 10);
     }
 
     #[test]

@@ -147,76 +147,69 @@ impl RleVolume {
     pub(super) fn build_pairs(&mut self, progress: &(dyn Fn(f64) + Sync)) {
         let [ni, nj, nk] = self.n;
         let shaded = !self.normal.is_empty();
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let per_slice: Vec<Pairs> = (0..nk)
+            .into_par_iter()
+            .map(|k| {
+                let p = slice_pairs(self, k);
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress(d as f64 / nk as f64);
+                p
+            })
+            .collect();
         // Each slice's taps: the zeros its missing rows' runs point at (a run has at most
-        // n_i + 1 pixels), then its rows' taps. Each slice's pair starts and row bases count
-        // from its own first run and tap.
+        // n_i + 1 pixels), then its rows' taps.
         let zeros = ni + 1;
-        let mut taps: Vec<[u16; 2]> = Vec::new();
-        let mut runs: Vec<PairRun> = Vec::new();
-        let mut pair_start = Vec::with_capacity(nk * (nj + 2));
-        let mut row_base = Vec::with_capacity(nk * (nj + 2));
-        let mut bases = Vec::with_capacity(nk + 1);
-        // Slices a batch at a time, each batch's pairs joined before the next is built: the
-        // build holds the encoding plus one batch's pairs, not every slice's twice.
-        let batch = 16 * rayon::current_num_threads().max(1);
-        for k0 in (0..nk).step_by(batch) {
-            let k1 = (k0 + batch).min(nk);
-            let per_slice: Vec<Pairs> = (k0..k1)
-                .into_par_iter()
-                .map(|k| slice_pairs(self, k))
-                .collect();
-            let first = taps.len();
-            taps.resize(
-                first + per_slice.iter().map(|p| zeros + p.taps).sum::<usize>(),
-                [0; 2],
-            );
-            split_lengths(&mut taps[first..], per_slice.iter().map(|p| zeros + p.taps))
-                .into_par_iter()
-                .zip(per_slice.par_iter())
-                .zip(k0..k1)
-                .for_each(|((taps, p), k)| {
-                    let taps = &mut taps[zeros..];
-                    // Each span of row j lies inside one of its intervals: copy its voxels
-                    // there.
-                    let vb = self.voxel_base(k);
-                    for j in 0..nj {
-                        let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
-                        for sp in self.row(j, k) {
-                            let t0 = at.tap(sp.start, sp.len) as usize;
-                            let (v0, n) = (vb + sp.offset as usize, sp.len as usize);
+        let total = per_slice.iter().map(|p| zeros + p.taps).sum::<usize>();
+        let mut taps = vec![[0u16; 2]; total];
+        split_lengths(&mut taps, per_slice.iter().map(|p| zeros + p.taps))
+            .into_par_iter()
+            .zip(per_slice.par_iter())
+            .enumerate()
+            .for_each(|(k, (taps, p))| {
+                let taps = &mut taps[zeros..];
+                // Each span of row j lies inside one of its intervals: copy its voxels there.
+                let vb = self.voxel_base(k);
+                for j in 0..nj {
+                    let mut at = TapCursor::new(&p.row_iv, &p.row_first, j);
+                    for sp in self.row(j, k) {
+                        let t0 = at.tap(sp.start, sp.len) as usize;
+                        let (v0, n) = (vb + sp.offset as usize, sp.len as usize);
+                        for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
+                            t[0] = self.class[v0 + i];
+                        }
+                        if shaded {
                             for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
-                                t[0] = self.class[v0 + i];
-                            }
-                            if shaded {
-                                for (i, t) in taps[t0..t0 + n].iter_mut().enumerate() {
-                                    t[1] = self.normal[v0 + i];
-                                }
+                                t[1] = self.normal[v0 + i];
                             }
                         }
                     }
-                });
-            let mut tap0 = first;
-            for p in &per_slice {
-                bases.push((runs.len(), tap0));
-                let mut start = 0u32;
-                for &c in &p.counts {
-                    pair_start.push(start);
-                    start += c;
                 }
-                pair_start.push(start);
-                runs.extend_from_slice(&p.runs);
-                row_base.push(0);
-                row_base.extend(p.row_base.iter().map(|b| b + zeros as u32));
-                row_base.push(0);
-                tap0 += zeros + p.taps;
+            });
+        // Each slice's pair starts and row bases count from its own first run and tap.
+        let runs: usize = per_slice.iter().map(|p| p.runs.len()).sum();
+        self.pair_start = Vec::with_capacity(nk * (nj + 2));
+        self.pair_runs = Vec::with_capacity(runs);
+        self.row_base = Vec::with_capacity(nk * (nj + 2));
+        let mut tap0 = 0;
+        for (base, p) in self.base.iter_mut().zip(&per_slice) {
+            (base.run, base.tap) = (self.pair_runs.len(), tap0);
+            let mut start = 0u32;
+            for &c in &p.counts {
+                self.pair_start.push(start);
+                start += c;
             }
-            progress(k1 as f64 / nk as f64);
+            self.pair_start.push(start);
+            self.pair_runs.extend_from_slice(&p.runs);
+            self.row_base.push(0);
+            self.row_base
+                .extend(p.row_base.iter().map(|b| b + zeros as u32));
+            self.row_base.push(0);
+            tap0 += zeros + p.taps;
         }
-        bases.push((runs.len(), taps.len()));
-        for (base, (run, tap)) in self.base.iter_mut().zip(bases) {
-            (base.run, base.tap) = (run, tap);
+        if let Some(end) = self.base.last_mut() {
+            (end.run, end.tap) = (self.pair_runs.len(), tap0);
         }
-        (self.pair_start, self.pair_runs) = (pair_start, runs);
-        (self.row_base, self.row_taps) = (row_base, taps);
+        self.row_taps = taps;
     }
 }

@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
-use super::{RleVolume, SliceBase, Span};
+use super::{split_lengths, RleVolume, SliceBase, Span};
 use crate::classify::{Voxels, BLOCK};
 
 /// One slice's encoding while it is built.
@@ -17,62 +17,47 @@ struct Slice {
     bbox: [u32; 4],
 }
 
-/// The slices' rows, spans, classes, normals and boxes joined into one encoding as they are
-/// encoded, a batch of slices at a time (so the build holds the encoding plus one batch, not
-/// every slice twice): row starts and span offsets stay slice-local (each slice addresses its
-/// own entries with 32-bit offsets, whatever the volume's size), and each slice's first span
-/// and voxel is kept.
-#[derive(Default)]
-struct Joined {
-    row_start: Vec<u32>,
-    spans: Vec<Span>,
-    class: Vec<u16>,
-    normal: Vec<u16>,
-    base: Vec<SliceBase>,
-    bbox: Vec<[u32; 4]>,
-}
-
-impl Joined {
-    /// Appends the next slices, in order.
-    fn push(&mut self, slices: impl IntoIterator<Item = Slice>) {
-        for s in slices {
-            self.base.push(SliceBase {
-                span: self.spans.len(),
-                voxel: self.class.len(),
-                ..SliceBase::default()
-            });
-            self.row_start.extend_from_slice(&s.rows);
-            self.row_start.push(s.spans.len() as u32);
-            self.spans.extend_from_slice(&s.spans);
-            self.class.extend_from_slice(&s.class);
-            self.normal.extend_from_slice(&s.normal);
-            self.bbox.push(s.bbox);
-        }
-    }
-
-    /// The encoding's scanlines, with the end of the last slice's entries after the slices'
-    /// bases.
-    fn finish(mut self, n: [usize; 3]) -> RleVolume {
-        self.base.push(SliceBase {
-            span: self.spans.len(),
-            voxel: self.class.len(),
+/// The slices' rows, spans, classes and normals joined into one encoding: row starts and
+/// span offsets stay slice-local (each slice addresses its own entries with 32-bit offsets,
+/// whatever the volume's size), and each slice's first span and voxel is returned; the voxel
+/// arrays are copied in parallel.
+#[allow(clippy::type_complexity)]
+fn concat_slices(slices: &[Slice]) -> (Vec<u32>, Vec<Span>, Vec<u16>, Vec<u16>, Vec<SliceBase>) {
+    let mut row_start = Vec::with_capacity(slices.iter().map(|s| s.rows.len() + 1).sum());
+    let mut spans = Vec::with_capacity(slices.iter().map(|s| s.spans.len()).sum());
+    let mut base = Vec::with_capacity(slices.len() + 1);
+    let mut voxel = 0;
+    for s in slices {
+        base.push(SliceBase {
+            span: spans.len(),
+            voxel,
             ..SliceBase::default()
         });
-        RleVolume {
-            n,
-            base: self.base,
-            row_start: self.row_start,
-            spans: self.spans,
-            class: self.class,
-            normal: self.normal,
-            slice_box: self.bbox,
-            max_index: [0, 0],
-            pair_start: Vec::new(),
-            pair_runs: Vec::new(),
-            row_base: Vec::new(),
-            row_taps: Vec::new(),
-        }
+        row_start.extend_from_slice(&s.rows);
+        row_start.push(s.spans.len() as u32);
+        spans.extend_from_slice(&s.spans);
+        voxel += s.class.len();
     }
+    base.push(SliceBase {
+        span: spans.len(),
+        voxel,
+        ..SliceBase::default()
+    });
+    let join = |part: fn(&Slice) -> &[u16]| {
+        let mut out = vec![0u16; slices.iter().map(|s| part(s).len()).sum()];
+        split_lengths(&mut out, slices.iter().map(|s| part(s).len()))
+            .into_par_iter()
+            .zip(slices.par_iter())
+            .for_each(|(dst, s)| dst.copy_from_slice(part(s)));
+        out
+    };
+    (
+        row_start,
+        spans,
+        join(|s| &s.class),
+        join(|s| &s.normal),
+        base,
+    )
 }
 
 /// What encoding a slice reads besides the voxels: the slice sizes (n_i, n_j, n_k), the
@@ -226,30 +211,39 @@ impl RleVolume {
             shaded,
         };
         let count = n[2].div_ceil(GROUP);
-        // A few groups per thread at a time: enough to keep the threads busy, few enough
-        // that the slices not yet joined stay a small part of the encoding.
-        let batch = 4 * rayon::current_num_threads().max(1);
         let done = AtomicUsize::new(0);
-        let mut joined = Joined::default();
-        for b in (0..count).step_by(batch) {
-            let groups: Vec<Vec<Slice>> = (b..(b + batch).min(count))
-                .into_par_iter()
-                .map(|g| {
-                    let out = encode_group(
-                        voxels,
-                        &grid,
-                        &opaque,
-                        g * GROUP,
-                        ((g + 1) * GROUP).min(n[2]),
-                    );
-                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    progress(0.5 * d as f64 / count as f64);
-                    out
-                })
-                .collect();
-            joined.push(groups.into_iter().flatten());
-        }
-        let mut out = joined.finish(n);
+        let groups: Vec<Vec<Slice>> = (0..count)
+            .into_par_iter()
+            .map(|g| {
+                let out = encode_group(
+                    voxels,
+                    &grid,
+                    &opaque,
+                    g * GROUP,
+                    ((g + 1) * GROUP).min(n[2]),
+                );
+                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                progress(0.5 * d as f64 / count as f64);
+                out
+            })
+            .collect();
+        let slices: Vec<Slice> = groups.into_iter().flatten().collect();
+        let (row_start, spans, class, normal, base) = concat_slices(&slices);
+        let mut out = RleVolume {
+            n,
+            base,
+            row_start,
+            spans,
+            class,
+            normal,
+            slice_box: slices.iter().map(|s| s.bbox).collect(),
+            max_index: [0, 0],
+            pair_start: Vec::new(),
+            pair_runs: Vec::new(),
+            row_base: Vec::new(),
+            row_taps: Vec::new(),
+        };
+        drop(slices);
         out.max_index = [&out.class, &out.normal].map(|v| v.par_iter().copied().max().unwrap_or(0));
         // A run's start, length and taps are 16-bit: at most n_i + 1 pixels.
         if n[0] < u16::MAX as usize {

@@ -126,8 +126,7 @@ pub(super) fn parse_nifti(
     // stored as the renderer stores it gives only its frame's bytes (in place, or read
     // straight into the samples); otherwise it is opened as a whole.
     let (img, img_file);
-    let mut frame_only = None;
-    let (data, data_path) = if h.pair {
+    let found = if h.pair {
         img = pair_data_file(path)?;
         match native {
             Some(t) if !starts_gzip(&img)? => {
@@ -144,44 +143,48 @@ pub(super) fn parse_nifti(
                     &img,
                 )?;
                 let n = (need / t.size(), t, endian);
-                frame_only = Some(
+                Found::Samples(
                     super::source::samples_at(&img, (len, offset), n, src.map_from)
                         .map_err(|e| Error::io(&img, e))?,
-                );
-                (src, path)
+                )
             }
             _ => {
                 img_file = Input::open(&img, src.map_from).map_err(|e| Error::io(&img, e))?;
-                (img_file.source(src.map_from), img.as_path())
+                Found::In(img_file.source(src.map_from), img.as_path())
             }
         }
     } else {
-        (src, path)
+        Found::In(src, path)
     };
-    let samples = match (frame_only, is_gzip(data.bytes), native) {
-        (Some(s), _, _) => s,
-        // Stored as the renderer stores them: read in place, or decompressed straight into
-        // their array.
-        (None, false, Some(t)) => data.samples(
-            uncompressed_at(data.bytes, offset, need, data_path)?,
-            t,
-            endian,
-        ),
-        (None, true, Some(t)) => inflate_at(data, offset, need, (t, endian), data_path)?,
-        // Converted: two passes over the bytes a chunk at a time (the value range, then the
-        // values in the type that holds them), a gzip file decompressed for each.
-        (None, gzip, None) => {
-            let bytes = if gzip {
-                Bytes::Gzip(data, offset, need)
-            } else {
-                Bytes::Plain(data, uncompressed_at(data.bytes, offset, need, data_path)?)
-            };
-            convert(
-                |f: &mut dyn FnMut(&[u8])| bytes.each(width(h.datatype), data_path, f),
-                h.datatype,
-                h.little,
-                (h.slope, h.inter),
-            )?
+    let samples = match found {
+        Found::Samples(s) => s,
+        Found::In(data, data_path) => {
+            match (is_gzip(data.bytes), native) {
+                // Stored as the renderer stores them: read in place, or decompressed
+                // straight into their array.
+                (false, Some(t)) => data.samples(
+                    uncompressed_at(data.bytes, offset, need, data_path)?,
+                    t,
+                    endian,
+                ),
+                (true, Some(t)) => inflate_at(data, offset, need, (t, endian), data_path)?,
+                // Converted: two passes over the bytes a chunk at a time (the value range,
+                // then the values in the type that holds them), a gzip file decompressed
+                // for each.
+                (gzip, None) => {
+                    let bytes = if gzip {
+                        Bytes::Gzip(data, offset, need)
+                    } else {
+                        Bytes::Plain(data, uncompressed_at(data.bytes, offset, need, data_path)?)
+                    };
+                    convert(
+                        |f: &mut dyn FnMut(&[u8])| bytes.each(width(h.datatype), data_path, f),
+                        h.datatype,
+                        h.little,
+                        (h.slope, h.inter),
+                    )?
+                }
+            }
         }
     };
     let spacing = h.pixdim.map(|p| {
@@ -293,6 +296,13 @@ fn gzip_short(got: usize, end: usize, path: &Path) -> Error {
             "gzip data decompresses to {got} bytes, the header promises samples up to byte {end}"
         ),
     )
+}
+
+/// Where a NIfTI volume's samples were found: already read (a pair's frame), or in a file's
+/// bytes, to be read from them.
+enum Found<'a> {
+    Samples(Samples),
+    In(Source<'a>, &'a Path),
 }
 
 /// The sample bytes of a file that a conversion reads twice.

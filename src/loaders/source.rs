@@ -53,6 +53,10 @@ impl Input {
     }
 }
 
+/// Bytes decoded, or read by a decompressor, between releases of a mapped file's pages: few
+/// enough to bound what stays resident, many enough that releasing costs nothing.
+const CHUNK: usize = 1 << 22;
+
 /// The bytes a loader parses, the mapped file they are, if they are one, and from what size
 /// the files they name are mapped.
 #[derive(Clone, Copy)]
@@ -84,20 +88,16 @@ impl<'a> Source<'a> {
     /// stored as this machine stores them, decoded into an array otherwise.
     pub(super) fn samples(&self, part: &[u8], t: SampleType, e: Endian) -> Samples {
         let native = t == SampleType::U8 || (e == Endian::Little) == cfg!(target_endian = "little");
-        if let (Some(file), true) = (self.file, native) {
-            let start = file.bytes().as_ptr() as usize;
-            let at = (part.as_ptr() as usize).wrapping_sub(start);
-            if at <= file.bytes().len() && part.len() <= file.bytes().len() - at {
-                let n = part.len() / t.size();
-                let mapped = match t {
-                    SampleType::U8 => Store::mapped(file, at, n).map(Samples::U8),
-                    SampleType::U16 => Store::mapped(file, at, n).map(Samples::U16),
-                    SampleType::I16 => Store::mapped(file, at, n).map(Samples::I16),
-                    SampleType::F32 => Store::mapped(file, at, n).map(Samples::F32),
-                };
-                if let Some(s) = mapped {
-                    return s;
-                }
+        if let (Some((file, at)), true) = (self.in_file(part), native) {
+            let n = part.len() / t.size();
+            let mapped = match t {
+                SampleType::U8 => Store::mapped(file, at, n).map(Samples::U8),
+                SampleType::U16 => Store::mapped(file, at, n).map(Samples::U16),
+                SampleType::I16 => Store::mapped(file, at, n).map(Samples::I16),
+                SampleType::F32 => Store::mapped(file, at, n).map(Samples::F32),
+            };
+            if let Some(s) = mapped {
+                return s;
             }
         }
         self.decode(part, Stored::As(t), e)
@@ -118,7 +118,6 @@ impl<'a> Source<'a> {
     /// time, releasing the pages of a mapped file behind each chunk (see
     /// [`Source::decode`]).
     pub(super) fn each(&self, part: &[u8], w: usize, f: &mut dyn FnMut(&[u8])) {
-        const CHUNK: usize = 1 << 22;
         for c in part.chunks(CHUNK / w * w) {
             f(c);
             self.release(c);
@@ -138,12 +137,17 @@ impl<'a> Source<'a> {
     /// Releases the pages of the mapped file behind `part`, when these bytes are a mapped
     /// file and `part` lies in it (else nothing).
     pub(super) fn release(&self, part: &[u8]) {
-        if let Some(file) = self.file {
-            let at = (part.as_ptr() as usize).wrapping_sub(file.bytes().as_ptr() as usize);
-            if at <= file.bytes().len() && part.len() <= file.bytes().len() - at {
-                file.release(at..at + part.len());
-            }
+        if let Some((file, at)) = self.in_file(part) {
+            file.release(at..at + part.len());
         }
+    }
+
+    /// The mapped file these bytes are and where `part` starts in it, when they are one and
+    /// `part` lies in it.
+    fn in_file(&self, part: &[u8]) -> Option<(&'a Arc<MappedFile>, usize)> {
+        let file = self.file?;
+        let at = (part.as_ptr() as usize).wrapping_sub(file.bytes().as_ptr() as usize);
+        (at <= file.bytes().len() && part.len() <= file.bytes().len() - at).then_some((file, at))
     }
 }
 
@@ -160,7 +164,6 @@ impl Reader<'_> {
     /// Releases the pages behind what has been read, once they are a chunk's worth or the
     /// end is reached.
     fn behind(&mut self) {
-        const CHUNK: usize = 1 << 22;
         let end = self.at == self.src.bytes.len();
         if self.at - self.released >= CHUNK || (end && self.at > self.released) {
             self.src.release(&self.src.bytes[self.released..self.at]);

@@ -16,7 +16,7 @@ use std::io::Read;
 use std::path::Path;
 
 use super::header::short;
-use super::samples::{read_samples, Counted};
+use super::samples::{read_samples, Counted, CHUNK};
 use super::source::{Input, Source};
 use super::{check_dims, sample_bytes};
 use crate::error::{Error, Result};
@@ -319,7 +319,6 @@ impl Bytes<'_> {
     /// pages released behind each; a gzip file decompressed from its start, one chunk at a
     /// time).
     fn each(&self, w: usize, path: &Path, f: &mut dyn FnMut(&[u8])) -> Result<()> {
-        const CHUNK: usize = 1 << 22;
         let step = CHUNK / w * w;
         match *self {
             Bytes::Plain(src, b) => {

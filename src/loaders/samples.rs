@@ -4,6 +4,11 @@
 use super::Endian;
 use crate::volume::{SampleType, Samples};
 
+/// Bytes read, decoded or handed on at a time when samples are read or converted (and,
+/// from a mapped file, between releases of its pages): few enough to bound what is held
+/// beside the samples, many enough that each step's overhead costs nothing.
+pub(super) const CHUNK: usize = 1 << 22;
+
 /// Decodes `bytes` (exactly a whole number of samples) into samples.
 pub fn decode_samples(bytes: &[u8], t: SampleType, e: Endian) -> Samples {
     let mut out = with_capacity(t, bytes.len() / t.size());
@@ -24,8 +29,6 @@ pub fn read_samples(
         r.read_exact(&mut v)?;
         return Ok(Samples::U8(v.into()));
     }
-    /// Bytes read at a time for the types that are decoded.
-    const CHUNK: usize = 1 << 22;
     let step = CHUNK / t.size() * t.size();
     let mut out = Decoder::new(t, n, e);
     let mut buf = vec![0u8; step.min(n * t.size())];

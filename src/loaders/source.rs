@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use super::samples::{Decoder, Stored};
+use super::samples::{Decoder, Stored, CHUNK};
 use super::Endian;
 use crate::volume::{MappedFile, SampleType, Samples, Store};
 
@@ -52,10 +52,6 @@ impl Input {
         }
     }
 }
-
-/// Bytes decoded, or read by a decompressor, between releases of a mapped file's pages: few
-/// enough to bound what stays resident, many enough that releasing costs nothing.
-const CHUNK: usize = 1 << 22;
 
 /// The bytes a loader parses, the mapped file they are, if they are one, and from what size
 /// the files they name are mapped.

@@ -40,6 +40,7 @@ mod planes;
 pub mod preintegrated;
 mod rows;
 pub mod shadow;
+mod shadow_cuts;
 #[cfg(target_arch = "x86_64")]
 mod shadow_grey;
 mod shadow_light;

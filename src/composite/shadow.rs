@@ -24,6 +24,8 @@
 //! pixels are skipped (early termination), and the light's rays stop at their own threshold
 //! ([`LIGHT_OPAQUE`] where the image has none).
 
+use std::time::{Duration, Instant};
+
 use rayon::prelude::*;
 
 use super::bands::ALL;
@@ -33,6 +35,7 @@ use super::opaque::{next_open, opaque_words, stretch_end};
 use super::pixel::{Grey, Px, Rgba};
 use super::planes::{sample_planes, weigh_planes, SliceParams};
 use super::rows::{each, last_pixel, Cursor, FAR};
+pub use super::shadow_cuts::BandCuts;
 #[cfg(target_arch = "x86_64")]
 use super::shadow_grey;
 use super::shadow_light;
@@ -69,6 +72,8 @@ pub struct ShadowParams<'a> {
     /// Whether to run the bands compiled for AVX2 (the same bits in fewer instructions);
     /// only where the CPU has AVX2, BMI1 and BMI2.
     pub avx2: bool,
+    /// Where the last frame's bands were cut and how long they took, for this frame's cuts.
+    pub cuts: &'a BandCuts,
 }
 
 /// What every band reads.
@@ -519,14 +524,14 @@ pub fn composite_shadowed(
             t: p.table.entries.iter().map(|e| [e[0], e[3]]).collect(),
             shade,
         };
-        Pixels::Grey(bands(&layout, args, p, run))
+        Pixels::Grey(bands(&layout, args, p, run, f.axis))
     } else {
         let layout = Rgb {
             t: &p.table.entries,
             base: shading.base(),
             lit: shading.lit(),
         };
-        Pixels::Rgba(bands(&layout, args, p, run))
+        Pixels::Rgba(bands(&layout, args, p, run, f.axis))
     };
     IntermediateImage::plain(w, h, pixels, bounds)
 }
@@ -536,20 +541,33 @@ type Run<'a> = ([usize; 4], usize, usize, bool, Option<&'a Fog>);
 
 /// The intermediate image's pixels: bands of scanlines in parallel, each through every
 /// slice with its own shadow-buffer rows.
-fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L::Pixel> {
+fn bands<L: Layout>(
+    layout: &L,
+    args: Band,
+    p: &ShadowParams,
+    run: Run,
+    axis: usize,
+) -> Vec<L::Pixel> {
     let ([_, _, v_lo, v_hi], w, h, early, fog) = run;
     let mut data = vec![L::Pixel::ZERO; w * h];
     if v_lo < v_hi {
         // One band per thread: each composites the light rows its scanlines read, and
         // neighbouring bands' rows overlap by the drift of the two shears over the slices,
-        // so that more bands composite more light rows.
+        // so that more bands composite more light rows. Cut where the last frame's bands
+        // would have taken equal times (`shadow_cuts`).
         let bands = rayon::current_num_threads().max(1);
-        let band = (v_hi - v_lo).div_ceil(bands).max(1);
-        data[v_lo * w..v_hi * w]
-            .par_chunks_mut(band * w)
-            .enumerate()
-            .for_each(|(bi, chunk)| {
-                let v0 = v_lo + bi * band;
+        let rows = p.cuts.rows(axis, bands, v_lo, v_hi);
+        let mut chunks = Vec::with_capacity(bands);
+        let mut rest = &mut data[v_lo * w..v_hi * w];
+        for r in rows.windows(2) {
+            let (chunk, tail) = rest.split_at_mut((r[1] - r[0]) * w);
+            chunks.push((r[0], chunk));
+            rest = tail;
+        }
+        let times: Vec<Duration> = chunks
+            .into_par_iter()
+            .map(|(v0, chunk)| {
+                let start = Instant::now();
                 #[cfg(target_arch = "x86_64")]
                 if p.avx2 {
                     assert!(
@@ -566,7 +584,10 @@ fn bands<L: Layout>(layout: &L, args: Band, p: &ShadowParams, run: Run) -> Vec<L
                 if let Some(fog) = fog {
                     fog.apply(chunk, w, v0);
                 }
-            });
+                start.elapsed()
+            })
+            .collect();
+        p.cuts.record(axis, &rows, &times);
     }
     data
 }
@@ -1102,7 +1123,8 @@ mod tests {
     }
 
     /// The image does not depend on how the scanlines are cut into bands: one to five
-    /// threads (bands) give the same bits, each band compositing the light rows it reads.
+    /// threads (bands), cut evenly and then where made-up band times move the cuts, give the
+    /// same bits, each band compositing the light rows it reads.
     #[test]
     fn the_bands_cut_anywhere_give_the_same_image() {
         let sc = Scene::demo();
@@ -1125,29 +1147,51 @@ mod tests {
             shading: ShadowShading::new(&lighting, 0, f.rotation),
             light,
         };
-        let p = ShadowParams {
-            table: &parts.table,
-            light_table: &parts.light_table,
-            shading: &parts.shading,
-            light: &parts.light,
-            bias: 2,
-            planes: 1,
-            depth_cue: settings.depth_cue,
-            max_opacity: 0.95,
-            clip: None,
-            avx2: crate::cpu::avx2(),
-        };
-        let image = |threads: usize| {
+        let image = |threads: usize, cuts: &BandCuts| {
+            let p = ShadowParams {
+                table: &parts.table,
+                light_table: &parts.light_table,
+                shading: &parts.shading,
+                light: &parts.light,
+                bias: 2,
+                planes: 1,
+                depth_cue: settings.depth_cue,
+                max_opacity: 0.95,
+                clip: None,
+                avx2: crate::cpu::avx2(),
+                cuts,
+            };
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            pool.install(|| bits(&composite_shadowed(r.classified(), r.encodings(), &f, &p)))
+            pool.install(|| {
+                let i = composite_shadowed(r.classified(), r.encodings(), &f, &p);
+                (bits(&i), i.bounds)
+            })
         };
-        let one = image(1);
+        let (one, [_, _, lo, hi]) = image(1, &BandCuts::default());
         assert!(one.iter().filter(|&&x| x != 0).count() > 10_000);
         for threads in 2..=5 {
-            assert!(image(threads) == one, "{threads} bands differ from one");
+            let cuts = BandCuts::default();
+            assert!(
+                image(threads, &cuts).0 == one,
+                "{threads} even bands differ"
+            );
+            // The first band made to look slow, then the last: the cuts move each way.
+            for slow in [0, threads - 1] {
+                let rows = cuts.rows(f.axis, threads, lo, hi);
+                let times: Vec<Duration> = (0..threads)
+                    .map(|b| Duration::from_millis(if b == slow { 40 } else { 1 }))
+                    .collect();
+                cuts.record(f.axis, &rows, &times);
+                let moved = cuts.rows(f.axis, threads, lo, hi);
+                assert_ne!(moved, rows);
+                assert!(
+                    image(threads, &cuts).0 == one,
+                    "{threads} bands at {moved:?} differ"
+                );
+            }
         }
     }
 
@@ -1202,6 +1246,7 @@ mod tests {
                         shading: ShadowShading::new(lit, 0, f.rotation),
                         light: light.clone(),
                     };
+                    let cuts = BandCuts::default();
                     let p = |avx2| ShadowParams {
                         table: &parts.table,
                         light_table: &parts.light_table,
@@ -1213,6 +1258,7 @@ mod tests {
                         max_opacity,
                         clip,
                         avx2,
+                        cuts: &cuts,
                     };
                     let (cv, enc) = (r.classified(), r.encodings());
                     let a = composite_shadowed_supersampled(cv, enc, &f, &p(false), ss);

@@ -8,7 +8,7 @@ use std::time::Duration;
 use crate::classify::{ClassifiedVolume, ClassifyOptions, Mode};
 use crate::composite::perspective::{composite_perspective, PerspectiveParams, Shade};
 use crate::composite::preintegrated::{composite_preintegrated_supersampled, PreParams};
-use crate::composite::shadow::{composite_shadowed_supersampled, ShadowParams};
+use crate::composite::shadow::{composite_shadowed_supersampled, BandCuts, ShadowParams};
 use crate::composite::{composite_supersampled, CompositeParams, Cut, IntermediateImage};
 use crate::error::{Error, Result};
 use crate::factor::{Factorization, PerspectiveFactorization, View};
@@ -64,6 +64,8 @@ pub struct Renderer {
     opts: ClassifyOptions,
     /// How long rayon's other threads poll for work after a frame.
     spin: Duration,
+    /// Where the last shadowed frame's bands were cut, and their times.
+    shadow_cuts: BandCuts,
 }
 
 /// A classified volume with its run-length encodings (per principal axis, built on first
@@ -101,6 +103,7 @@ impl Renderer {
             tf: tf.clone(),
             opts,
             spin: Duration::ZERO,
+            shadow_cuts: BandCuts::default(),
         })
     }
 
@@ -306,6 +309,7 @@ impl Renderer {
                 max_opacity: settings.max_opacity,
                 clip: clip.as_deref(),
                 avx2: crate::cpu::avx2(),
+                cuts: &self.shadow_cuts,
             },
             settings.supersample,
         ))

@@ -67,12 +67,13 @@ impl BandCuts {
         let (lo, hi) = (rows[0], rows[bands]);
         let t: Vec<f64> = times.iter().map(Duration::as_secs_f64).collect();
         let total: f64 = t.iter().sum();
-        if hi <= lo + 1 || total <= 0.0 || !total.is_finite() {
+        if hi <= lo + 1 || total <= 0.0 {
             return;
         }
         let n = (hi - lo) as f64;
-        // The rows at which the cumulative time, linear within each band, reaches i / bands.
-        let mut even = Vec::with_capacity(bands - 1);
+        // Each inner cut moves half way from where it was to the row at which the cumulative
+        // time, linear within each band, reaches i / bands.
+        let mut at = Vec::with_capacity(bands - 1);
         let (mut band, mut before) = (0, 0.0);
         for i in 1..bands {
             let goal = total * i as f64 / bands as f64;
@@ -86,20 +87,12 @@ impl BandCuts {
                 0.0
             };
             let row = rows[band] as f64 + share * (rows[band + 1] - rows[band]) as f64;
-            even.push((row - lo as f64) / n);
+            let (old, even) = ((rows[i] - lo) as f64 / n, (row - lo as f64) / n);
+            at.push(old + 0.5 * (even - old));
         }
-        let mut last = match self.last.lock() {
-            Ok(l) => l,
-            Err(_) => return,
+        let Ok(mut last) = self.last.lock() else {
+            return;
         };
-        let old: Vec<f64> = (1..bands)
-            .map(|i| (rows[i] - lo) as f64 / n)
-            .collect::<Vec<_>>();
-        let at = old
-            .iter()
-            .zip(&even)
-            .map(|(o, e)| o + 0.5 * (e - o))
-            .collect();
         *last = Some(Cuts {
             key: (axis, bands),
             at,
@@ -159,7 +152,7 @@ mod tests {
                 assert!(r.windows(2).all(|w| w[0] < w[1]), "{r:?}");
             }
         }
-        // Zero, infinite or mismatched times leave the cuts alone.
+        // Zero or mismatched times leave the cuts alone.
         let before = c.rows(0, 4, 0, 100);
         c.record(0, &before, &ms(&[0.0, 0.0, 0.0, 0.0]));
         c.record(0, &before, &ms(&[1.0, 1.0]));
